@@ -1,0 +1,26 @@
+# The default experiment: TD3 with KLPER on Hopper-v5. Every key is documented in the README.
+defaults:
+  - klperbench_run
+  - agent: td3
+  - buffer: klper
+  - env: hopper
+  - _self_
+
+seed: 0
+device: cpu
+
+hydra:
+  job:
+    name: klperbench
+    chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [agent, buffer, env, seed, device, threads, hydra.launcher.n_jobs]
+  run:
+    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${agent.name}_${buffer.name}_${env.name}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${agent.name}_${buffer.name}_${env.name}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
+  help:
+    app_name: klperbench
+    template: ${kb_help:}

@@ -1,0 +1,4 @@
+# Hopper-v5: Gymnasium MuJoCo (the paper used the -v2 task; -v5 is today's maintained version).
+name: hopper
+id: Hopper-v5
+family: gymnasium

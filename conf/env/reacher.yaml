@@ -1,0 +1,4 @@
+# Reacher-v5: Gymnasium MuJoCo (the paper used the -v2 task; -v5 is today's maintained version).
+name: reacher
+id: Reacher-v5
+family: gymnasium

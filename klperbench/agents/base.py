@@ -1,0 +1,200 @@
+"""What every agent provides to the training loop, and the pieces TD3 and DDPG share.
+
+An agent never sees the storage or the strategy: the loop hands it a batch of transitions and the
+strategy's loss weights, and gets back per-sample TD errors (for PER) and metrics (for logging).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+
+from klperbench.replay.storage import Transitions
+
+
+@dataclass
+class AgentConfig:
+    """Fields every agent config has; agents subclass it with their hyperparameters."""
+
+    name: str = "td3"
+    batch_size: int = 256
+    start_steps: int = 25_000
+    gamma: float = 0.99
+    tau: float = 0.005
+    expl_noise: float = 0.1  # std of the Gaussian exploration noise, as a fraction of the action scale
+    # KLPER's defaults follow the agent (paper, Implementation Details).
+    klper_n_candidates: int = 8
+    klper_sigma: float = 0.2
+
+
+@dataclass
+class ActionSpec:
+    """Box action bounds; `scale` is half the range per dimension (TD3's max_action)."""
+
+    low: torch.Tensor
+    high: torch.Tensor
+
+    @property
+    def scale(self) -> torch.Tensor:
+        return (self.high - self.low) / 2
+
+    @property
+    def center(self) -> torch.Tensor:
+        return (self.high + self.low) / 2
+
+    def to(self, device) -> "ActionSpec":
+        return ActionSpec(self.low.to(device), self.high.to(device))
+
+
+@dataclass
+class UpdateResult:
+    """td_error: (b,) per-sample TD error used for priorities; metrics: scalar tensors to log."""
+
+    td_error: torch.Tensor
+    metrics: dict[str, torch.Tensor] = field(default_factory=dict)
+
+
+def mlp(sizes: list[int], output_activation: type[nn.Module] | None = None) -> nn.Sequential:
+    """Linear layers with ReLU between them (the TD3 and DDPG reference architectures)."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    if output_activation is not None:
+        layers.append(output_activation())
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """Deterministic policy a = center + scale * tanh(f(s)), in the environment's action units."""
+
+    def __init__(self, obs_dim: int, action_dim: int, hidden: list[int], spec: ActionSpec):
+        super().__init__()
+        self.net = mlp([obs_dim, *hidden, action_dim], nn.Tanh)
+        self.register_buffer("scale", spec.scale.clone())
+        self.register_buffer("center", spec.center.clone())
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.center + self.scale * self.net(obs)
+
+
+class Critic(nn.Module):
+    """Q(s, a) with the action concatenated to the state at the input (TD3 paper's "Our DDPG")."""
+
+    def __init__(self, obs_dim: int, action_dim: int, hidden: list[int]):
+        super().__init__()
+        self.net = mlp([obs_dim + action_dim, *hidden, 1])
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, action], dim=-1)).squeeze(-1)
+
+
+def adam(params, lr: float, device: torch.device) -> torch.optim.Adam:
+    """Adam, fused into one kernel per step where this torch supports it for the device."""
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError, ValueError):
+        return torch.optim.Adam(params, lr=lr)
+
+
+@torch.no_grad()
+def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """theta' <- tau * theta + (1 - tau) * theta' (Lillicrap et al., 2016)."""
+    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+
+
+def td_target(reward, terminated, next_q, gamma: float) -> torch.Tensor:
+    """y = r + gamma * (1 - terminated) * Q'(s', a').
+
+    Only `terminated` stops bootstrapping; a transition cut by a time limit (`truncated`) is stored
+    with terminated = 0 and bootstraps from its real next state (Gymnasium semantics).
+    """
+    return reward + gamma * (1.0 - terminated) * next_q
+
+
+def weighted_mse(pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
+    """mean_i w_i (pred_i - target_i)^2, with w = 1 when weights is None."""
+    sq = (pred - target).pow(2)
+    return sq.mean() if weights is None else (weights * sq).mean()
+
+
+class Agent:
+    """Interface of agents. `Config` becomes the Hydra node `agent=<entry-point name>`."""
+
+    Config: ClassVar[type] = AgentConfig
+
+    def __init__(self, cfg: Any, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
+        raise NotImplementedError
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """Deterministic action for a batch of observations (evaluation and KLPER scoring)."""
+        raise NotImplementedError
+
+    def explore(self, obs: torch.Tensor) -> torch.Tensor:
+        """Behaviour action: act(obs) + Gaussian noise, clipped to the bounds."""
+        raise NotImplementedError
+
+    @property
+    def exploration_std(self) -> torch.Tensor:
+        raise NotImplementedError
+
+    def update(self, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
+        raise NotImplementedError
+
+    def state_dict(self) -> dict:
+        raise NotImplementedError
+
+    def load_state_dict(self, state: dict) -> None:
+        raise NotImplementedError
+
+
+REQUIRED_METHODS = ("act", "explore", "update", "state_dict", "load_state_dict")
+
+
+class DeterministicActorCritic(Agent):
+    """Acting, exploration and state handling shared by TD3 and DDPG; subclasses build the networks
+    (self.actor, self.actor_target, the critics, self.modules_to_save, self.optimizers) and `update`."""
+
+    def _setup(self, cfg, spec: ActionSpec, device: torch.device, generator: torch.Generator) -> None:
+        self.cfg = cfg
+        self.device = device
+        self.spec = spec.to(device)
+        self.generator = generator  # exploration and target-smoothing noise
+        self._expl_std = (float(cfg.expl_noise) * self.spec.scale).float()
+        self.total_updates = 0
+
+    def noise(self, shape: torch.Size, std: torch.Tensor) -> torch.Tensor:
+        return torch.randn(shape, generator=self.generator, device=self.device) * std
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.actor(obs)
+
+    @torch.no_grad()
+    def explore(self, obs: torch.Tensor) -> torch.Tensor:
+        a = self.actor(obs)
+        return torch.clamp(a + self.noise(a.shape, self._expl_std), self.spec.low, self.spec.high)
+
+    @property
+    def exploration_std(self) -> torch.Tensor:
+        return self._expl_std
+
+    def state_dict(self) -> dict:
+        return {
+            "modules": {k: m.state_dict() for k, m in self.modules_to_save.items()},
+            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+            "generator": self.generator.get_state(),
+            "total_updates": self.total_updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, m in self.modules_to_save.items():
+            m.load_state_dict(state["modules"][k])
+        for k, o in self.optimizers.items():
+            o.load_state_dict(state["optimizers"][k])
+        self.generator.set_state(state["generator"])
+        self.total_updates = int(state["total_updates"])

@@ -1,0 +1,95 @@
+"""DDPG (Lillicrap et al., 2016) as in the KLPER paper's Implementation Details, weighted for PER.
+
+    y   = r + gamma * (1 - terminated) * Q_target(s', pi_target(s'))
+    L_Q = mean_i w_i (Q(s_i, a_i) - y_i)^2
+    L_pi = -mean_i Q(s_i, pi(s_i))
+    theta' <- tau theta + (1 - tau) theta'   after every update
+
+Networks 400-300, Adam (actor 1e-4, critic 3e-4), batch 64, 10,000 random start steps (KLPER paper);
+tau 0.005 and the action entering the critic's first layer follow the TD3 paper's "Our DDPG".
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import torch
+
+from klperbench.agents.base import (
+    ActionSpec,
+    Actor,
+    AgentConfig,
+    Critic,
+    DeterministicActorCritic,
+    UpdateResult,
+    adam,
+    soft_update,
+    td_target,
+    weighted_mse,
+)
+from klperbench.replay.storage import Transitions
+
+
+@dataclass
+class DDPGConfig(AgentConfig):
+    name: str = "ddpg"
+    hidden: list[int] = field(default_factory=lambda: [400, 300])
+    actor_lr: float = 1e-4
+    critic_lr: float = 3e-4
+    batch_size: int = 64
+    start_steps: int = 10_000
+    gamma: float = 0.99
+    tau: float = 0.005
+    expl_noise: float = 0.1
+    klper_n_candidates: int = 4
+    klper_sigma: float = 0.1
+
+
+class DDPG(DeterministicActorCritic):
+    """DDPG with the KLPER paper's networks and learning rates."""
+
+    Config = DDPGConfig
+
+    def __init__(self, cfg: DDPGConfig, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
+        self._setup(cfg, spec, device, generator)
+        action_dim = spec.low.shape[0]
+        hidden = list(cfg.hidden)
+        self.actor = Actor(obs_dim, action_dim, hidden, self.spec).to(device)
+        self.actor_target = copy.deepcopy(self.actor)
+        self.critic = Critic(obs_dim, action_dim, hidden).to(device)
+        self.critic_target = copy.deepcopy(self.critic)
+        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, device)
+        self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr, device)
+        self.modules_to_save = {
+            "actor": self.actor, "actor_target": self.actor_target,
+            "critic": self.critic, "critic_target": self.critic_target,
+        }
+        self.optimizers = {"actor": self.actor_opt, "critic": self.critic_opt}
+
+    def update(self, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
+        cfg = self.cfg
+        s, a, r, s2, term = batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated
+
+        with torch.no_grad():
+            y = td_target(r, term, self.critic_target(s2, self.actor_target(s2)), cfg.gamma)
+
+        q = self.critic(s, a)
+        critic_loss = weighted_mse(q, y, weights)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        actor_loss = -self.critic(s, self.actor(s)).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+
+        soft_update(self.actor_target, self.actor, cfg.tau)
+        soft_update(self.critic_target, self.critic, cfg.tau)
+        self.total_updates += 1
+
+        return UpdateResult(
+            td_error=(q - y).detach(),
+            metrics={"loss/critic": critic_loss.detach(), "loss/actor": actor_loss.detach(), "q/mean": q.detach().mean()},
+        )

@@ -1,0 +1,107 @@
+"""TD3 (Fujimoto, van Hoof and Meger, 2018), written as the paper's equations, weighted for PER.
+
+Critic target, clipped double Q with target policy smoothing:
+    a'  = clip(pi_target(s') + clip(eps, -c, c), low, high),   eps ~ N(0, (policy_noise * scale)^2)
+    y   = r + gamma * (1 - terminated) * min(Q1_target(s', a'), Q2_target(s', a'))
+    L_Q = mean_i w_i (Q1(s_i, a_i) - y_i)^2 + mean_i w_i (Q2(s_i, a_i) - y_i)^2
+Every `policy_delay` critic updates, the actor and all targets are updated:
+    L_pi = -mean_i Q1(s_i, pi(s_i));  theta' <- tau theta + (1 - tau) theta'
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import torch
+
+from klperbench.agents.base import (
+    ActionSpec,
+    Actor,
+    AgentConfig,
+    Critic,
+    DeterministicActorCritic,
+    UpdateResult,
+    adam,
+    soft_update,
+    td_target,
+    weighted_mse,
+)
+from klperbench.replay.storage import Transitions
+
+
+@dataclass
+class TD3Config(AgentConfig):
+    name: str = "td3"
+    hidden: list[int] = field(default_factory=lambda: [256, 256])
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    batch_size: int = 256
+    start_steps: int = 25_000
+    gamma: float = 0.99
+    tau: float = 0.005
+    expl_noise: float = 0.1
+    policy_noise: float = 0.2  # target policy smoothing std, fraction of the action scale
+    noise_clip: float = 0.5  # its clip, fraction of the action scale
+    policy_delay: int = 2
+    klper_n_candidates: int = 8
+    klper_sigma: float = 0.2
+
+
+class TD3(DeterministicActorCritic):
+    """TD3: twin critics, clipped double Q, target policy smoothing, delayed actor updates."""
+
+    Config = TD3Config
+
+    def __init__(self, cfg: TD3Config, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
+        self._setup(cfg, spec, device, generator)
+        action_dim = spec.low.shape[0]
+        hidden = list(cfg.hidden)
+        self.actor = Actor(obs_dim, action_dim, hidden, self.spec).to(device)
+        self.actor_target = copy.deepcopy(self.actor)
+        self.critic1 = Critic(obs_dim, action_dim, hidden).to(device)
+        self.critic2 = Critic(obs_dim, action_dim, hidden).to(device)
+        self.critic1_target = copy.deepcopy(self.critic1)
+        self.critic2_target = copy.deepcopy(self.critic2)
+        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, device)
+        self.critic_opt = adam([*self.critic1.parameters(), *self.critic2.parameters()], cfg.critic_lr, device)
+        self.modules_to_save = {
+            "actor": self.actor, "actor_target": self.actor_target,
+            "critic1": self.critic1, "critic2": self.critic2,
+            "critic1_target": self.critic1_target, "critic2_target": self.critic2_target,
+        }
+        self.optimizers = {"actor": self.actor_opt, "critic": self.critic_opt}
+        self._smooth_std = (cfg.policy_noise * self.spec.scale).float()
+        self._smooth_clip = (cfg.noise_clip * self.spec.scale).float()
+
+    def update(self, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
+        cfg = self.cfg
+        s, a, r, s2, term = batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated
+
+        with torch.no_grad():
+            eps = self.noise(a.shape, self._smooth_std)
+            eps = torch.maximum(torch.minimum(eps, self._smooth_clip), -self._smooth_clip)
+            a2 = torch.maximum(torch.minimum(self.actor_target(s2) + eps, self.spec.high), self.spec.low)
+            q_next = torch.minimum(self.critic1_target(s2, a2), self.critic2_target(s2, a2))
+            y = td_target(r, term, q_next, cfg.gamma)
+
+        q1, q2 = self.critic1(s, a), self.critic2(s, a)
+        critic_loss = weighted_mse(q1, y, weights) + weighted_mse(q2, y, weights)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        metrics = {"loss/critic": critic_loss.detach(), "q/mean": q1.detach().mean()}
+        self.total_updates += 1
+        if self.total_updates % cfg.policy_delay == 0:
+            actor_loss = -self.critic1(s, self.actor(s)).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_opt.step()
+            soft_update(self.actor_target, self.actor, cfg.tau)
+            soft_update(self.critic1_target, self.critic1, cfg.tau)
+            soft_update(self.critic2_target, self.critic2, cfg.tau)
+            metrics["loss/actor"] = actor_loss.detach()  # logged on the updates that have one
+
+        td_error = torch.maximum((q1 - y).abs(), (q2 - y).abs()).detach()
+        return UpdateResult(td_error=td_error, metrics=metrics)

@@ -1,0 +1,116 @@
+"""Typed schema of a run, stored in Hydra's ConfigStore; conf/config.yaml builds on it.
+
+Public keys: train.total_steps, train.start_steps, train.eval_every, train.eval_episodes,
+agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma, seed, device.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from omegaconf import II, MISSING
+
+from klperbench.envs import EnvConfig
+
+
+@dataclass
+class TrainConfig:
+    total_steps: int = 1_000_000
+    # Uniform-random actions before learning starts; follows the agent (DDPG 10k, TD3 25k) unless the
+    # env config sets its own.
+    start_steps: int = II("kb_first:${env.start_steps},${agent.start_steps}")
+    eval_every: int = 5_000
+    eval_episodes: int = 5
+
+
+@dataclass
+class LogConfig:
+    flush_every: int = 1_000  # environment steps between buffered writes to the recording
+    histogram_every: int = 1_000  # updates per KLPER candidate-KL histogram (scores pooled over them)
+    histogram_bins: int = 30
+    # Reference variance of the KL diagnostic logged for every strategy (the paper's Figs. 2 and 4);
+    # it follows KLPER's sigma default of the agent, so KLPER's selected score is that same number.
+    kl_sigma: float = II("agent.klper_sigma")
+    progress: str = "auto"  # auto (bar on a terminal, log lines otherwise), bar, lines, none
+    progress_every_s: float = 30.0  # seconds between log lines when not on a terminal
+
+
+@dataclass
+class RunConfig:
+    defaults: list[Any] = field(default_factory=lambda: ["_self_"])
+    seed: int = 0
+    device: str = "cpu"  # cpu, cuda or auto
+    threads: Optional[int] = None  # torch threads; None: 1 under a parallel launcher, else torch's default
+    deterministic: bool = True  # torch.use_deterministic_algorithms (same seed, same run)
+    agent: Any = MISSING
+    buffer: Any = MISSING
+    env: EnvConfig = MISSING
+    train: TrainConfig = field(default_factory=TrainConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+
+
+def _first_set(*values):
+    """Resolver kb_first: the first value that is not None."""
+    return next((v for v in values if v is not None), None)
+
+
+def _job_tag(override_dirname: str) -> str:
+    """Resolver kb_tag: '_<overrides>' of the agent/buffer/env keys, for run directory names.
+
+    The run's strategy, env and seed are always in the name; overrides of their parameters (an
+    ablation's buffer.n_candidates=4, say) are appended so that sweep jobs are told apart by eye.
+    """
+    parts: list[str] = []
+    for token in override_dirname.split(","):
+        if "=" in token or not parts:
+            parts.append(token)
+        else:
+            parts[-1] += "," + token  # a comma inside a value, e.g. a list
+    kept = [p for p in parts if p.split("=", 1)[0].lstrip("+~").startswith(("agent.", "buffer.", "env."))]
+    tag = ",".join(kept).replace("/", "_")
+    return f"_{tag[:96]}" if tag else ""
+
+
+def register_resolvers() -> None:
+    from omegaconf import OmegaConf
+
+    from klperbench.help import help_template
+
+    for name, fn in (("kb_first", _first_set), ("kb_tag", _job_tag), ("kb_help", help_template)):
+        if not OmegaConf.has_resolver(name):
+            OmegaConf.register_new_resolver(name, fn)
+
+
+register_resolvers()
+
+_stored = False
+
+
+def store_schemas() -> None:
+    from hydra.core.config_store import ConfigStore
+
+    global _stored
+    if _stored:
+        return
+    cs = ConfigStore.instance()
+    cs.store(name="klperbench_run", node=RunConfig)
+    _stored = True
+
+
+def compose(overrides: list[str] | None = None) -> "DictConfig":  # noqa: F821
+    """The run config for `overrides`, as the command line would build it (for scripts and tests).
+
+    Registers the strategies and agents first, as anything calling `hydra.compose` must.
+    """
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    from klperbench.cli import register, rewrite_seed_ranges
+
+    register()
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
+        return hydra_compose(config_name="config", overrides=rewrite_seed_ranges(list(overrides or [])))

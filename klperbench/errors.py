@@ -1,0 +1,21 @@
+"""The errors klperbench reports to users as one clear line instead of a traceback."""
+
+
+class KlperbenchError(Exception):
+    """A problem with the user's input or environment: printed as one message, exit status 2."""
+
+    exit_code = 2
+
+
+class ConfigError(KlperbenchError):
+    """An impossible or unknown configuration value."""
+
+
+class PluginError(KlperbenchError):
+    """A third-party strategy or agent that failed to load or does not implement the interface."""
+
+
+class DivergenceError(KlperbenchError):
+    """A loss or KL score became NaN or infinite during training."""
+
+    exit_code = 3

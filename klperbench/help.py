@@ -1,0 +1,47 @@
+"""The text of `klperbench --help`: Hydra's template with klperbench's registry filled in."""
+
+from __future__ import annotations
+
+USAGE = """\
+klperbench: benchmark experience-replay strategies (uniform, PER, KLPER, ...) for TD3 and DDPG.
+
+Usage: klperbench [-m] [KEY=VALUE ...]
+  klperbench                                          TD3 + KLPER on Hopper-v5 (the default experiment)
+  klperbench env=inverted_pendulum train.total_steps=20000
+  klperbench -m buffer=klper,per,uniform env=walker2d seed=0-4      15 runs; seed=A-B is inclusive
+  klperbench -m buffer=klper buffer.n_candidates=1,2,4,8,16         ablation over N
+  klperbench -m hydra/launcher=joblib buffer=klper,per,uniform seed=0-2   parallel local jobs
+  klperbench --cfg job                                print the composed config
+
+Public keys: seed, device (cpu|cuda|auto), train.total_steps, train.start_steps, train.eval_every,
+  train.eval_episodes, agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma.
+Each run writes recording.rrd (open with `rerun RUN_DIR/recording.rrd`), eval.csv and status.json
+into its directory under outputs/.
+"""
+
+
+def _registry_section() -> str:
+    from klperbench import registry
+
+    lines = []
+    for kind, (group, option) in registry.GROUPS.items():
+        title = "Replay strategies" if kind == "strategies" else "Agents"
+        lines.append(f"== {title} ({option}=NAME, entry-point group {group}) ==")
+        entries = registry.discover()[kind]
+        width = max((len(n) for n in entries), default=0)
+        for name, e in entries.items():
+            lines.append(f"  {name.ljust(width)}  {e.summary}  [{e.distribution}]")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def help_template() -> str:
+    """Resolver kb_help: returns a string.Template for Hydra ($APP_CONFIG_GROUPS etc. are Hydra's)."""
+    body = _registry_section().replace("$", "$$")
+    return (
+        USAGE.replace("$", "$$")
+        + "\n== Config groups (GROUP=OPTION) ==\n$APP_CONFIG_GROUPS\n"
+        + body
+        + "\n== Config (override any key as KEY=VALUE) ==\n$CONFIG\n"
+        + "Hydra's own flags: klperbench --hydra-help\n"
+    )

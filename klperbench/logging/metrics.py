@@ -1,0 +1,83 @@
+"""Buffering of per-update metrics between writes, with the divergence check.
+
+Update metrics arrive as 0-d tensors (no host sync per update); each flush stacks a series into one
+array (one device-to-host copy) and writes it as one column. A NaN or inf stops the run: the values
+logged before the first bad step are still written, and DivergenceError names the series and step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from klperbench.errors import DivergenceError
+from klperbench.logging.rerun_sink import QUANTILES, RerunSink
+
+
+class MetricBuffer:
+    def __init__(self, sink: RerunSink, histogram_every: int, histogram_bins: int):
+        self.sink = sink
+        self.histogram_every = histogram_every
+        self.histogram_bins = histogram_bins
+        self._series: dict[str, tuple[list[int], list]] = {}
+        self._candidates: list[torch.Tensor] = []  # KLPER candidate scores since the last histogram
+        self._candidate_steps: list[int] = []
+        self._histograms: list[tuple[int, torch.Tensor]] = []  # (step, pooled scores) ready to write
+
+    def record(self, step: int, values: dict) -> None:
+        """Append one value per named series at `step` (0-d tensors or Python numbers)."""
+        for name, value in values.items():
+            steps, vals = self._series.setdefault(name, ([], []))
+            steps.append(step)
+            vals.append(value)
+
+    def record_candidates(self, step: int, scores: torch.Tensor) -> None:
+        self._candidates.append(scores)
+        self._candidate_steps.append(step)
+        if len(self._candidates) >= self.histogram_every:
+            self._histograms.append((step, torch.cat(self._candidates)))
+            self._candidates, self._candidate_steps = [], []
+
+    def flush(self) -> None:
+        """Write everything buffered; raise DivergenceError after writing the finite prefix."""
+        arrays = {}
+        for name, (steps, vals) in self._series.items():
+            if not steps:
+                continue
+            if isinstance(vals[0], torch.Tensor):
+                v = torch.stack(vals).double().cpu().numpy().reshape(-1)
+            else:
+                v = np.asarray(vals, dtype=np.float64)
+            arrays[name] = (np.asarray(steps, dtype=np.int64), v)
+        hists = [(s, h.double().cpu().numpy()) for s, h in self._histograms]
+        self._series = {k: ([], []) for k in self._series}
+        self._histograms = []
+
+        # The first non-finite value across all series bounds what is written.
+        bad_step, bad_name = None, None
+        for name, (steps, v) in arrays.items():
+            bad = ~np.isfinite(v)
+            if bad.any():
+                s = int(steps[np.argmax(bad)])
+                if bad_step is None or s < bad_step:
+                    bad_step, bad_name = s, name
+        for step, h in hists:
+            if not np.isfinite(h).all() and (bad_step is None or step < bad_step):
+                bad_step, bad_name = step, "klper/candidate_kl"
+
+        for name, (steps, v) in arrays.items():
+            keep = steps < bad_step if bad_step is not None else slice(None)
+            self.sink.scalars(name, steps[keep], v[keep])
+        for step, h in hists:
+            if bad_step is not None and step >= bad_step:
+                continue
+            self.sink.histogram("klper/candidate_kl_hist", step, h, self.histogram_bins)
+            qs = np.quantile(h, QUANTILES)
+            for q, value in zip(QUANTILES, qs):
+                self.sink.scalars(f"klper/candidate_kl_quantiles/q{round(q * 100):02d}", np.array([step]), np.array([value]))
+        if bad_step is not None:
+            what = "a NaN or inf"
+            raise DivergenceError(
+                f"training diverged: {bad_name} became {what} at env step {bad_step}; "
+                "the recording and eval.csv keep everything logged before that step"
+            )

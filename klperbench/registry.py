@@ -1,0 +1,141 @@
+"""Entry-point registry of replay strategies and agents.
+
+Built-ins and third-party packages register the same way, through the entry-point groups
+`klperbench.strategies` and `klperbench.agents` (see this project's pyproject.toml). An entry point
+names a class with a dataclass `Config` attribute; `register_configs()` stores each as the Hydra
+config option `buffer=<name>` / `agent=<name>`, so a pip-installed plugin is selectable, its
+parameters settable from the command line, and listed by `klperbench --help`.
+
+A plugin that fails to import or does not implement the interface is recorded, not fatal: every other
+entry keeps working, and selecting the broken one fails with a message naming it and its distribution.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from dataclasses import dataclass
+from importlib.metadata import EntryPoint, entry_points
+from typing import Any
+
+from klperbench.errors import PluginError
+
+GROUPS = {"strategies": ("klperbench.strategies", "buffer"), "agents": ("klperbench.agents", "agent")}
+
+
+@dataclass
+class Entry:
+    kind: str  # "strategies" or "agents"
+    name: str
+    value: str  # the entry point's "module:attr"
+    distribution: str  # "name version" of the package that declared it
+    cls: type | None = None
+    error: str | None = None  # why it cannot be used, if broken
+
+    @property
+    def summary(self) -> str:
+        if self.error:
+            return f"BROKEN: {self.error}"
+        doc = inspect.cleandoc(vars(self.cls).get("__doc__") or "")
+        return doc.splitlines()[0] if doc else ""
+
+
+_entries: dict[str, dict[str, Entry]] | None = None
+
+
+def _distribution(ep: EntryPoint) -> str:
+    dist = getattr(ep, "dist", None)
+    if dist is None:
+        return "unknown distribution"
+    return f"{dist.metadata['Name']} {dist.version}"
+
+
+def _check_interface(kind: str, cls: Any) -> str | None:
+    """None if `cls` implements the interface of `kind`, else what is missing."""
+    from klperbench.agents.base import REQUIRED_METHODS as AGENT_METHODS
+    from klperbench.replay.base import REQUIRED_METHODS as STRATEGY_METHODS
+
+    if not inspect.isclass(cls):
+        return f"it names {type(cls).__name__} {cls!r}, not a class"
+    config = getattr(cls, "Config", None)
+    if config is None or not dataclasses.is_dataclass(config):
+        return f"{cls.__qualname__} has no dataclass attribute `Config` for its parameters"
+    if "name" not in {f.name for f in dataclasses.fields(config)}:
+        return f"{cls.__qualname__}.Config has no field `name`"
+    required = STRATEGY_METHODS if kind == "strategies" else AGENT_METHODS
+    missing = [m for m in required if not callable(getattr(cls, m, None))]
+    if missing:
+        return f"{cls.__qualname__} lacks the method(s) {', '.join(missing)}"
+    if kind == "strategies":
+        from klperbench.replay.base import Strategy
+
+        if "sample" not in {k for c in cls.__mro__ if c is not Strategy for k in vars(c)}:
+            return f"{cls.__qualname__} does not implement `sample`"
+    return None
+
+
+def discover(refresh: bool = False) -> dict[str, dict[str, Entry]]:
+    """All entries of both groups, keyed by kind then name; loads each entry point once."""
+    global _entries
+    if _entries is not None and not refresh:
+        return _entries
+    found: dict[str, dict[str, Entry]] = {}
+    for kind, (group, _) in GROUPS.items():
+        found[kind] = {}
+        for ep in sorted(entry_points(group=group), key=lambda e: e.name):
+            entry = Entry(kind, ep.name, ep.value, _distribution(ep))
+            if ep.name in found[kind]:
+                other = found[kind][ep.name]
+                entry.error = f"the name {ep.name!r} is also declared by {other.distribution}"
+                other.error = entry.error
+            else:
+                try:
+                    entry.cls = ep.load()
+                except Exception as e:  # a plugin's import error must not break the others
+                    entry.error = f"importing {ep.value} failed: {type(e).__name__}: {e}"
+                else:
+                    entry.error = _check_interface(kind, entry.cls)
+            found[kind][ep.name] = entry
+    _entries = found
+    return found
+
+
+def get(kind: str, name: str) -> type:
+    """The class registered as `name`; a clear PluginError if it is unknown or broken."""
+    entries = discover()[kind]
+    group, option = GROUPS[kind]
+    if name not in entries:
+        valid = ", ".join(n for n, e in entries.items() if not e.error)
+        raise PluginError(f"unknown {option} {name!r}; valid choices: {valid} (entry-point group {group})")
+    entry = entries[name]
+    if entry.error:
+        raise PluginError(f"{option} {name!r} from {entry.distribution} ({entry.value}) is broken: {entry.error}")
+    return entry.cls
+
+
+def register_configs() -> None:
+    """Store every entry's Config as a Hydra config option; call before `hydra.compose` or the main.
+
+    A broken entry is stored with the fields common to its kind, so that selecting it (with the usual
+    overrides) reaches `get`, whose message names the plugin and why it is broken, instead of
+    Hydra's 'config not found'.
+    """
+    from hydra.core.config_store import ConfigStore
+
+    from klperbench.agents.base import AgentConfig
+    from klperbench.config import store_schemas
+    from klperbench.replay.base import StrategyConfig
+
+    store_schemas()
+    cs = ConfigStore.instance()
+    for kind, (group, option) in GROUPS.items():
+        base = StrategyConfig if kind == "strategies" else AgentConfig
+        for name, entry in discover()[kind].items():
+            if entry.error:
+                cs.store(group=option, name=name, node=base(name=name))
+            else:
+                cs.store(group=option, name=name, node=entry.cls.Config(name=name))
+
+
+def broken_entries() -> list[Entry]:
+    return [e for kind in discover().values() for e in kind.values() if e.error]

@@ -1,0 +1,102 @@
+"""The Strategy interface: which stored transitions each update trains on, with what loss weights.
+
+A strategy sees the storage (read-only) and a SampleContext (what it may know about the agent), never
+the agent itself. The training loop calls, in order, per environment step and update:
+
+    storage.add(...)                 -> row index i
+    strategy.on_add(i)               # e.g. PER: new rows enter at the maximum priority
+    batch = strategy.sample(b, ctx)  # Batch(indices, weights, info, kl)
+    result = agent.update(storage.get(batch.indices), batch.weights)
+    strategy.update(batch.indices, result.td_error)   # e.g. PER: new priorities |delta| + eps
+
+Each strategy declares its parameters as a dataclass `Config` (a `name` field plus its own), which
+becomes the Hydra config node `buffer=<entry-point name>`; its fields are settable from the command
+line as `buffer.<field>=...`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, ClassVar
+
+import torch
+
+from klperbench.replay.storage import Storage
+
+
+@dataclass
+class StrategyConfig:
+    """Fields every strategy config has. Subclass it to add a strategy's own parameters."""
+
+    name: str = "uniform"
+    capacity: int = 1_000_000
+
+
+@dataclass
+class SampleContext:
+    """What a strategy may use from the agent and the run at sampling time.
+
+    policy: the current deterministic actor, obs (n, m) -> actions (n, l) in the environment's action
+        units, called without gradients.
+    exploration_std: (l,) std of the Gaussian exploration noise per action dimension, action units.
+    diagnostic_var: (l,) reference variance of the KL diagnostic logged for every strategy.
+    step, total_steps: the environment step now and the run's budget (for schedules such as PER's beta).
+    """
+
+    policy: Callable[[torch.Tensor], torch.Tensor]
+    exploration_std: torch.Tensor
+    diagnostic_var: torch.Tensor
+    step: int
+    total_steps: int
+
+
+@dataclass
+class Batch:
+    """A strategy's choice for one update.
+
+    indices: (b,) long tensor of storage rows.
+    weights: (b,) loss weights, or None for equal weights.
+    info: tensors to log (scalars, or 1-D like KLPER's candidate scores), keyed by name.
+    kl: the trained batch's KL score under ctx.diagnostic_var if the strategy computed it anyway
+        (KLPER with the diagnostic reference); None makes the loop compute it.
+    """
+
+    indices: torch.Tensor
+    weights: torch.Tensor | None = None
+    info: dict[str, torch.Tensor] = field(default_factory=dict)
+    kl: torch.Tensor | None = None
+
+
+class Strategy:
+    """Base class of replay strategies. Subclasses implement `sample`; the hooks default to no-ops."""
+
+    Config: ClassVar[type] = StrategyConfig
+
+    def __init__(self, cfg: Any, storage: Storage, generator: torch.Generator, seed: int):
+        self.cfg = cfg
+        self.storage = storage
+        self.generator = generator  # torch generator on the storage's device, seeded from the run seed
+        self.seed = seed  # for strategies that keep their own (e.g. numpy) generators
+
+    def on_add(self, index: int) -> None:
+        """Called after each transition is written at row `index`."""
+
+    def sample(self, batch_size: int, ctx: SampleContext) -> Batch:
+        raise NotImplementedError
+
+    def update(self, indices: torch.Tensor, td_error: torch.Tensor) -> None:
+        """Called after each update with the per-sample TD errors of the trained batch."""
+
+    def state_dict(self) -> dict:
+        return {"generator": self.generator.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.generator.set_state(state["generator"])
+
+
+def uniform_indices(storage: Storage, n: int, generator: torch.Generator) -> torch.Tensor:
+    """n row indices drawn uniformly with replacement from the filled part of the storage."""
+    return torch.randint(0, len(storage), (n,), generator=generator, device=storage.device)
+
+
+REQUIRED_METHODS = ("sample", "on_add", "update", "state_dict", "load_state_dict")

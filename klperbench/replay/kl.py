@@ -1,0 +1,69 @@
+"""The KL score of a batch (KLPER, Eqs. 12, 13 and 15), batched over candidate batches.
+
+Notation follows the paper: for a batch of b transitions with stored actions A (b x l) and states S,
+A_dot = actor(S) - A (Eq. 11), mu = mean of A_dot over the batch (Eq. 12), Sigma = its covariance with
+the 1/(b-1) normalisation (Eq. 13), and kappa = KL(N(mu, Sigma) || N(0, V)) (Eq. 15), where the paper's
+reference is V = sigma * I and the true-noise variant uses V = diag(v).
+
+All functions take a leading candidate axis: A_dot of shape (N, b, l) gives N scores at once.
+"""
+
+from __future__ import annotations
+
+import torch
+
+# Eigenvalues of Sigma are floored here before the log-determinant, so that a singular or near-singular
+# covariance (actions clipped at the bounds, identical stored actions, b <= l) gives a large but
+# finite score instead of inf/NaN. 1e-8 is far below any variance that matters for actions in [-1, 1]
+# (exploration noise variance 1e-2) and far above float32's resolution of Sigma's small entries.
+EIGENVALUE_FLOOR = 1e-8
+
+
+def batch_mean(a_dot: torch.Tensor) -> torch.Tensor:
+    """Eq. 12: mu_omega = (1/b) sum_i A_dot_i, over the batch axis. (N, b, l) -> (N, l)."""
+    return a_dot.mean(dim=-2)
+
+
+def batch_covariance(a_dot: torch.Tensor, mu: torch.Tensor | None = None) -> torch.Tensor:
+    """Eq. 13: Sigma_omega = 1/(b-1) sum_k (a_k - mu)^T (a_k - mu). (N, b, l) -> (N, l, l)."""
+    b = a_dot.shape[-2]
+    if b < 2:
+        raise ValueError(f"a covariance needs at least two samples per batch, got b={b}")
+    if mu is None:
+        mu = batch_mean(a_dot)
+    centred = a_dot - mu.unsqueeze(-2)
+    return centred.transpose(-1, -2) @ centred / (b - 1)
+
+
+def gaussian_kl_to_diagonal(mu: torch.Tensor, sigma_cov: torch.Tensor, ref_var: torch.Tensor) -> torch.Tensor:
+    """Eq. 15 in closed form: KL(N(mu, Sigma) || N(0, diag(ref_var))), batched over leading axes.
+
+    KL = 1/2 [ tr(V^-1 Sigma) + mu^T V^-1 mu - l + ln det V - ln det Sigma ].
+
+    mu: (..., l); sigma_cov: (..., l, l); ref_var: (l,) or broadcastable, all positive.
+    ln det Sigma uses eigenvalues floored at EIGENVALUE_FLOOR, so the result is always finite.
+    Computed in float64: the difference of log-determinants loses precision in float32.
+    """
+    mu64 = mu.double()
+    cov64 = sigma_cov.double()
+    var64 = ref_var.double().expand(mu64.shape[-1:])
+    l = mu64.shape[-1]
+    trace_term = (torch.diagonal(cov64, dim1=-2, dim2=-1) / var64).sum(-1)
+    mean_term = (mu64 * mu64 / var64).sum(-1)
+    eigenvalues = torch.linalg.eigvalsh(cov64).clamp_min(EIGENVALUE_FLOOR)
+    logdet_sigma = eigenvalues.log().sum(-1)
+    logdet_ref = var64.log().sum()
+    return 0.5 * (trace_term + mean_term - l + logdet_ref - logdet_sigma)
+
+
+def kl_score(a_dot: torch.Tensor, ref_var: torch.Tensor) -> torch.Tensor:
+    """kappa for each candidate batch: Eqs. 12, 13 and 15 chained. (N, b, l) -> (N,) in float64."""
+    mu = batch_mean(a_dot)
+    return gaussian_kl_to_diagonal(mu, batch_covariance(a_dot, mu), ref_var)
+
+
+def isotropic_variance(sigma: float, action_dim: int, device: torch.device | str = "cpu") -> torch.Tensor:
+    """The paper's reference covariance sigma * I, as its diagonal (sigma is a variance, Eq. 15)."""
+    if not sigma > 0:
+        raise ValueError(f"sigma must be > 0, got {sigma}")
+    return torch.full((action_dim,), float(sigma), dtype=torch.float64, device=device)

@@ -1,0 +1,113 @@
+"""KLPER (Algorithm 1): train on the candidate batch whose Batch Generating Policy is closest to the
+current policy, and the control variants that make the comparison honest.
+
+Each update draws N candidate batches of b transitions in one index draw, runs the current actor on
+all N*b states in one forward pass without gradients, forms A_dot = actor(S) - A (Eq. 11), and scores
+every candidate at once with kappa = KL(N(mu, Sigma) || N(0, V)) (Eqs. 12, 13, 15; see `kl.py`).
+
+| name              | reference V                         | trains on          |
+|-------------------|-------------------------------------|--------------------|
+| klper             | sigma * I (the paper)               | argmin kappa       |
+| klper_true_noise  | diag(exploration std^2), action units | argmin kappa     |
+| klper_random      | sigma * I                           | a random candidate |
+| klper_max         | sigma * I                           | argmax kappa       |
+
+`klper_random` does the same sampling work as `klper` but trains on uniformly distributed batches;
+`klper_max` trains on the most off-policy candidate. With N=1 every variant trains on exactly the
+batches `uniform` draws under the same seed (the same single index draw).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from omegaconf import II
+
+from klperbench.errors import ConfigError
+from klperbench.replay.base import Batch, SampleContext, Strategy, StrategyConfig, uniform_indices
+from klperbench.replay.kl import kl_score
+
+
+@dataclass
+class KLPERConfig(StrategyConfig):
+    name: str = "klper"
+    # N and sigma default to the agent's (DDPG: 4 and 0.1, TD3: 8 and 0.2; the paper's choices).
+    n_candidates: int = II("agent.klper_n_candidates")
+    sigma: float = II("agent.klper_sigma")  # variance of the isotropic reference N(0, sigma I)
+
+
+def select_candidate(scores: torch.Tensor, rule: str, generator: torch.Generator) -> torch.Tensor:
+    """Index of the trained candidate among N scores: 'min' (KLPER), 'max', or 'random'."""
+    if rule == "min":
+        return torch.argmin(scores)
+    if rule == "max":
+        return torch.argmax(scores)
+    if scores.shape[0] == 1:
+        return torch.zeros((), dtype=torch.long, device=scores.device)  # N=1: no draw, as uniform
+    if rule == "random":
+        return torch.randint(0, scores.shape[0], (), generator=generator, device=scores.device)
+    raise ValueError(f"unknown selection rule {rule!r}")
+
+
+class KLPER(Strategy):
+    """Batch prioritized replay via KL divergence (the paper's KLPER)."""
+
+    Config = KLPERConfig
+    selection = "min"
+    reference = "isotropic"  # or "exploration_noise"
+
+    def __init__(self, cfg, storage, generator, seed):
+        super().__init__(cfg, storage, generator, seed)
+        if int(cfg.n_candidates) < 1:
+            raise ConfigError(f"buffer.n_candidates must be >= 1, got {cfg.n_candidates}")
+        if self.reference == "isotropic" and not float(cfg.sigma) > 0:
+            raise ConfigError(f"buffer.sigma must be > 0 (a variance), got {cfg.sigma}")
+        self.n_candidates = int(cfg.n_candidates)
+
+    def reference_variance(self, ctx: SampleContext) -> torch.Tensor:
+        """Diagonal of the reference covariance V, shape (l,)."""
+        if self.reference == "exploration_noise":
+            return ctx.exploration_std.double() ** 2
+        return torch.full_like(ctx.diagnostic_var, float(self.cfg.sigma))
+
+    def sample(self, batch_size: int, ctx: SampleContext) -> Batch:
+        n, b = self.n_candidates, batch_size
+        idx = uniform_indices(self.storage, n * b, self.generator)
+        states = self.storage.field("obs").index_select(0, idx)
+        stored_actions = self.storage.field("action").index_select(0, idx)
+        with torch.no_grad():
+            a_dot = (ctx.policy(states) - stored_actions).view(n, b, -1)  # Eq. 11
+        ref_var = self.reference_variance(ctx)
+        scores = kl_score(a_dot, ref_var)  # Eq. 15 for all N candidates, (N,)
+        chosen = select_candidate(scores, self.selection, self.generator)
+        indices = idx.view(n, b)[chosen]
+        if torch.equal(ref_var, ctx.diagnostic_var):
+            trained_kl = scores[chosen]
+        else:
+            trained_kl = kl_score(a_dot[chosen].unsqueeze(0), ctx.diagnostic_var)[0]
+        return Batch(
+            indices=indices,
+            info={"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen]},
+            kl=trained_kl,
+        )
+
+
+class KLPERTrueNoise(KLPER):
+    """KL to the distribution A_dot truly has when the stored action came from the current policy:
+    N(0, diag(exploration_std^2)) in the agent's action units (std 0.1 of the action scale gives
+    variance 0.01 * scale^2). `buffer.sigma` is unused."""
+
+    reference = "exploration_noise"
+
+
+class KLPERRandom(KLPER):
+    """Control: N candidates scored as KLPER does, then one chosen uniformly at random."""
+
+    selection = "random"
+
+
+class KLPERMax(KLPER):
+    """Control: train on the candidate with the largest KL (the most off-policy batch)."""
+
+    selection = "max"

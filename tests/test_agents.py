@@ -1,0 +1,138 @@
+"""TD3 and DDPG targets: terminated stops bootstrapping, truncated does not."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from klperbench.agents.base import ActionSpec, soft_update, td_target
+from klperbench.agents.ddpg import DDPG, DDPGConfig
+from klperbench.agents.td3 import TD3, TD3Config
+from klperbench.replay.storage import Transitions
+
+OBS, ACT, B = 5, 2, 6
+GAMMA = 0.9
+
+
+def batch(terminated):
+    g = torch.Generator().manual_seed(0)
+    return Transitions(
+        obs=torch.randn(B, OBS, generator=g),
+        action=torch.rand(B, ACT, generator=g) * 2 - 1,
+        reward=torch.randn(B, generator=g),
+        next_obs=torch.randn(B, OBS, generator=g),
+        terminated=torch.tensor(terminated, dtype=torch.float32),
+    )
+
+
+SPEC = ActionSpec(-torch.ones(ACT), torch.ones(ACT))
+TERMINATED = [1, 0, 1, 0, 0, 1]
+
+
+def test_td_target_formula():
+    r, term, q = torch.tensor([1.0, 2.0]), torch.tensor([1.0, 0.0]), torch.tensor([10.0, 10.0])
+    assert td_target(r, term, q, 0.99).tolist() == pytest.approx([1.0, 2.0 + 9.9])
+
+
+def test_ddpg_critic_loss_uses_bootstrap_only_when_not_terminated():
+    torch.manual_seed(0)
+    agent = DDPG(OmegaConf.structured(DDPGConfig(gamma=GAMMA, hidden=[16, 16])), OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(0))
+    bt = batch(TERMINATED)
+    with torch.no_grad():
+        q_next = agent.critic_target(bt.next_obs, agent.actor_target(bt.next_obs))
+        y = bt.reward + GAMMA * (1 - bt.terminated) * q_next
+        expected = ((agent.critic(bt.obs, bt.action) - y) ** 2).mean()
+        # a terminated transition's target is its reward alone
+        assert torch.allclose(y[bt.terminated == 1], bt.reward[bt.terminated == 1])
+    result = agent.update(bt, None)
+    assert result.metrics["loss/critic"].item() == pytest.approx(expected.item(), rel=1e-6)
+
+
+def test_td3_target_is_clipped_double_q_with_terminated_mask():
+    torch.manual_seed(0)
+    cfg = OmegaConf.structured(TD3Config(gamma=GAMMA, hidden=[16, 16], policy_noise=0.0, noise_clip=0.0))
+    agent = TD3(cfg, OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(0))
+    bt = batch(TERMINATED)
+    weights = torch.linspace(0.2, 1.0, B)
+    with torch.no_grad():
+        a2 = agent.actor_target(bt.next_obs)
+        q_next = torch.minimum(agent.critic1_target(bt.next_obs, a2), agent.critic2_target(bt.next_obs, a2))
+        y = bt.reward + GAMMA * (1 - bt.terminated) * q_next
+        q1, q2 = agent.critic1(bt.obs, bt.action), agent.critic2(bt.obs, bt.action)
+        expected = (weights * (q1 - y) ** 2).mean() + (weights * (q2 - y) ** 2).mean()
+        expected_td = torch.maximum((q1 - y).abs(), (q2 - y).abs())
+    result = agent.update(bt, weights)
+    assert result.metrics["loss/critic"].item() == pytest.approx(expected.item(), rel=1e-6)
+    torch.testing.assert_close(result.td_error, expected_td)
+
+
+def test_td3_delays_actor_and_target_updates():
+    torch.manual_seed(0)
+    agent = TD3(OmegaConf.structured(TD3Config(hidden=[8], policy_delay=2)), OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(0))
+    before = [p.clone() for p in agent.actor.parameters()]
+    target_before = [p.clone() for p in agent.critic1_target.parameters()]
+    agent.update(batch(TERMINATED), None)
+    assert all(torch.equal(a, b) for a, b in zip(before, agent.actor.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(target_before, agent.critic1_target.parameters()))
+    agent.update(batch(TERMINATED), None)
+    assert not all(torch.equal(a, b) for a, b in zip(before, agent.actor.parameters()))
+    assert not all(torch.equal(a, b) for a, b in zip(target_before, agent.critic1_target.parameters()))
+
+
+def test_soft_update_formula():
+    src, dst = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
+    expected = [0.1 * s + 0.9 * d for s, d in zip(src.parameters(), dst.parameters())]
+    soft_update(dst, src, 0.1)
+    for e, d in zip(expected, dst.parameters()):
+        torch.testing.assert_close(d, e)
+
+
+def test_actions_respect_bounds_and_exploration_scale():
+    spec = ActionSpec(torch.tensor([-3.0, 0.0]), torch.tensor([3.0, 1.0]))
+    agent = TD3(OmegaConf.structured(TD3Config(hidden=[8])), OBS, spec, torch.device("cpu"), torch.Generator().manual_seed(0))
+    torch.testing.assert_close(agent.exploration_std, torch.tensor([0.3, 0.05]))
+    a = agent.explore(torch.randn(2000, OBS) * 100)  # large inputs push the actor to its bounds
+    assert (a[:, 0] >= -3).all() and (a[:, 0] <= 3).all() and (a[:, 1] >= 0).all() and (a[:, 1] <= 1).all()
+    obs = torch.zeros(1, OBS).expand(20000, OBS)  # the actor's output at 0 lies well inside the bounds
+    noise = agent.explore(obs) - agent.act(obs)
+    torch.testing.assert_close(noise.std(0), torch.tensor([0.3, 0.05]), rtol=0.03, atol=0)
+    torch.testing.assert_close(noise.mean(0), torch.zeros(2), rtol=0, atol=0.01)
+
+
+class Countdown(gym.Env):
+    """obs = [step in episode, episode number]; terminates when the action's first entry > 0.8,
+    and a TimeLimit of 10 truncates the rest."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float64)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.ep = 0, getattr(self, "ep", -1) + 1
+        return np.array([0.0, self.ep]), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.array([float(self.t), self.ep]), 1.0, bool(action[0] > 0.8), False, {}
+
+
+def test_loop_stores_terminated_not_truncated(compose, tmp_path):
+    from klperbench.train import Trainer
+
+    gym.register(id="KlperbenchTest/Countdown-v0", entry_point=Countdown, max_episode_steps=10)
+    cfg = compose([
+        "env.id=KlperbenchTest/Countdown-v0", "env.name=countdown", "train.total_steps=400", "train.start_steps=400",
+        "train.eval_every=400", "train.eval_episodes=1", "agent.batch_size=8", "buffer=uniform", "buffer.capacity=1000",
+        "log.progress=none",
+    ])
+    trainer = Trainer(cfg, tmp_path)
+    trainer.run()
+    s = trainer.storage
+    obs, nxt, term, act = (s.field(k)[: len(s)].numpy() for k in ("obs", "next_obs", "terminated", "action"))
+    np.testing.assert_array_equal(term, (act[:, 0] > 0.8).astype(np.float32))
+    truncated = (nxt[:, 0] == 10) & (term == 0)
+    assert truncated.sum() > 5  # some episodes ran into the time limit...
+    # ...stored as non-terminal, with the episode's true last observation as next state
+    np.testing.assert_array_equal(nxt[truncated][:, 1], obs[truncated][:, 1])
+    np.testing.assert_array_equal(nxt[:, 0], obs[:, 0] + 1)

@@ -1,0 +1,132 @@
+"""KLPER candidate selection (Algorithm 1) and its variants."""
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from klperbench.errors import ConfigError
+from klperbench.replay.base import SampleContext
+from klperbench.replay.klper import KLPER, KLPERConfig, KLPERMax, KLPERRandom, KLPERTrueNoise, select_candidate
+from klperbench.replay.storage import Storage
+from klperbench.replay.uniform import Uniform
+
+OBS_DIM, ACT_DIM = 4, 2
+
+
+def numpy_kl(a_dot, var):
+    """Independent Eq. 15: KL(N(mu, S) || N(0, diag(var))) with numpy."""
+    mu = a_dot.mean(0)
+    cov = np.cov(a_dot, rowvar=False, ddof=1).reshape(ACT_DIM, ACT_DIM)
+    return 0.5 * (np.trace(cov / var) + (mu**2 / var).sum() - ACT_DIM + np.log(var).sum() - np.linalg.slogdet(cov)[1])
+
+
+def make_storage(n=500, seed=0):
+    rng = np.random.default_rng(seed)
+    s = Storage(1000, OBS_DIM, ACT_DIM)
+    for i in range(n):
+        # actions drift away from the policy (which returns 0) with the row index
+        s.add(rng.normal(size=OBS_DIM), rng.normal(scale=0.05 + i / n, size=ACT_DIM), 0.0, rng.normal(size=OBS_DIM), False)
+    return s
+
+
+def cfg(n, sigma=0.2, name="klper"):
+    return OmegaConf.structured(KLPERConfig(name=name, n_candidates=n, sigma=sigma, capacity=1000))
+
+
+def ctx(policy=lambda s: torch.zeros(s.shape[0], ACT_DIM)):
+    return SampleContext(policy, torch.full((ACT_DIM,), 0.1), torch.full((ACT_DIM,), 0.2, dtype=torch.float64), step=0, total_steps=10)
+
+
+def test_selects_the_argmin_of_independently_computed_scores():
+    storage = make_storage()
+    strategy = KLPER(cfg(8), storage, torch.Generator().manual_seed(7), seed=0)
+    replay = torch.Generator().manual_seed(7)
+    actions = storage.field("action").numpy()
+    for _ in range(20):
+        batch = strategy.sample(32, ctx())
+        candidates = torch.randint(0, len(storage), (8 * 32,), generator=replay).view(8, 32).numpy()
+        scores = np.array([numpy_kl(0 - actions[c], np.full(ACT_DIM, 0.2)) for c in candidates])
+        best = int(np.argmin(scores))
+        assert batch.indices.tolist() == candidates[best].tolist()
+        np.testing.assert_allclose(batch.info["klper/candidate_kl"].numpy(), scores, rtol=1e-4)
+        assert batch.kl.item() == pytest.approx(scores.min(), rel=1e-4)
+
+
+def test_uses_the_current_actor_on_stored_states():
+    storage = make_storage()
+    policy = lambda s: s[:, :ACT_DIM] * 0.5  # noqa: E731
+    strategy = KLPER(cfg(4), storage, torch.Generator().manual_seed(1), seed=0)
+    batch = strategy.sample(16, ctx(policy))
+    s, a = storage.field("obs")[batch.indices], storage.field("action")[batch.indices]
+    expected = numpy_kl((policy(s) - a).numpy().astype(np.float64), np.full(ACT_DIM, 0.2))
+    assert batch.kl.item() == pytest.approx(expected, rel=1e-4)
+
+
+def test_select_candidate_rules_on_constructed_scores():
+    scores = torch.tensor([3.0, 0.5, 9.0, 1.0])
+    g = torch.Generator().manual_seed(0)
+    assert select_candidate(scores, "min", g).item() == 1
+    assert select_candidate(scores, "max", g).item() == 2
+    picks = np.bincount([select_candidate(scores, "random", g).item() for _ in range(4000)], minlength=4)
+    assert picks.min() > 900 and picks.max() < 1100  # uniform over the 4 candidates
+
+
+def test_n_equal_one_trains_on_the_uniform_batches():
+    storage = make_storage()
+    uniform = Uniform(OmegaConf.structured(KLPERConfig(name="uniform")), storage, torch.Generator().manual_seed(42), seed=0)
+    variants = [cls(cfg(1), storage, torch.Generator().manual_seed(42), seed=0) for cls in (KLPER, KLPERMax, KLPERRandom, KLPERTrueNoise)]
+    for _ in range(25):
+        expected = uniform.sample(64, ctx()).indices
+        for v in variants:
+            assert torch.equal(v.sample(64, ctx()).indices, expected), type(v).__name__
+
+
+def test_max_trains_on_the_largest_kl_and_random_on_any():
+    storage = make_storage()
+    mx = KLPERMax(cfg(8), storage, torch.Generator().manual_seed(3), seed=0)
+    mn = KLPER(cfg(8), storage, torch.Generator().manual_seed(3), seed=0)
+    b_max, b_min = mx.sample(32, ctx()), mn.sample(32, ctx())
+    assert torch.equal(b_max.info["klper/candidate_kl"], b_min.info["klper/candidate_kl"])
+    assert b_max.info["klper/selected_kl"] == b_max.info["klper/candidate_kl"].max()
+    assert b_min.info["klper/selected_kl"] == b_min.info["klper/candidate_kl"].min()
+
+
+def test_true_noise_reference_is_the_exploration_variance():
+    storage = make_storage()
+    s = KLPERTrueNoise(cfg(2), storage, torch.Generator().manual_seed(0), seed=0)
+    c = SampleContext(lambda x: torch.zeros(x.shape[0], ACT_DIM), torch.tensor([0.1, 0.3]), torch.full((ACT_DIM,), 0.2, dtype=torch.float64), 0, 1)
+    torch.testing.assert_close(s.reference_variance(c), torch.tensor([0.01, 0.09], dtype=torch.float64))
+    batch = s.sample(32, c)
+    a = storage.field("action")[batch.indices].numpy().astype(np.float64)
+    # its own scores use diag(0.01, 0.09); the logged trained-batch KL uses the diagnostic 0.2 I
+    assert batch.info["klper/selected_kl"].item() == pytest.approx(numpy_kl(-a, np.array([0.01, 0.09])), rel=1e-4)
+    assert batch.kl.item() == pytest.approx(numpy_kl(-a, np.full(ACT_DIM, 0.2)), rel=1e-4)
+
+
+def test_klper_prefers_on_policy_batches_over_uniform():
+    """Rows with small |A_dot| are oversampled by KLPER relative to uniform."""
+    storage = make_storage()
+    strategy = KLPER(cfg(8), storage, torch.Generator().manual_seed(0), seed=0)
+    uniform = KLPERRandom(cfg(8), storage, torch.Generator().manual_seed(0), seed=0)
+    idx = torch.cat([strategy.sample(64, ctx()).indices for _ in range(200)]).numpy()
+    idx_u = torch.cat([uniform.sample(64, ctx()).indices for _ in range(200)]).numpy()
+    centre = (len(storage) - 1) / 2  # uniform's expected index; the std of a mean of 12,800 is ~1.3
+    assert abs(idx_u.mean() - centre) < 5
+    assert idx.mean() < centre - 5
+
+
+def test_clipped_actions_give_finite_scores():
+    s = Storage(100, OBS_DIM, 1)
+    for i in range(100):
+        s.add(np.zeros(OBS_DIM), [1.0], 0.0, np.zeros(OBS_DIM), False)  # every action at the bound
+    strategy = KLPER(OmegaConf.structured(KLPERConfig(n_candidates=4, sigma=0.1)), s, torch.Generator(), seed=0)
+    c = SampleContext(lambda x: torch.ones(x.shape[0], 1), torch.full((1,), 0.1), torch.full((1,), 0.1, dtype=torch.float64), 0, 1)
+    batch = strategy.sample(8, c)
+    assert torch.isfinite(batch.info["klper/candidate_kl"]).all()
+
+
+@pytest.mark.parametrize("n,sigma,match", [(0, 0.2, "n_candidates"), (-3, 0.2, "n_candidates"), (4, 0.0, "sigma"), (4, -1.0, "sigma")])
+def test_bad_parameters(n, sigma, match):
+    with pytest.raises(ConfigError, match=f"buffer.{match}"):
+        KLPER(cfg(n, sigma), make_storage(10), torch.Generator(), seed=0)

@@ -1,0 +1,92 @@
+"""Third-party strategies through entry points: the shipped example plugin and broken plugins."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT, TINY, klperbench_cli
+
+
+@pytest.fixture(scope="module")
+def plugin_site(tmp_path_factory):
+    """examples/klperbench-recent installed with pip into its own directory (put on PYTHONPATH)."""
+    site = tmp_path_factory.mktemp("site")
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site),
+         str(ROOT / "examples" / "klperbench-recent")],
+        capture_output=True, text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    return site
+
+
+@pytest.fixture
+def broken_site(tmp_path):
+    """A distribution 'broken-plugin 0.3' declaring one strategy that cannot import and one that is
+    not a strategy."""
+    dist = tmp_path / "broken_plugin-0.3.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-plugin\nVersion: 0.3\n")
+    (dist / "entry_points.txt").write_text(
+        "[klperbench.strategies]\nbroken = no_such_module_xyz:Strategy\nnotastrategy = json:JSONDecoder\n"
+    )
+    return tmp_path
+
+
+@pytest.mark.slow
+def test_example_plugin_trains_through_the_command_line(plugin_site, tmp_path):
+    env = {"PYTHONPATH": str(plugin_site)}
+    help_text = klperbench_cli(["--help"], cwd=tmp_path, env=env).stdout
+    assert "recent" in help_text and "klperbench-recent 0.1.0" in help_text
+    r = klperbench_cli(["-m", "buffer=recent,uniform", "buffer.window=100", *TINY, "train.total_steps=400"], cwd=tmp_path, env=env)
+    # buffer.window does not exist for uniform: the sweep must say so
+    assert r.returncode != 0 and "window" in (r.stderr + r.stdout)
+    r = klperbench_cli(["-m", "buffer=recent", "buffer.window=100,250", *TINY, "train.total_steps=400"], cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    runs = sorted(tmp_path.glob("outputs/multirun/*/*/status.json"))
+    assert len(runs) == 2
+    assert all('"finished"' in p.read_text() for p in runs)
+    from klperbench.logging.read import read_recording
+
+    windows = sorted(read_recording(p.parent / "recording.rrd").scalars["recent/window"][1].max() for p in runs)
+    assert windows == [100.0, 250.0]
+
+
+@pytest.mark.slow
+def test_example_plugin_parameter_validation(plugin_site, tmp_path):
+    r = klperbench_cli(["buffer=recent", "buffer.window=0", *TINY], cwd=tmp_path, env={"PYTHONPATH": str(plugin_site)})
+    assert r.returncode == 2 and "buffer.window must be >= 1, got 0" in r.stderr
+
+
+def test_broken_plugin_is_named_with_its_distribution(broken_site, tmp_path):
+    env = {"PYTHONPATH": str(broken_site)}
+    r = klperbench_cli(["buffer=broken", *TINY], cwd=tmp_path, env=env)
+    assert r.returncode == 2
+    assert "buffer 'broken' from broken-plugin 0.3 (no_such_module_xyz:Strategy) is broken" in r.stderr
+    assert "No module named 'no_such_module_xyz'" in r.stderr
+    assert "Traceback" not in r.stderr
+    r = klperbench_cli(["buffer=notastrategy", *TINY], cwd=tmp_path, env=env)
+    assert r.returncode == 2 and "JSONDecoder has no dataclass attribute `Config`" in r.stderr
+
+
+@pytest.mark.slow
+def test_other_strategies_keep_working_beside_a_broken_plugin(broken_site, tmp_path):
+    r = klperbench_cli(["buffer=per", *TINY, "train.total_steps=300"], cwd=tmp_path, env={"PYTHONPATH": str(broken_site)})
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "warning: strategy plugin 'broken' from broken-plugin 0.3 is unusable" in r.stderr
+    help_text = klperbench_cli(["--help"], cwd=tmp_path, env={"PYTHONPATH": str(broken_site)}).stdout
+    assert "BROKEN: importing no_such_module_xyz:Strategy failed" in help_text
+
+
+def test_registry_interface_checks():
+    from klperbench import registry
+    from klperbench.replay.base import Strategy
+
+    class NoSample(Strategy):
+        pass
+
+    assert "does not implement `sample`" in registry._check_interface("strategies", NoSample)
+    assert registry._check_interface("strategies", registry.get("strategies", "klper")) is None
+    assert "not a class" in registry._check_interface("strategies", len)

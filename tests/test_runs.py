@@ -1,0 +1,82 @@
+"""Whole runs in-process: determinism, the recording's contents, launchers."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conftest import TINY, klperbench_cli
+from klperbench.logging.read import read_recording
+from klperbench.logging.rerun_sink import recording_id
+from klperbench.logging.table import read_eval_table
+from klperbench.train import Trainer
+
+BUDGET = [*TINY, "train.total_steps=900", "train.eval_every=300", "train.eval_episodes=3", "threads=1"]
+
+
+@pytest.mark.parametrize("buffer", ["uniform", "per", "klper"])
+def test_same_seed_same_run(compose, tmp_path, buffer):
+    runs = []
+    for i, seed in enumerate((3, 3, 4)):
+        cfg = compose([*BUDGET, f"buffer={buffer}", f"seed={seed}"])
+        result = Trainer(cfg, tmp_path / f"run{i}").run()
+        rec = read_recording(result.recording)
+        runs.append(([e["return_mean"] for e in result.evaluations], rec.scalars["loss/critic"][1], rec.scalars["kl/trained_batch"][1]))
+    (ev_a, loss_a, kl_a), (ev_b, loss_b, kl_b), (ev_c, loss_c, _) = runs
+    assert ev_a == ev_b
+    np.testing.assert_array_equal(loss_a, loss_b)
+    np.testing.assert_array_equal(kl_a, kl_b)
+    assert not np.array_equal(loss_a, loss_c)
+
+
+def test_recording_ids_are_deterministic_and_unique(tmp_path):
+    a = recording_id(tmp_path / "a", "seed: 0\n")
+    assert a == recording_id(tmp_path / "a", "seed: 0\n")
+    assert a != recording_id(tmp_path / "b", "seed: 0\n")
+    assert a != recording_id(tmp_path / "a", "seed: 1\n")
+
+
+def test_ddpg_run_records_its_metrics(compose, tmp_path):
+    cfg = compose([*BUDGET, "agent=ddpg", "buffer=per"])
+    assert (cfg.agent.batch_size, cfg.agent.actor_lr, cfg.agent.critic_lr, list(cfg.agent.hidden)) == (32, 1e-4, 3e-4, [400, 300])
+    result = Trainer(cfg, tmp_path).run()
+    rec = read_recording(result.recording)
+    assert rec.scalars["loss/actor"][0].size == 700  # DDPG updates the actor every update
+    assert read_eval_table(tmp_path / "eval.csv") == result.evaluations
+    status = json.loads((tmp_path / "status.json").read_text())
+    assert status["status"] == "finished" and status["final_eval_return"] == result.evaluations[-1]["return_mean"]
+
+
+def test_klper_defaults_follow_the_agent(compose):
+    td3, ddpg = compose(["buffer=klper"]), compose(["buffer=klper", "agent=ddpg"])
+    assert (td3.buffer.n_candidates, td3.buffer.sigma, td3.train.start_steps) == (8, 0.2, 25_000)
+    assert (ddpg.buffer.n_candidates, ddpg.buffer.sigma, ddpg.train.start_steps) == (4, 0.1, 10_000)
+    own = compose(["buffer=klper", "agent=ddpg", "buffer.n_candidates=16", "buffer.sigma=0.05", "train.start_steps=7"])
+    assert (own.buffer.n_candidates, own.buffer.sigma, own.train.start_steps) == (16, 0.05, 7)
+
+
+def test_schema_types_are_enforced(compose):
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException):
+        compose(["agent.batch_size=lots"])
+    with pytest.raises(ConfigCompositionException):
+        compose(["train.total_steps=1e3x"])
+
+
+@pytest.mark.slow
+def test_joblib_launcher_runs_jobs_in_parallel_with_one_thread_each(tmp_path):
+    r = klperbench_cli(["-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "buffer=uniform,klper", *TINY,
+                        "train.total_steps=400", "train.eval_every=400"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    statuses = [json.loads(p.read_text()) for p in tmp_path.glob("outputs/multirun/*/*/status.json")]
+    assert len(statuses) == 2
+    assert all(s["status"] == "finished" and s["torch_threads"] == 1 for s in statuses)
+    # a plain sweep gives the same numbers as the parallel one
+    r = klperbench_cli(["-m", "buffer=uniform,klper", *TINY, "train.total_steps=400", "train.eval_every=400", "threads=1",
+                        "hydra.sweep.dir=plain"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for name in ("0_td3_uniform", "1_td3_klper"):
+        (par,) = tmp_path.glob(f"outputs/multirun/*/{name}*/recording.rrd")
+        (seq,) = tmp_path.glob(f"plain/{name}*/recording.rrd")
+        np.testing.assert_array_equal(read_recording(par).scalars["loss/critic"][1], read_recording(seq).scalars["loss/critic"][1])
