@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -93,14 +94,14 @@ def hydra_main(cfg: DictConfig) -> float | None:
             cfg.threads = 1  # parallel jobs must not fight over cores
     try:
         result = train.run(cfg, run_dir)
-    except KlperbenchError as e:
-        from pathlib import Path
-
+    except BaseException as e:
         status = Path(run_dir) / STATUS
         if not status.exists() or '"failed"' not in status.read_text():
-            write_status(Path(run_dir), status="failed", error=str(e))
-        print(f"klperbench: error: {e}", file=sys.stderr)
-        raise SystemExit(e.exit_code) from None
+            write_status(Path(run_dir), status="failed", error=f"{type(e).__name__}: {e}")
+        if isinstance(e, KlperbenchError):
+            print(f"klperbench: error: {e}", file=sys.stderr)
+            raise SystemExit(e.exit_code) from None
+        raise
     final = result.evaluations[-1]["return_mean"]
     print(f"klperbench: finished {run_dir} (final eval return {final:.2f}); recording: {result.recording}")
     return final

@@ -172,7 +172,7 @@ class Trainer:
             run_dir / RECORDING,
             recording_id(run_dir, config_yaml),
             self.label,
-            default_blueprint(has_per="per" in cfg.buffer.name, has_klper="klper" in cfg.buffer.name),
+            default_blueprint(getattr(type(strategy), "views", lambda: [])()),
         )
         metrics = MetricBuffer(sink, int(cfg.log.histogram_every), int(cfg.log.histogram_bins))
         table = EvalTable(run_dir / EVAL_TABLE)

@@ -154,3 +154,40 @@ def test_divergence_stops_the_run_and_keeps_the_record(tmp_path):
     assert len(loss) > 0 and np.isfinite(loss).all()  # everything before the bad step, nothing after
     bad_step = int(r.stderr.split("at env step ")[1].split(";")[0])
     assert steps.max() < bad_step
+
+
+@pytest.mark.slow
+def test_seed_range_with_hydra_mode_multirun(tmp_path):
+    r = klperbench_cli(["hydra.mode=MULTIRUN", "buffer=uniform", "seed=0-2", *TINY, "train.total_steps=300", "train.eval_every=300"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert sorted(d.name.split("_seed")[1][0] for d in job_dirs(tmp_path)) == ["0", "1", "2"]
+
+
+@pytest.mark.slow
+def test_progress_bar_on_a_terminal_and_log_lines_otherwise(tmp_path):
+    import os
+    import pty
+    import subprocess
+    import sys
+
+    args = [str(Path(sys.executable).with_name("klperbench")), *[a for a in TINY if not a.startswith("log.progress")]]
+    leader, follower = pty.openpty()
+    proc = subprocess.Popen(args, cwd=tmp_path, stdin=follower, stdout=follower, stderr=follower, close_fds=True)
+    os.close(follower)
+    chunks = []
+    while True:
+        try:
+            data = os.read(leader, 4096)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=300)
+    terminal = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0, terminal[-2000:]
+    assert "600/600" in terminal and "step/s" in terminal  # tqdm's bar
+    # not on a terminal: plain log lines with steps, steps/s and the last evaluation
+    r = klperbench_cli([*[a for a in TINY if not a.startswith("log.progress")]], cwd=tmp_path)
+    assert r.returncode == 0
+    assert "step 600/600" in r.stdout and "steps/s, last eval return" in r.stdout

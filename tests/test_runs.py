@@ -80,3 +80,10 @@ def test_joblib_launcher_runs_jobs_in_parallel_with_one_thread_each(tmp_path):
         (par,) = tmp_path.glob(f"outputs/multirun/*/{name}*/recording.rrd")
         (seq,) = tmp_path.glob(f"plain/{name}*/recording.rrd")
         np.testing.assert_array_equal(read_recording(par).scalars["loss/critic"][1], read_recording(seq).scalars["loss/critic"][1])
+
+
+def test_default_experiment_is_td3_klper_on_hopper(compose):
+    cfg = compose([])
+    assert (cfg.agent.name, cfg.buffer.name, cfg.env.id, cfg.train.total_steps, cfg.seed, cfg.device) == (
+        "td3", "klper", "Hopper-v5", 1_000_000, 0, "cpu")
+    assert (cfg.train.eval_every, cfg.train.eval_episodes, cfg.buffer.capacity) == (5000, 5, 1_000_000)

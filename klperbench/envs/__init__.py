@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+import logging
+
 import gymnasium as gym
 import numpy as np
 
@@ -40,8 +42,31 @@ def _near_matches(name: str, choices: list[str], n: int = 8) -> list[str]:
     return close or choices[:n]
 
 
+_mujoco_warnings_seen: set[str] = set()
+
+
+def route_mujoco_warnings() -> None:
+    """Send MuJoCo's warnings to Python logging (the run's log file), each distinct text once.
+
+    By default MuJoCo appends them to MUJOCO_LOG.TXT in the current directory (e.g. Hopper-v5's
+    deprecated 'settotalmass' at every make), and a run must write only into its own directory.
+    """
+    try:
+        import mujoco
+    except ImportError:
+        return
+
+    def warn(message: str) -> None:
+        if message not in _mujoco_warnings_seen:
+            _mujoco_warnings_seen.add(message)
+            logging.getLogger("klperbench.mujoco").warning("%s", message.strip())
+
+    mujoco.set_mju_user_warning(warn)
+
+
 def make_env(cfg: EnvConfig, seed: int | None = None) -> gym.Env:
     """Build the task; checks that actions are continuous (Box) and observations flat Box."""
+    route_mujoco_warnings()
     if cfg.family not in FAMILIES:
         raise ConfigError(f"env.family={cfg.family!r} is not a task family; choose one of {', '.join(FAMILIES)}")
     kwargs = dict(cfg.kwargs or {})

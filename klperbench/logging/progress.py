@@ -23,9 +23,20 @@ class Progress:
         self._last_step = 0
         self._bar = None
         if mode == "bar":
+            import os
+
             from tqdm import tqdm
 
-            self._bar = tqdm(total=total, desc=label, unit="step", dynamic_ncols=True, smoothing=0.05)
+            # A terminal that reports a 0 x 0 size (a bare pty) would hide the bar: assume 100 x 20 there.
+            try:
+                size = os.get_terminal_size(sys.stderr.fileno())
+                sized = size.columns > 0 and size.lines > 0
+            except OSError:
+                sized = False
+            self._bar = tqdm(
+                total=total, desc=label, unit="step", smoothing=0.05, dynamic_ncols=sized,
+                ncols=None if sized else 100, nrows=None if sized else 20,
+            )
 
     def update(self, step: int, steps_per_second: float) -> None:
         """Called at each flush with the number of steps done."""

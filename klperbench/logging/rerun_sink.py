@@ -35,8 +35,9 @@ def recording_id(run_dir: str | Path, config_yaml: str) -> str:
     return str(uuid.uuid5(_NAMESPACE, f"{Path(run_dir).resolve()}\n{config_yaml}"))
 
 
-def default_blueprint(has_per: bool, has_klper: bool) -> rrb.Blueprint:
-    """The layout stored in every recording: returns, losses, KL, and the strategy's own views."""
+def default_blueprint(strategy_views: list) -> rrb.Blueprint:
+    """The layout stored in every recording: returns, losses, KL, then the strategy's own views
+    (`Strategy.views()`). auto_views adds a view for any series no view covers (a plugin's, say)."""
     views: list = [
         rrb.TimeSeriesView(origin="/eval", name="Evaluation return"),
         rrb.TimeSeriesView(origin="/train", name="Training episodes"),
@@ -44,16 +45,9 @@ def default_blueprint(has_per: bool, has_klper: bool) -> rrb.Blueprint:
         rrb.TimeSeriesView(origin="/loss", name="Losses"),
         rrb.TimeSeriesView(origin="/q", name="Mean Q"),
         rrb.TimeSeriesView(origin="/perf", name="Steps per second"),
+        *strategy_views,
     ]
-    if has_klper:
-        views += [
-            rrb.BarChartView(origin="/klper/candidate_kl_hist", name="KL histogram of candidates"),
-            rrb.TimeSeriesView(origin="/klper/candidate_kl_quantiles", name="KL quantiles of candidates"),
-            rrb.TimeSeriesView(origin="/klper/selected_kl", name="KL of the selected candidate"),
-        ]
-    if has_per:
-        views.append(rrb.TimeSeriesView(origin="/per", name="PER: beta and priorities"))
-    return rrb.Blueprint(rrb.Grid(*views), collapse_panels=True)
+    return rrb.Blueprint(rrb.Grid(*views), auto_views=True, collapse_panels=True)
 
 
 class RerunSink:

@@ -78,6 +78,11 @@ class Strategy:
         self.generator = generator  # torch generator on the storage's device, seeded from the run seed
         self.seed = seed  # for strategies that keep their own (e.g. numpy) generators
 
+    @classmethod
+    def views(cls) -> list:
+        """Rerun blueprint views for this strategy's own series (added to the recording's layout)."""
+        return []
+
     def on_add(self, index: int) -> None:
         """Called after each transition is written at row `index`."""
 

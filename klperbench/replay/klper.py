@@ -65,6 +65,16 @@ class KLPER(Strategy):
             raise ConfigError(f"buffer.sigma must be > 0 (a variance), got {cfg.sigma}")
         self.n_candidates = int(cfg.n_candidates)
 
+    @classmethod
+    def views(cls) -> list:
+        import rerun.blueprint as rrb
+
+        return [
+            rrb.BarChartView(origin="/klper/candidate_kl_hist", name="KL histogram of candidates"),
+            rrb.TimeSeriesView(origin="/klper/candidate_kl_quantiles", name="KL quantiles of candidates"),
+            rrb.TimeSeriesView(origin="/klper/selected_kl", name="KL of the selected candidate"),
+        ]
+
     def reference_variance(self, ctx: SampleContext) -> torch.Tensor:
         """Diagonal of the reference covariance V, shape (l,)."""
         if self.reference == "exploration_noise":

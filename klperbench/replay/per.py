@@ -59,6 +59,12 @@ class PrioritizedReplay(Strategy):
         self.max_priority = 1.0  # running maximum of p = |delta| + eps, before the alpha power
         self.beta = cfg.beta0
 
+    @classmethod
+    def views(cls) -> list:
+        import rerun.blueprint as rrb
+
+        return [rrb.TimeSeriesView(origin="/per", name="PER: beta and priorities")]
+
     def on_add(self, index: int) -> None:
         self.tree.set_one(index, self.max_priority**self.cfg.alpha)
 
