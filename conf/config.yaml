@@ -17,10 +17,10 @@ hydra:
       override_dirname:
         exclude_keys: [agent, buffer, env, seed, device, threads, hydra.launcher.n_jobs]
   run:
-    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${agent.name}_${buffer.name}_${env.name}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
+    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${agent.name}_${buffer.name}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${agent.name}_${buffer.name}_${env.name}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
+    subdir: ${hydra.job.num}_${agent.name}_${buffer.name}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
   help:
     app_name: klperbench
     template: ${kb_help:}

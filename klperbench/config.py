@@ -72,12 +72,18 @@ def _job_tag(override_dirname: str) -> str:
     return f"_{tag[:96]}" if tag else ""
 
 
+def _path_safe(name: str) -> str:
+    """Resolver kb_safe: a name usable as one path component (env ids may hold '/')."""
+    return str(name).replace("/", "_").replace(" ", "_")
+
+
 def register_resolvers() -> None:
     from omegaconf import OmegaConf
 
     from klperbench.help import help_template
 
-    for name, fn in (("kb_first", _first_set), ("kb_tag", _job_tag), ("kb_help", help_template)):
+    resolvers = (("kb_first", _first_set), ("kb_tag", _job_tag), ("kb_safe", _path_safe), ("kb_help", help_template))
+    for name, fn in resolvers:
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, fn)
 

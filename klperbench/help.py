@@ -12,6 +12,7 @@ Usage: klperbench [-m] [KEY=VALUE ...]
   klperbench -m buffer=klper buffer.n_candidates=1,2,4,8,16         ablation over N
   klperbench -m hydra/launcher=joblib buffer=klper,per,uniform seed=0-2   parallel local jobs
   klperbench --cfg job                                print the composed config
+  klperbench-tasks                                    every task: family, observation/action sizes
 
 Public keys: seed, device (cpu|cuda|auto), train.total_steps, train.start_steps, train.eval_every,
   train.eval_episodes, agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma.

@@ -99,19 +99,21 @@ def evaluate(agent, env, episodes: int, seed: int, device: torch.device) -> dict
     The evaluation env is reseeded with the same seed at every evaluation, so each evaluation starts
     from the same initial states and the curve's changes come from the policy alone.
     """
-    returns, lengths = [], []
+    returns, lengths, successes = [], [], []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
-        done, total, n = False, 0.0, 0
+        done, total, n, info = False, 0.0, 0, {}
         while not done:
             o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
             action = agent.act(o)[0].cpu().numpy()
-            obs, reward, terminated, truncated, _ = env.step(action)
+            obs, reward, terminated, truncated, info = env.step(action)
             total += float(reward)
             n += 1
             done = terminated or truncated
         returns.append(total)
         lengths.append(n)
+        if "is_success" in info:
+            successes.append(float(info["is_success"]))
     r = np.asarray(returns, dtype=np.float64)
     return {
         "return_mean": float(r.mean()),
@@ -120,6 +122,8 @@ def evaluate(agent, env, episodes: int, seed: int, device: torch.device) -> dict
         "return_max": float(r.max()),
         "episodes": episodes,
         "length_mean": float(np.mean(lengths)),
+        # the success at each episode's last step, for tasks that report info["is_success"]
+        "success_rate": float(np.mean(successes)) if successes else None,
     }
 
 
@@ -199,7 +203,7 @@ class Trainer:
                     if not np.isfinite(action).all():  # stop before a NaN action reaches the simulator
                         metrics.flush()  # raises DivergenceError naming the first bad loss, if one is
                         raise DivergenceError(f"training diverged: the actor's action became NaN or inf at env step {step}")
-                next_obs, reward, terminated, truncated, _ = env.step(action)
+                next_obs, reward, terminated, truncated, info = env.step(action)
                 # Only `terminated` ends bootstrapping; a time-limit cut (`truncated`) is stored as
                 # non-terminal with its true next observation.
                 index = storage.add(obs, action, float(reward), next_obs, bool(terminated))
@@ -207,7 +211,10 @@ class Trainer:
                 episode_return += float(reward)
                 episode_length += 1
                 if terminated or truncated:
-                    metrics.record(step + 1, {"train/episode_return": episode_return, "train/episode_length": episode_length})
+                    ended = {"train/episode_return": episode_return, "train/episode_length": episode_length}
+                    if "is_success" in info:
+                        ended["train/episode_success"] = float(info["is_success"])
+                    metrics.record(step + 1, ended)
                     obs, _ = env.reset()
                     episode_return, episode_length = 0.0, 0
                 else:
@@ -242,9 +249,10 @@ class Trainer:
                     metrics.flush()
                     result.evaluations.append(row)
                     table.append(row)
-                    for key in ("return_mean", "return_std", "return_min", "return_max"):
-                        name = "eval/return" if key == "return_mean" else f"eval/{key}"
-                        sink.scalars(name, np.array([done_steps]), np.array([row[key]]))
+                    for key in ("return_mean", "return_std", "return_min", "return_max", "success_rate"):
+                        if row[key] is not None:
+                            name = "eval/return" if key == "return_mean" else f"eval/{key}"
+                            sink.scalars(name, np.array([done_steps]), np.array([row[key]]))
                     progress.last_return = row["return_mean"]
                 if done_steps % flush_every == 0 or done_steps == total_steps:
                     now = time.perf_counter()

@@ -1,16 +1,20 @@
-"""Environments: `make_env(cfg, seed)` returns a Gymnasium env with a Box action space.
+"""Environments: `make_env(cfg, seed)` returns a Gymnasium env with a flat Box observation and a
+bounded Box action space, whatever family the task comes from, so agents and strategies never see
+the family.
 
-Every task family is reached through one EnvConfig, so agents and strategies never see which family a
-task came from. Family 'gymnasium' covers everything registered with `gymnasium.make`
-(the MuJoCo -v5 tasks, LunarLander-v3 with continuous=True, ...).
+| family     | selected by                  | made by                                              |
+|------------|------------------------------|------------------------------------------------------|
+| gymnasium  | env.id (any registered id)   | gymnasium.make (MuJoCo -v5, LunarLander-v3, ...)      |
+| dmc        | env.domain, env.task         | dm_control.suite through klperbench's adapter (dmc.py) |
+| robotics   | env.id                       | gymnasium-robotics, goal dict flattened (robotics.py)  |
 """
 
 from __future__ import annotations
 
+import difflib
+import logging
 from dataclasses import dataclass, field
 from typing import Any, Optional
-
-import logging
 
 import gymnasium as gym
 import numpy as np
@@ -21,26 +25,19 @@ from klperbench.errors import ConfigError
 @dataclass
 class EnvConfig:
     name: str = "hopper"  # the config option's name, used in run directory names
-    id: str = "Hopper-v5"
-    family: str = "gymnasium"
-    kwargs: dict[str, Any] = field(default_factory=dict)
+    family: str = "gymnasium"  # gymnasium, dmc or robotics
+    id: Optional[str] = "Hopper-v5"  # gymnasium and robotics
+    domain: Optional[str] = None  # dmc
+    task: Optional[str] = None  # dmc
+    kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
     max_episode_steps: Optional[int] = None  # None: the task's own time limit
     start_steps: Optional[int] = None  # None: the agent's; set where a task needs its own
+    action_repeat: int = 1  # dmc only: apply each action this many times (off by default)
+    # robotics only: dict-observation keys concatenated, in this order, into the flat observation
+    obs_keys: list[str] = field(default_factory=lambda: ["observation", "desired_goal"])
 
 
-FAMILIES = ("gymnasium",)
-
-
-def _gymnasium_ids() -> list[str]:
-    return sorted(gym.registry.keys())
-
-
-def _near_matches(name: str, choices: list[str], n: int = 8) -> list[str]:
-    import difflib
-
-    close = difflib.get_close_matches(name, choices, n=n, cutoff=0.5)
-    return close or choices[:n]
-
+FAMILIES = ("gymnasium", "dmc", "robotics")
 
 _mujoco_warnings_seen: set[str] = set()
 
@@ -64,37 +61,64 @@ def route_mujoco_warnings() -> None:
     mujoco.set_mju_user_warning(warn)
 
 
-def make_env(cfg: EnvConfig, seed: int | None = None) -> gym.Env:
-    """Build the task; checks that actions are continuous (Box) and observations flat Box."""
-    route_mujoco_warnings()
-    if cfg.family not in FAMILIES:
-        raise ConfigError(f"env.family={cfg.family!r} is not a task family; choose one of {', '.join(FAMILIES)}")
-    kwargs = dict(cfg.kwargs or {})
-    if cfg.max_episode_steps is not None:
-        kwargs["max_episode_steps"] = int(cfg.max_episode_steps)
+def near_matches(name: str, choices: list[str], n: int = 8) -> list[str]:
+    return difflib.get_close_matches(name, choices, n=n, cutoff=0.5) or sorted(choices)[:n]
+
+
+def _make_gymnasium(cfg: EnvConfig, kwargs: dict) -> gym.Env:
+    if not cfg.id:
+        raise ConfigError("env.id is required for family gymnasium (e.g. env.id=Hopper-v5)")
     try:
-        env = gym.make(cfg.id, **kwargs)
+        return gym.make(cfg.id, **kwargs)
     except gym.error.Error as e:
         if cfg.id not in gym.registry:
-            near = ", ".join(_near_matches(cfg.id, _gymnasium_ids()))
+            near = ", ".join(near_matches(cfg.id, sorted(gym.registry.keys())))
             raise ConfigError(f"env.id={cfg.id!r} is not a registered Gymnasium environment; near matches: {near}") from None
         raise ConfigError(f"env.id={cfg.id!r} could not be made: {e}") from None
     except TypeError as e:
         raise ConfigError(f"env.id={cfg.id!r} rejected env.kwargs={kwargs}: {e}") from None
+
+
+def make_env(cfg: EnvConfig, seed: int | None = None) -> gym.Env:
+    """Build the task and check that it is one TD3/DDPG can learn: flat Box observations, bounded
+    Box actions."""
+    route_mujoco_warnings()
+    if cfg.family not in FAMILIES:
+        raise ConfigError(f"env.family={cfg.family!r} is not a task family; choose one of {', '.join(FAMILIES)}")
+    if cfg.action_repeat != 1 and cfg.family != "dmc":
+        raise ConfigError(f"env.action_repeat={cfg.action_repeat} is only offered for family dmc")
+    kwargs = dict(cfg.kwargs or {})
+    if cfg.family == "dmc":
+        from klperbench.envs.dmc import make_dmc
+
+        env = make_dmc(cfg, seed)
+    else:
+        if cfg.max_episode_steps is not None:
+            kwargs["max_episode_steps"] = int(cfg.max_episode_steps)
+        if cfg.family == "robotics":
+            from klperbench.envs.robotics import make_robotics
+
+            env = make_robotics(cfg, kwargs)
+        else:
+            env = _make_gymnasium(cfg, kwargs)
+            if isinstance(env.observation_space, gym.spaces.Box) and env.observation_space.dtype != np.float32:
+                from klperbench.envs.spaces import Float32Observation
+
+                env = Float32Observation(env)  # MuJoCo tasks return float64; every family gives float32
+    where = cfg.id if cfg.family != "dmc" else f"{cfg.domain}-{cfg.task}"
     if not isinstance(env.action_space, gym.spaces.Box):
         space = env.action_space
         env.close()
         raise ConfigError(
-            f"env.id={cfg.id!r} has action space {space}; klperbench's agents (TD3, DDPG) need a continuous "
-            "Box action space"
+            f"env {where!r} has action space {space}; klperbench's agents (TD3, DDPG) need a continuous Box action space"
         )
     if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
         space = env.observation_space
         env.close()
-        raise ConfigError(f"env.id={cfg.id!r} has observation space {space}; a flat Box is needed")
+        raise ConfigError(f"env {where!r} has observation space {space}; a flat Box is needed")
     if not (np.all(np.isfinite(env.action_space.low)) and np.all(np.isfinite(env.action_space.high))):
         env.close()
-        raise ConfigError(f"env.id={cfg.id!r} has unbounded actions {env.action_space}; TD3/DDPG need finite bounds")
+        raise ConfigError(f"env {where!r} has unbounded actions {env.action_space}; TD3/DDPG need finite bounds")
     if seed is not None:
         env.action_space.seed(seed)
     return env

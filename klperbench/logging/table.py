@@ -10,7 +10,7 @@ import csv
 import os
 from pathlib import Path
 
-COLUMNS = ("env_step", "return_mean", "return_std", "return_min", "return_max", "episodes", "length_mean")
+COLUMNS = ("env_step", "return_mean", "return_std", "return_min", "return_max", "episodes", "length_mean", "success_rate")
 
 
 class EvalTable:
@@ -21,13 +21,26 @@ class EvalTable:
 
     def append(self, row: dict) -> None:
         with open(self.path, "a", newline="") as f:
-            csv.writer(f).writerow([repr(row[c]) if isinstance(row[c], float) else row[c] for c in COLUMNS])
+            csv.writer(f).writerow([_cell(row.get(c)) for c in COLUMNS])
             f.flush()
             os.fsync(f.fileno())
 
 
+def _cell(value) -> str:
+    """repr() for floats (exact round trip), '' for a value the task does not report."""
+    if value is None:
+        return ""
+    return repr(float(value)) if isinstance(value, float) else str(value)
+
+
 def read_eval_table(path: str | Path) -> list[dict]:
-    """The rows of an eval.csv, numbers parsed."""
+    """The rows of an eval.csv, numbers parsed; '' (not reported) reads as None."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    return [{k: (int(v) if k in ("env_step", "episodes") else float(v)) for k, v in r.items()} for r in rows]
+
+    def parse(k, v):
+        if v == "":
+            return None
+        return int(v) if k in ("env_step", "episodes") else float(v)
+
+    return [{k: parse(k, v) for k, v in r.items()} for r in rows]

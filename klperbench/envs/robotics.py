@@ -1,0 +1,107 @@
+"""gymnasium-robotics goal tasks for TD3/DDPG without HER.
+
+The dense-reward variants are offered (`...Dense-v*`), so the agents learn from the reward alone.
+A dict observation {observation, achieved_goal, desired_goal} is flattened into one float32 vector
+of the keys in `env.obs_keys`, in that order (default: observation, desired_goal; the achieved goal
+is left out because it is a function of the observation: the gripper or object position for Fetch,
+the first two entries of the observation for the mazes). `info["is_success"]` passes through, and
+the training loop logs the success rate beside the return.
+
+Fetch under mujoco >= 3.17: gymnasium-robotics 1.4.2's `mujoco_utils.set_joint_qpos` (and its three
+siblings) test `model.jnt_type[j] in (mjJNT_HINGE, mjJNT_SLIDE)`; since mujoco 3.17 the enum's
+`__eq__` with a numpy.int32 is False (while `numpy.int32(2) == mjJNT_SLIDE` is True), so Fetch's
+reset fails an assertion. `patch_joint_type_comparison()` gives that module a view of `mujoco` whose
+`mjtJoint` members are plain ints, for which both comparison orders hold; nothing else changes.
+"""
+
+from __future__ import annotations
+
+import types
+
+import gymnasium as gym
+import numpy as np
+
+from klperbench.envs.spaces import Float32Observation
+from klperbench.errors import ConfigError
+
+
+def patch_joint_type_comparison() -> bool:
+    """Apply the fix above if this mujoco has the enum comparison change; True if applied."""
+    import mujoco
+    from gymnasium_robotics.utils import mujoco_utils
+
+    if mujoco.mjtJoint.mjJNT_SLIDE == np.int32(int(mujoco.mjtJoint.mjJNT_SLIDE)):
+        return False  # comparisons work both ways: nothing to fix
+    if isinstance(mujoco_utils.mujoco, _MujocoWithIntJointTypes):
+        return True
+
+    mujoco_utils.mujoco = _MujocoWithIntJointTypes()
+    return True
+
+
+class _MujocoWithIntJointTypes(types.ModuleType):
+    """The mujoco module, except that mjtJoint's members are ints."""
+
+    def __init__(self):
+        import mujoco
+
+        super().__init__("mujoco")
+        names = [n for n in dir(mujoco.mjtJoint) if n.startswith("mjJNT_")]
+        self.mjtJoint = types.SimpleNamespace(**{n: int(getattr(mujoco.mjtJoint, n)) for n in names})
+
+    def __getattr__(self, name):
+        import mujoco
+
+        return getattr(mujoco, name)
+
+
+class FlattenGoal(gym.ObservationWrapper):
+    """Concatenate the listed keys of a dict observation into one float32 vector."""
+
+    def __init__(self, env: gym.Env, keys: list[str]):
+        super().__init__(env)
+        space = env.observation_space
+        missing = [k for k in keys if k not in space.spaces]
+        if missing:
+            raise ConfigError(f"env.obs_keys: {missing} not in the observation of {env.spec.id if env.spec else env}; "
+                              f"it has {list(space.spaces)}")
+        self.keys = list(keys)
+        size = sum(int(np.prod(space.spaces[k].shape)) for k in keys)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
+
+    def observation(self, observation):
+        return np.concatenate([np.asarray(observation[k], dtype=np.float32).ravel() for k in self.keys])
+
+
+class SuccessInfo(gym.Wrapper):
+    """Report success as info["is_success"] (Fetch's key) also for the tasks that call it "success"
+    (the mazes, Adroit), as a float 0/1."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if "is_success" not in info and "success" in info:
+            info = {**info, "is_success": float(info["success"])}
+        return obs, reward, terminated, truncated, info
+
+
+def make_robotics(cfg, kwargs: dict) -> gym.Env:
+    import gymnasium_robotics
+
+    gym.register_envs(gymnasium_robotics)
+    patch_joint_type_comparison()
+    if not cfg.id:
+        raise ConfigError("family robotics needs env.id (e.g. env.id=FetchReachDense-v4)")
+    if cfg.id not in gym.registry:
+        from klperbench.envs import near_matches
+
+        robotics_ids = [k for k, v in gym.registry.items() if "gymnasium_robotics" in str(v.entry_point)]
+        raise ConfigError(f"env.id={cfg.id!r} is not a gymnasium-robotics task; near matches: "
+                          f"{', '.join(near_matches(cfg.id, robotics_ids))}")
+    try:
+        env = gym.make(cfg.id, **kwargs)
+    except TypeError as e:
+        raise ConfigError(f"env.id={cfg.id!r} rejected env.kwargs={kwargs}: {e}") from None
+    env = SuccessInfo(env)
+    if isinstance(env.observation_space, gym.spaces.Dict):
+        return FlattenGoal(env, list(cfg.obs_keys))
+    return Float32Observation(env)

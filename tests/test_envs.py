@@ -1,0 +1,179 @@
+"""Every offered task: made, seeded, stepped, with the documented spaces and time-limit semantics."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from conftest import TINY, klperbench_cli
+from klperbench.agents.base import ActionSpec, Actor
+from klperbench.envs import EnvConfig, make_env
+from klperbench.envs.listing import config_names
+from klperbench.errors import ConfigError
+
+NAMES = config_names()
+EXPECTED = {  # name: (family, obs size, action size, episode steps) as documented in the README
+    "hopper": ("gymnasium", 11, 3, 1000), "walker2d": ("gymnasium", 17, 6, 1000),
+    "halfcheetah": ("gymnasium", 17, 6, 1000), "inverted_pendulum": ("gymnasium", 4, 1, 1000),
+    "reacher": ("gymnasium", 10, 2, 50), "lunarlander": ("gymnasium", 8, 2, 1000),
+    "cheetah-run": ("dmc", 17, 6, 1000), "walker-walk": ("dmc", 24, 6, 1000), "walker-run": ("dmc", 24, 6, 1000),
+    "hopper-stand": ("dmc", 15, 4, 1000), "hopper-hop": ("dmc", 15, 4, 1000), "finger-spin": ("dmc", 9, 2, 1000),
+    "reacher-easy": ("dmc", 6, 2, 1000), "reacher-hard": ("dmc", 6, 2, 1000), "cartpole-swingup": ("dmc", 5, 1, 1000),
+    "ball_in_cup-catch": ("dmc", 8, 2, 1000), "quadruped-run": ("dmc", 78, 12, 1000), "humanoid-walk": ("dmc", 67, 21, 1000),
+    "fetch-reach": ("robotics", 13, 4, 50), "fetch-push": ("robotics", 28, 4, 50),
+    "point-maze": ("robotics", 6, 2, 300), "ant-maze": ("robotics", 107, 8, 700),
+    "adroit-door": ("robotics", 39, 28, 200), "adroit-hammer": ("robotics", 46, 26, 200),
+    "adroit-pen": ("robotics", 45, 24, 200), "adroit-relocate": ("robotics", 39, 30, 200),
+}
+
+
+def test_every_config_is_documented():
+    assert sorted(NAMES) == sorted(EXPECTED)
+
+
+def env_cfg(compose, name, *overrides):
+    return compose([f"env={name}", *overrides]).env
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_task_makes_seeds_and_steps(compose, name):
+    family, obs_dim, act_dim, steps = EXPECTED[name]
+    cfg = env_cfg(compose, name)
+    assert cfg.family == family
+    env = make_env(cfg, seed=0)
+    assert env.observation_space.shape == (obs_dim,) and env.observation_space.dtype == np.float32
+    assert isinstance(env.action_space, gym.spaces.Box) and env.action_space.shape == (act_dim,)
+    first, _ = env.reset(seed=123)
+    assert first.dtype == np.float32 and first.shape == (obs_dim,) and np.isfinite(first).all()
+    # the same seed gives the same first observation, in a separately made env too
+    again, _ = make_env(cfg, seed=0).reset(seed=123)
+    np.testing.assert_array_equal(first, again)
+    # random actions and agent actions
+    spec = ActionSpec(torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high))
+    actor = Actor(obs_dim, act_dim, [32], spec)
+    obs = first
+    for i in range(10):
+        if i % 2:
+            action = env.action_space.sample()
+        else:
+            action = actor(torch.as_tensor(obs)).detach().numpy()
+        assert env.action_space.contains(action.astype(np.float32))
+        obs, reward, terminated, truncated, info = env.step(action)
+        assert obs.dtype == np.float32 and obs.shape == (obs_dim,)
+        assert np.isfinite(float(reward)) and isinstance(terminated, bool) and isinstance(truncated, bool)
+        if terminated or truncated:
+            obs, _ = env.reset()
+    if family == "robotics":
+        assert "is_success" in info
+    env.close()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_time_limit_arrives_as_truncation(compose, name):
+    family, _, _, steps = EXPECTED[name]
+    # dm-control: the suite's own 1000-step limit; the others: their limit, shortened to keep CI fast
+    limit = steps if family == "dmc" else 7
+    overrides = [] if family == "dmc" else ["env.max_episode_steps=7"]
+    env = make_env(env_cfg(compose, name, *overrides), seed=1)
+    env.reset(seed=1)
+    # zero actions (a task's do-nothing) rarely end an episode early; where one ends it, skip
+    zero = np.clip(np.zeros(env.action_space.shape, np.float32), env.action_space.low, env.action_space.high)
+    for n in range(1, limit + 1):
+        _, _, terminated, truncated, _ = env.step(zero)
+        if terminated:
+            pytest.skip(f"{name} terminated at step {n} before its time limit")
+        if n < limit:
+            assert not truncated, f"{name} truncated early at step {n}"
+    assert truncated and not terminated
+
+
+def test_dmc_action_repeat_and_generic_task(compose):
+    cfg = env_cfg(compose, "dmc", "env.domain=fish", "env.task=swim", "env.action_repeat=4")
+    assert cfg.name == "fish-swim"
+    env = make_env(cfg, seed=0)
+    env.reset(seed=0)
+    n = 0
+    while True:
+        n += 1
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            break
+    assert n == 250 and truncated  # 1000 physics-control steps in blocks of 4
+
+
+def test_dmc_observation_is_the_spec_order_concatenated():
+    from dm_control import suite
+
+    env = make_env(EnvConfig(name="w", family="dmc", id=None, domain="walker", task="walk"), seed=0)
+    obs, _ = env.reset(seed=5)
+    raw = suite.load("walker", "walk", task_kwargs={"random": 5}).reset().observation
+    assert env.unwrapped.observation_keys() == list(raw.keys()) == ["orientations", "height", "velocity"]
+    np.testing.assert_allclose(obs, np.concatenate([np.ravel(raw[k]) for k in raw]).astype(np.float32))
+
+
+def test_fetch_needs_and_gets_the_joint_type_fix(compose):
+    import mujoco
+    from gymnasium_robotics.utils import mujoco_utils
+
+    env = make_env(env_cfg(compose, "fetch-reach"), seed=0)
+    env.reset(seed=0)  # works with the fix applied by make_env
+    patched = mujoco_utils.mujoco
+    try:
+        mujoco_utils.mujoco = mujoco  # the library as shipped
+        with pytest.raises(AssertionError):
+            env.reset(seed=0)
+    finally:
+        mujoco_utils.mujoco = patched
+
+
+@pytest.mark.parametrize(
+    "overrides,message",
+    [
+        (["env=dmc", "env.domain=cheetha", "env.task=run"], "env.domain='cheetha' is not a dm-control suite domain; near matches: cheetah"),
+        (["env=dmc", "env.domain=walker", "env.task=jog"], "env.task='jog' is not a task of domain 'walker'"),
+        (["env=robotics", "env.id=FetchRechDense-v4"], "near matches: FetchReachDense-v4"),
+        (["env=gymnasium", "env.id=Walker2d-v9"], "near matches: Walker2d-v"),
+        (["env=inverted_pendulum", "env.action_repeat=2"], "only offered for family dmc"),
+    ],
+)
+def test_unknown_tasks_list_near_matches(compose, overrides, message):
+    with pytest.raises(ConfigError, match=None) as err:
+        make_env(compose(overrides).env, seed=0)
+    assert message in str(err.value)
+
+
+def test_task_listing_command(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    r = subprocess.run([str(Path(sys.executable).with_name("klperbench-tasks"))], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    lines = {line.split()[0]: line.split() for line in r.stdout.splitlines() if line and line.split()[0] in EXPECTED}
+    assert sorted(lines) == sorted(EXPECTED)
+    for name, (family, obs, act, steps) in EXPECTED.items():
+        assert lines[name][1] == family and lines[name][3:6] == [str(obs), str(act), str(steps)]
+
+
+@pytest.mark.slow
+def test_multirun_across_families(tmp_path):
+    from klperbench.logging.read import read_recording
+    from klperbench.logging.table import read_eval_table
+
+    tiny = [a for a in TINY if not a.startswith("env=")]
+    r = klperbench_cli(["-m", "env=inverted_pendulum,cartpole-swingup,fetch-reach", *tiny, "train.total_steps=400",
+                        "train.eval_every=400", "train.eval_episodes=1"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    dirs = sorted(p.parent for p in tmp_path.glob("outputs/multirun/*/*/status.json"))
+    assert [d.name.split("_seed")[0].split("_", 3)[-1] for d in dirs] == ["inverted_pendulum", "cartpole-swingup", "fetch-reach"]
+    for d in dirs:
+        assert '"finished"' in (d / "status.json").read_text()
+        rec = read_recording(d / "recording.rrd")
+        table = read_eval_table(d / "eval.csv")
+        assert rec.scalars["eval/return"][1].tolist() == [row["return_mean"] for row in table]
+        assert "kl/trained_batch" in rec.scalars
+        if "fetch" in d.name:  # success rate beside the return, where the task reports it
+            assert rec.scalars["eval/success_rate"][1].tolist() == [row["success_rate"] for row in table]
+            assert "train/episode_success" in rec.scalars
+        else:
+            assert "eval/success_rate" not in rec.scalars and table[0]["success_rate"] is None
