@@ -1,10 +1,13 @@
 # The default experiment: TD3 with KLPER on Hopper-v5. Every key is documented in the README.
 defaults:
   - klperbench_run
+  - _self_
   - agent: td3
   - buffer: klper
   - env: hopper
-  - _self_
+  - optional klper_reference: null  # ablation_sigma's options (conf/klper_reference)
+  - optional experiment: null  # presets (conf/experiment): paper_td3, paper_ddpg, ablation_n, ...
+  - optional budget: null  # budget=laptop: the small form of any preset
 
 seed: 0
 device: cpu

@@ -104,7 +104,7 @@ def store_schemas() -> None:
     _stored = True
 
 
-def compose(overrides: list[str] | None = None) -> "DictConfig":  # noqa: F821
+def compose(overrides: list[str] | None = None, return_hydra_config: bool = False) -> "DictConfig":  # noqa: F821
     """The run config for `overrides`, as the command line would build it (for scripts and tests).
 
     Registers the strategies and agents first, as anything calling `hydra.compose` must.
@@ -119,4 +119,6 @@ def compose(overrides: list[str] | None = None) -> "DictConfig":  # noqa: F821
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
     with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
-        return hydra_compose(config_name="config", overrides=rewrite_seed_ranges(list(overrides or [])))
+        return hydra_compose(
+            config_name="config", overrides=rewrite_seed_ranges(list(overrides or [])), return_hydra_config=return_hydra_config
+        )

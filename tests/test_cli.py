@@ -102,9 +102,14 @@ def test_single_run_reports_its_recording(tmp_path):
 def test_help_lists_groups_and_strategies(tmp_path):
     r = klperbench_cli(["--help"], cwd=tmp_path)
     assert r.returncode == 0
-    for text in ("agent: ddpg, td3", "buffer: klper, klper_max, klper_random, klper_true_noise, per, uniform",
-                 "env: halfcheetah, hopper, inverted_pendulum, lunarlander, reacher, walker2d", "seed=0-4"):
+    for text in ("agent: ddpg, td3", "buffer: klper, klper_max, klper_random, klper_true_noise, per, uniform", "seed=0-4",
+                 "klperbench-tasks"):
         assert text in r.stdout, text
+    (env_line,) = [line for line in r.stdout.splitlines() if line.startswith("env: ")]
+    options = env_line[5:].split(", ")
+    for name in ("hopper", "walker2d", "halfcheetah", "inverted_pendulum", "reacher", "lunarlander", "cheetah-run",
+                 "humanoid-walk", "fetch-reach", "point-maze", "adroit-door", "dmc", "robotics", "gymnasium"):
+        assert name in options, name
 
 
 BAD_INPUTS = [

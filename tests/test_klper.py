@@ -30,8 +30,8 @@ def make_storage(n=500, seed=0):
     return s
 
 
-def cfg(n, sigma=0.2, name="klper"):
-    return OmegaConf.structured(KLPERConfig(name=name, n_candidates=n, sigma=sigma, capacity=1000))
+def cfg(n, sigma=0.2, cls=KLPER):
+    return OmegaConf.structured(cls.Config(n_candidates=n, sigma=sigma, capacity=1000))
 
 
 def ctx(policy=lambda s: torch.zeros(s.shape[0], ACT_DIM)):
@@ -75,7 +75,7 @@ def test_select_candidate_rules_on_constructed_scores():
 def test_n_equal_one_trains_on_the_uniform_batches():
     storage = make_storage()
     uniform = Uniform(OmegaConf.structured(KLPERConfig(name="uniform")), storage, torch.Generator().manual_seed(42), seed=0)
-    variants = [cls(cfg(1), storage, torch.Generator().manual_seed(42), seed=0) for cls in (KLPER, KLPERMax, KLPERRandom, KLPERTrueNoise)]
+    variants = [cls(cfg(1, cls=cls), storage, torch.Generator().manual_seed(42), seed=0) for cls in (KLPER, KLPERMax, KLPERRandom, KLPERTrueNoise)]
     for _ in range(25):
         expected = uniform.sample(64, ctx()).indices
         for v in variants:
@@ -84,7 +84,7 @@ def test_n_equal_one_trains_on_the_uniform_batches():
 
 def test_max_trains_on_the_largest_kl_and_random_on_any():
     storage = make_storage()
-    mx = KLPERMax(cfg(8), storage, torch.Generator().manual_seed(3), seed=0)
+    mx = KLPERMax(cfg(8, cls=KLPERMax), storage, torch.Generator().manual_seed(3), seed=0)
     mn = KLPER(cfg(8), storage, torch.Generator().manual_seed(3), seed=0)
     b_max, b_min = mx.sample(32, ctx()), mn.sample(32, ctx())
     assert torch.equal(b_max.info["klper/candidate_kl"], b_min.info["klper/candidate_kl"])
@@ -94,7 +94,7 @@ def test_max_trains_on_the_largest_kl_and_random_on_any():
 
 def test_true_noise_reference_is_the_exploration_variance():
     storage = make_storage()
-    s = KLPERTrueNoise(cfg(2), storage, torch.Generator().manual_seed(0), seed=0)
+    s = KLPERTrueNoise(cfg(2, cls=KLPERTrueNoise), storage, torch.Generator().manual_seed(0), seed=0)
     c = SampleContext(lambda x: torch.zeros(x.shape[0], ACT_DIM), torch.tensor([0.1, 0.3]), torch.full((ACT_DIM,), 0.2, dtype=torch.float64), 0, 1)
     torch.testing.assert_close(s.reference_variance(c), torch.tensor([0.01, 0.09], dtype=torch.float64))
     batch = s.sample(32, c)
@@ -108,7 +108,7 @@ def test_klper_prefers_on_policy_batches_over_uniform():
     """Rows with small |A_dot| are oversampled by KLPER relative to uniform."""
     storage = make_storage()
     strategy = KLPER(cfg(8), storage, torch.Generator().manual_seed(0), seed=0)
-    uniform = KLPERRandom(cfg(8), storage, torch.Generator().manual_seed(0), seed=0)
+    uniform = KLPERRandom(cfg(8, cls=KLPERRandom), storage, torch.Generator().manual_seed(0), seed=0)
     idx = torch.cat([strategy.sample(64, ctx()).indices for _ in range(200)]).numpy()
     idx_u = torch.cat([uniform.sample(64, ctx()).indices for _ in range(200)]).numpy()
     centre = (len(storage) - 1) / 2  # uniform's expected index; the std of a mean of 12,800 is ~1.3
@@ -130,3 +130,24 @@ def test_clipped_actions_give_finite_scores():
 def test_bad_parameters(n, sigma, match):
     with pytest.raises(ConfigError, match=f"buffer.{match}"):
         KLPER(cfg(n, sigma), make_storage(10), torch.Generator(), seed=0)
+
+
+@pytest.mark.parametrize("field,value", [("select", "median"), ("reference", "laplace")])
+def test_bad_rules(field, value):
+    c = cfg(4)
+    c[field] = value
+    with pytest.raises(ConfigError, match=f"buffer.{field}='{value}'"):
+        KLPER(c, make_storage(10), torch.Generator(), seed=0)
+
+
+def test_variants_are_klper_with_other_defaults():
+    assert (cfg(4, cls=KLPERRandom).select, cfg(4, cls=KLPERMax).select) == ("random", "max")
+    assert cfg(4, cls=KLPERTrueNoise).reference == "exploration_noise"
+    # klper with buffer.select=random draws exactly what klper_random draws
+    storage = make_storage()
+    c = cfg(8)
+    c.select = "random"
+    a = KLPER(c, storage, torch.Generator().manual_seed(9), seed=0)
+    b = KLPERRandom(cfg(8, cls=KLPERRandom), storage, torch.Generator().manual_seed(9), seed=0)
+    for _ in range(10):
+        assert torch.equal(a.sample(16, ctx()).indices, b.sample(16, ctx()).indices)

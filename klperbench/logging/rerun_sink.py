@@ -35,16 +35,22 @@ def recording_id(run_dir: str | Path, config_yaml: str) -> str:
     return str(uuid.uuid5(_NAMESPACE, f"{Path(run_dir).resolve()}\n{config_yaml}"))
 
 
+def series_view(origin: str, name: str) -> rrb.TimeSeriesView:
+    """A time-series view that shows the whole run, not a window around the time cursor."""
+    whole = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
+    return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=[whole])
+
+
 def default_blueprint(strategy_views: list) -> rrb.Blueprint:
     """The layout stored in every recording: returns, losses, KL, then the strategy's own views
     (`Strategy.views()`). auto_views adds a view for any series no view covers (a plugin's, say)."""
     views: list = [
-        rrb.TimeSeriesView(origin="/eval", name="Evaluation return"),
-        rrb.TimeSeriesView(origin="/train", name="Training episodes"),
-        rrb.TimeSeriesView(origin="/kl", name="KL of the trained batch"),
-        rrb.TimeSeriesView(origin="/loss", name="Losses"),
-        rrb.TimeSeriesView(origin="/q", name="Mean Q"),
-        rrb.TimeSeriesView(origin="/perf", name="Steps per second"),
+        series_view("/eval", "Evaluation return"),
+        series_view("/train", "Training episodes"),
+        series_view("/kl", "KL of the trained batch"),
+        series_view("/loss", "Losses"),
+        series_view("/q", "Mean Q"),
+        series_view("/perf", "Steps per second"),
         *strategy_views,
     ]
     return rrb.Blueprint(rrb.Grid(*views), auto_views=True, collapse_panels=True)

@@ -5,12 +5,15 @@ Each update draws N candidate batches of b transitions in one index draw, runs t
 all N*b states in one forward pass without gradients, forms A_dot = actor(S) - A (Eq. 11), and scores
 every candidate at once with kappa = KL(N(mu, Sigma) || N(0, V)) (Eqs. 12, 13, 15; see `kl.py`).
 
-| name              | reference V                         | trains on          |
-|-------------------|-------------------------------------|--------------------|
-| klper             | sigma * I (the paper)               | argmin kappa       |
-| klper_true_noise  | diag(exploration std^2), action units | argmin kappa     |
-| klper_random      | sigma * I                           | a random candidate |
-| klper_max         | sigma * I                           | argmax kappa       |
+| name              | reference V (`buffer.reference`)       | trains on (`buffer.select`) |
+|-------------------|----------------------------------------|-----------------------------|
+| klper             | sigma * I (the paper; isotropic)       | argmin kappa (min)          |
+| klper_true_noise  | diag(exploration std^2) (exploration_noise) | argmin kappa (min)     |
+| klper_random      | sigma * I                              | a random candidate (random) |
+| klper_max         | sigma * I                              | argmax kappa (max)          |
+
+The variants are the same class with other defaults, so `buffer=klper buffer.select=random` is
+`klper_random` and ablations can sweep `buffer.select` and `buffer.reference` directly.
 
 `klper_random` does the same sampling work as `klper` but trains on uniformly distributed batches;
 `klper_max` trains on the most off-policy candidate. With N=1 every variant trains on exactly the
@@ -29,12 +32,36 @@ from klperbench.replay.base import Batch, SampleContext, Strategy, StrategyConfi
 from klperbench.replay.kl import kl_score
 
 
+SELECTIONS = ("min", "max", "random")
+REFERENCES = ("isotropic", "exploration_noise")
+
+
 @dataclass
 class KLPERConfig(StrategyConfig):
     name: str = "klper"
     # N and sigma default to the agent's (DDPG: 4 and 0.1, TD3: 8 and 0.2; the paper's choices).
     n_candidates: int = II("agent.klper_n_candidates")
     sigma: float = II("agent.klper_sigma")  # variance of the isotropic reference N(0, sigma I)
+    select: str = "min"  # which candidate trains: min (KLPER), max, random
+    reference: str = "isotropic"  # N(0, sigma I), or exploration_noise: N(0, diag(exploration std^2))
+
+
+@dataclass
+class TrueNoiseConfig(KLPERConfig):
+    name: str = "klper_true_noise"
+    reference: str = "exploration_noise"
+
+
+@dataclass
+class RandomConfig(KLPERConfig):
+    name: str = "klper_random"
+    select: str = "random"
+
+
+@dataclass
+class MaxConfig(KLPERConfig):
+    name: str = "klper_max"
+    select: str = "max"
 
 
 def select_candidate(scores: torch.Tensor, rule: str, generator: torch.Generator) -> torch.Tensor:
@@ -54,25 +81,30 @@ class KLPER(Strategy):
     """Batch prioritized replay via KL divergence (the paper's KLPER)."""
 
     Config = KLPERConfig
-    selection = "min"
-    reference = "isotropic"  # or "exploration_noise"
 
     def __init__(self, cfg, storage, generator, seed):
         super().__init__(cfg, storage, generator, seed)
         if int(cfg.n_candidates) < 1:
             raise ConfigError(f"buffer.n_candidates must be >= 1, got {cfg.n_candidates}")
-        if self.reference == "isotropic" and not float(cfg.sigma) > 0:
+        if cfg.select not in SELECTIONS:
+            raise ConfigError(f"buffer.select={cfg.select!r}; choose one of {', '.join(SELECTIONS)}")
+        if cfg.reference not in REFERENCES:
+            raise ConfigError(f"buffer.reference={cfg.reference!r}; choose one of {', '.join(REFERENCES)}")
+        if cfg.reference == "isotropic" and not float(cfg.sigma) > 0:
             raise ConfigError(f"buffer.sigma must be > 0 (a variance), got {cfg.sigma}")
         self.n_candidates = int(cfg.n_candidates)
+        self.selection, self.reference = cfg.select, cfg.reference
 
     @classmethod
     def views(cls) -> list:
         import rerun.blueprint as rrb
 
+        from klperbench.logging.rerun_sink import series_view
+
         return [
             rrb.BarChartView(origin="/klper/candidate_kl_hist", name="KL histogram of candidates"),
-            rrb.TimeSeriesView(origin="/klper/candidate_kl_quantiles", name="KL quantiles of candidates"),
-            rrb.TimeSeriesView(origin="/klper/selected_kl", name="KL of the selected candidate"),
+            series_view("/klper/candidate_kl_quantiles", "KL quantiles of candidates"),
+            series_view("/klper/selected_kl", "KL of the selected candidate"),
         ]
 
     def reference_variance(self, ctx: SampleContext) -> torch.Tensor:
@@ -108,16 +140,16 @@ class KLPERTrueNoise(KLPER):
     N(0, diag(exploration_std^2)) in the agent's action units (std 0.1 of the action scale gives
     variance 0.01 * scale^2). `buffer.sigma` is unused."""
 
-    reference = "exploration_noise"
+    Config = TrueNoiseConfig
 
 
 class KLPERRandom(KLPER):
     """Control: N candidates scored as KLPER does, then one chosen uniformly at random."""
 
-    selection = "random"
+    Config = RandomConfig
 
 
 class KLPERMax(KLPER):
     """Control: train on the candidate with the largest KL (the most off-policy batch)."""
 
-    selection = "max"
+    Config = MaxConfig

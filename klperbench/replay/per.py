@@ -61,9 +61,9 @@ class PrioritizedReplay(Strategy):
 
     @classmethod
     def views(cls) -> list:
-        import rerun.blueprint as rrb
+        from klperbench.logging.rerun_sink import series_view
 
-        return [rrb.TimeSeriesView(origin="/per", name="PER: beta and priorities")]
+        return [series_view("/per", "PER: beta and priorities")]
 
     def on_add(self, index: int) -> None:
         self.tree.set_one(index, self.max_priority**self.cfg.alpha)

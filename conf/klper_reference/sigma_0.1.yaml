@@ -1,0 +1,4 @@
+# @package buffer
+# The paper's isotropic reference N(0, sigma I) with sigma = 0.1 (a variance).
+reference: isotropic
+sigma: 0.1

@@ -1,0 +1,320 @@
+"""Assemble a report folder from runs: tables, aggregate statistics, figures and an index page.
+
+Output (self-contained; paths inside are relative):
+    index.md, index.html      everything below, with the figures inline
+    results.md, results.csv   per task and line: seeds, final return mean +- std, AUC mean +- std
+    aggregate.md, aggregate.csv  IQM of normalised final returns with 95% stratified-bootstrap CIs,
+                               and P(KLPER > baseline) with its interval
+    curves_<task>.png/.svg     learning curves, mean +- half a std over seeds (paper Figs. 1, 3)
+    kl_<task>.png/.svg         KL of the trained batches (paper Figs. 2, 4)
+    ablation_<param>_<task>.png/.svg  final return against N or sigma, when runs differ in those
+    rerun_commands.sh         one `rerun` command per line, opening its runs side by side
+"""
+
+from __future__ import annotations
+
+import csv
+import html
+import logging
+import re
+import shutil
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from klperbench.report import plots, stats
+from klperbench.report.collect import Line, Run, find_runs, group
+
+log = logging.getLogger("klperbench.report")
+
+
+@dataclass
+class Report:
+    out: Path
+    lines: list[Line]
+    notes: list[str] = field(default_factory=list)
+    figures: list[Path] = field(default_factory=list)
+    results: list[dict] = field(default_factory=list)
+    aggregate: list[dict] = field(default_factory=list)
+    improvement: list[dict] = field(default_factory=list)
+    screenshot: tuple[Path, str] | None = None  # (png, run name)
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_")
+
+
+def _progress(items, desc: str):
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        return tqdm(items, desc=desc)
+    log.info("%s: %d items", desc, len(items))
+    return items
+
+
+def results_rows(lines: list[Line]) -> list[dict]:
+    rows = []
+    for line in lines:
+        done = line.finished
+        finals = np.array([r.returns[-1] for r in done]) if done else np.array([])
+        aucs = np.array([stats.area_under_curve(r.steps, r.returns) for r in done]) if done else np.array([])
+        rows.append({
+            "task": line.task,
+            "line": line.label,
+            "seeds": len(done),
+            "seed_ids": " ".join(str(r.seed) for r in done),
+            "incomplete": len(line.incomplete),
+            "final_mean": float(finals.mean()) if finals.size else float("nan"),
+            "final_std": float(finals.std()) if finals.size else float("nan"),
+            "auc_mean": float(aucs.mean()) if aucs.size else float("nan"),
+            "auc_std": float(aucs.std()) if aucs.size else float("nan"),
+            "steps": int(max(r.steps[-1] for r in done)) if done else 0,
+        })
+    return rows
+
+
+def score_matrices(lines: list[Line], notes: list[str]) -> tuple[dict[str, np.ndarray], list[str]]:
+    """Per strategy line (label across tasks): a (runs, tasks) matrix of min-max normalised final
+    returns, over the tasks every label has and the seeds finished on all of those tasks."""
+    lines = [l for l in lines if l.finished]
+    labels = sorted({l.label for l in lines})
+    by = {(l.label, l.task): l for l in lines}
+    tasks = sorted({l.task for l in lines if all((lab, l.task) in by for lab in labels)})
+    if not tasks:
+        return {}, []
+    dropped = sorted({l.task for l in lines} - set(tasks))
+    if len(labels) < 1:
+        return {}, []
+    if dropped:
+        notes.append(f"Tasks left out of the aggregate (not run by every line): {', '.join(dropped)}.")
+    finals = {t: np.concatenate([[r.returns[-1] for r in by[(lab, t)].finished] for lab in labels]) for t in tasks}
+    ranges = stats.min_max_normalise(finals)
+    matrices = {}
+    for lab in labels:
+        seeds = set.intersection(*[{r.seed for r in by[(lab, t)].finished} for t in tasks])
+        if not seeds:
+            notes.append(f"{lab}: no seed finished on every aggregated task; left out of the aggregate.")
+            continue
+        partial = {r.seed for t in tasks for r in by[(lab, t)].finished} - seeds
+        if partial:
+            notes.append(f"{lab}: seeds {sorted(partial)} did not finish on every task and are left out of the aggregate.")
+        m = np.empty((len(seeds), len(tasks)))
+        for j, t in enumerate(tasks):
+            lo, hi = ranges[t]
+            per_seed = {r.seed: r.returns[-1] for r in by[(lab, t)].finished}
+            for i, s in enumerate(sorted(seeds)):
+                m[i, j] = (per_seed[s] - lo) / (hi - lo) if hi > lo else 0.5
+        matrices[lab] = m
+    return matrices, tasks
+
+
+def kl_curves(line: Line, edges: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    from klperbench.logging.read import read_recording
+
+    curves = []
+    for r in line.finished:
+        if not r.recording.exists():
+            continue
+        series = read_recording(r.recording).scalars.get("kl/trained_batch")
+        if series is not None and series[0].size:
+            curves.append(plots.binned(series[0], series[1], edges))
+    return curves
+
+
+def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screenshot: bool = False) -> Report:
+    runs = find_runs(paths)
+    if not runs:
+        raise FileNotFoundError(f"no run directories (with .hydra/config.yaml) under {', '.join(map(str, paths))}")
+    lines = group(runs)
+    tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent if out.parent.exists() else None))
+    report = Report(out, lines)
+    _notes_on_completeness(runs, lines, report.notes)
+
+    report.results = results_rows(lines)
+    matrices, agg_tasks = score_matrices(lines, report.notes)
+    for lab, m in matrices.items():
+        point, lo, hi = stats.iqm_with_ci(m, reps=reps, seed=seed)
+        report.aggregate.append({"line": lab, "runs": m.shape[0], "tasks": m.shape[1], "iqm": point, "ci_low": lo, "ci_high": hi,
+                                 "mean": float(m.mean())})
+    klper = [lab for lab in matrices if lab.split()[1:2] == ["klper"]] if matrices else []
+    for k in klper:
+        for base in matrices:
+            if base == k or base.split()[1:2] == ["klper"]:
+                continue
+            p, lo, hi = stats.probability_of_improvement_with_ci(matrices[k], matrices[base], reps=reps, seed=seed)
+            report.improvement.append({"x": k, "y": base, "p": p, "ci_low": lo, "ci_high": hi, "tasks": len(agg_tasks)})
+
+    tasks = sorted({l.task for l in lines})
+    for task in _progress(tasks, "figures"):
+        task_lines = [l for l in lines if l.task == task and l.finished]
+        if not task_lines:
+            continue
+        series = {l.label: [(r.steps, r.returns) for r in l.finished] for l in task_lines}
+        fig = plots.curve_figure(task, series, "evaluation return", f"{task}: learning curves (mean, shading: half a std)")
+        report.figures += plots.save(fig, tmp, f"curves_{_slug(task)}")
+        edges = np.unique(np.concatenate([[0], *[r.steps for l in task_lines for r in l.finished]]))
+        kl = {l.label: kl_curves(l, edges) for l in task_lines}
+        if any(kl.values()):
+            fig = plots.curve_figure(task, kl, "KL of the trained batch", f"{task}: KL score of the trained batches (binned per evaluation)")
+            report.figures += plots.save(fig, tmp, f"kl_{_slug(task)}")
+        for param in ("buffer.n_candidates", "buffer.sigma"):
+            _ablation(report, task_lines, task, param, tmp)
+
+    if screenshot:
+        _viewer_screenshot(report, tmp)
+    _write_tables(report, tmp)
+    _write_index(report, tmp)
+    if out.exists():
+        shutil.rmtree(out)
+    tmp.rename(out)  # the finished report appears at once; a crash leaves no half-written folder
+    report.figures = [out / f.name for f in report.figures]
+    return report
+
+
+def _viewer_screenshot(report: Report, out: Path) -> None:
+    """viewer.png: one run's recording in the Rerun web viewer (a KLPER run if there is one)."""
+    from klperbench.report import viewer
+
+    why = viewer.available()
+    if why:
+        report.notes.append(f"No viewer screenshot: {why}.")
+        return
+    runs = [r for l in report.lines for r in l.finished if r.recording.exists()]
+    if not runs:
+        return
+    run = next((r for r in runs if str(r.config.get("buffer.name", "")).startswith("klper")), runs[0])
+    log.info("viewer screenshot of %s (about a minute)", run.path.name)
+    try:
+        viewer.screenshot([run.recording], out / "viewer.png")
+        report.screenshot = (out / "viewer.png", run.path.name)
+    except Exception as e:  # a report without the picture beats no report
+        report.notes.append(f"No viewer screenshot: {type(e).__name__}: {e}")
+
+
+def _ablation(report: Report, task_lines: list[Line], task: str, param: str, out: Path) -> None:
+    values = {l.settings[param] for l in task_lines if l.settings.get(param) is not None}
+    if len(values) < 2:
+        return
+    points: dict[str, dict[float, list[float]]] = {}
+    for l in task_lines:
+        if l.settings.get(param) is None:
+            continue
+        rest = {k: v for k, v in l.settings.items() if k != param}
+        from klperbench.report.collect import label_of
+
+        points.setdefault(label_of(rest), {})[float(l.settings[param])] = [r.returns[-1] for r in l.finished]
+    fig = plots.ablation_figure(task, param, points)
+    report.figures += plots.save(fig, out, f"ablation_{param.split('.')[-1]}_{_slug(task)}")
+
+
+def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
+    bad = [r for r in runs if not r.finished]
+    for r in bad:
+        got = r.evaluations[-1]["env_step"] if r.evaluations else 0
+        why = f": {r.error}" if r.error else ""
+        notes.append(f"INCOMPLETE: {r.path.name} ({r.status}, evaluated up to step {got}{why}); not in any average.")
+    for task in sorted({l.task for l in lines}):
+        task_lines = [l for l in lines if l.task == task]
+        all_seeds = set().union(*({r.seed for r in l.runs} for l in task_lines))
+        for l in task_lines:
+            missing = sorted(all_seeds - {r.seed for r in l.finished})
+            if missing:
+                notes.append(f"MISSING: {task} / {l.label}: seeds {missing} have no finished run.")
+    budgets = {}
+    for l in lines:
+        if "train.total_steps" in l.settings:
+            budgets.setdefault((l.task, l.settings.get("buffer.name")), set()).add(l.settings["train.total_steps"])
+    if any(len(v) > 1 for v in budgets.values()):
+        notes.append("Runs with different budgets (train.total_steps) are shown as separate lines, never averaged together.")
+
+
+def _fmt(x: float, digits: int = 1) -> str:
+    return "n/a" if not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _write_tables(report: Report, out: Path) -> None:
+    with open(out / "results.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(report.results[0]))
+        w.writeheader()
+        w.writerows(report.results)
+    md = ["| task | line | seeds | final return (mean ± std) | AUC (mean ± std) | steps | incomplete |", "|---|---|---|---|---|---|---|"]
+    for r in report.results:
+        md.append(f"| {r['task']} | {r['line']} | {r['seeds']} | {_fmt(r['final_mean'])} ± {_fmt(r['final_std'])} | "
+                  f"{_fmt(r['auc_mean'])} ± {_fmt(r['auc_std'])} | {r['steps']} | {r['incomplete']} |")
+    (out / "results.md").write_text("\n".join(md) + "\n")
+    agg = ["| line | runs x tasks | IQM [95% CI] | mean |", "|---|---|---|---|"]
+    for a in report.aggregate:
+        agg.append(f"| {a['line']} | {a['runs']} x {a['tasks']} | {a['iqm']:.3f} [{a['ci_low']:.3f}, {a['ci_high']:.3f}] | {a['mean']:.3f} |")
+    if report.improvement:
+        agg += ["", "| P(X > Y) | X | Y | tasks | P [95% CI] |", "|---|---|---|---|---|"]
+        for p in report.improvement:
+            agg.append(f"| | {p['x']} | {p['y']} | {p['tasks']} | {p['p']:.3f} [{p['ci_low']:.3f}, {p['ci_high']:.3f}] |")
+    (out / "aggregate.md").write_text("\n".join(agg) + "\n")
+    with open(out / "aggregate.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["kind", "x", "y", "runs", "tasks", "estimate", "ci_low", "ci_high"])
+        for a in report.aggregate:
+            w.writerow(["iqm", a["line"], "", a["runs"], a["tasks"], a["iqm"], a["ci_low"], a["ci_high"]])
+        for p in report.improvement:
+            w.writerow(["probability_of_improvement", p["x"], p["y"], "", p["tasks"], p["p"], p["ci_low"], p["ci_high"]])
+
+
+def _rerun_commands(report: Report) -> list[tuple[str, str]]:
+    by_label: dict[str, list[str]] = {}
+    for l in report.lines:
+        by_label.setdefault(l.label, []).extend(str(r.recording) for r in l.finished if r.recording.exists())
+    return [(lab, "rerun " + " ".join(f"'{p}'" for p in paths)) for lab, paths in by_label.items() if paths]
+
+
+NORMALISATION = ("Scores for the aggregate are final evaluation returns normalised per task by the range of final "
+                 "returns of all runs in this report on that task: (x - min) / (max - min). IQM: interquartile mean "
+                 "over runs x tasks; intervals: 95% stratified bootstrap (percentile), {reps} resamples. "
+                 "P(X > Y): probability that a run of X beats a run of Y on the same task (Mann-Whitney), averaged over tasks.")
+
+
+def _write_index(report: Report, out: Path) -> None:
+    commands = _rerun_commands(report)
+    (out / "rerun_commands.sh").write_text("#!/bin/sh\n# Open each line's runs side by side in the Rerun viewer.\n" +
+                                           "".join(f"# {lab}\n{cmd}\n" for lab, cmd in commands))
+    figs = [f for f in report.figures if f.suffix == ".png"]
+    md = ["# klperbench report", ""]
+    if report.notes:
+        md += ["## Completeness", ""] + [f"- {n}" for n in report.notes] + [""]
+    md += ["## Results per task", "", (out / "results.md").read_text(), "## Aggregate", "",
+           NORMALISATION.format(reps=2000), "", (out / "aggregate.md").read_text(), "## Figures", ""]
+    md += [f"![{f.stem}]({f.name})" for f in figs]
+    if report.screenshot:
+        md += ["", f"### The Rerun viewer on {report.screenshot[1]}", "", "![viewer](viewer.png)"]
+    md += ["", "## Open in the Rerun viewer", "", "```sh"] + [f"# {lab}\n{cmd}" for lab, cmd in commands] + ["```", ""]
+    (out / "index.md").write_text("\n".join(md))
+    body = [f"<h1>klperbench report</h1>"]
+    if report.notes:
+        body += ["<h2>Completeness</h2><ul>"] + [f"<li>{html.escape(n)}</li>" for n in report.notes] + ["</ul>"]
+    body += ["<h2>Results per task</h2>", _md_table_html(out / "results.md"), "<h2>Aggregate</h2>",
+             f"<p>{html.escape(NORMALISATION.format(reps=2000))}</p>", _md_table_html(out / "aggregate.md"), "<h2>Figures</h2>"]
+    body += [f'<figure><img src="{f.name}" alt="{f.stem}"><figcaption>{f.stem}</figcaption></figure>' for f in figs]
+    if report.screenshot:
+        body.append(f'<figure><img src="viewer.png" alt="Rerun viewer"><figcaption>The Rerun web viewer on '
+                    f'{html.escape(report.screenshot[1])} (its stored layout)</figcaption></figure>')
+    body += ["<h2>Open in the Rerun viewer</h2>"] + [f"<p>{html.escape(lab)}</p><pre>{html.escape(cmd)}</pre>" for lab, cmd in commands]
+    (out / "index.html").write_text("<!doctype html><html><head><meta charset='utf-8'><title>klperbench report</title>"
+                                    "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
+                                    "td,th{border:1px solid #ccc;padding:3px 6px}img{max-width:100%}</style></head><body>"
+                                    + "\n".join(body) + "</body></html>")
+
+
+def _md_table_html(path: Path) -> str:
+    rows, out = path.read_text().strip().splitlines(), []
+    for block in "\n".join(rows).split("\n\n"):
+        lines = [l for l in block.splitlines() if l.strip()]
+        if not lines:
+            continue
+        cells = [[c.strip() for c in l.strip("|").split("|")] for l in lines if not set(l) <= set("|-")]
+        head, *rest = cells
+        out.append("<table><tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in head) + "</tr>" +
+                   "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rest) + "</table>")
+    return "\n".join(out)

@@ -1,0 +1,38 @@
+"""`klperbench-report DIR [DIR ...] [-o OUT]`: a report folder from sweep or run directories."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="klperbench-report", description="Figures, tables and statistics from klperbench runs.")
+    p.add_argument("dirs", nargs="+", type=Path, help="sweep directories (outputs/multirun/...) or single run directories")
+    p.add_argument("-o", "--out", type=Path, help="report folder (default: <first dir>/report)")
+    p.add_argument("--bootstrap", type=int, default=2000, help="bootstrap resamples for the intervals (default 2000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
+    p.add_argument("--no-screenshot", action="store_true",
+                   help="skip the Rerun web-viewer screenshot (it needs Chromium and Playwright, and about a minute)")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    from klperbench.report.build import build
+
+    out = args.out or args.dirs[0] / "report"
+    if args.bootstrap < 1:
+        p.error(f"--bootstrap must be >= 1, got {args.bootstrap}")
+    try:
+        report = build(args.dirs, out, reps=args.bootstrap, seed=args.seed, screenshot=not args.no_screenshot)
+    except FileNotFoundError as e:
+        print(f"klperbench-report: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    n_runs = sum(len(l.runs) for l in report.lines)
+    print(f"klperbench-report: {n_runs} runs in {len(report.lines)} lines; report: {out / 'index.html'}")
+    for note in report.notes:
+        print(f"  note: {note}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,163 @@
+"""Finding runs on disk and grouping them by what differs in their saved configs.
+
+A run is a directory with `.hydra/config.yaml` (written before the job starts), `status.json`
+(running / finished / failed) and `eval.csv`. Grouping reads each run's saved config, never its
+directory name: keys whose values differ between runs (other than the seed and the keys that do not
+change results, IGNORED) define the lines of the report.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from klperbench.logging.table import read_eval_table
+
+# Keys that never separate lines: the seed is what a line averages over; the rest do not change
+# results (threads, progress display, logging cadence) or are paths.
+IGNORED_PREFIXES = ("seed", "device", "threads", "deterministic", "log.", "hydra.")
+
+
+@dataclass
+class Run:
+    path: Path
+    config: dict[str, Any]  # flattened, resolved: {"buffer.n_candidates": 8, ...}
+    status: str  # finished, failed, running, or "no status" (the job never started training)
+    error: str | None = None
+    evaluations: list[dict] = field(default_factory=list)
+
+    @property
+    def seed(self) -> int:
+        return int(self.config.get("seed", 0))
+
+    @property
+    def task(self) -> str:
+        return str(self.config.get("env.name"))
+
+    @property
+    def finished(self) -> bool:
+        return self.status == "finished" and bool(self.evaluations)
+
+    @property
+    def steps(self) -> np.ndarray:
+        return np.array([e["env_step"] for e in self.evaluations], dtype=np.int64)
+
+    @property
+    def returns(self) -> np.ndarray:
+        return np.array([e["return_mean"] for e in self.evaluations], dtype=np.float64)
+
+    @property
+    def recording(self) -> Path:
+        return self.path / "recording.rrd"
+
+
+def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, key + "."))
+        elif isinstance(v, list):
+            out[key] = tuple(v)
+        else:
+            out[key] = v
+    return out
+
+
+def load_run(path: Path) -> Run:
+    import klperbench.config  # noqa: F401  (registers the resolvers the saved config uses)
+
+    cfg = OmegaConf.load(path / ".hydra" / "config.yaml")
+    try:
+        config = flatten(OmegaConf.to_container(cfg, resolve=True))
+    except Exception:  # an unresolvable interpolation: keep what resolves
+        config = flatten(OmegaConf.to_container(cfg, resolve=False))
+    status_file = path / "status.json"
+    status, error = "no status", None
+    if status_file.exists():
+        try:
+            s = json.loads(status_file.read_text())
+            status, error = s.get("status", "no status"), s.get("error")
+        except json.JSONDecodeError:
+            status, error = "unreadable status", f"{status_file} is not valid JSON"
+    evaluations = read_eval_table(path / "eval.csv") if (path / "eval.csv").exists() else []
+    return Run(path, config, status, error, evaluations)
+
+
+def find_runs(paths: list[Path]) -> list[Run]:
+    """Every run directory at or below `paths` (sweep directories or run directories)."""
+    seen, runs = set(), []
+    for p in paths:
+        p = Path(p)
+        if not p.exists():
+            raise FileNotFoundError(f"{p} does not exist")
+        candidates = [p] if (p / ".hydra" / "config.yaml").exists() else sorted(c.parent.parent for c in p.rglob(".hydra/config.yaml"))
+        for c in candidates:
+            c = c.resolve()
+            if c not in seen:
+                seen.add(c)
+                runs.append(load_run(c))
+    return runs
+
+
+def varying_keys(runs: list[Run]) -> list[str]:
+    """Config keys whose values differ between the runs, the ignored ones left out."""
+    keys = sorted(set().union(*(r.config for r in runs))) if runs else []
+    out = []
+    for k in keys:
+        if k.startswith(IGNORED_PREFIXES) or k in ("env.name",):
+            continue
+        # a key only some runs have (a strategy's own parameter) varies only if those runs differ in
+        # it: the strategy's name already tells the runs with and without it apart
+        if len({repr(r.config[k]) for r in runs if k in r.config}) > 1:
+            out.append(k)
+    return out
+
+
+@dataclass
+class Line:
+    """Runs of one task that differ only in their seed: one line of a figure, one row of a table."""
+
+    task: str
+    label: str
+    settings: dict[str, Any]  # the varying keys' values, env keys excluded
+    runs: list[Run]
+
+    @property
+    def finished(self) -> list[Run]:
+        return [r for r in self.runs if r.finished]
+
+    @property
+    def incomplete(self) -> list[Run]:
+        return [r for r in self.runs if not r.finished]
+
+
+def label_of(settings: dict[str, Any]) -> str:
+    """'td3 klper' plus the other settings that differ: 'td3 klper n_candidates=4'."""
+    parts = [str(settings[k]) for k in ("agent.name", "buffer.name") if k in settings]
+    for k, v in settings.items():
+        if k in ("agent.name", "buffer.name"):
+            continue
+        short = k.split(".", 1)[1] if k.startswith(("buffer.", "agent.")) else k
+        parts.append(f"{short}={v}")
+    return " ".join(parts) if parts else "all runs"
+
+
+def group(runs: list[Run]) -> list[Line]:
+    varying = [k for k in varying_keys(runs) if not k.startswith("env.")]
+    always = [k for k in ("agent.name", "buffer.name") if k not in varying]
+    lines: dict[tuple, Line] = {}
+    for r in runs:
+        settings = {k: r.config[k] for k in always + varying if k in r.config}
+        key = (r.task, tuple((k, repr(v)) for k, v in settings.items()))
+        if key not in lines:
+            lines[key] = Line(r.task, label_of(settings), settings, [])
+        lines[key].runs.append(r)
+    for line in lines.values():
+        line.runs.sort(key=lambda r: r.seed)
+    return sorted(lines.values(), key=lambda l: (l.task, l.label))

@@ -1,0 +1,79 @@
+"""Figures: learning curves (the paper's Figs. 1 and 3), KL curves of the trained batches
+(Figs. 2 and 4), and ablation plots, each as PNG and SVG."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only, never a window
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+FIGSIZE, DPI = (8, 5), 100  # 800 x 500 pixel PNGs
+
+
+def save(fig, out: Path, stem: str) -> list[Path]:
+    paths = [out / f"{stem}.png", out / f"{stem}.svg"]
+    fig.savefig(paths[0], dpi=DPI)
+    fig.savefig(paths[1])
+    plt.close(fig)
+    return paths
+
+
+def mean_and_half_std(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Curves on the steps all of them share: (steps, mean, half the std over runs)."""
+    common = curves[0][0]
+    for s, _ in curves[1:]:
+        common = np.intersect1d(common, s)
+    stacked = np.stack([v[np.searchsorted(s, common)] for s, v in curves])
+    return common, stacked.mean(0), 0.5 * stacked.std(0)
+
+
+def curve_figure(task: str, series: dict[str, list[tuple[np.ndarray, np.ndarray]]], ylabel: str, title: str):
+    fig, ax = plt.subplots(figsize=FIGSIZE)
+    for label, curves in series.items():
+        if not curves:
+            continue
+        steps, mean, half = mean_and_half_std(curves)
+        line, = ax.plot(steps, mean, label=f"{label} (n={len(curves)})")
+        ax.fill_between(steps, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def binned(steps: np.ndarray, values: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean of `values` within each [edges[i], edges[i+1]) bin, at the bin's right edge: a smoothed
+    KL curve on the evaluation grid."""
+    idx = np.searchsorted(edges, steps, side="right") - 1
+    keep = (idx >= 0) & (idx < len(edges) - 1)
+    sums = np.bincount(idx[keep], weights=values[keep], minlength=len(edges) - 1)
+    counts = np.bincount(idx[keep], minlength=len(edges) - 1)
+    ok = counts > 0
+    return edges[1:][ok], sums[ok] / counts[ok]
+
+
+def ablation_figure(task: str, param: str, points: dict[str, dict[float, list[float]]]):
+    """Final return against an ablated parameter: mean and std over seeds, one line per group."""
+    fig, ax = plt.subplots(figsize=FIGSIZE)
+    for label, by_value in points.items():
+        xs = sorted(by_value)
+        means = [np.mean(by_value[x]) for x in xs]
+        stds = [np.std(by_value[x]) for x in xs]
+        ax.errorbar(xs, means, yerr=stds, marker="o", capsize=4, label=label)
+    if param.endswith("n_candidates"):
+        ax.set_xscale("log", base=2)
+    ax.set_xlabel(param)
+    ax.set_ylabel("final evaluation return")
+    ax.set_title(f"{task}: final return against {param}")
+    ax.grid(alpha=0.3)
+    if len(points) > 1:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,88 @@
+"""A screenshot of a recording as a user sees it: the Rerun web viewer, served on loopback, rendered
+by headless Chromium (software WebGL), driven by Playwright.
+
+    rerun --serve-web --bind 127.0.0.1 --port G --web-viewer-port W RUN.rrd
+    chromium -> http://127.0.0.1:W?url=rerun+http://127.0.0.1:G/proxy&renderer=webgl
+
+The native viewer needs a display and a GPU; the web viewer needs neither. Start-up takes tens of
+seconds under software rendering.
+"""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.parse
+from pathlib import Path
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
+]
+
+
+def available() -> str | None:
+    """None if a screenshot can be taken here, else why not."""
+    if not Path(CHROMIUM).exists():
+        return f"{CHROMIUM} is not installed (Debian package chromium)"
+    try:
+        import playwright  # noqa: F401
+    except ImportError:
+        return "the Python package playwright is not installed"
+    if shutil.which("rerun", path=str(Path(sys.executable).parent)) is None and shutil.which("rerun") is None:
+        return "the rerun command (rerun-sdk) is not on PATH"
+    return None
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_for_port(port: int, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.2)
+    raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout:.0f} s")
+
+
+def screenshot(recordings: list[Path], png: Path, settle_s: float = 45.0, size=(1600, 1000)) -> Path:
+    """Serve `recordings` with the web viewer, wait `settle_s` seconds for it to load and lay out the
+    stored blueprint, and save a PNG of the page."""
+    from playwright.sync_api import sync_playwright
+
+    rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+    grpc, web = _free_port(), _free_port()
+    server = subprocess.Popen(
+        [rerun, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc), "--web-viewer-port", str(web),
+         *[str(r) for r in recordings]],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    try:
+        _wait_for_port(web, 60)
+        _wait_for_port(grpc, 60)
+        source = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
+        url = f"http://127.0.0.1:{web}?url={source}&renderer=webgl"
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+            page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+            page.goto(url, wait_until="load", timeout=120_000)
+            page.wait_for_timeout(settle_s * 1000)
+            png.parent.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(png))
+            browser.close()
+    finally:
+        server.terminate()
+        try:
+            server.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            server.kill()
+    return png

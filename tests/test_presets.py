@@ -1,0 +1,51 @@
+"""Experiment presets (conf/experiment) and their laptop form (budget=laptop)."""
+
+import pytest
+
+from conftest import klperbench_cli
+
+PAPER_TASKS = "hopper,walker2d,halfcheetah,inverted_pendulum,reacher,lunarlander"
+
+
+def sweep_params(compose, *overrides):
+    cfg = compose(list(overrides), return_hydra_config=True)
+    return cfg, dict(cfg.hydra.sweeper.params)
+
+
+@pytest.mark.parametrize("preset,agent,batch", [("paper_td3", "td3", 256), ("paper_ddpg", "ddpg", 64)])
+def test_paper_grids(compose, preset, agent, batch):
+    cfg, params = sweep_params(compose, f"experiment={preset}")
+    assert params == {"env": PAPER_TASKS, "buffer": "klper,per,uniform", "seed": "range(0,5)"}
+    assert (cfg.agent.name, cfg.agent.batch_size, cfg.train.total_steps, cfg.train.eval_every, cfg.train.eval_episodes) == (
+        agent, batch, 1_000_000, 5000, 5)
+
+
+def test_laptop_budget_shrinks_any_preset(compose):
+    cfg, params = sweep_params(compose, "experiment=paper_td3", "budget=laptop")
+    assert (cfg.train.total_steps, cfg.train.start_steps, cfg.train.eval_every) == (20000, 1000, 2000)
+    assert params["seed"] == "range(0,3)" and params["env"] == PAPER_TASKS
+
+
+def test_ablation_presets(compose):
+    cfg, params = sweep_params(compose, "experiment=ablation_n")
+    assert cfg.buffer.name == "klper" and params["buffer.n_candidates"] == "1,2,4,8,16"
+    cfg, params = sweep_params(compose, "experiment=ablation_sigma")
+    options = params["klper_reference"].split(",")
+    assert options == ["sigma_0.01", "sigma_0.05", "sigma_0.1", "sigma_0.2", "sigma_0.5", "true_noise"]
+    one = compose(["experiment=ablation_sigma", "klper_reference=sigma_0.05"]).buffer
+    assert (one.reference, one.sigma) == ("isotropic", 0.05)
+    assert compose(["experiment=ablation_sigma", "klper_reference=true_noise"]).buffer.reference == "exploration_noise"
+    cfg, params = sweep_params(compose, "experiment=dmc")
+    assert params["env"].split(",")[0] == "cheetah-run" and cfg.train.total_steps == 500_000
+
+
+@pytest.mark.slow
+def test_a_preset_runs_from_the_command_line(tmp_path):
+    # the preset's grid, narrowed on the command line (command-line values win over the preset's)
+    r = klperbench_cli(["-m", "experiment=ablation_sigma", "budget=laptop", "env=inverted_pendulum", "seed=0",
+                        "klper_reference=sigma_0.05,true_noise", "train.total_steps=300", "train.start_steps=100",
+                        "train.eval_every=300", "train.eval_episodes=1", "agent.batch_size=16", "buffer.capacity=1000",
+                        "log.progress=none"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    runs = sorted(tmp_path.glob("outputs/multirun/ablation_sigma/*/*/status.json"))
+    assert len(runs) == 2 and all('"finished"' in p.read_text() for p in runs)

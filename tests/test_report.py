@@ -1,0 +1,170 @@
+"""The report on synthetic run directories with known numbers, and end to end on a real sweep."""
+
+import csv
+import json
+import struct
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from conftest import TINY, klperbench_cli
+from klperbench.logging.table import EvalTable
+from klperbench.report import stats
+from klperbench.report.build import build
+
+STEPS = [1000, 2000, 3000, 4000]
+
+
+def curve(task, buffer, seed):
+    """Known evaluation returns: grow with the step; klper > per > uniform on task 'hopper'."""
+    bonus = {"uniform": 0.0, "per": 10.0, "klper": 20.0}[buffer] * (1 if task == "hopper" else -0.5)
+    scale = 100.0 if task == "hopper" else 1.0
+    return [scale * (i + 1) + bonus + 3.0 * seed for i in range(len(STEPS))]
+
+
+def make_run(root: Path, name: str, overrides: list[str], returns: list[float], status="finished", steps=STEPS):
+    from klperbench.config import compose
+
+    d = root / name
+    (d / ".hydra").mkdir(parents=True)
+    (d / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(compose(overrides)))
+    table = EvalTable(d / "eval.csv")
+    for s, r in zip(steps, returns):
+        table.append({"env_step": s, "return_mean": r, "return_std": 0.0, "return_min": r, "return_max": r,
+                      "episodes": 5, "length_mean": 100.0, "success_rate": None})
+    (d / "status.json").write_text(json.dumps({"status": status}))
+    return d
+
+
+@pytest.fixture
+def sweep(tmp_path):
+    root = tmp_path / "sweep"
+    i = 0
+    for task in ("hopper", "inverted_pendulum"):
+        for buffer in ("uniform", "per", "klper"):
+            for seed in (0, 1, 2):
+                make_run(root, f"{i}_{task}_{buffer}_{seed}", [f"env={task}", f"buffer={buffer}", f"seed={seed}"], curve(task, buffer, seed))
+                i += 1
+    return root
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_tables_equal_independent_computations(sweep, tmp_path):
+    report = build([sweep], tmp_path / "report", reps=300, seed=0)
+    rows = {(r["task"], r["line"]): r for r in read_csv(tmp_path / "report" / "results.csv")}
+    assert len(rows) == 6
+    for task in ("hopper", "inverted_pendulum"):
+        for buffer in ("uniform", "per", "klper"):
+            r = rows[(task, f"td3 {buffer}")]
+            curves = np.array([curve(task, buffer, s) for s in (0, 1, 2)])
+            assert int(r["seeds"]) == 3 and r["seed_ids"] == "0 1 2"
+            assert float(r["final_mean"]) == pytest.approx(curves[:, -1].mean())
+            assert float(r["final_std"]) == pytest.approx(curves[:, -1].std())
+            aucs = [np.trapezoid(c, STEPS) / (STEPS[-1] - STEPS[0]) for c in curves]
+            assert float(r["auc_mean"]) == pytest.approx(np.mean(aucs))
+    # aggregate: min-max normalised final returns per task, IQM over 3 seeds x 2 tasks
+    finals = {t: np.array([[curve(t, b, s)[-1] for s in (0, 1, 2)] for b in ("klper", "per", "uniform")]) for t in ("hopper", "inverted_pendulum")}
+    norm = {t: (v - v.min()) / (v.max() - v.min()) for t, v in finals.items()}
+    agg = {a["line"]: a for a in report.aggregate}
+    for i, b in enumerate(("klper", "per", "uniform")):
+        m = np.column_stack([norm["hopper"][i], norm["inverted_pendulum"][i]])
+        assert agg[f"td3 {b}"]["iqm"] == pytest.approx(stats.iqm(m))
+        assert agg[f"td3 {b}"]["ci_low"] <= agg[f"td3 {b}"]["iqm"] <= agg[f"td3 {b}"]["ci_high"]
+    poi = {(p["x"], p["y"]): p["p"] for p in report.improvement}
+    # hopper: klper beats uniform in every pair except where seeds overlap; computed independently:
+    x = np.column_stack([norm["hopper"][0], norm["inverted_pendulum"][0]])
+    y = np.column_stack([norm["hopper"][2], norm["inverted_pendulum"][2]])
+    assert poi[("td3 klper", "td3 uniform")] == pytest.approx(stats.probability_of_improvement(x, y))
+    assert set(poi) == {("td3 klper", "td3 uniform"), ("td3 klper", "td3 per")}
+    assert not report.notes
+
+
+def test_figures_are_valid_images(sweep, tmp_path):
+    report = build([sweep], tmp_path / "report", reps=50)
+    out = tmp_path / "report"
+    for task in ("hopper", "inverted_pendulum"):
+        assert png_size(out / f"curves_{task}.png") == (800, 500)
+        assert ET.parse(out / f"curves_{task}.svg").getroot().tag.endswith("svg")
+    index = (out / "index.html").read_text()
+    assert "curves_hopper.png" in index and "IQM" in index
+    assert (out / "index.md").exists() and (out / "aggregate.md").exists()
+    assert {f.name for f in report.figures} >= {"curves_hopper.png", "curves_hopper.svg"}
+
+
+def test_incomplete_sweep_is_reported_as_incomplete(sweep, tmp_path):
+    # a seed still running (fewer evaluations) and a job that crashed
+    make_run(sweep, "90_running", ["env=hopper", "buffer=klper", "seed=3"], [1.0, 2.0], status="running", steps=STEPS[:2])
+    make_run(sweep, "91_failed", ["env=hopper", "buffer=per", "seed=3"], [], status="failed")
+    report = build([sweep], tmp_path / "report", reps=50)
+    text = " ".join(report.notes)
+    assert "INCOMPLETE: 90_running (running, evaluated up to step 2000" in text
+    assert "INCOMPLETE: 91_failed (failed" in text
+    assert "MISSING: hopper / td3 klper: seeds [3]" in text and "MISSING: hopper / td3 uniform: seeds [3]" in text
+    rows = {(r["task"], r["line"]): r for r in read_csv(tmp_path / "report" / "results.csv")}
+    assert rows[("hopper", "td3 klper")]["seeds"] == "3" and rows[("hopper", "td3 klper")]["incomplete"] == "1"
+    assert "INCOMPLETE" in (tmp_path / "report" / "index.md").read_text()
+
+
+def test_runs_with_different_budgets_are_never_averaged(tmp_path):
+    root = tmp_path / "sweep"
+    for seed in (0, 1):
+        make_run(root, f"a{seed}", ["env=hopper", "buffer=klper", f"seed={seed}", "train.total_steps=4000"], [1, 2, 3, 4])
+        make_run(root, f"b{seed}", ["env=hopper", "buffer=klper", f"seed={seed}", "train.total_steps=8000"], [10, 20, 30, 40])
+    report = build([root], tmp_path / "report", reps=50)
+    labels = sorted(l.label for l in report.lines)
+    assert labels == ["td3 klper train.total_steps=4000", "td3 klper train.total_steps=8000"]
+    assert any("different budgets" in n for n in report.notes)
+
+
+def test_ablation_plot_when_runs_differ_in_n(tmp_path):
+    root = tmp_path / "sweep"
+    for n in (1, 4, 16):
+        for seed in (0, 1):
+            make_run(root, f"n{n}_{seed}", ["env=hopper", "buffer=klper", f"buffer.n_candidates={n}", f"seed={seed}"], [n, n, n, n + seed])
+    build([root], tmp_path / "report", reps=50)
+    assert png_size(tmp_path / "report" / "ablation_n_candidates_hopper.png") == (800, 500)
+
+
+def test_report_command_errors(tmp_path):
+    import subprocess
+    import sys
+
+    exe = Path(sys.executable).with_name("klperbench-report")
+    r = subprocess.run([str(exe), str(tmp_path / "nowhere")], capture_output=True, text=True)
+    assert r.returncode == 2 and "does not exist" in r.stderr
+    (tmp_path / "empty").mkdir()
+    r = subprocess.run([str(exe), str(tmp_path / "empty")], capture_output=True, text=True)
+    assert r.returncode == 2 and "no run directories" in r.stderr
+
+
+@pytest.mark.slow
+def test_end_to_end_multirun_then_report(tmp_path):
+    r = klperbench_cli(["-m", "buffer=klper,uniform", "seed=0-1", *TINY, "train.total_steps=400", "train.eval_every=200"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    (sweep,) = tmp_path.glob("outputs/multirun/*")
+    import subprocess
+    import sys
+
+    rep = subprocess.run([str(Path(sys.executable).with_name("klperbench-report")), str(sweep), "--no-screenshot"],
+                         capture_output=True, text=True)
+    assert rep.returncode == 0, rep.stderr
+    out = sweep / "report"
+    assert png_size(out / "curves_inverted_pendulum.png") == (800, 500)
+    assert png_size(out / "kl_inverted_pendulum.png") == (800, 500)
+    rows = read_csv(out / "results.csv")
+    assert sorted(r["line"] for r in rows) == ["td3 klper", "td3 uniform"] and all(r["seeds"] == "2" for r in rows)
+    cmds = (out / "rerun_commands.sh").read_text()
+    assert cmds.count("rerun '") == 2 and "recording.rrd" in cmds
