@@ -13,6 +13,8 @@ Usage: klperbench [-m] [KEY=VALUE ...]
   klperbench -m hydra/launcher=joblib buffer=klper,per,uniform seed=0-2   parallel local jobs
   klperbench --cfg job                                print the composed config
   klperbench-tasks                                    every task: family, observation/action sizes
+  klperbench -m experiment=paper_td3 budget=laptop    a preset grid (paper_td3, paper_ddpg, ablation_n, ...)
+  klperbench-report outputs/multirun/<time>           figures, tables and statistics of a sweep
 
 Public keys: seed, device (cpu|cuda|auto), train.total_steps, train.start_steps, train.eval_every,
   train.eval_episodes, agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma.
