@@ -35,6 +35,7 @@ log = logging.getLogger("klperbench.report")
 class Report:
     out: Path
     lines: list[Line]
+    reps: int = 2000
     notes: list[str] = field(default_factory=list)
     figures: list[Path] = field(default_factory=list)
     results: list[dict] = field(default_factory=list)
@@ -131,7 +132,7 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
         raise FileNotFoundError(f"no run directories (with .hydra/config.yaml) under {', '.join(map(str, paths))}")
     lines = group(runs)
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent if out.parent.exists() else None))
-    report = Report(out, lines)
+    report = Report(out, lines, reps)
     _notes_on_completeness(runs, lines, report.notes)
 
     report.results = results_rows(lines)
@@ -250,9 +251,9 @@ def _write_tables(report: Report, out: Path) -> None:
     for a in report.aggregate:
         agg.append(f"| {a['line']} | {a['runs']} x {a['tasks']} | {a['iqm']:.3f} [{a['ci_low']:.3f}, {a['ci_high']:.3f}] | {a['mean']:.3f} |")
     if report.improvement:
-        agg += ["", "| P(X > Y) | X | Y | tasks | P [95% CI] |", "|---|---|---|---|---|"]
+        agg += ["", "| X | Y | tasks | P(X > Y) [95% CI] |", "|---|---|---|---|"]
         for p in report.improvement:
-            agg.append(f"| | {p['x']} | {p['y']} | {p['tasks']} | {p['p']:.3f} [{p['ci_low']:.3f}, {p['ci_high']:.3f}] |")
+            agg.append(f"| {p['x']} | {p['y']} | {p['tasks']} | {p['p']:.3f} [{p['ci_low']:.3f}, {p['ci_high']:.3f}] |")
     (out / "aggregate.md").write_text("\n".join(agg) + "\n")
     with open(out / "aggregate.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -285,7 +286,7 @@ def _write_index(report: Report, out: Path) -> None:
     if report.notes:
         md += ["## Completeness", ""] + [f"- {n}" for n in report.notes] + [""]
     md += ["## Results per task", "", (out / "results.md").read_text(), "## Aggregate", "",
-           NORMALISATION.format(reps=2000), "", (out / "aggregate.md").read_text(), "## Figures", ""]
+           NORMALISATION.format(reps=report.reps), "", (out / "aggregate.md").read_text(), "## Figures", ""]
     md += [f"![{f.stem}]({f.name})" for f in figs]
     if report.screenshot:
         md += ["", f"### The Rerun viewer on {report.screenshot[1]}", "", "![viewer](viewer.png)"]
@@ -295,7 +296,7 @@ def _write_index(report: Report, out: Path) -> None:
     if report.notes:
         body += ["<h2>Completeness</h2><ul>"] + [f"<li>{html.escape(n)}</li>" for n in report.notes] + ["</ul>"]
     body += ["<h2>Results per task</h2>", _md_table_html(out / "results.md"), "<h2>Aggregate</h2>",
-             f"<p>{html.escape(NORMALISATION.format(reps=2000))}</p>", _md_table_html(out / "aggregate.md"), "<h2>Figures</h2>"]
+             f"<p>{html.escape(NORMALISATION.format(reps=report.reps))}</p>", _md_table_html(out / "aggregate.md"), "<h2>Figures</h2>"]
     body += [f'<figure><img src="{f.name}" alt="{f.stem}"><figcaption>{f.stem}</figcaption></figure>' for f in figs]
     if report.screenshot:
         body.append(f'<figure><img src="viewer.png" alt="Rerun viewer"><figcaption>The Rerun web viewer on '
