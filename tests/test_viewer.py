@@ -23,3 +23,6 @@ def test_web_viewer_shows_the_stored_blueprint(compose, tmp_path):
     text = subprocess.run(["tesseract", str(png), "stdout"], capture_output=True, text=True).stdout
     for title in ("Evaluation return", "histogram of candidates", "quantiles of candidates"):
         assert title in text, (title, text)
+    # the viewer server is gone once the screenshot is taken (no process left spinning a core)
+    left = subprocess.run(["pgrep", "-f", f"rerun.*{result.recording}"], capture_output=True, text=True).stdout.split()
+    assert left == []

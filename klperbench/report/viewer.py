@@ -10,7 +10,9 @@ seconds under software rendering.
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -61,10 +63,12 @@ def screenshot(recordings: list[Path], png: Path, settle_s: float = 45.0, size=(
 
     rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
     grpc, web = _free_port(), _free_port()
+    # Its own process group: the `rerun` entry point starts the viewer binary as a child, and
+    # terminating only the entry point would leave the server running (and spinning a core).
     server = subprocess.Popen(
         [rerun, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc), "--web-viewer-port", str(web),
          *[str(r) for r in recordings]],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
     )
     try:
         _wait_for_port(web, 60)
@@ -80,9 +84,17 @@ def screenshot(recordings: list[Path], png: Path, settle_s: float = 45.0, size=(
             page.screenshot(path=str(png))
             browser.close()
     finally:
-        server.terminate()
-        try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        _stop_group(server)
     return png
+
+
+def _stop_group(process: subprocess.Popen) -> None:
+    """SIGTERM to the server's whole process group, SIGKILL if it has not ended in 10 s."""
+    try:
+        os.killpg(process.pid, signal.SIGTERM)
+        process.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    except ProcessLookupError:
+        pass
