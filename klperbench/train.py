@@ -226,12 +226,12 @@ class Trainer:
                     ctx = SampleContext(agent.act, agent.exploration_std, diag_var, step, total_steps)
                     batch = strategy.sample(batch_size, ctx)
                     data = storage.get(batch.indices)
-                    update = agent.update(data, batch.weights)
-                    strategy.update(batch.indices, update.td_error)
                     kl = batch.kl
-                    if kl is None:
+                    if kl is None:  # scored with the actor before the update, as KLPER scores its candidates
                         with torch.no_grad():
                             kl = kl_score((agent.act(data.obs) - data.action).unsqueeze(0), diag_var)[0]
+                    update = agent.update(data, batch.weights)
+                    strategy.update(batch.indices, update.td_error)
                     values = dict(update.metrics)
                     values["kl/trained_batch"] = kl
                     for name, v in batch.info.items():
