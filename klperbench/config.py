@@ -22,6 +22,12 @@ class TrainConfig:
     start_steps: int = II("kb_first:${env.start_steps},${agent.start_steps}")
     eval_every: int = 5_000
     eval_episodes: int = 5
+    # Checkpoints (checkpoint.py): every this many env steps (0: never) and at least every this many
+    # minutes (0: no time limit); the newest `checkpoint_keep` are kept, and all are deleted once the
+    # run finishes. A preemption signal (SIGTERM, SIGUSR1, SIGUSR2) always writes one.
+    checkpoint_every: int = 50_000
+    checkpoint_every_minutes: float = 30.0
+    checkpoint_keep: int = 1
 
 
 @dataclass
@@ -43,6 +49,8 @@ class RunConfig:
     device: str = "cpu"  # cpu, cuda or auto
     threads: Optional[int] = None  # torch threads; None: 1 under a parallel launcher, else torch's default
     deterministic: bool = True  # torch.use_deterministic_algorithms (same seed, same run)
+    # A run directory (or a sweep directory) to continue: its own overrides are used, see cli.py
+    resume: Optional[str] = None
     agent: Any = MISSING
     buffer: Any = MISSING
     env: EnvConfig = MISSING

@@ -122,3 +122,27 @@ def make_env(cfg: EnvConfig, seed: int | None = None) -> gym.Env:
     if seed is not None:
         env.action_space.seed(seed)
     return env
+
+
+def random_state(env: gym.Env) -> dict:
+    """Every generator the task draws from, as plain Python values (for checkpoints).
+
+    Gymnasium tasks (MuJoCo, Box2D, gymnasium-robotics) draw initial states and goals from
+    `env.unwrapped.np_random`; dm-control tasks from `task.random`. Restoring these and resetting
+    reproduces the episode that followed, which the checkpoint's episode replay relies on.
+    """
+    u = env.unwrapped
+    state: dict = {"np_random": u.np_random.bit_generator.state}
+    task = getattr(getattr(u, "_env", None), "task", None)
+    if task is not None and hasattr(task, "random"):
+        name, keys, pos, has_gauss, cached = task.random.get_state()
+        state["task_random"] = [str(name), [int(k) for k in keys], int(pos), int(has_gauss), float(cached)]
+    return state
+
+
+def set_random_state(env: gym.Env, state: dict) -> None:
+    u = env.unwrapped
+    u.np_random.bit_generator.state = state["np_random"]
+    if "task_random" in state:
+        name, keys, pos, has_gauss, cached = state["task_random"]
+        u._env.task.random.set_state((name, np.asarray(keys, dtype=np.uint32), pos, has_gauss, cached))

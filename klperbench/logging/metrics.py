@@ -23,6 +23,7 @@ class MetricBuffer:
         self._candidates: list[torch.Tensor] = []  # KLPER candidate scores since the last histogram
         self._candidate_steps: list[int] = []
         self._histograms: list[tuple[int, torch.Tensor]] = []  # (step, pooled scores) ready to write
+        self.device_of_candidates = torch.device("cpu")
 
     def record(self, step: int, values: dict) -> None:
         """Append one value per named series at `step` (0-d tensors or Python numbers)."""
@@ -37,6 +38,14 @@ class MetricBuffer:
         if len(self._candidates) >= self.histogram_every:
             self._histograms.append((step, torch.cat(self._candidates)))
             self._candidates, self._candidate_steps = [], []
+
+    def pending(self) -> dict:
+        """What a checkpoint must carry after a flush: the candidate scores pooled for the next histogram."""
+        return {"candidates": [c.detach().cpu() for c in self._candidates], "steps": list(self._candidate_steps)}
+
+    def restore_pending(self, state: dict) -> None:
+        self._candidates = [c.to(self.device_of_candidates) for c in state["candidates"]]
+        self._candidate_steps = [int(s) for s in state["steps"]]
 
     def flush(self) -> None:
         """Write everything buffered; raise DivergenceError after writing the finite prefix."""

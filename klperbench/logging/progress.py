@@ -10,7 +10,7 @@ log = logging.getLogger("klperbench")
 
 
 class Progress:
-    def __init__(self, total: int, mode: str, every_s: float, label: str):
+    def __init__(self, total: int, mode: str, every_s: float, label: str, start: int = 0):
         if mode == "auto":
             mode = "bar" if sys.stderr.isatty() else "lines"
         if mode not in ("bar", "lines", "none"):
@@ -20,7 +20,7 @@ class Progress:
         self.mode, self.total, self.every_s, self.label = mode, total, every_s, label
         self.last_return: float | None = None
         self._t0 = self._last_line = time.perf_counter()
-        self._last_step = 0
+        self._last_step = start  # a resumed run starts where its checkpoint is
         self._bar = None
         if mode == "bar":
             import os
@@ -34,7 +34,7 @@ class Progress:
             except OSError:
                 sized = False
             self._bar = tqdm(
-                total=total, desc=label, unit="step", smoothing=0.05, dynamic_ncols=sized,
+                total=total, initial=start, desc=label, unit="step", smoothing=0.05, dynamic_ncols=sized,
                 ncols=None if sized else 100, nrows=None if sized else 20,
             )
 

@@ -16,7 +16,9 @@ would cost seconds per 10,000 steps). Entity paths:
 
 from __future__ import annotations
 
+import os
 import uuid
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +58,35 @@ def default_blueprint(strategy_views: list) -> rrb.Blueprint:
     return rrb.Blueprint(rrb.Grid(*views), auto_views=True, collapse_panels=True)
 
 
+_MAGIC = b"RRF2"  # rerun-sdk 0.41's .rrd: a 12-byte header, then messages of (kind u64, length u64, payload)
+_DATA_KINDS = (1, 2, 3)  # store info, Arrow data, blueprint activation; 0 ends the stream (a footer follows)
+
+
+def complete_prefix_length(path: str | Path) -> int:
+    """Bytes of `path` up to the end of its last complete data message.
+
+    A process killed while writing leaves a partial message at the end, which Rerun's reader refuses
+    as a whole file; the prefix reads. For a file of an unknown layout the whole size is returned and
+    the reader decides.
+    """
+    import struct
+
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        if f.read(12)[:4] != _MAGIC:
+            return size
+        offset = 12
+        while True:
+            f.seek(offset)
+            header = f.read(16)
+            if len(header) < 16:
+                return offset
+            kind, length = struct.unpack("<QQ", header)
+            if kind not in _DATA_KINDS or offset + 16 + length > size:
+                return offset
+            offset += 16 + length
+
+
 class RerunSink:
     def __init__(self, path: str | Path, rec_id: str, name: str, blueprint: rrb.Blueprint):
         self.path = Path(path)
@@ -63,11 +94,13 @@ class RerunSink:
         self.rec.save(str(self.path), default_blueprint=blueprint)
         self.rec.send_recording_name(name)
         self.rec.set_log_time_enabled(False)
+        self.rows = 0  # rows on the env_step timeline sent so far (a checkpoint records it)
 
     def scalars(self, entity: str, steps: np.ndarray, values: np.ndarray) -> None:
         """One column write of a scalar series."""
         if len(steps) == 0:
             return
+        self.rows += len(steps)
         self.rec.send_columns(
             entity,
             indexes=[rr.TimeColumn(TIMELINE, sequence=np.asarray(steps, dtype=np.int64))],
@@ -81,8 +114,69 @@ class RerunSink:
             return
         counts, edges = np.histogram(values, bins=bins)
         centres = (edges[:-1] + edges[1:]) / 2
+        self.rows += 1
         self.rec.set_time(TIMELINE, sequence=int(step))
         self.rec.log(entity, rr.BarChart(counts.astype(np.float64), abscissa=centres))
+
+    @classmethod
+    def resumed(cls, path: str | Path, rec_id: str, name: str, blueprint: rrb.Blueprint, rows: int, last_step: int) -> "RerunSink":
+        """Continue a recording from a checkpoint: the same recording id, holding exactly what was
+        logged up to `last_step`, then whatever the resumed run logs.
+
+        The recording is read back up to its last complete message (a killed run may leave half a
+        message at the end), its rows up to `last_step` are sent into a new file, and the new file
+        replaces the old one. Rows a killed run logged after its checkpoint are dropped, so nothing is
+        duplicated; the kept rows must number `rows`, the count the checkpoint recorded, so nothing
+        is missing either.
+        """
+        import pyarrow.compute as pc
+        from rerun.chunk import Chunk, RrdReader
+
+        from klperbench.checkpoint import CheckpointError
+
+        path = Path(path)
+        advice = "delete the run's checkpoints/ to start the run over"
+        if not path.exists():
+            raise CheckpointError(f"{path} is missing, so the run's recording cannot be continued; {advice}")
+        prefix = path.with_name(f".{path.name}.prefix")
+        with open(path, "rb") as src, open(prefix, "wb") as dst:
+            dst.write(src.read(complete_prefix_length(path)))
+        kept, found = [], 0
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "no footer": the file of a run that was killed
+                reader = RrdReader(str(prefix))
+                for chunk in reader.stream(store=reader.recordings()[0]):
+                    if TIMELINE not in chunk.timeline_names:
+                        continue  # properties and the recording name: the new stream sends its own
+                    batch = chunk.to_record_batch()
+                    batch = batch.filter(pc.less_equal(batch.column(TIMELINE), last_step))
+                    if batch.num_rows:
+                        found += batch.num_rows
+                        kept += Chunk.from_record_batch(batch)
+        except Exception as e:  # noqa: BLE001 - one message, whatever the reader raised
+            raise CheckpointError(f"{path} could not be read back ({str(e)[:200]}); {advice}") from None
+        finally:
+            prefix.unlink(missing_ok=True)
+        if found != rows:
+            raise CheckpointError(
+                f"{path} holds {found} rows up to env step {last_step}, the checkpoint recorded {rows}: the "
+                f"recording was altered or replaced since; {advice}"
+            )
+        fresh = path.with_name(f".{path.name}.resumed")
+        sink = cls(fresh, rec_id, name, blueprint)
+        if kept:
+            sink.rec.send_chunks(kept)
+        sink.rows = found
+        sink.rec.flush()
+        os.replace(fresh, path)  # the stream keeps writing to the same (renamed) file
+        sink.path = path
+        return sink
+
+    def flush(self) -> int:
+        """Write everything sent so far to the file; returns the number of rows logged."""
+        self.rec.flush()
+        return self.rows
 
     def close(self) -> None:
         self.rec.flush()

@@ -14,10 +14,19 @@ COLUMNS = ("env_step", "return_mean", "return_std", "return_min", "return_max", 
 
 
 class EvalTable:
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, rows: list[dict] = ()):
+        """A new table holding `rows` (a resumed run's evaluations up to its checkpoint), written to a
+        temporary file and renamed, so an existing eval.csv is replaced whole or not at all."""
         self.path = Path(path)
-        with open(self.path, "w", newline="") as f:
-            csv.writer(f).writerow(COLUMNS)
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(COLUMNS)
+            for row in rows:
+                w.writerow([_cell(row.get(c)) for c in COLUMNS])
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
 
     def append(self, row: dict) -> None:
         with open(self.path, "a", newline="") as f:

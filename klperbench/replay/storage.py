@@ -111,12 +111,16 @@ class Storage:
 
     # -- state ------------------------------------------------------------------------------------
     def state_dict(self) -> dict:
+        """The filled rows, from the host copy (which holds every row, flushed to a device or not).
+
+        A full storage's tensors are saved as they are (a slice would be cloned, since torch.save
+        writes a view's whole underlying storage): no second copy of a 1M-row buffer in memory."""
         n = self.size
         return {
             "capacity": self.capacity,
             "ptr": self.ptr,
             "size": n,
-            **{k: self._host[k][:n].clone() if self._data is self._host else self._data[k][:n].cpu() for k in _FIELDS},
+            **{k: self._host[k] if n == self.capacity else self._host[k][:n].clone() for k in _FIELDS},
         }
 
     def load_state_dict(self, state: dict) -> None:

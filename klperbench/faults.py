@@ -1,0 +1,53 @@
+"""Fault injection for the kill-and-resume tests: real SIGKILLs at chosen points of a run.
+
+Set KLPERBENCH_FAULT to one or more comma-separated `point@step` entries, optionally filtered to one
+seed with `/seed=N`:
+
+    KLPERBENCH_FAULT=step@1700                      SIGKILL after env step 1700 completes
+    KLPERBENCH_FAULT=checkpoint-written@1000        after the checkpoint's temporary file is written,
+                                                    before its rename
+    KLPERBENCH_FAULT=checkpoint-renamed@1000        after the rename, before latest.json names it
+    KLPERBENCH_FAULT=step@300/seed=1                only in the run with seed 1 (a sweep's one job)
+
+Each fault fires once per run directory: a marker file `.fault-<point>-<step>` is written just before
+the kill, so the resumed run goes past the same point. Without the variable this module does nothing
+but one dictionary lookup per call.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+from pathlib import Path
+
+VARIABLE = "KLPERBENCH_FAULT"
+_run_dir: Path | None = None
+_seed: int | None = None
+
+
+def configure(run_dir: str | Path, seed: int) -> None:
+    global _run_dir, _seed
+    _run_dir, _seed = Path(run_dir), int(seed)
+
+
+def _armed() -> list[tuple[str, int, int | None]]:
+    spec = os.environ.get(VARIABLE, "")
+    out = []
+    for item in filter(None, (s.strip() for s in spec.split(","))):
+        where, _, only = item.partition("/seed=")
+        point, _, step = where.partition("@")
+        out.append((point, int(step), int(only) if only else None))
+    return out
+
+
+def point(name: str, step: int) -> None:
+    """SIGKILL this process if KLPERBENCH_FAULT names (name, step) and it has not fired here yet."""
+    if VARIABLE not in os.environ or _run_dir is None:
+        return
+    for p, s, only in _armed():
+        if p == name and s == step and (only is None or only == _seed):
+            marker = _run_dir / f".fault-{name}-{step}"
+            if marker.exists():
+                continue
+            marker.write_text("fired\n")
+            os.kill(os.getpid(), signal.SIGKILL)
