@@ -13,12 +13,15 @@ seed: 0
 device: cpu
 
 hydra:
+  callbacks:
+    sweep_report:  # the end-of-sweep summary of jobs that did not finish (klperbench/sweep.py)
+      _target_: klperbench.sweep.SweepReport
   job:
     name: klperbench
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [agent, buffer, env, seed, device, threads, hydra.launcher.n_jobs]
+        exclude_keys: [agent, buffer, env, seed, device, threads, resume, hydra.launcher.n_jobs]
   run:
     dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${agent.name}_${buffer.name}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
   sweep:

@@ -9,6 +9,7 @@ plugins are selectable by name in the main process and in every launcher's worke
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 from pathlib import Path
@@ -83,34 +84,96 @@ def _on_parallel_launcher() -> bool:
     return "joblib" in target.lower() or "ray" in target.lower()
 
 
-@hydra.main(version_base="1.3", config_path="pkg://klperbench.conf", config_name="config")
-def hydra_main(cfg: DictConfig) -> float | None:
-    from klperbench import train
+def record_failure(run_dir: Path, e: BaseException) -> None:
+    """status.json says failed, with the error, unless the run itself already said so."""
     from klperbench.train import STATUS, write_status
 
-    run_dir = HydraConfig.get().runtime.output_dir
+    status = Path(run_dir) / STATUS
+    if not status.exists() or '"failed"' not in status.read_text():
+        write_status(Path(run_dir), status="failed", error=f"{type(e).__name__}: {e}")
+
+
+def report_result(result) -> None:
+    final = result.evaluations[-1]["return_mean"] if result.evaluations else float("nan")
+    if result.already_finished:
+        print(f"klperbench: {result.run_dir} already finished (final eval return {final:.2f}); not training again; recording: {result.recording}")
+    else:
+        resumed = f", resumed from env step {result.resumed_from}" if result.resumed_from is not None else ""
+        print(f"klperbench: finished {result.run_dir} (final eval return {final:.2f}{resumed}); recording: {result.recording}")
+
+
+@hydra.main(version_base="1.3", config_path="pkg://klperbench.conf", config_name="config")
+def hydra_main(cfg: DictConfig) -> float | None:
+    from hydra.types import RunMode
+
+    from klperbench import sweep, train
+    from klperbench.preemption import Preempted
+
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
     if cfg.threads is None and _on_parallel_launcher():
         with open_dict(cfg):
             cfg.threads = 1  # parallel jobs must not fight over cores
+    if hydra_cfg.mode == RunMode.MULTIRUN:
+        return sweep.run_isolated(cfg, run_dir)  # a failing job must not end the sweep
     try:
         result = train.run(cfg, run_dir)
+    except Preempted as e:
+        print(f"klperbench: preempted: {e}", file=sys.stderr)
+        raise SystemExit(e.exit_code) from None
     except BaseException as e:
-        status = Path(run_dir) / STATUS
-        if not status.exists() or '"failed"' not in status.read_text():
-            write_status(Path(run_dir), status="failed", error=f"{type(e).__name__}: {e}")
+        record_failure(run_dir, e)
         if isinstance(e, KlperbenchError):
             print(f"klperbench: error: {e}", file=sys.stderr)
             raise SystemExit(e.exit_code) from None
         raise
-    final = result.evaluations[-1]["return_mean"]
-    print(f"klperbench: finished {run_dir} (final eval return {final:.2f}); recording: {result.recording}")
-    return final
+    report_result(result)
+    return result.evaluations[-1]["return_mean"]
+
+
+_RESUME = re.compile(r"^\+{0,2}resume=(.*)$")
+
+
+def expand_resume(argv: list[str]) -> list[str]:
+    """`resume=DIR`: the command that made DIR, pointed at DIR, plus any other arguments given.
+
+    DIR is a run directory (it has .hydra/overrides.yaml: the run's own overrides are replayed with
+    hydra.run.dir=DIR) or a sweep directory (it has multirun.yaml: the sweep's overrides, launcher
+    included, are replayed with -m and hydra.sweep.dir=DIR). The run then continues from its newest
+    checkpoint; finished jobs are reported and skipped. An argument given beside resume= that changes
+    the config is refused by the checkpoint check, naming the difference.
+    """
+    found = [(i, m.group(1)) for i, a in enumerate(argv) if (m := _RESUME.match(a))]
+    if not found:
+        return argv
+    if len(found) > 1 or "," in found[0][1]:
+        raise KlperbenchError("resume= takes one directory (a run or a whole sweep), e.g. resume=outputs/multirun/2026-01-01_12-00-00")
+    i, value = found[0]
+    rest = argv[:i] + argv[i + 1 :]
+    where = Path(value).expanduser()
+    if not where.is_dir():
+        raise KlperbenchError(f"resume={value}: no such directory; name a run directory (with .hydra/) or a sweep directory (with multirun.yaml)")
+    if (where / ".hydra" / "overrides.yaml").exists():
+        saved = [str(o) for o in OmegaConf.load(where / ".hydra" / "overrides.yaml")]
+        rest = [a for a in rest if a not in ("-m", "--multirun")]
+        return [*saved, *rest, f"hydra.run.dir={where}"]
+    if (where / "multirun.yaml").exists():
+        hydra_overrides = OmegaConf.load(where / "multirun.yaml").hydra.overrides
+        task = [str(o) for o in hydra_overrides.task]
+        launcher = [str(o) for o in hydra_overrides.hydra if not str(o).startswith(("hydra.sweep.dir=", "hydra.mode="))]
+        rest = [a for a in rest if a not in ("-m", "--multirun")]
+        return ["-m", *task, *launcher, *rest, f"hydra.sweep.dir={where}"]
+    raise KlperbenchError(
+        f"resume={value}: {where} is neither a run directory (no .hydra/overrides.yaml) nor a sweep directory (no multirun.yaml)"
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
+    from klperbench import sweep
+
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        argv = rewrite_seed_ranges(argv)
+        argv = rewrite_seed_ranges(expand_resume(argv))
         register()
     except KlperbenchError as e:
         print(f"klperbench: error: {e}", file=sys.stderr)
@@ -123,7 +186,15 @@ def main(argv: list[str] | None = None) -> None:
             file=sys.stderr,
         )
     sys.argv = [sys.argv[0], *argv]
-    hydra_main()
+    sweep.DRIVER_PID = os.getpid()
+    try:
+        hydra_main()
+    except SystemExit as e:
+        if e.code == sweep.EXIT_REQUEUE and sweep.last_summary is None:
+            sweep.report()  # a sweep stopped by a preemption signal: say where each job stands
+        raise
+    if sweep.last_summary is not None and sweep.last_summary.exit_code:
+        raise SystemExit(sweep.last_summary.exit_code)
 
 
 if __name__ == "__main__":

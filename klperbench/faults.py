@@ -8,6 +8,7 @@ seed with `/seed=N`:
                                                     before its rename
     KLPERBENCH_FAULT=checkpoint-renamed@1000        after the rename, before latest.json names it
     KLPERBENCH_FAULT=step@300/seed=1                only in the run with seed 1 (a sweep's one job)
+    KLPERBENCH_FAULT=step@300/in=_per_              only in runs whose directory name contains "_per_"
 
 Each fault fires once per run directory: a marker file `.fault-<point>-<step>` is written just before
 the kill, so the resumed run goes past the same point. Without the variable this module does nothing
@@ -30,22 +31,33 @@ def configure(run_dir: str | Path, seed: int) -> None:
     _run_dir, _seed = Path(run_dir), int(seed)
 
 
-def _armed() -> list[tuple[str, int, int | None]]:
+def _armed() -> list[tuple[str, int, str, str]]:
     spec = os.environ.get(VARIABLE, "")
     out = []
     for item in filter(None, (s.strip() for s in spec.split(","))):
-        where, _, only = item.partition("/seed=")
+        where, _, only = item.partition("/")
         point, _, step = where.partition("@")
-        out.append((point, int(step), int(only) if only else None))
+        key, _, value = only.partition("=")
+        out.append((point, int(step), key, value))
     return out
+
+
+def _applies(key: str, value: str) -> bool:
+    if not key:
+        return True
+    if key == "seed":
+        return int(value) == _seed
+    if key == "in":
+        return value in _run_dir.name
+    raise ValueError(f"{VARIABLE}: unknown filter {key!r}; use /seed=N or /in=TEXT")
 
 
 def point(name: str, step: int) -> None:
     """SIGKILL this process if KLPERBENCH_FAULT names (name, step) and it has not fired here yet."""
     if VARIABLE not in os.environ or _run_dir is None:
         return
-    for p, s, only in _armed():
-        if p == name and s == step and (only is None or only == _seed):
+    for p, s, key, value in _armed():
+        if p == name and s == step and _applies(key, value):
             marker = _run_dir / f".fault-{name}-{step}"
             if marker.exists():
                 continue

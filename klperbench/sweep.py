@@ -1,0 +1,213 @@
+"""Fault-isolated sweeps: each multirun job trains in its own child process, and the sweep ends with
+a summary of the jobs that did not finish and the command that re-runs only them.
+
+    launcher (basic, joblib, submitit, ray) --> hydra_main(cfg) in the launcher's process
+        --> run_isolated(cfg, run_dir): python -m klperbench.job <run_dir>   (the training)
+    SweepReport.on_multirun_end --> summary of <sweep dir>/*/status.json
+
+A job that raises, diverges, is refused a plugin, or is killed outright (SIGKILL, the OOM killer, a
+segfault in a simulator) ends only its child: its launcher process records the failure in the job's
+status.json and returns, so every other job runs to the end and keeps its results, whatever the
+launcher. Preemption signals reaching the launcher's process are forwarded to the child, which
+checkpoints and exits with EXIT_REQUEUE; under submitit the job is then requeued through submitit's
+own handler, so the requeued job resumes from that checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shlex
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig, OmegaConf
+
+from klperbench.preemption import EXIT_REQUEUE, SIGNALS
+
+log = logging.getLogger("klperbench")
+
+JOB_CONFIG = ".job-config.yaml"  # the job's resolved config, handed to the child process
+DRIVER_PID: int | None = None  # the process that runs the sweep (set by cli.main)
+_sweep_dir: Path | None = None
+last_summary: "SweepSummary | None" = None
+
+
+def _finished_message(run_dir: Path) -> str | None:
+    try:
+        status = json.loads((run_dir / "status.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if status.get("status") != "finished":
+        return None
+    return f"final eval return {status.get('final_eval_return', float('nan')):.2f}"
+
+
+def _submitit_requeue_handler(previous: dict):
+    """submitit's checkpoint-and-requeue handler, if this process is a submitit job."""
+    try:
+        from submitit.core.job_environment import JobEnvironment
+    except ImportError:
+        return None, None
+    sig = JobEnvironment._usr_sig()
+    handler = previous.get(sig, signal.getsignal(sig))
+    if getattr(handler, "__name__", "") == "checkpoint_and_try_requeue":
+        return sig, handler
+    return None, None
+
+
+def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
+    """Train one sweep job in a child process; never raises for the job's own failure."""
+    from klperbench.checkpoint import config_differences
+    from klperbench.train import CONFIG, write_status
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
+    done = _finished_message(run_dir)
+    if done is not None and (run_dir / CONFIG).exists() and not config_differences((run_dir / CONFIG).read_text(), config_yaml):
+        print(f"klperbench: {run_dir} already finished ({done}); not training again", flush=True)
+        return json.loads((run_dir / "status.json").read_text()).get("final_eval_return")
+    tmp = run_dir / f".{JOB_CONFIG}.tmp"
+    tmp.write_text(config_yaml)
+    os.replace(tmp, run_dir / JOB_CONFIG)
+
+    child = subprocess.Popen([sys.executable, "-m", "klperbench.job", str(run_dir)])
+    received: list[int] = []
+    previous: dict = {}
+
+    def forward(signum, frame):
+        received.append(signum)
+        try:
+            child.send_signal(signum)
+        except ProcessLookupError:
+            pass
+
+    on_main_thread = _on_main_thread()
+    if on_main_thread:
+        for sig in SIGNALS:
+            previous[sig] = signal.signal(sig, forward)
+    try:
+        rc = child.wait()
+    finally:
+        if on_main_thread:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+    if rc == 0:
+        try:
+            return json.loads((run_dir / "status.json").read_text()).get("final_eval_return")
+        except (OSError, ValueError):
+            return None
+    if rc < 0:  # killed by a signal: the child could not record it itself
+        name = signal.Signals(-rc).name
+        from klperbench.checkpoint import CheckpointError, manifest
+
+        try:
+            info = manifest(run_dir)
+        except CheckpointError:
+            info = None
+        where = f"its newest checkpoint is at env step {info['env_step']}" if info else "it had written no checkpoint"
+        write_status(run_dir, status="failed", error=f"killed by {name}; {where}", killed_by=name)
+        log.error("job %s was killed by %s", run_dir.name, name)
+        return None
+    if rc == EXIT_REQUEUE:
+        usr_sig, requeue = _submitit_requeue_handler(previous)
+        if requeue is not None:
+            log.warning("job %s checkpointed after a preemption signal; requeueing it through submitit", run_dir.name)
+            requeue(usr_sig, None)  # requeues and exits this process
+        if received and os.getpid() == DRIVER_PID:
+            raise SystemExit(EXIT_REQUEUE)  # the basic launcher's own process was signalled: stop the sweep
+        return None
+    log.error("job %s failed with exit status %d (see its status.json and klperbench.log)", run_dir.name, rc)
+    return None
+
+
+def _on_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+@dataclass
+class JobState:
+    path: Path
+    status: str
+    error: str | None
+
+
+@dataclass
+class SweepSummary:
+    sweep_dir: Path
+    jobs: list[JobState]
+
+    @property
+    def unfinished(self) -> list[JobState]:
+        return [j for j in self.jobs if j.status != "finished"]
+
+    @property
+    def exit_code(self) -> int:
+        bad = self.unfinished
+        if not bad:
+            return 0
+        return EXIT_REQUEUE if all(j.status == "preempted" for j in bad) else 1
+
+    def text(self) -> str:
+        bad = self.unfinished
+        lines = [f"klperbench: sweep {self.sweep_dir}: {len(self.jobs) - len(bad)} of {len(self.jobs)} jobs finished"]
+        if not bad:
+            return lines[0]
+        lines[0] += f", {len(bad)} did not:"
+        for j in bad:
+            lines.append(f"  {j.path.name}: {j.status}" + (f": {j.error}" if j.error else ""))
+        lines.append("re-run only these (finished jobs are skipped, the others resume from their newest checkpoint):")
+        lines.append(f"  klperbench resume={shlex.quote(str(self.sweep_dir))}")
+        lines.append("or one of them alone:")
+        lines.append(f"  klperbench resume={shlex.quote(str(bad[0].path))}")
+        return "\n".join(lines)
+
+
+def summarize(sweep_dir: Path) -> SweepSummary:
+    jobs = []
+    for d in sorted((p for p in Path(sweep_dir).iterdir() if (p / ".hydra").is_dir()), key=_job_order):
+        try:
+            s = json.loads((d / "status.json").read_text())
+            status, error = s.get("status", "unknown"), s.get("error")
+        except FileNotFoundError:
+            status, error = "not started", "the job never began training (see its klperbench.log)"
+        except (OSError, ValueError):
+            status, error = "unreadable status", f"{d / 'status.json'} is not valid JSON"
+        if status == "running":
+            status, error = "killed", "status.json still said 'running' when the sweep ended"
+        jobs.append(JobState(d, status, error))
+    return SweepSummary(Path(sweep_dir), jobs)
+
+
+def _job_order(path: Path):
+    head = path.name.split("_", 1)[0]
+    return (int(head), path.name) if head.isdigit() else (1 << 30, path.name)
+
+
+class SweepReport(Callback):
+    """Hydra callback (conf/config.yaml): remembers the sweep dir, prints the summary at the end."""
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        global _sweep_dir
+        _sweep_dir = Path(str(config.hydra.sweep.dir))
+
+    def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
+        report()
+
+
+def report() -> SweepSummary | None:
+    """Print the summary of the sweep this process ran (if it ran one)."""
+    global last_summary
+    if _sweep_dir is None or not _sweep_dir.is_dir():
+        return None
+    last_summary = summarize(_sweep_dir)
+    print(last_summary.text(), file=sys.stderr if last_summary.unfinished else sys.stdout, flush=True)
+    return last_summary
