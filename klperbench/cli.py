@@ -168,12 +168,44 @@ def expand_resume(argv: list[str]) -> list[str]:
     )
 
 
+_LAUNCHER_EXTRAS = {
+    "submitit_local": ("hydra_plugins.hydra_submitit_launcher", "slurm"),
+    "submitit_slurm": ("hydra_plugins.hydra_submitit_launcher", "slurm"),
+    "slurm": ("hydra_plugins.hydra_submitit_launcher", "slurm"),
+    "ray": ("hydra_plugins.hydra_ray_launcher", "ray"),
+    "ray_aws": ("hydra_plugins.hydra_ray_launcher", "ray"),
+}
+
+
+def check_launcher_extra(argv: list[str]) -> None:
+    """A launcher from an optional extra that is not installed: say which extra, not 'not found'."""
+    for arg in argv:
+        key, _, value = arg.lstrip("+~").partition("=")
+        if key == "hydra/launcher" and value in _LAUNCHER_EXTRAS:
+            module, extra = _LAUNCHER_EXTRAS[value]
+            if _missing(module):
+                raise KlperbenchError(
+                    f"hydra/launcher={value} needs klperbench's optional extra {extra!r}: pip install 'klperbench[{extra}]' "
+                    "(launchers always available: basic, joblib)"
+                )
+
+
+def _missing(module: str) -> bool:
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(module) is None
+    except ModuleNotFoundError:
+        return True
+
+
 def main(argv: list[str] | None = None) -> None:
     from klperbench import sweep
 
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         argv = rewrite_seed_ranges(expand_resume(argv))
+        check_launcher_extra(argv)
         register()
     except KlperbenchError as e:
         print(f"klperbench: error: {e}", file=sys.stderr)

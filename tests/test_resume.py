@@ -1,0 +1,296 @@
+"""Runs that survive: kill-and-resume exactness, preemption signals, refused checkpoints.
+
+Kills are real SIGKILLs, fired by the run itself at chosen points through KLPERBENCH_FAULT
+(klperbench/faults.py), or sent from here. "Exact" means number for number: eval.csv byte for byte and
+every recorded series (losses, KL, priorities, histograms) value for value; only the wall-clock
+series perf/steps_per_second may differ in value (its steps must still match).
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import TINY, klperbench_cli
+from klperbench import checkpoint
+from klperbench.logging.read import read_recording
+from klperbench.logging.rerun_sink import complete_prefix_length, recording_id
+from klperbench.preemption import EXIT_REQUEUE
+
+pytestmark = pytest.mark.slow
+
+# 1500 steps, checkpoints at 400, 800, 1200; InvertedPendulum's short early episodes put the kill
+# points both mid-episode and near episode ends.
+RUN = [*TINY, "train.total_steps=1500", "train.eval_every=300", "train.checkpoint_every=400", "threads=1"]
+KILLS = "step@700,checkpoint-written@800,checkpoint-renamed@1200"
+
+
+def assert_same_run(ref: Path, other: Path) -> None:
+    assert (other / "eval.csv").read_text() == (ref / "eval.csv").read_text()
+    a, b = read_recording(ref / "recording.rrd"), read_recording(other / "recording.rrd")
+    assert sorted(a.scalars) == sorted(b.scalars)
+    for name, (steps, values) in a.scalars.items():
+        other_steps, other_values = b.scalars[name]
+        np.testing.assert_array_equal(other_steps, steps, err_msg=f"{name}: duplicated or missing points")
+        if not name.startswith("perf/"):
+            np.testing.assert_array_equal(other_values, values, err_msg=name)
+    assert sorted(a.bar_charts) == sorted(b.bar_charts)
+    for name, charts in a.bar_charts.items():
+        assert [c[0] for c in b.bar_charts[name]] == [c[0] for c in charts]
+        for (_, va, xa), (_, vb, xb) in zip(charts, b.bar_charts[name]):
+            np.testing.assert_array_equal(vb, va)
+            np.testing.assert_array_equal(xb, xa)
+
+
+@pytest.fixture(scope="module")
+def references(tmp_path_factory):
+    """Uninterrupted runs, one per strategy, made on first use."""
+    made = {}
+
+    def get(buffer: str) -> Path:
+        if buffer not in made:
+            d = tmp_path_factory.mktemp(f"ref_{buffer}")
+            r = klperbench_cli([*RUN, f"buffer={buffer}", f"hydra.run.dir={d}"], cwd=d)
+            assert r.returncode == 0, r.stderr[-3000:]
+            made[buffer] = d
+        return made[buffer]
+
+    return get
+
+
+@pytest.mark.parametrize("buffer", ["uniform", "per", "klper"])
+def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references, buffer):
+    ref = references(buffer)
+    run_dir = tmp_path / "run"
+    args = [*RUN, f"buffer={buffer}", f"hydra.run.dir={run_dir}"]
+    env = {"KLPERBENCH_FAULT": KILLS}
+    codes, seen = [], []
+    for _ in range(6):
+        r = klperbench_cli(args, cwd=tmp_path, env=env)
+        codes.append(r.returncode)
+        if r.returncode == 0:
+            break
+        info = checkpoint.manifest(run_dir)
+        seen.append((info["env_step"], sorted(p.name for p in (run_dir / "checkpoints").iterdir())))
+    assert codes == [-signal.SIGKILL] * 3 + [0], codes
+    # 1: killed after step 700, newest checkpoint 400. 2: killed between writing the 800 checkpoint and
+    # renaming it: the temporary file is there, latest.json still names 400. 3: killed after renaming
+    # the 1200 checkpoint, before latest.json names it: the run resumes from 800.
+    assert seen == [
+        (400, ["latest.json", "step_000000400.pt"]),
+        (400, [".step_000000800.pt.tmp", "latest.json", "step_000000400.pt"]),
+        (800, ["latest.json", "step_000000800.pt", "step_000001200.pt"]),
+    ]
+    assert "resumed from env step 800" in r.stdout
+    assert_same_run(ref, run_dir)
+    rec = read_recording(run_dir / "recording.rrd")
+    config_yaml = (run_dir / "config.yaml").read_text()
+    assert rec.recording_id == recording_id(run_dir, config_yaml)  # the first session's id, kept
+    status = json.loads((run_dir / "status.json").read_text())
+    assert status["status"] == "finished" and status["resumed_from"] == 800
+    assert not (run_dir / "checkpoints").exists()  # a finished run needs no checkpoint
+
+
+def test_a_finished_run_is_reported_and_not_run_again(tmp_path, references):
+    ref = references("uniform")
+    before = {p.name: p.stat().st_mtime_ns for p in ref.iterdir() if p.is_file()}
+    r = klperbench_cli([*RUN, "buffer=uniform", f"hydra.run.dir={ref}"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "already finished" in r.stdout and "not training again" in r.stdout
+    for name in ("eval.csv", "recording.rrd", "status.json"):
+        assert (ref / name).stat().st_mtime_ns == before[name]
+    r = klperbench_cli([f"resume={ref}"], cwd=tmp_path)  # the same, by naming the directory
+    assert r.returncode == 0 and "already finished" in r.stdout
+    r = klperbench_cli([f"resume={ref}", "seed=7"], cwd=tmp_path)
+    assert r.returncode == 2
+    assert "finished run of a different config" in r.stderr and "seed: 0 in the checkpoint, 7 now" in r.stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGUSR1])
+def test_preemption_signal_checkpoints_and_exits_for_requeue(tmp_path, references, sig):
+    ref = references("uniform")
+    run_dir = tmp_path / "run"
+    exe = Path(sys.executable).with_name("klperbench")
+    args = [str(exe), *RUN, "buffer=uniform", f"hydra.run.dir={run_dir}"]
+    env = {k: v for k, v in os.environ.items() if k != "KLPERBENCH_FAULT"}
+    proc = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:  # wait until training is under way (an evaluation was written)
+        table = run_dir / "eval.csv"
+        if table.exists() and len(table.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.05)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == EXIT_REQUEUE, err[-2000:]
+    status = json.loads((run_dir / "status.json").read_text())
+    info = checkpoint.manifest(run_dir)
+    assert status["status"] == "preempted" and signal.Signals(sig).name in status["error"]
+    assert 300 <= info["env_step"] < 1500 and status["env_step"] == info["env_step"]
+    assert f"stopped by {signal.Signals(sig).name} after env step {info['env_step']}" in err
+    r = klperbench_cli([f"resume={run_dir}"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert f"resumed from env step {info['env_step']}" in r.stdout
+    assert_same_run(ref, run_dir)
+
+
+def _checkpointed_run(compose, tmp_path, *extra):
+    """An in-process run stopped by a SIGKILL-free route: train 400 steps, checkpoint, stop."""
+    from klperbench.train import Trainer
+
+    cfg = compose([*RUN, "buffer=per", "train.total_steps=1500", *extra])
+    run_dir = tmp_path / "run"
+    trainer = Trainer(cfg, run_dir)
+    # Stop right after the first checkpoint by delivering the preemption signal to ourselves there.
+    from klperbench import faults
+
+    original = faults.point
+
+    def stop_at(name, step):
+        if name == "step" and step == 400:
+            os.kill(os.getpid(), signal.SIGUSR1)
+        original(name, step)
+
+    faults.point = stop_at
+    try:
+        with pytest.raises(Exception) as stopped:
+            trainer.run()
+    finally:
+        faults.point = original
+    assert type(stopped.value).__name__ == "Preempted"
+    return run_dir
+
+
+def test_checkpoint_of_another_config_or_version_is_refused(compose, tmp_path):
+    from klperbench.train import Trainer
+
+    run_dir = _checkpointed_run(compose, tmp_path)
+    with pytest.raises(checkpoint.CheckpointError) as e:
+        Trainer(compose([*RUN, "buffer=per", "seed=3"]), run_dir).run()
+    assert "belongs to a different run" in str(e.value) and "seed: 0 in the checkpoint, 3 now" in str(e.value)
+    with pytest.raises(checkpoint.CheckpointError) as e:
+        Trainer(compose([*RUN, "buffer=uniform"]), run_dir).run()
+    assert "buffer.name: 'per' in the checkpoint, 'uniform' now" in str(e.value)
+    # Settings that do not change what is computed may differ.
+    r = Trainer(compose([*RUN, "buffer=per", "threads=2", "log.progress=lines", "train.checkpoint_every=1000"]), run_dir).run()
+    assert r.resumed_from == 400
+
+    run_dir = _checkpointed_run(compose, tmp_path / "v")
+    state, info = checkpoint.load(run_dir)
+    state["klperbench_version"] = "0.0.9"
+    state["code_versions"]["strategy"] = "per from klperbench 0.0.9"
+    checkpoint.save(run_dir, state, info["env_step"])
+    with pytest.raises(checkpoint.CheckpointError) as e:
+        Trainer(compose([*RUN, "buffer=per"]), run_dir).run()
+    message = str(e.value)
+    assert "klperbench version: 0.0.9 in the checkpoint, 0.1.0 now" in message
+    assert "strategy code: per from klperbench 0.0.9 in the checkpoint, per from klperbench 0.1.0 now" in message
+
+
+def test_corrupt_checkpoints_get_one_clear_message(compose, tmp_path):
+    from klperbench.train import Trainer
+
+    run_dir = _checkpointed_run(compose, tmp_path)
+    info = checkpoint.manifest(run_dir)
+    path = run_dir / "checkpoints" / info["file"]
+    good = path.read_bytes()
+
+    def refused() -> str:
+        with pytest.raises(checkpoint.CheckpointError) as e:
+            Trainer(compose([*RUN, "buffer=per"]), run_dir).run()
+        return str(e.value)
+
+    path.write_bytes(good[: len(good) // 2])
+    assert "is truncated or altered" in refused()
+    flipped = bytearray(good)
+    flipped[len(good) // 2] ^= 0xFF
+    path.write_bytes(bytes(flipped))
+    assert "is corrupt: its SHA-256 differs" in refused()
+
+    # A file that matches its manifest but would run code when unpickled: weights_only refuses it.
+    class Payload:
+        def __reduce__(self):
+            return (os.system, ("echo pwned > pwned.txt",))
+
+    torch.save({"format": 1, "x": Payload()}, path)
+    checkpoint.write_json_atomic(run_dir / "checkpoints" / "latest.json", {**info, "bytes": path.stat().st_size, "sha256": checkpoint._sha256(path)})
+    message = refused()
+    assert "cannot be read safely" in message and not (tmp_path / "pwned.txt").exists() and not Path("pwned.txt").exists()
+
+    (run_dir / "checkpoints" / "latest.json").write_text('{"file": "step_0')
+    assert "latest.json is corrupt" in refused()
+
+    path.write_bytes(good)  # the command line says the same in one line, no traceback
+    checkpoint.write_json_atomic(run_dir / "checkpoints" / "latest.json", {**info, "bytes": len(good) - 1})
+    r = klperbench_cli([*RUN, "buffer=per", "train.total_steps=1500", f"hydra.run.dir={run_dir}"], cwd=tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1].startswith("klperbench: error: checkpoint ") and "Traceback" not in r.stderr
+
+
+def test_recording_that_lost_rows_is_refused(compose, tmp_path):
+    from klperbench.train import Trainer
+
+    run_dir = _checkpointed_run(compose, tmp_path)
+    rec = run_dir / "recording.rrd"
+    data = rec.read_bytes()
+    rec.write_bytes(data[: len(data) // 3])  # rows logged before the checkpoint are gone
+    with pytest.raises(checkpoint.CheckpointError) as e:
+        Trainer(compose([*RUN, "buffer=per"]), run_dir).run()
+    assert "the checkpoint recorded" in str(e.value) and "recording was altered" in str(e.value)
+
+
+def test_complete_prefix_of_a_recording_cut_mid_message(tmp_path, references):
+    import struct
+
+    data = (references("uniform") / "recording.rrd").read_bytes()
+    boundaries, offset = [], 12  # independent walk over the framing: (kind u64, length u64, payload)
+    while offset + 16 <= len(data):
+        kind, length = struct.unpack_from("<QQ", data, offset)
+        if kind == 0:
+            break
+        offset += 16 + length
+        boundaries.append(offset)
+    whole = tmp_path / "whole.rrd"
+    whole.write_bytes(data)
+    assert complete_prefix_length(whole) == boundaries[-1] < len(data)  # stops before the end-of-stream
+    full = read_recording(whole).scalars["loss/critic"][0]
+    cut = tmp_path / "cut.rrd"
+    for size in (boundaries[-1] - 1, (boundaries[-1] + boundaries[-2]) // 2, len(data) // 2, 200):
+        cut.write_bytes(data[:size])
+        n = complete_prefix_length(cut)
+        assert n == max(b for b in [12, *boundaries] if b <= size)
+        if size > 1000:
+            part = tmp_path / "part.rrd"
+            part.write_bytes(data[:n])
+            steps = read_recording(part).scalars["loss/critic"][0]  # the prefix reads, a prefix of the rows
+            np.testing.assert_array_equal(steps, full[: len(steps)])
+
+
+def test_two_processes_never_train_into_one_directory(compose, tmp_path):
+    from klperbench.errors import ConfigError
+    from klperbench.train import RunLock, Trainer
+
+    with RunLock(tmp_path):
+        with pytest.raises(ConfigError, match=f"another klperbench process \\(pid {os.getpid()}\\) is training in"):
+            Trainer(compose(RUN), tmp_path).run()
+
+
+@pytest.mark.parametrize(
+    "arg, message",
+    [
+        ("resume=/no/such/dir", "resume=/no/such/dir: no such directory"),
+        ("resume=a,b", "resume= takes one directory"),
+        ("resume=.", "is neither a run directory"),
+    ],
+)
+def test_bad_resume_arguments(tmp_path, arg, message):
+    r = klperbench_cli([arg], cwd=tmp_path)
+    assert r.returncode == 2
+    assert message in r.stderr and "Traceback" not in r.stderr
