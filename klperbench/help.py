@@ -15,9 +15,15 @@ Usage: klperbench [-m] [KEY=VALUE ...]
   klperbench-tasks                                    every task: family, observation/action sizes
   klperbench -m experiment=paper_td3 budget=laptop    a preset grid (paper_td3, paper_ddpg, ablation_n, ...)
   klperbench-report outputs/multirun/<time>           figures, tables and statistics of a sweep
+  klperbench resume=outputs/runs/<run>                continue a killed run from its newest checkpoint
+  klperbench resume=outputs/multirun/<time>           re-run a sweep's unfinished jobs (finished ones are skipped)
+  klperbench -m hydra/launcher=slurm hydra.launcher.partition=P ...   SLURM via submitit (extra: slurm)
+  klperbench -m hydra/launcher=ray ...                Ray (extra: ray)
 
 Public keys: seed, device (cpu|cuda|auto), train.total_steps, train.start_steps, train.eval_every,
-  train.eval_episodes, agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma.
+  train.eval_episodes, agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma,
+  train.checkpoint_every (steps, 0: off), train.checkpoint_every_minutes, train.checkpoint_keep, resume.
+SIGTERM, SIGUSR1 or SIGUSR2 make a run checkpoint and exit with status 75 (requeue me).
 Each run writes recording.rrd (open with `rerun RUN_DIR/recording.rrd`), eval.csv and status.json
 into its directory under outputs/.
 """
