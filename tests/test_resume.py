@@ -113,20 +113,25 @@ def test_a_finished_run_is_reported_and_not_run_again(tmp_path, references):
     assert "finished run of a different config" in r.stderr and "seed: 0 in the checkpoint, 7 now" in r.stderr
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGUSR1])
-def test_preemption_signal_checkpoints_and_exits_for_requeue(tmp_path, references, sig):
-    ref = references("uniform")
-    run_dir = tmp_path / "run"
+def _start(run_dir: Path, cwd: Path) -> subprocess.Popen:
     exe = Path(sys.executable).with_name("klperbench")
-    args = [str(exe), *RUN, "buffer=uniform", f"hydra.run.dir={run_dir}"]
     env = {k: v for k, v in os.environ.items() if k != "KLPERBENCH_FAULT"}
-    proc = subprocess.Popen(args, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    args = [str(exe), *RUN, "buffer=uniform", f"hydra.run.dir={run_dir}"]
+    proc = subprocess.Popen(args, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while time.time() < deadline:  # wait until training is under way (an evaluation was written)
         table = run_dir / "eval.csv"
         if table.exists() and len(table.read_text().splitlines()) >= 2:
-            break
+            return proc
         time.sleep(0.05)
+    raise AssertionError("the run never evaluated")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGUSR1], ids=["SIGTERM", "SIGUSR1"])
+def test_preemption_signal_checkpoints_and_exits_for_requeue(tmp_path, references, sig):
+    ref = references("uniform")
+    run_dir = tmp_path / "run"
+    proc = _start(run_dir, tmp_path)
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == EXIT_REQUEUE, err[-2000:]
@@ -138,6 +143,23 @@ def test_preemption_signal_checkpoints_and_exits_for_requeue(tmp_path, reference
     r = klperbench_cli([f"resume={run_dir}"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert f"resumed from env step {info['env_step']}" in r.stdout
+    assert_same_run(ref, run_dir)
+
+
+def test_sigkill_at_an_arbitrary_moment_then_resume_gives_the_same_run(tmp_path, references):
+    import random
+
+    ref = references("uniform")
+    run_dir = tmp_path / "run"
+    delay = random.Random().uniform(0.0, 2.0)  # anywhere from step ~300 on, checkpoint writes included
+    proc = _start(run_dir, tmp_path)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=60)
+    info = checkpoint.manifest(run_dir)
+    r = klperbench_cli([f"resume={run_dir}"], cwd=tmp_path)
+    assert r.returncode == 0, (delay, r.stderr[-2000:])
+    assert (info is None) or f"resumed from env step {info['env_step']}" in r.stdout, delay
     assert_same_run(ref, run_dir)
 
 
