@@ -1,5 +1,6 @@
 """Third-party strategies through entry points: the shipped example plugin and broken plugins."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -90,3 +91,16 @@ def test_registry_interface_checks():
     assert "does not implement `sample`" in registry._check_interface("strategies", NoSample)
     assert registry._check_interface("strategies", registry.get("strategies", "klper")) is None
     assert "not a class" in registry._check_interface("strategies", len)
+
+
+@pytest.mark.slow
+def test_a_broken_plugin_fails_only_its_own_sweep_jobs(broken_site, tmp_path):
+    sweep = tmp_path / "sweep"
+    r = klperbench_cli(["-m", "buffer=broken,uniform", *TINY, "train.total_steps=300", f"hydra.sweep.dir={sweep}"],
+                       cwd=tmp_path, env={"PYTHONPATH": str(broken_site)})
+    assert r.returncode == 1
+    (broken,) = sweep.glob("0_td3_broken_*")
+    (uniform,) = sweep.glob("1_td3_uniform_*")
+    assert json.loads((uniform / "status.json").read_text())["status"] == "finished"
+    assert f"{sweep}: 1 of 2 jobs finished, 1 did not:" in r.stderr
+    assert f"  {broken.name}: failed: PluginError: buffer 'broken' from broken-plugin 0.3" in r.stderr
