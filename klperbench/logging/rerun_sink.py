@@ -140,7 +140,11 @@ class RerunSink:
             raise CheckpointError(f"{path} is missing, so the run's recording cannot be continued; {advice}")
         prefix = path.with_name(f".{path.name}.prefix")
         with open(path, "rb") as src, open(prefix, "wb") as dst:
-            dst.write(src.read(complete_prefix_length(path)))
+            left = complete_prefix_length(path)
+            while left > 0:
+                block = src.read(min(left, 1 << 22))
+                dst.write(block)
+                left -= len(block)
         kept, found = [], 0
         try:
             with warnings.catch_warnings():
