@@ -268,6 +268,7 @@ def test_recording_that_lost_rows_is_refused(compose, tmp_path):
     assert "the checkpoint recorded" in str(e.value) and "recording was altered" in str(e.value)
 
 
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_complete_prefix_of_a_recording_cut_mid_message(tmp_path, references):
     import struct
 
