@@ -26,6 +26,7 @@ import yaml
 
 from klperbench import __version__, faults
 from klperbench.errors import KlperbenchError
+from klperbench.files import fsync_dir, write_text_atomic
 
 FORMAT = 1  # bump when the dict layout changes; older checkpoints are then refused by name
 DIRECTORY = "checkpoints"
@@ -52,14 +53,6 @@ def checkpoint_dir(run_dir: str | Path) -> Path:
     return Path(run_dir) / DIRECTORY
 
 
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -69,13 +62,7 @@ def _sha256(path: Path) -> str:
 
 
 def write_json_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
+    write_text_atomic(path, json.dumps(data, indent=2), durable=True)
 
 
 def save(run_dir: str | Path, state: dict, env_step: int, keep: int = 1) -> dict:
@@ -91,7 +78,7 @@ def save(run_dir: str | Path, state: dict, env_step: int, keep: int = 1) -> dict
         os.fsync(f.fileno())
     faults.point("checkpoint-written", env_step)  # tests: a kill between the write and the rename
     os.replace(tmp, final)
-    _fsync_dir(directory)
+    fsync_dir(directory)
     faults.point("checkpoint-renamed", env_step)  # tests: a kill before latest.json names it
     manifest = {
         "file": name,

@@ -9,6 +9,7 @@ plugins are selectable by name in the main process and in every launcher's worke
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import sys
@@ -85,11 +86,21 @@ def _on_parallel_launcher() -> bool:
 
 
 def record_failure(run_dir: Path, e: BaseException) -> None:
-    """status.json says failed, with the error, unless the run itself already said so."""
-    from klperbench.train import STATUS, write_status
+    """status.json says failed, with the error, unless the run itself already said so.
 
+    A finished run's status stays (a refused attempt to reuse its directory does not undo it), and
+    so does that of a directory another process is training in.
+    """
+    from klperbench.train import STATUS, RunDirBusy, write_status
+
+    if isinstance(e, RunDirBusy):
+        return
     status = Path(run_dir) / STATUS
-    if not status.exists() or '"failed"' not in status.read_text():
+    try:
+        current = json.loads(status.read_text()).get("status")
+    except (OSError, ValueError):
+        current = None
+    if current not in ("failed", "finished"):
         write_status(Path(run_dir), status="failed", error=f"{type(e).__name__}: {e}")
 
 

@@ -11,8 +11,8 @@ seed with `/seed=N`:
     KLPERBENCH_FAULT=step@300/in=_per_              only in runs whose directory name contains "_per_"
 
 Each fault fires once per run directory: a marker file `.fault-<point>-<step>` is written just before
-the kill, so the resumed run goes past the same point. Without the variable this module does nothing
-but one dictionary lookup per call.
+the kill, so the resumed run goes past the same point. Without the variable a call returns after one
+test of an empty list.
 """
 
 from __future__ import annotations
@@ -24,15 +24,16 @@ from pathlib import Path
 VARIABLE = "KLPERBENCH_FAULT"
 _run_dir: Path | None = None
 _seed: int | None = None
+_points: list[tuple[str, int, str, str]] = []  # parsed once per run: the per-step call is one list test
 
 
 def configure(run_dir: str | Path, seed: int) -> None:
-    global _run_dir, _seed
+    global _run_dir, _seed, _points
     _run_dir, _seed = Path(run_dir), int(seed)
+    _points = _parse(os.environ.get(VARIABLE, ""))
 
 
-def _armed() -> list[tuple[str, int, str, str]]:
-    spec = os.environ.get(VARIABLE, "")
+def _parse(spec: str) -> list[tuple[str, int, str, str]]:
     out = []
     for item in filter(None, (s.strip() for s in spec.split(","))):
         where, _, only = item.partition("/")
@@ -54,9 +55,9 @@ def _applies(key: str, value: str) -> bool:
 
 def point(name: str, step: int) -> None:
     """SIGKILL this process if KLPERBENCH_FAULT names (name, step) and it has not fired here yet."""
-    if VARIABLE not in os.environ or _run_dir is None:
+    if not _points:
         return
-    for p, s, key, value in _armed():
+    for p, s, key, value in _points:
         if p == name and s == step and _applies(key, value):
             marker = _run_dir / f".fault-{name}-{step}"
             if marker.exists():

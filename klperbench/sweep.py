@@ -28,6 +28,7 @@ from pathlib import Path
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from klperbench.files import write_text_atomic
 from klperbench.preemption import EXIT_REQUEUE, SIGNALS
 
 log = logging.getLogger("klperbench")
@@ -36,16 +37,6 @@ JOB_CONFIG = ".job-config.yaml"  # the job's resolved config, handed to the chil
 DRIVER_PID: int | None = None  # the process that runs the sweep (set by cli.main)
 _sweep_dir: Path | None = None
 last_summary: "SweepSummary | None" = None
-
-
-def _finished_message(run_dir: Path) -> str | None:
-    try:
-        status = json.loads((run_dir / "status.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if status.get("status") != "finished":
-        return None
-    return f"final eval return {status.get('final_eval_return', float('nan')):.2f}"
 
 
 def _submitit_requeue_handler(previous: dict):
@@ -63,18 +54,20 @@ def _submitit_requeue_handler(previous: dict):
 
 def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
     """Train one sweep job in a child process; never raises for the job's own failure."""
-    from klperbench.checkpoint import config_differences
-    from klperbench.train import CONFIG, write_status
+    from klperbench.checkpoint import CheckpointError
+    from klperbench.train import finished_status, write_status
 
     run_dir.mkdir(parents=True, exist_ok=True)
     config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
-    done = _finished_message(run_dir)
-    if done is not None and (run_dir / CONFIG).exists() and not config_differences((run_dir / CONFIG).read_text(), config_yaml):
-        print(f"klperbench: {run_dir} already finished ({done}); not training again", flush=True)
-        return json.loads((run_dir / "status.json").read_text()).get("final_eval_return")
-    tmp = run_dir / f".{JOB_CONFIG}.tmp"
-    tmp.write_text(config_yaml)
-    os.replace(tmp, run_dir / JOB_CONFIG)
+    try:
+        done = finished_status(run_dir, config_yaml)
+    except CheckpointError:
+        done = None  # the child says so, as one message, and exits 2
+    if done is not None:
+        final = done.get("final_eval_return", float("nan"))
+        print(f"klperbench: {run_dir} already finished (final eval return {final:.2f}); not training again", flush=True)
+        return final
+    write_text_atomic(run_dir / JOB_CONFIG, config_yaml)
 
     child = subprocess.Popen([sys.executable, "-m", "klperbench.job", str(run_dir)])
     received: list[int] = []

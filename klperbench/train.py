@@ -27,6 +27,7 @@ from klperbench import __version__, checkpoint, faults, registry
 from klperbench.agents.base import ActionSpec
 from klperbench.envs import make_env, random_state, set_random_state
 from klperbench.errors import ConfigError, DivergenceError
+from klperbench.files import write_text_atomic
 from klperbench.logging.metrics import MetricBuffer
 from klperbench.logging.progress import Progress
 from klperbench.logging.rerun_sink import RerunSink, default_blueprint, recording_id
@@ -97,9 +98,7 @@ def derived_seeds(seed: int, n: int) -> list[int]:
 
 def write_status(run_dir: Path, **fields) -> None:
     """status.json, replaced atomically: {'status': 'running' | 'finished' | 'failed', ...}."""
-    tmp = run_dir / f".{STATUS}.tmp"
-    tmp.write_text(json.dumps(fields, indent=2))
-    os.replace(tmp, run_dir / STATUS)
+    write_text_atomic(run_dir / STATUS, json.dumps(fields, indent=2))
 
 
 def evaluate(agent, env, episodes: int, seed: int, device: torch.device) -> dict:
@@ -264,20 +263,9 @@ class Trainer:
 
     def _finished_result(self) -> RunResult | None:
         """The result of a run that already finished in run_dir (None if it did not)."""
-        status_file = self.run_dir / STATUS
-        try:
-            status = json.loads(status_file.read_text())
-        except (OSError, ValueError):
+        status = finished_status(self.run_dir, self.config_yaml)
+        if status is None:
             return None
-        if status.get("status") != "finished":
-            return None
-        saved = self.run_dir / CONFIG
-        differences = checkpoint.config_differences(saved.read_text(), self.config_yaml) if saved.exists() else []
-        if differences:
-            raise checkpoint.CheckpointError(
-                f"{self.run_dir} holds a finished run of a different config: {'; '.join(differences[:12])}. "
-                "Choose a new output directory for this one"
-            )
         return RunResult(self.run_dir, self.run_dir / RECORDING, read_eval_table(self.run_dir / EVAL_TABLE),
                          float(status.get("steps_per_second", 0.0)), already_finished=True)
 
@@ -310,7 +298,7 @@ class Trainer:
             sink = RerunSink(run_dir / RECORDING, rec_id, self.label, blueprint)
             obs, _ = env.reset(seed=self.env_seed)
             episode = Episode(np.array(obs, dtype=np.float32))
-            _write_atomic(run_dir / CONFIG, self.config_yaml)
+            write_text_atomic(run_dir / CONFIG, self.config_yaml)
         else:
             state, info = loaded
             checkpoint.check_compatible(state, self.config_yaml, self.code_versions, run_dir)
@@ -322,9 +310,8 @@ class Trainer:
             log.info("%s: resuming from the checkpoint at env step %d (%s)", self.label, first_step, info["file"])
             result.resumed_from = first_step
         metrics = MetricBuffer(sink, int(cfg.log.histogram_every), int(cfg.log.histogram_bins))
-        metrics.device_of_candidates = device
         if loaded is not None:
-            metrics.restore_pending(state["metrics"])
+            metrics.restore_pending(state["metrics"], device)
             del state, loaded  # the storage copy in the checkpoint dict is no longer needed
         table = EvalTable(run_dir / EVAL_TABLE, result.evaluations)
         progress = Progress(total_steps, cfg.log.progress, float(cfg.log.progress_every_s), self.label, start=first_step)
@@ -340,6 +327,7 @@ class Trainer:
         t_start = t_flush = t_checkpoint = time.perf_counter()
         steps_at_flush = first_step
         step = first_step
+        time_due = False
         stop = StopRequest()
         try:
             with stop:
@@ -371,7 +359,6 @@ class Trainer:
                         episode = Episode(obs, start_rng)
                     else:
                         obs = next_obs
-                        episode.obs = obs
 
                     # -- learn ----------------------------------------------------------------------
                     if step >= start_steps and len(storage) >= 2:
@@ -414,13 +401,13 @@ class Trainer:
                         metrics.flush()
                         progress.update(done_steps, sps)
                         t_flush, steps_at_flush = now, done_steps
+                        time_due = ckpt_every_s > 0 and now - t_checkpoint >= ckpt_every_s  # checked per flush, not per step
                     faults.point("step", done_steps)
                     if done_steps == total_steps:
                         break
-                    due = (ckpt_every > 0 and done_steps % ckpt_every == 0) or (
-                        ckpt_every_s > 0 and time.perf_counter() - t_checkpoint >= ckpt_every_s
-                    )
-                    if due or stop.requested:
+                    if (ckpt_every > 0 and done_steps % ckpt_every == 0) or time_due or stop.requested:
+                        episode.obs = obs
+                        time_due = False
                         metrics.flush()
                         rec_rows = sink.flush()
                         state = self.state_dict(done_steps, episode, result.evaluations, metrics, rec_id, rec_rows)
@@ -467,6 +454,31 @@ class Trainer:
         return result
 
 
+def finished_status(run_dir: Path, config_yaml: str) -> dict | None:
+    """status.json of a run of this config that finished in run_dir; None if none finished there.
+
+    Raises CheckpointError if the finished run had another config (its files are left as they are).
+    """
+    try:
+        status = json.loads((Path(run_dir) / STATUS).read_text())
+    except (OSError, ValueError):
+        return None
+    if status.get("status") != "finished":
+        return None
+    saved = Path(run_dir) / CONFIG
+    differences = checkpoint.config_differences(saved.read_text(), config_yaml) if saved.exists() else []
+    if differences:
+        raise checkpoint.CheckpointError(
+            f"{run_dir} holds a finished run of a different config: {'; '.join(differences[:12])}. "
+            "Choose a new output directory for this one"
+        )
+    return status
+
+
+class RunDirBusy(ConfigError):
+    """Another process holds the run directory; its files, status.json included, are not ours to touch."""
+
+
 class RunLock:
     """An exclusive lock on a run directory: two processes never train into the same one.
 
@@ -487,7 +499,7 @@ class RunLock:
         except OSError:
             holder = os.pread(self._fd, 64, 0).decode(errors="replace").strip() or "unknown"
             os.close(self._fd)
-            raise ConfigError(f"another klperbench process (pid {holder}) is training in {self.path.parent}; wait for it or use another directory") from None
+            raise RunDirBusy(f"another klperbench process (pid {holder}) is training in {self.path.parent}; wait for it or use another directory") from None
         os.ftruncate(self._fd, 0)
         os.pwrite(self._fd, f"{os.getpid()}\n".encode(), 0)
         return self
@@ -499,12 +511,6 @@ class RunLock:
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)
             self._fd = None
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def run(cfg: DictConfig, run_dir: str | Path) -> RunResult:

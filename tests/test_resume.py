@@ -111,6 +111,7 @@ def test_a_finished_run_is_reported_and_not_run_again(tmp_path, references):
     r = klperbench_cli([f"resume={ref}", "seed=7"], cwd=tmp_path)
     assert r.returncode == 2
     assert "finished run of a different config" in r.stderr and "seed: 0 in the checkpoint, 7 now" in r.stderr
+    assert json.loads((ref / "status.json").read_text())["status"] == "finished"  # the refusal left it alone
 
 
 def _start(run_dir: Path, cwd: Path) -> subprocess.Popen:

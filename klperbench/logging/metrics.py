@@ -23,7 +23,6 @@ class MetricBuffer:
         self._candidates: list[torch.Tensor] = []  # KLPER candidate scores since the last histogram
         self._candidate_steps: list[int] = []
         self._histograms: list[tuple[int, torch.Tensor]] = []  # (step, pooled scores) ready to write
-        self.device_of_candidates = torch.device("cpu")
 
     def record(self, step: int, values: dict) -> None:
         """Append one value per named series at `step` (0-d tensors or Python numbers)."""
@@ -43,8 +42,8 @@ class MetricBuffer:
         """What a checkpoint must carry after a flush: the candidate scores pooled for the next histogram."""
         return {"candidates": [c.detach().cpu() for c in self._candidates], "steps": list(self._candidate_steps)}
 
-    def restore_pending(self, state: dict) -> None:
-        self._candidates = [c.to(self.device_of_candidates) for c in state["candidates"]]
+    def restore_pending(self, state: dict, device: torch.device) -> None:
+        self._candidates = [c.to(device) for c in state["candidates"]]
         self._candidate_steps = [int(s) for s in state["steps"]]
 
     def flush(self) -> None:

@@ -7,8 +7,11 @@ hold the same values.
 from __future__ import annotations
 
 import csv
+import io
 import os
 from pathlib import Path
+
+from klperbench.files import write_text_atomic
 
 COLUMNS = ("env_step", "return_mean", "return_std", "return_min", "return_max", "episodes", "length_mean", "success_rate")
 
@@ -18,15 +21,12 @@ class EvalTable:
         """A new table holding `rows` (a resumed run's evaluations up to its checkpoint), written to a
         temporary file and renamed, so an existing eval.csv is replaced whole or not at all."""
         self.path = Path(path)
-        tmp = self.path.with_name(f".{self.path.name}.tmp")
-        with open(tmp, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(COLUMNS)
-            for row in rows:
-                w.writerow([_cell(row.get(c)) for c in COLUMNS])
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
+        text = io.StringIO()
+        w = csv.writer(text)
+        w.writerow(COLUMNS)
+        for row in rows:
+            w.writerow([_cell(row.get(c)) for c in COLUMNS])
+        write_text_atomic(self.path, text.getvalue(), durable=True)
 
     def append(self, row: dict) -> None:
         with open(self.path, "a", newline="") as f:
