@@ -17,9 +17,11 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf import DictConfig, OmegaConf
 
+from klperbench import preflight
 from klperbench.errors import KlperbenchError
+from klperbench.preflight import rewrite_exact_integers
 
 _SEED_KEY = re.compile(r"^(\+{0,2})(seed)=(.*)$")
 _RANGE = re.compile(r"^(-?\d+)-(-?\d+)$")
@@ -77,14 +79,6 @@ def register() -> None:
     registry.register_configs()
 
 
-def _on_parallel_launcher() -> bool:
-    try:
-        target = str(HydraConfig.get().launcher.get("_target_", ""))
-    except Exception:
-        return False
-    return "joblib" in target.lower() or "ray" in target.lower()
-
-
 def record_failure(run_dir: Path, e: BaseException) -> None:
     """status.json says failed, with the error, unless the run itself already said so.
 
@@ -104,13 +98,52 @@ def record_failure(run_dir: Path, e: BaseException) -> None:
         write_status(Path(run_dir), status="failed", error=f"{type(e).__name__}: {e}")
 
 
+def interrupted_message(run_dir: Path) -> str:
+    """What a run stopped at once (second Ctrl-C) tells the user: where it can continue from."""
+    from klperbench.checkpoint import CheckpointError, manifest
+
+    try:
+        info = manifest(run_dir)
+    except CheckpointError:
+        info = None
+    if not info:
+        return f"klperbench: stopped at once; {run_dir} has no checkpoint, so the same command starts over"
+    return (f"klperbench: stopped at once; the newest checkpoint is at env step {info['env_step']}: "
+            f"to continue, run the same command again or: klperbench resume={run_dir}")
+
+
+def is_fresh(run_dir: Path) -> bool:
+    """True if run_dir holds only what Hydra wrote for this command (no earlier run's files)."""
+    return all(p.name in (".hydra", "klperbench.log") for p in run_dir.iterdir())
+
+
+def remove_refused(run_dir: Path) -> None:
+    """Delete the directory Hydra made for a command refused before training (and an `outputs/runs`
+    or `outputs` above it that is left empty)."""
+    import shutil
+
+    shutil.rmtree(run_dir, ignore_errors=True)
+    for parent in (run_dir.parent, run_dir.parent.parent):
+        if parent.name not in ("runs", "outputs"):
+            break
+        try:
+            parent.rmdir()  # outputs/runs and outputs, if Hydra made them for this command alone
+        except OSError:
+            break
+
+
 def report_result(result) -> None:
-    final = result.evaluations[-1]["return_mean"] if result.evaluations else float("nan")
+    """The run's last line: where it is, its final evaluation return (and the first, to show the
+    learning), and its recording."""
+    evals = result.evaluations
+    final = evals[-1]["return_mean"] if evals else float("nan")
     if result.already_finished:
         print(f"klperbench: {result.run_dir} already finished (final eval return {final:.2f}); not training again; recording: {result.recording}")
-    else:
-        resumed = f", resumed from env step {result.resumed_from}" if result.resumed_from is not None else ""
-        print(f"klperbench: finished {result.run_dir} (final eval return {final:.2f}{resumed}); recording: {result.recording}")
+        return
+    first = f", from {evals[0]['return_mean']:.2f} at step {evals[0]['env_step']}" if len(evals) > 1 else ""
+    resumed = f", resumed from env step {result.resumed_from}" if result.resumed_from is not None else ""
+    print(f"klperbench: finished {result.run_dir} (final eval return {final:.2f} at step {evals[-1]['env_step'] if evals else 0}"
+          f"{first}{resumed}); recording: {result.recording}")
 
 
 @hydra.main(version_base="1.3", config_path="pkg://klperbench.conf", config_name="config")
@@ -118,25 +151,29 @@ def hydra_main(cfg: DictConfig) -> float | None:
     from hydra.types import RunMode
 
     from klperbench import sweep, train
-    from klperbench.preemption import Preempted
+    from klperbench.preemption import EXIT_INTERRUPTED, Preempted
 
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
-    if cfg.threads is None and _on_parallel_launcher():
-        with open_dict(cfg):
-            cfg.threads = 1  # parallel jobs must not fight over cores
     if hydra_cfg.mode == RunMode.MULTIRUN:
         return sweep.run_isolated(cfg, run_dir)  # a failing job must not end the sweep
+    fresh = is_fresh(run_dir)
     try:
         result = train.run(cfg, run_dir)
     except Preempted as e:
         print(f"klperbench: preempted: {e}", file=sys.stderr)
         raise SystemExit(e.exit_code) from None
     except BaseException as e:
-        record_failure(run_dir, e)
+        if isinstance(e, KlperbenchError) and fresh and not (run_dir / train.STATUS).exists():
+            remove_refused(run_dir)  # refused before training began: leave nothing behind
+        else:
+            record_failure(run_dir, e)
         if isinstance(e, KlperbenchError):
             print(f"klperbench: error: {e}", file=sys.stderr)
             raise SystemExit(e.exit_code) from None
+        if isinstance(e, KeyboardInterrupt):
+            print(interrupted_message(run_dir), file=sys.stderr)
+            raise SystemExit(EXIT_INTERRUPTED) from None
         raise
     report_result(result)
     return result.evaluations[-1]["return_mean"]
@@ -215,9 +252,10 @@ def main(argv: list[str] | None = None) -> None:
 
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        argv = rewrite_seed_ranges(expand_resume(argv))
+        argv = rewrite_exact_integers(rewrite_seed_ranges(expand_resume(argv)))
         check_launcher_extra(argv)
         register()
+        preflight.check_command(argv)  # every job composed and checked before Hydra writes anything
     except KlperbenchError as e:
         print(f"klperbench: error: {e}", file=sys.stderr)
         raise SystemExit(e.exit_code) from None
@@ -233,7 +271,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         hydra_main()
     except SystemExit as e:
-        if e.code == sweep.EXIT_REQUEUE and sweep.last_summary is None:
+        if e.code in (sweep.EXIT_REQUEUE, sweep.EXIT_INTERRUPTED) and sweep.last_summary is None:
             sweep.report()  # a sweep stopped by a preemption signal: say where each job stands
         raise
     if sweep.last_summary is not None and sweep.last_summary.exit_code:

@@ -1,7 +1,7 @@
 """Typed schema of a run, stored in Hydra's ConfigStore; conf/config.yaml builds on it.
 
 Public keys: train.total_steps, train.start_steps, train.eval_every, train.eval_episodes,
-agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma, seed, device.
+agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma, seed, device, threads.
 """
 
 from __future__ import annotations
@@ -47,7 +47,10 @@ class RunConfig:
     defaults: list[Any] = field(default_factory=lambda: ["_self_"])
     seed: int = 0
     device: str = "cpu"  # cpu, cuda or auto
-    threads: Optional[int] = None  # torch threads; None: 1 under a parallel launcher, else torch's default
+    # torch threads. 1 by default for every run: TD3's 256-wide layers gain ~10% from a second thread
+    # on an idle 2-core machine (93 -> 102 steps/s, Hopper-v5) and lose ~7x when other work shares the
+    # cores (13.7 vs 95.7 steps/s measured). null: torch's default (one per core).
+    threads: Optional[int] = 1
     deterministic: bool = True  # torch.use_deterministic_algorithms (same seed, same run)
     # A run directory (or a sweep directory) to continue: its own overrides are used, see cli.py
     resume: Optional[str] = None

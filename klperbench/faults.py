@@ -9,6 +9,9 @@ seed with `/seed=N`:
     KLPERBENCH_FAULT=checkpoint-renamed@1000        after the rename, before latest.json names it
     KLPERBENCH_FAULT=step@300/seed=1                only in the run with seed 1 (a sweep's one job)
     KLPERBENCH_FAULT=step@300/in=_per_              only in runs whose directory name contains "_per_"
+    KLPERBENCH_FAULT=ctrl-c:step@700                after env step 700, SIGINT to the whole process
+                                                    group, as a terminal's Ctrl-C (the run checkpoints)
+    KLPERBENCH_FAULT=ctrl-c-twice:step@700          two of them at once (the run stops at once)
 
 Each fault fires once per run directory: a marker file `.fault-<point>-<step>` is written just before
 the kill, so the resumed run goes past the same point. Without the variable a call returns after one
@@ -58,9 +61,16 @@ def point(name: str, step: int) -> None:
     if not _points:
         return
     for p, s, key, value in _points:
-        if p == name and s == step and _applies(key, value):
-            marker = _run_dir / f".fault-{name}-{step}"
+        kind, _, at = p.partition(":")
+        if (at or kind) == name and s == step and _applies(key, value):
+            marker = _run_dir / f".fault-{p.replace(':', '-')}-{step}"
             if marker.exists():
                 continue
             marker.write_text("fired\n")
-            os.kill(os.getpid(), signal.SIGKILL)
+            if kind == "ctrl-c":
+                os.killpg(os.getpgrp(), signal.SIGINT)
+            elif kind == "ctrl-c-twice":
+                os.killpg(os.getpgrp(), signal.SIGINT)
+                os.killpg(os.getpgrp(), signal.SIGINT)
+            else:
+                os.kill(os.getpid(), signal.SIGKILL)

@@ -20,10 +20,12 @@ Usage: klperbench [-m] [KEY=VALUE ...]
   klperbench -m hydra/launcher=slurm hydra.launcher.partition=P ...   SLURM via submitit (extra: slurm)
   klperbench -m hydra/launcher=ray ...                Ray (extra: ray)
 
-Public keys: seed, device (cpu|cuda|auto), train.total_steps, train.start_steps, train.eval_every,
-  train.eval_episodes, agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma,
+Public keys: seed, device (cpu|cuda|auto), threads (torch threads, default 1; null: one per core),
+  train.total_steps (1e6 works), train.start_steps, train.eval_every, train.eval_episodes,
+  agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma,
   train.checkpoint_every (steps, 0: off), train.checkpoint_every_minutes, train.checkpoint_keep, resume.
-SIGTERM, SIGUSR1 or SIGUSR2 make a run checkpoint and exit with status 75 (requeue me).
+Ctrl-C makes a run checkpoint and stop (a second Ctrl-C stops at once); run the same command again to
+continue. SIGTERM, SIGUSR1 or SIGUSR2 make it checkpoint and exit with status 75 (requeue me).
 Each run writes recording.rrd (open with `rerun RUN_DIR/recording.rrd`), eval.csv and status.json
 into its directory under outputs/.
 """

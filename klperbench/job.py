@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from klperbench import cli, train
     from klperbench.errors import KlperbenchError
-    from klperbench.preemption import Preempted
+    from klperbench.preemption import EXIT_INTERRUPTED, Preempted
     from klperbench.sweep import JOB_CONFIG
 
     cli.register()
@@ -41,6 +41,10 @@ def main(argv: list[str] | None = None) -> int:
         cli.record_failure(run_dir, e)
         print(f"klperbench: error: {run_dir.name}: {e}", file=sys.stderr, flush=True)
         return e.exit_code
+    except KeyboardInterrupt as e:
+        cli.record_failure(run_dir, e)
+        print(cli.interrupted_message(run_dir), file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
     except BaseException as e:
         cli.record_failure(run_dir, e)
         raise

@@ -29,7 +29,7 @@ from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
 from klperbench.files import write_text_atomic
-from klperbench.preemption import EXIT_REQUEUE, SIGNALS
+from klperbench.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
 
 log = logging.getLogger("klperbench")
 
@@ -80,10 +80,19 @@ def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
         except ProcessLookupError:
             pass
 
+    def interrupt(signum, frame):
+        # A Ctrl-C at the terminal reaches the child too (same process group): do not send it a second
+        # one, which would stop it at once instead of letting it checkpoint.
+        received.append(signum)
+        if _own_process_group(child.pid):
+            return
+        forward(signum, frame)
+
     on_main_thread = _on_main_thread()
     if on_main_thread:
         for sig in SIGNALS:
             previous[sig] = signal.signal(sig, forward)
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, interrupt)
     try:
         rc = child.wait()
     finally:
@@ -108,6 +117,10 @@ def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
         write_status(run_dir, status="failed", error=f"killed by {name}; {where}", killed_by=name)
         log.error("job %s was killed by %s", run_dir.name, name)
         return None
+    if signal.SIGINT in received:
+        raise SystemExit(EXIT_INTERRUPTED)  # Ctrl-C stops the whole sweep; the summary says where each job is
+    if rc == EXIT_INTERRUPTED:
+        return None  # a Ctrl-C sent to this job alone: it checkpointed; the sweep goes on
     if rc == EXIT_REQUEUE:
         usr_sig, requeue = _submitit_requeue_handler(previous)
         if requeue is not None:
@@ -118,6 +131,14 @@ def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
         return None
     log.error("job %s failed with exit status %d (see its status.json and klperbench.log)", run_dir.name, rc)
     return None
+
+
+def _own_process_group(pid: int) -> bool:
+    """True if process `pid` is in this process's group (a terminal's signals reach both)."""
+    try:
+        return os.getpgid(pid) == os.getpgrp()
+    except OSError:
+        return False
 
 
 def _on_main_thread() -> bool:
@@ -152,16 +173,44 @@ class SweepSummary:
     def text(self) -> str:
         bad = self.unfinished
         lines = [f"klperbench: sweep {self.sweep_dir}: {len(self.jobs) - len(bad)} of {len(self.jobs)} jobs finished"]
+        lines += results_table(self.sweep_dir)
+        lines.append(f"report (figures, tables, statistics): klperbench-report {shlex.quote(str(self.sweep_dir))}")
         if not bad:
-            return lines[0]
+            return "\n".join(lines)
         lines[0] += f", {len(bad)} did not:"
-        for j in bad:
-            lines.append(f"  {j.path.name}: {j.status}" + (f": {j.error}" if j.error else ""))
+        lines[1:1] = [f"  {j.path.name}: {j.status}" + (f": {j.error}" if j.error else "") for j in bad]
         lines.append("re-run only these (finished jobs are skipped, the others resume from their newest checkpoint):")
         lines.append(f"  klperbench resume={shlex.quote(str(self.sweep_dir))}")
         lines.append("or one of them alone:")
         lines.append(f"  klperbench resume={shlex.quote(str(bad[0].path))}")
         return "\n".join(lines)
+
+
+def results_table(sweep_dir: Path) -> list[str]:
+    """Final evaluation return per line (runs that differ only in the seed), finished runs only."""
+    from klperbench.report.collect import find_runs, group
+
+    try:
+        lines = [line for line in group(find_runs([sweep_dir])) if line.finished]
+    except Exception as e:  # the summary must not fail because one run's files are odd
+        return [f"  (no results table: {type(e).__name__}: {e})"]
+    if not lines:
+        return []
+    out = ["final evaluation return, mean ± std over seeds (ddof=1):"]
+    width = max(len(f"{line.task}  {line.label}") for line in lines)
+    for line in lines:
+        finals = [r.returns[-1] for r in line.finished]
+        spread = f" ± {_std(finals):.1f}" if len(finals) > 1 else ""
+        seeds = f"{len(finals)} seed{'s' if len(finals) > 1 else ''}"
+        missing = f", {len(line.incomplete)} unfinished" if line.incomplete else ""
+        out.append(f"  {f'{line.task}  {line.label}'.ljust(width)}  {sum(finals) / len(finals):10.1f}{spread}  ({seeds}{missing})")
+    return out
+
+
+def _std(values: list[float]) -> float:
+    import statistics
+
+    return statistics.stdev(values)
 
 
 def summarize(sweep_dir: Path) -> SweepSummary:

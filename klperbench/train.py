@@ -27,6 +27,7 @@ from klperbench import __version__, checkpoint, faults, registry
 from klperbench.agents.base import ActionSpec
 from klperbench.envs import make_env, random_state, set_random_state
 from klperbench.errors import ConfigError, DivergenceError
+from klperbench.validation import check_numbers, resolve_device
 from klperbench.files import write_text_atomic
 from klperbench.logging.metrics import MetricBuffer
 from klperbench.logging.progress import Progress
@@ -53,42 +54,6 @@ class RunResult:
     steps_per_second: float = 0.0
     already_finished: bool = False  # run_dir held a finished run of this config; nothing was trained
     resumed_from: int | None = None  # the checkpoint's env step, if this run continued one
-
-
-def resolve_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cpu":
-        return torch.device("cpu")
-    if name.startswith("cuda"):
-        if not torch.cuda.is_available():
-            raise ConfigError(f"device={name!r} but torch finds no CUDA device; use device=cpu or device=auto")
-        return torch.device(name)
-    raise ConfigError(f"device={name!r}; choose one of cpu, cuda, cuda:N, auto")
-
-
-def validate(cfg: DictConfig) -> None:
-    """Checks of the numbers that the schema's types cannot express."""
-    t, a, b = cfg.train, cfg.agent, cfg.buffer
-    checks = [
-        (t.total_steps >= 1, f"train.total_steps must be >= 1, got {t.total_steps}"),
-        (t.start_steps >= 0, f"train.start_steps must be >= 0, got {t.start_steps}"),
-        (t.eval_every > 0, f"train.eval_every must be > 0, got {t.eval_every}"),
-        (t.eval_episodes >= 1, f"train.eval_episodes must be >= 1, got {t.eval_episodes}"),
-        (t.checkpoint_every >= 0, f"train.checkpoint_every must be >= 0 (0: no step schedule), got {t.checkpoint_every}"),
-        (t.checkpoint_every_minutes >= 0, f"train.checkpoint_every_minutes must be >= 0 (0: no time limit), got {t.checkpoint_every_minutes}"),
-        (t.checkpoint_keep >= 1, f"train.checkpoint_keep must be >= 1, got {t.checkpoint_keep}"),
-        (a.batch_size >= 2, f"agent.batch_size must be >= 2 (a covariance needs two samples), got {a.batch_size}"),
-        (b.capacity >= 1, f"buffer.capacity must be >= 1, got {b.capacity}"),
-        (a.batch_size <= b.capacity, f"agent.batch_size={a.batch_size} exceeds buffer.capacity={b.capacity}"),
-        (cfg.log.flush_every >= 1, f"log.flush_every must be >= 1, got {cfg.log.flush_every}"),
-        (cfg.log.histogram_every >= 1, f"log.histogram_every must be >= 1, got {cfg.log.histogram_every}"),
-        (cfg.log.kl_sigma > 0, f"log.kl_sigma must be > 0, got {cfg.log.kl_sigma}"),
-        (cfg.seed >= 0, f"seed must be >= 0, got {cfg.seed}"),
-    ]
-    for ok, message in checks:
-        if not ok:
-            raise ConfigError(message)
 
 
 def derived_seeds(seed: int, n: int) -> list[int]:
@@ -157,10 +122,12 @@ class Trainer:
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        validate(cfg)
+        check_numbers(cfg)
         self.device = device = resolve_device(cfg.device)
         agent_cls = registry.get("agents", cfg.agent.name)
         strategy_cls = registry.get("strategies", cfg.buffer.name)
+        agent_cls.check_config(cfg.agent)
+        strategy_cls.check_config(cfg.buffer)
         entries = registry.discover()
         self.code_versions = {
             "agent": f"{cfg.agent.name} from {entries['agents'][cfg.agent.name].distribution}",
@@ -400,6 +367,9 @@ class Trainer:
                         metrics.record(done_steps, {"perf/steps_per_second": sps})
                         metrics.flush()
                         progress.update(done_steps, sps)
+                        write_status(run_dir, status="running", env_step=done_steps, total_steps=total_steps,
+                                     steps_per_second=sps, last_eval=_last_eval(result.evaluations),
+                                     resumed_from=result.resumed_from)
                         t_flush, steps_at_flush = now, done_steps
                         time_due = ckpt_every_s > 0 and now - t_checkpoint >= ckpt_every_s  # checked per flush, not per step
                     faults.point("step", done_steps)
@@ -419,7 +389,8 @@ class Trainer:
                         if stop.requested:
                             raise Preempted(
                                 f"stopped by {stop.name} after env step {done_steps} with a checkpoint there; "
-                                f"run the same command again to continue ({run_dir})"
+                                f"to continue, run the same command again or: klperbench resume={run_dir}",
+                                stop.signum,
                             )
         except Preempted as e:
             progress.close()
@@ -445,6 +416,7 @@ class Trainer:
             env_step=total_steps,
             total_steps=total_steps,
             final_eval_return=result.evaluations[-1]["return_mean"],
+            last_eval=_last_eval(result.evaluations),
             steps_per_second=result.steps_per_second,
             torch_threads=torch.get_num_threads(),
             recording=str(result.recording),
@@ -452,6 +424,15 @@ class Trainer:
         )
         shutil.rmtree(checkpoint.checkpoint_dir(run_dir), ignore_errors=True)  # only a run in progress needs them
         return result
+
+
+def _last_eval(evaluations: list[dict]) -> dict | None:
+    """The newest evaluation, as status.json shows it: env step, mean return (and success rate)."""
+    if not evaluations:
+        return None
+    e = evaluations[-1]
+    keep = ("env_step", "return_mean", "return_std", "success_rate")
+    return {k: e[k] for k in keep if e.get(k) is not None}
 
 
 def finished_status(run_dir: Path, config_yaml: str) -> dict | None:

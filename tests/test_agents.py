@@ -122,7 +122,7 @@ def test_loop_stores_terminated_not_truncated(compose, tmp_path):
 
     gym.register(id="KlperbenchTest/Countdown-v0", entry_point=Countdown, max_episode_steps=10)
     cfg = compose([
-        "env.id=KlperbenchTest/Countdown-v0", "env.name=countdown", "train.total_steps=400", "train.start_steps=400",
+        "env.id=KlperbenchTest/Countdown-v0", "env.name=countdown", "train.total_steps=400", "train.start_steps=399",
         "train.eval_every=400", "train.eval_episodes=1", "agent.batch_size=8", "buffer=uniform", "buffer.capacity=1000",
         "log.progress=none",
     ])

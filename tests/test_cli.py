@@ -45,6 +45,15 @@ def test_mission_multirun_three_strategies_two_seeds(tmp_path):
     r = klperbench_cli(["-m", "buffer=klper,per,uniform", "seed=0-1", *TINY], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     dirs = job_dirs(tmp_path)
+    # the summary: every line's final return over its seeds, and what to run next
+    summary = r.stdout[r.stdout.index("klperbench: sweep "):].splitlines()
+    assert summary[0].endswith(": 6 of 6 jobs finished")
+    assert summary[1] == "final evaluation return, mean ± std over seeds (ddof=1):"
+    for row, buffer in zip(summary[2:5], ("klper", "per", "uniform")):
+        finals = [read_eval_table(d / "eval.csv")[-1]["return_mean"] for d in dirs if f"_{buffer}_" in d.name]
+        mean, std = np.mean(finals), np.std(finals, ddof=1)
+        assert row.split() == ["inverted_pendulum", "td3", buffer, f"{mean:.1f}", "±", f"{std:.1f}", "(2", "seeds)"], row
+    assert summary[5] == f"report (figures, tables, statistics): klperbench-report {dirs[0].parent}"
     assert len(dirs) == 6, [d.name for d in dirs]
     tag = "_agent.batch_size=32,buffer.capacity=5000"  # overrides of agent/buffer/env keys name the job too
     names = {d.name.split("_", 1)[1] for d in dirs}
@@ -92,11 +101,18 @@ def test_ablation_sweep_names_each_job(tmp_path):
 
 @pytest.mark.slow
 def test_single_run_reports_its_recording(tmp_path):
-    r = klperbench_cli([*TINY, "agent=ddpg", "buffer=klper_true_noise"], cwd=tmp_path)
+    # 6e2: a budget written as RL papers write it
+    r = klperbench_cli([*TINY, "agent=ddpg", "buffer=klper_true_noise", "train.total_steps=6e2"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     (run,) = tmp_path.glob("outputs/runs/*")
     assert "ddpg_klper_true_noise_inverted_pendulum_seed0" in run.name
-    assert r.stdout.strip().splitlines()[-1].endswith(f"recording: {run / 'recording.rrd'}")
+    last = r.stdout.strip().splitlines()[-1]
+    final = read_eval_table(run / "eval.csv")[-1]
+    assert f"final eval return {final['return_mean']:.2f}" in last
+    assert last.endswith(f"recording: {run / 'recording.rrd'}")
+    status = json.loads((run / "status.json").read_text())
+    assert status["env_step"] == status["total_steps"] == 600 and status["torch_threads"] == 1  # threads defaults to 1
+    assert status["last_eval"] == {"env_step": 600, "return_mean": final["return_mean"], "return_std": final["return_std"]}
 
 
 def test_help_lists_groups_and_strategies(tmp_path):
@@ -113,9 +129,9 @@ def test_help_lists_groups_and_strategies(tmp_path):
 
 
 BAD_INPUTS = [
-    (["agent=sac"], "agent/sac", "td3"),
-    (["buffer=lap"], "buffer/lap", "klper"),
-    (["env=ant_maze_huge"], "env/ant_maze_huge", "walker2d"),
+    (["agent=sac"], "unknown agent 'sac': valid choices: ddpg, td3", None),
+    (["buffer=lap"], "unknown buffer 'lap'", "klper"),
+    (["env=ant_maze_huge"], "unknown env 'ant_maze_huge': did you mean env=ant-maze?", "walker2d"),
     (["buffer.n_candidates=0"], "buffer.n_candidates must be >= 1, got 0", None),
     (["buffer.sigma=0"], "buffer.sigma must be > 0", None),
     (["buffer.sigma=-0.5"], "buffer.sigma must be > 0", None),
@@ -128,22 +144,82 @@ BAD_INPUTS = [
     (["env.id=CartPole-v1"], "Discrete(2)", "Box"),
     (["env.id=Hoper-v5"], "not a registered Gymnasium environment", "Hopper-v5"),
     (["device=tpu"], "device='tpu'", "cpu, cuda"),
+    (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper, klper_max", None),
+    (["+buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma?", None),
+    (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
 ]
 
 
 @pytest.mark.parametrize("args,message,valid", BAD_INPUTS, ids=[" ".join(a) for a, _, _ in BAD_INPUTS])
 def test_bad_input_gets_one_clear_message(tmp_path, args, message, valid):
     r = klperbench_cli([*TINY, *args], cwd=tmp_path)
-    assert r.returncode != 0
-    out = r.stderr + r.stdout
-    assert message in out, out[-2000:]
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert r.stdout == ""
+    (line,) = r.stderr.strip().splitlines()  # one line, in klperbench's style
+    assert line.startswith("klperbench: error: ") and message in line, line
     if valid:
-        assert valid in out
-    assert "Traceback" not in out
-    # nothing that looks like a finished run
-    for status in tmp_path.glob("outputs/**/status.json"):
-        assert json.loads(status.read_text())["status"] == "failed"
-    assert not list(tmp_path.glob("outputs/**/recording.rrd"))
+        assert valid in line
+    # refused before training: nothing written, no run or sweep directory
+    assert not (tmp_path / "outputs").exists(), sorted(map(str, tmp_path.rglob("*")))
+
+
+PREFLIGHT = [
+    # Hydra's composition errors, re-said in one line with the valid choices and a near match
+    (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper, klper_max", None),
+    (["env=hoper"], "did you mean env=hopper?", "walker2d"),
+    (["buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma? buffer has name, capacity, n_candidates, sigma", None),
+    # the key Hydra's own hint would add: refused against the strategy's schema
+    (["+buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma?", None),
+    (["+train.totl_steps=3"], "unknown key train.totl_steps: did you mean train.total_steps?", None),
+    (["+agent.gama=0.9"], "unknown key agent.gama: did you mean agent.gamma?", None),
+    (["agnt=td3"], "unknown key agnt: did you mean agent?", None),
+    (["train.total_steps=1.5e0"], "train.total_steps=1.5e0: Value '1.5' of type 'float' could not be converted to Integer", None),
+    (["train.total_steps=abc"], "train.total_steps=abc: Value 'abc' of type 'str' could not be converted to Integer", None),
+    (["buffer=klper,per"], "Ambiguous value for argument 'buffer=klper,per'", "--multirun"),
+    (["x=["], "could not parse the argument 'x=['", None),
+    # a budget that never trains
+    (["train.total_steps=300", "train.start_steps=1000"],
+     "train.total_steps=300 is not above train.start_steps=1000: the run would end before its first update", None),
+    (["threads=0"], "threads must be >= 1", None),
+    (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
+    (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),
+    (["-m", "experiment=paper_td3", "train.start_steps=2000000"], "sweep job 0 (buffer=klper seed=0): train.total_steps=600 is not above", None),
+]
+
+
+@pytest.mark.parametrize("args,message,valid", PREFLIGHT, ids=[" ".join(a) for a, _, _ in PREFLIGHT])
+def test_refused_before_anything_is_written(tmp_path, monkeypatch, capsys, args, message, valid):
+    """The same command line, in process (fast): one line, exit 2, no outputs/."""
+    from klperbench.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main([*TINY, *args])
+    assert e.value.code == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("klperbench: error: ") and message in line, line
+    if valid:
+        assert valid in line
+    assert not (tmp_path / "outputs").exists()
+
+
+def test_scientific_notation_budgets_are_integers():
+    from klperbench.preflight import rewrite_exact_integers
+
+    assert rewrite_exact_integers(["train.total_steps=1e6", "train.start_steps=2.5e4", "train.eval_every=5E3"]) == [
+        "train.total_steps=1000000", "train.start_steps=25000", "train.eval_every=5000"]
+    assert rewrite_exact_integers(["-m", "train.total_steps=1e5,2e5", "agent.critic_lr=1e-3", "x=1.5e0"]) == [
+        "-m", "train.total_steps=100000,200000", "agent.critic_lr=1e-3", "x=1.5e0"]
+    assert rewrite_exact_integers(["hydra.run.dir=out/1e6", "env.id=Hopper-v5", "seed=range(0,5)"]) == [
+        "hydra.run.dir=out/1e6", "env.id=Hopper-v5", "seed=range(0,5)"]
+
+
+def test_scientific_notation_composes_as_integer(compose):
+    from klperbench.preflight import rewrite_exact_integers
+
+    cfg = compose(rewrite_exact_integers(["train.total_steps=1e6", "agent.actor_lr=1e3"]))
+    assert cfg.train.total_steps == 1_000_000 and isinstance(cfg.train.total_steps, int)
+    assert cfg.agent.actor_lr == 1000.0
 
 
 @pytest.mark.slow
@@ -192,6 +268,9 @@ def test_progress_bar_on_a_terminal_and_log_lines_otherwise(tmp_path):
     terminal = b"".join(chunks).decode(errors="replace")
     assert proc.returncode == 0, terminal[-2000:]
     assert "600/600" in terminal and "step/s" in terminal  # tqdm's bar
+    assert "steps/s, last eval return" not in terminal  # the log lines do not break the bar...
+    (run,) = tmp_path.glob("outputs/runs/*")
+    assert "step 600/600" in (run / "klperbench.log").read_text()  # ...but the run's log file has them
     # not on a terminal: plain log lines with steps, steps/s and the last evaluation
     r = klperbench_cli([*[a for a in TINY if not a.startswith("log.progress")]], cwd=tmp_path)
     assert r.returncode == 0

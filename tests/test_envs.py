@@ -16,6 +16,7 @@ EXPECTED = {  # name: (family, obs size, action size, episode steps) as document
     "hopper": ("gymnasium", 11, 3, 1000), "walker2d": ("gymnasium", 17, 6, 1000),
     "halfcheetah": ("gymnasium", 17, 6, 1000), "inverted_pendulum": ("gymnasium", 4, 1, 1000),
     "reacher": ("gymnasium", 10, 2, 50), "lunarlander": ("gymnasium", 8, 2, 1000),
+    "pendulum": ("gymnasium", 3, 1, 200),
     "cheetah-run": ("dmc", 17, 6, 1000), "walker-walk": ("dmc", 24, 6, 1000), "walker-run": ("dmc", 24, 6, 1000),
     "hopper-stand": ("dmc", 15, 4, 1000), "hopper-hop": ("dmc", 15, 4, 1000), "finger-spin": ("dmc", 9, 2, 1000),
     "reacher-easy": ("dmc", 6, 2, 1000), "reacher-hard": ("dmc", 6, 2, 1000), "cartpole-swingup": ("dmc", 5, 1, 1000),

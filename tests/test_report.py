@@ -72,7 +72,7 @@ def test_tables_equal_independent_computations(sweep, tmp_path):
             curves = np.array([curve(task, buffer, s) for s in (0, 1, 2)])
             assert int(r["seeds"]) == 3 and r["seed_ids"] == "0 1 2"
             assert float(r["final_mean"]) == pytest.approx(curves[:, -1].mean())
-            assert float(r["final_std"]) == pytest.approx(curves[:, -1].std())
+            assert float(r["final_std"]) == pytest.approx(curves[:, -1].std(ddof=1))
             aucs = [np.trapezoid(c, STEPS) / (STEPS[-1] - STEPS[0]) for c in curves]
             assert float(r["auc_mean"]) == pytest.approx(np.mean(aucs))
     # aggregate: min-max normalised final returns per task, IQM over 3 seeds x 2 tasks
@@ -89,7 +89,11 @@ def test_tables_equal_independent_computations(sweep, tmp_path):
     y = np.column_stack([norm["hopper"][2], norm["inverted_pendulum"][2]])
     assert poi[("td3 klper", "td3 uniform")] == pytest.approx(stats.probability_of_improvement(x, y))
     assert set(poi) == {("td3 klper", "td3 uniform"), ("td3 klper", "td3 per")}
-    assert not report.notes
+    assert report.notes == [
+        "18 of 18 runs finished, in 6 lines (2 tasks); 0 unfinished.",
+        "CAUTION: a run has only 4 evaluation(s); its curve and area under it rest on that many points.",
+        "CAUTION: the shortest run trained 4000 steps (the paper: 1,000,000); differences this early need not last.",
+    ]
 
 
 def test_figures_are_valid_images(sweep, tmp_path):
@@ -138,6 +142,49 @@ def test_ablation_plot_when_runs_differ_in_n(tmp_path):
     assert png_size(tmp_path / "report" / "ablation_n_candidates_hopper.png") == (800, 500)
 
 
+def current_umask() -> int:
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def test_one_run_report_says_why_there_is_no_aggregate(tmp_path):
+    root = tmp_path / "sweep"
+    make_run(root, "only", ["env=hopper", "buffer=klper", "seed=0", "train.eval_episodes=1"], [10.0, 48.0], steps=[1000, 2000])
+    report = build([root], tmp_path / "report", reps=50)
+    assert report.aggregate == [] and report.improvement == []
+    text = " ".join(report.notes)
+    assert "1 of 1 runs finished, in 1 lines (1 tasks)" in text
+    assert "No aggregate score for hopper: all 1 of its final returns equal 48.0, so (x - min) / (max - min) is 0/0" in text
+    assert "CAUTION: a line has only 1 finished seed(s)" in text
+    assert "CAUTION: evaluations average only 1 episode(s)" in text
+    assert "CAUTION: a run has only 2 evaluation(s)" in text
+    (row,) = read_csv(tmp_path / "report" / "results.csv")
+    assert row["final_mean"] == "48.0" and row["final_std"] == "nan"
+    md = (tmp_path / "report" / "results.md").read_text()
+    assert "48.0 ± n/a" in md and "0.500" not in (tmp_path / "report" / "aggregate.md").read_text()
+
+
+def test_few_points_are_drawn_with_markers():
+    from klperbench.report import plots
+
+    few = plots.curve_figure("t", {"a": [(np.array([1, 2]), np.array([1.0, 2.0]))]}, "y", "title")
+    many = plots.curve_figure("t", {"a": [(np.arange(50), np.arange(50.0))]}, "y", "title")
+    assert few.axes[0].lines[0].get_marker() == "o"
+    assert many.axes[0].lines[0].get_marker() in ("None", None, "")
+
+
+def test_shading_is_half_the_sample_std():
+    from klperbench.report import plots
+
+    curves = [(np.array([1, 2]), np.array([1.0, 4.0])), (np.array([1, 2]), np.array([3.0, 8.0]))]
+    steps, mean, half = plots.mean_and_half_std(curves)
+    assert mean.tolist() == [2.0, 6.0]
+    np.testing.assert_allclose(half, 0.5 * np.array([np.sqrt(2.0), np.sqrt(8.0)]))  # ddof=1 by hand
+
+
 def test_report_command_errors(tmp_path):
     import subprocess
     import sys
@@ -166,5 +213,16 @@ def test_end_to_end_multirun_then_report(tmp_path):
     assert png_size(out / "kl_inverted_pendulum.png") == (800, 500)
     rows = read_csv(out / "results.csv")
     assert sorted(r["line"] for r in rows) == ["td3 klper", "td3 uniform"] and all(r["seeds"] == "2" for r in rows)
+    # the commands name the recordings relative to the report folder, and work from anywhere
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "rerun").write_text('#!/bin/sh\nfor f in "$@"; do test -f "$f" || { echo "missing $f"; exit 1; }; done\necho ok $#\n')
+    (bin_dir / "rerun").chmod(0o755)
     cmds = (out / "rerun_commands.sh").read_text()
-    assert cmds.count("rerun '") == 2 and "recording.rrd" in cmds
+    assert [line.startswith("rerun ../") for line in cmds.splitlines() if line.startswith("rerun")] == [True, True]
+    ran = subprocess.run(["sh", str(out / "rerun_commands.sh")], cwd="/", capture_output=True, text=True,
+                         env={"PATH": f"{bin_dir}:/usr/bin:/bin"})
+    assert ran.returncode == 0 and ran.stdout.split() == ["ok", "2", "ok", "2"], ran.stdout + ran.stderr
+    # nothing on stderr but what matters, and a report others can read
+    assert rep.stderr == ""
+    assert (out.stat().st_mode & 0o777) == 0o777 & ~current_umask()

@@ -29,9 +29,12 @@ def status(d: Path) -> dict:
 def test_failed_and_killed_jobs_do_not_take_the_sweep_down(tmp_path, launcher):
     sweep = tmp_path / "sweep"
     extra = [] if launcher == "basic" else ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
-    # seed=1 is killed outright (SIGKILL at step 300); seed=-1 is refused by the config check.
-    args = ["-m", "seed=0,1,-1,2", *SMALL, *extra, f"hydra.sweep.dir={sweep}"]
-    r = klperbench_cli(args, cwd=tmp_path, env={"KLPERBENCH_FAULT": "step@300/seed=1"})
+    # Job 1 (seed=1) is killed outright (SIGKILL at step 300); job 2 is refused when its env is made
+    # (CartPole-v1 has Discrete actions: a problem only making the env reveals, so it is the job's
+    # own failure, not the command's; a bad value the preflight can see refuses the whole sweep).
+    ids = "env.id=InvertedPendulum-v5,InvertedPendulum-v5,CartPole-v1,InvertedPendulum-v5"
+    args = ["-m", ids, *SMALL, *extra, f"hydra.sweep.dir={sweep}"]
+    r = klperbench_cli(args, cwd=tmp_path, env={"KLPERBENCH_FAULT": "step@300/in=1_td3"})
     assert r.returncode == 1, r.stderr[-3000:]
     jobs = job_dirs(sweep)
     assert sorted(jobs) == ["0", "1", "2", "3"]
@@ -39,16 +42,16 @@ def test_failed_and_killed_jobs_do_not_take_the_sweep_down(tmp_path, launcher):
         assert status(jobs[ok])["status"] == "finished"
         assert [line.split(",")[0] for line in (jobs[ok] / "eval.csv").read_text().splitlines()] == ["env_step", "300", "600"]
     assert status(jobs["1"])["status"] == "failed" and status(jobs["1"])["error"] == "killed by SIGKILL; its newest checkpoint is at env step 200"
-    assert status(jobs["2"])["status"] == "failed" and "seed must be >= 0, got -1" in status(jobs["2"])["error"]
+    assert status(jobs["2"])["status"] == "failed" and "'CartPole-v1' has action space Discrete(2)" in status(jobs["2"])["error"]
     summary = r.stderr[r.stderr.index("klperbench: sweep "):]
     assert f"klperbench: sweep {sweep}: 2 of 4 jobs finished, 2 did not:" in summary
     assert f"  {jobs['1'].name}: failed: killed by SIGKILL" in summary
-    assert f"  {jobs['2'].name}: failed: ConfigError: seed must be >= 0, got -1" in summary
+    assert f"  {jobs['2'].name}: failed: ConfigError: env 'CartPole-v1' has action space Discrete(2)" in summary
     assert f"klperbench resume={sweep}" in summary
 
     if launcher == "basic":  # the command it names re-runs only the unfinished jobs
         finished_mtime = (jobs["0"] / "eval.csv").stat().st_mtime_ns
-        r = klperbench_cli([f"resume={sweep}"], cwd=tmp_path, env={"KLPERBENCH_FAULT": "step@300/seed=1"})
+        r = klperbench_cli([f"resume={sweep}"], cwd=tmp_path, env={"KLPERBENCH_FAULT": "step@300/in=1_td3"})
         assert r.returncode == 1
         assert status(jobs["1"])["status"] == "finished" and status(jobs["1"])["resumed_from"] == 200
         assert (jobs["0"] / "eval.csv").stat().st_mtime_ns == finished_mtime

@@ -130,6 +130,11 @@ class Agent:
     def __init__(self, cfg: Any, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
         raise NotImplementedError
 
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        """Raise klperbench.errors.ConfigError for impossible hyperparameters (default: none);
+        called for every job of a command before any run starts."""
+
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """Deterministic action for a batch of observations (evaluation and KLPER scoring)."""
         raise NotImplementedError

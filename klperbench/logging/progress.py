@@ -1,4 +1,9 @@
-"""Progress of one run: a tqdm bar on a terminal, plain periodic log lines otherwise."""
+"""Progress of one run: a tqdm bar on a terminal, plain periodic log lines otherwise.
+
+The log lines always reach the run's klperbench.log: under the bar they go to the log files alone
+(the root logger's file handlers, which Hydra and the sweep job set up), so the terminal shows the
+bar and the file keeps the history.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,22 @@ import sys
 import time
 
 log = logging.getLogger("klperbench")
+
+
+LINE = "%s: step %d/%d, %.0f steps/s, last eval return %s"
+
+
+def to_log_files(msg: str, *args) -> None:
+    """Write one INFO record to the log files only (not to the terminal the bar is drawn on)."""
+    record = log.makeRecord(log.name, logging.INFO, __file__, 0, msg, args, None)
+    seen = set()
+    logger: logging.Logger | None = log
+    while logger is not None:
+        for handler in logger.handlers:
+            if isinstance(handler, logging.FileHandler) and id(handler) not in seen:
+                seen.add(id(handler))
+                handler.handle(record)
+        logger = logger.parent if logger.propagate else None
 
 
 class Progress:
@@ -44,12 +65,15 @@ class Progress:
             self._bar.update(step - self._last_step)
             if self.last_return is not None:
                 self._bar.set_postfix(eval_return=f"{self.last_return:.1f}", refresh=False)
-        elif self.mode == "lines":
-            now = time.perf_counter()
-            if now - self._last_line >= self.every_s or step >= self.total:
-                ret = "n/a" if self.last_return is None else f"{self.last_return:.2f}"
-                log.info("%s: step %d/%d, %.0f steps/s, last eval return %s", self.label, step, self.total, steps_per_second, ret)
-                self._last_line = now
+        now = time.perf_counter()
+        if self.mode != "none" and (now - self._last_line >= self.every_s or step >= self.total):
+            ret = "n/a" if self.last_return is None else f"{self.last_return:.2f}"
+            args = (self.label, step, self.total, steps_per_second, ret)
+            if self._bar is None:
+                log.info(LINE, *args)
+            else:
+                to_log_files(LINE, *args)
+            self._last_line = now
         self._last_step = step
 
     def close(self) -> None:

@@ -79,6 +79,14 @@ class Strategy:
         self.seed = seed  # for strategies that keep their own (e.g. numpy) generators
 
     @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        """Raise klperbench.errors.ConfigError for impossible parameter values (default: none).
+
+        Called for every job of a command before any run starts (so a bad value in a sweep is
+        refused before anything is written) and again when the run builds the strategy.
+        """
+
+    @classmethod
     def views(cls) -> list:
         """Rerun blueprint views for this strategy's own series (added to the recording's layout)."""
         return []

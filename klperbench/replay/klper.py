@@ -84,6 +84,12 @@ class KLPER(Strategy):
 
     def __init__(self, cfg, storage, generator, seed):
         super().__init__(cfg, storage, generator, seed)
+        self.check_config(cfg)
+        self.n_candidates = int(cfg.n_candidates)
+        self.selection, self.reference = cfg.select, cfg.reference
+
+    @classmethod
+    def check_config(cls, cfg) -> None:
         if int(cfg.n_candidates) < 1:
             raise ConfigError(f"buffer.n_candidates must be >= 1, got {cfg.n_candidates}")
         if cfg.select not in SELECTIONS:
@@ -92,8 +98,6 @@ class KLPER(Strategy):
             raise ConfigError(f"buffer.reference={cfg.reference!r}; choose one of {', '.join(REFERENCES)}")
         if cfg.reference == "isotropic" and not float(cfg.sigma) > 0:
             raise ConfigError(f"buffer.sigma must be > 0 (a variance), got {cfg.sigma}")
-        self.n_candidates = int(cfg.n_candidates)
-        self.selection, self.reference = cfg.select, cfg.reference
 
     @classmethod
     def views(cls) -> list:

@@ -48,16 +48,20 @@ class PrioritizedReplay(Strategy):
 
     def __init__(self, cfg, storage, generator, seed):
         super().__init__(cfg, storage, generator, seed)
+        self.check_config(cfg)
+        self.tree = SumTree(storage.capacity)
+        self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0x9E5]))
+        self.max_priority = 1.0  # running maximum of p = |delta| + eps, before the alpha power
+        self.beta = cfg.beta0
+
+    @classmethod
+    def check_config(cls, cfg) -> None:
         if not cfg.alpha >= 0:
             raise ConfigError(f"buffer.alpha must be >= 0, got {cfg.alpha}")
         if not 0 <= cfg.beta0 <= 1:
             raise ConfigError(f"buffer.beta0 must be in [0, 1], got {cfg.beta0}")
         if not cfg.eps > 0:
             raise ConfigError(f"buffer.eps must be > 0, got {cfg.eps}")
-        self.tree = SumTree(storage.capacity)
-        self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0x9E5]))
-        self.max_priority = 1.0  # running maximum of p = |delta| + eps, before the alpha power
-        self.beta = cfg.beta0
 
     @classmethod
     def views(cls) -> list:

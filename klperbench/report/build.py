@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import html
 import logging
+import os
 import re
 import shutil
 import sys
@@ -44,17 +45,28 @@ class Report:
     screenshot: tuple[Path, str] | None = None  # (png, run name)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_")
 
 
 def _progress(items, desc: str):
-    if sys.stderr.isatty():
+    """A bar on a terminal; nothing otherwise (the command's last line says what was written)."""
+    if sys.stderr.isatty() and len(items) > 1:
         from tqdm import tqdm
 
-        return tqdm(items, desc=desc)
-    log.info("%s: %d items", desc, len(items))
+        return tqdm(items, desc=desc, leave=False)
     return items
+
+
+def sample_std(values: np.ndarray) -> float:
+    """Standard deviation over seeds with ddof=1 (the sample std); nan for fewer than two values."""
+    return float(np.std(values, ddof=1)) if np.size(values) >= 2 else float("nan")
 
 
 def results_rows(lines: list[Line]) -> list[dict]:
@@ -70,9 +82,9 @@ def results_rows(lines: list[Line]) -> list[dict]:
             "seed_ids": " ".join(str(r.seed) for r in done),
             "incomplete": len(line.incomplete),
             "final_mean": float(finals.mean()) if finals.size else float("nan"),
-            "final_std": float(finals.std()) if finals.size else float("nan"),
+            "final_std": sample_std(finals),
             "auc_mean": float(aucs.mean()) if aucs.size else float("nan"),
-            "auc_std": float(aucs.std()) if aucs.size else float("nan"),
+            "auc_std": sample_std(aucs),
             "steps": int(max(r.steps[-1] for r in done)) if done else 0,
         })
     return rows
@@ -94,6 +106,13 @@ def score_matrices(lines: list[Line], notes: list[str]) -> tuple[dict[str, np.nd
         notes.append(f"Tasks left out of the aggregate (not run by every line): {', '.join(dropped)}.")
     finals = {t: np.concatenate([[r.returns[-1] for r in by[(lab, t)].finished] for lab in labels]) for t in tasks}
     ranges = stats.min_max_normalise(finals)
+    flat = [t for t in tasks if not ranges[t][1] > ranges[t][0]]
+    for t in flat:
+        notes.append(f"No aggregate score for {t}: all {finals[t].size} of its final returns equal {finals[t][0]:.1f}, so "
+                     "(x - min) / (max - min) is 0/0; it is left out of the IQM and P(X > Y).")
+    tasks = [t for t in tasks if t not in flat]
+    if not tasks:
+        return {}, []
     matrices = {}
     for lab in labels:
         seeds = set.intersection(*[{r.seed for r in by[(lab, t)].finished} for t in tasks])
@@ -108,7 +127,7 @@ def score_matrices(lines: list[Line], notes: list[str]) -> tuple[dict[str, np.nd
             lo, hi = ranges[t]
             per_seed = {r.seed: r.returns[-1] for r in by[(lab, t)].finished}
             for i, s in enumerate(sorted(seeds)):
-                m[i, j] = (per_seed[s] - lo) / (hi - lo) if hi > lo else 0.5
+                m[i, j] = (per_seed[s] - lo) / (hi - lo)
         matrices[lab] = m
     return matrices, tasks
 
@@ -132,6 +151,7 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
         raise FileNotFoundError(f"no run directories (with .hydra/config.yaml) under {', '.join(map(str, paths))}")
     lines = group(runs)
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent if out.parent.exists() else None))
+    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a report is for colleagues to read
     report = Report(out, lines, reps)
     _notes_on_completeness(runs, lines, report.notes)
 
@@ -155,7 +175,7 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
         if not task_lines:
             continue
         series = {l.label: [(r.steps, r.returns) for r in l.finished] for l in task_lines}
-        fig = plots.curve_figure(task, series, "evaluation return", f"{task}: learning curves (mean, shading: half a std)")
+        fig = plots.curve_figure(task, series, "evaluation return", f"{task}: learning curves (mean; shading: half a sample std, ddof=1)")
         report.figures += plots.save(fig, tmp, f"curves_{_slug(task)}")
         edges = np.unique(np.concatenate([[0], *[r.steps for l in task_lines for r in l.finished]]))
         kl = {l.label: kl_curves(l, edges) for l in task_lines}
@@ -214,6 +234,8 @@ def _ablation(report: Report, task_lines: list[Line], task: str, param: str, out
 
 def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
     bad = [r for r in runs if not r.finished]
+    notes.append(f"{len(runs) - len(bad)} of {len(runs)} runs finished, in {len(lines)} lines "
+                 f"({len({l.task for l in lines})} tasks); {len(bad)} unfinished.")
     for r in bad:
         got = r.evaluations[-1]["env_step"] if r.evaluations else 0
         why = f": {r.error}" if r.error else ""
@@ -231,6 +253,31 @@ def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str])
             budgets.setdefault((l.task, l.settings.get("buffer.name")), set()).add(l.settings["train.total_steps"])
     if any(len(v) > 1 for v in budgets.values()):
         notes.append("Runs with different budgets (train.total_steps) are shown as separate lines, never averaged together.")
+    _cautions([r for r in runs if r.finished], [l for l in lines if l.finished], notes)
+
+
+# Below these, intervals and spreads are computed but say little: stated next to them.
+FEW_SEEDS, FEW_EPISODES, FEW_EVALUATIONS, SHORT_BUDGET = 3, 5, 5, 100_000
+
+
+def _cautions(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
+    """Say where budgets, evaluation episodes or seeds are too few for the statistics to mean much."""
+    if not runs:
+        return
+    seeds = min(len(l.finished) for l in lines)
+    if seeds < FEW_SEEDS:
+        notes.append(f"CAUTION: a line has only {seeds} finished seed(s); with fewer than {FEW_SEEDS} per line the std "
+                     "and the bootstrap intervals describe these runs, not the method.")
+    episodes = min(int(r.config.get("train.eval_episodes", FEW_EPISODES)) for r in runs)
+    if episodes < FEW_EPISODES:
+        notes.append(f"CAUTION: evaluations average only {episodes} episode(s); a final return is then one noisy draw.")
+    evaluations = min(len(r.evaluations) for r in runs)
+    if evaluations < FEW_EVALUATIONS:
+        notes.append(f"CAUTION: a run has only {evaluations} evaluation(s); its curve and area under it rest on that many points.")
+    budget = min(int(r.steps[-1]) for r in runs)
+    if budget < SHORT_BUDGET:
+        notes.append(f"CAUTION: the shortest run trained {budget} steps (the paper: 1,000,000); differences this early "
+                     "need not last.")
 
 
 def _fmt(x: float, digits: int = 1) -> str:
@@ -265,13 +312,17 @@ def _write_tables(report: Report, out: Path) -> None:
 
 
 def _rerun_commands(report: Report) -> list[tuple[str, str]]:
+    """One `rerun` command per line, its recordings named relative to the report folder."""
+    import shlex
+
     by_label: dict[str, list[str]] = {}
     for l in report.lines:
-        by_label.setdefault(l.label, []).extend(str(r.recording) for r in l.finished if r.recording.exists())
-    return [(lab, "rerun " + " ".join(f"'{p}'" for p in paths)) for lab, paths in by_label.items() if paths]
+        by_label.setdefault(l.label, []).extend(
+            os.path.relpath(r.recording, report.out.resolve()) for r in l.finished if r.recording.exists())
+    return [(lab, "rerun " + " ".join(shlex.quote(p) for p in paths)) for lab, paths in by_label.items() if paths]
 
 
-NORMALISATION = ("Scores for the aggregate are final evaluation returns normalised per task by the range of final "
+NORMALISATION = ("Spreads (±, shading) are sample standard deviations over seeds (ddof=1); n/a for one seed. Scores for the aggregate are final evaluation returns normalised per task by the range of final "
                  "returns of all runs in this report on that task: (x - min) / (max - min). IQM: interquartile mean "
                  "over runs x tasks; intervals: 95% stratified bootstrap (percentile), {reps} resamples. "
                  "P(X > Y): probability that a run of X beats a run of Y on the same task (Mann-Whitney), averaged over tasks.")
@@ -279,8 +330,9 @@ NORMALISATION = ("Scores for the aggregate are final evaluation returns normalis
 
 def _write_index(report: Report, out: Path) -> None:
     commands = _rerun_commands(report)
-    (out / "rerun_commands.sh").write_text("#!/bin/sh\n# Open each line's runs side by side in the Rerun viewer.\n" +
-                                           "".join(f"# {lab}\n{cmd}\n" for lab, cmd in commands))
+    (out / "rerun_commands.sh").write_text(
+        "#!/bin/sh\n# Open each line's runs side by side in the Rerun viewer; paths are relative to this folder.\n"
+        'cd "$(dirname "$0")" || exit 1\n' + "".join(f"# {lab}\n{cmd}\n" for lab, cmd in commands))
     figs = [f for f in report.figures if f.suffix == ".png"]
     md = ["# klperbench report", ""]
     if report.notes:

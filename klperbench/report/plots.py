@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 FIGSIZE, DPI = (8, 5), 100  # 800 x 500 pixel PNGs
+FEW_POINTS = 12  # lines with at most this many points get markers
 
 
 def save(fig, out: Path, stem: str) -> list[Path]:
@@ -28,7 +29,8 @@ def mean_and_half_std(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.n
     for s, _ in curves[1:]:
         common = np.intersect1d(common, s)
     stacked = np.stack([v[np.searchsorted(s, common)] for s, v in curves])
-    return common, stacked.mean(0), 0.5 * stacked.std(0)
+    half = 0.5 * stacked.std(0, ddof=1) if len(curves) > 1 else np.zeros(common.shape)  # sample std over runs
+    return common, stacked.mean(0), half
 
 
 def curve_figure(task: str, series: dict[str, list[tuple[np.ndarray, np.ndarray]]], ylabel: str, title: str):
@@ -37,7 +39,8 @@ def curve_figure(task: str, series: dict[str, list[tuple[np.ndarray, np.ndarray]
         if not curves:
             continue
         steps, mean, half = mean_and_half_std(curves)
-        line, = ax.plot(steps, mean, label=f"{label} (n={len(curves)})")
+        few = steps.size <= FEW_POINTS  # a line of a few points is drawn with markers, one point is visible
+        line, = ax.plot(steps, mean, label=f"{label} (n={len(curves)})", marker="o" if few else None, markersize=4)
         ax.fill_between(steps, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(ylabel)
@@ -65,7 +68,7 @@ def ablation_figure(task: str, param: str, points: dict[str, dict[float, list[fl
     for label, by_value in points.items():
         xs = sorted(by_value)
         means = [np.mean(by_value[x]) for x in xs]
-        stds = [np.std(by_value[x]) for x in xs]
+        stds = [np.std(by_value[x], ddof=1) if len(by_value[x]) > 1 else 0.0 for x in xs]  # sample std
         ax.errorbar(xs, means, yerr=stds, marker="o", capsize=4, label=label)
     if param.endswith("n_candidates"):
         ax.set_xscale("log", base=2)

@@ -1,0 +1,222 @@
+"""Every job of a command composed and checked before Hydra writes anything.
+
+    argv --> compose (as Hydra will) --> the job list (a sweep expanded as Hydra's basic sweeper does:
+    the preset's hydra.sweeper.params, then the command line's overrides) --> for each job: schema
+    keys, numbers, device, the selected strategy's and agent's `check_config`
+
+A problem is raised as one ConfigError naming it, the valid choices and a near match where there is
+one, so a command that cannot run exits 2 without a run or sweep directory. Hydra's own composition
+errors (an unknown option, a key that does not exist, a value of the wrong type) are re-said in the
+same one-line form.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from klperbench import registry
+from klperbench.errors import ConfigError
+from klperbench.validation import check_numbers, check_schema, resolve_device
+
+# Flags after which Hydra prints or does something other than composing jobs: no preflight.
+_NOT_A_RUN = {"--help", "-h", "--hydra-help", "--info", "-i", "--shell-completion", "-sc", "--version",
+              "--config-path", "-cp", "--config-name", "-cn", "--config-dir", "-cd", "--experimental-rerun"}
+_TAKES_VALUE = {"--cfg", "-c", "--package", "-p", "--info", "-i"}
+_EXACT_FLOAT_INT = re.compile(r"^[+-]?\d+(\.\d*)?[eE]\+?\d+$")
+
+
+def rewrite_exact_integers(argv: list[str]) -> list[str]:
+    """`train.total_steps=1e6` -> `train.total_steps=1000000`: scientific notation that is an exact
+    integer is written as one, so integer keys accept budgets written the way RL papers write them
+    (float keys take the integer as the same number). `2.5e5` becomes 250000; `1.5e0` stays (an
+    integer key then refuses it by name)."""
+    out = []
+    for arg in argv:
+        key, eq, value = arg.partition("=")
+        if not eq or arg.startswith("-") or key.lstrip("+~").startswith("hydra") or any(c in value for c in "()[]{}'\"$"):
+            out.append(arg)
+            continue
+        items = value.split(",")
+        for i, item in enumerate(items):
+            s = item.strip()
+            if _EXACT_FLOAT_INT.match(s):
+                f = float(s)
+                if f.is_integer() and abs(f) < 2**53:
+                    items[i] = str(int(f))
+        out.append(f"{key}={','.join(items)}")
+    return out
+
+
+def _overrides(argv: list[str]) -> tuple[list[str], bool] | None:
+    """(the overrides, whether -m was given), or None when the command composes no job."""
+    overrides, multirun, skip = [], False, False
+    for arg in argv:
+        if skip:
+            skip = False
+            continue
+        if arg in _NOT_A_RUN:
+            return None
+        if arg in ("-m", "--multirun"):
+            multirun = True
+        elif arg in _TAKES_VALUE:
+            skip = True
+        elif arg.startswith("-"):
+            continue  # --resolve and other flags that take no value
+        else:
+            overrides.append(arg)
+    return overrides, multirun
+
+
+def check_command(argv: list[str]) -> int:
+    """Compose and check every job `argv` would run; returns the number of jobs. Raises ConfigError."""
+    parsed = _overrides(argv)
+    if parsed is None:
+        return 0
+    overrides, multirun = parsed
+    from hydra import initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.types import RunMode
+
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
+        hydra = GlobalHydra.instance().hydra
+        # as Hydra does: the mode may come from the config (hydra.mode=MULTIRUN), then the real composition
+        first = _compose(hydra, overrides, RunMode.MULTIRUN, validate_sweeps=False)
+        multirun = multirun or str(first.hydra.mode) == "RunMode.MULTIRUN"
+        master = _compose(hydra, overrides, RunMode.MULTIRUN if multirun else RunMode.RUN)
+        if not multirun:
+            check_job(master)
+            return 1
+        jobs = sweep_jobs(hydra, master)
+        checked: set[tuple[str, ...]] = set()  # jobs that differ only in the seed compose alike: check one
+        for number, job in enumerate(jobs):
+            try:
+                _check_sweep_job(hydra, master, job, checked)
+            except ConfigError as e:
+                raise ConfigError(f"sweep job {number} ({' '.join(_varying(job, jobs))}): {e}") from None
+        return len(jobs)
+
+
+def _check_sweep_job(hydra, master: DictConfig, job: list[str], checked: set) -> None:
+    seeds = [o.partition("=")[2] for o in job if o.lstrip("+~").startswith("seed=")]
+    if seeds and seeds[-1].lstrip("-").isdigit() and int(seeds[-1]) < 0:
+        raise ConfigError(f"seed must be >= 0, got {seeds[-1]}")
+    key = tuple(o for o in job if not o.lstrip("+~").startswith("seed="))
+    if key in checked:
+        return
+    try:
+        cfg = hydra.config_loader.load_sweep_config(master, list(job))
+    except Exception as e:
+        raise ConfigError(hydra_message(e, hydra, job)) from None
+    check_job(cfg)
+    checked.add(key)
+
+
+def _compose(hydra, overrides: list[str], mode, validate_sweeps: bool = True) -> DictConfig:
+    try:
+        return hydra.compose_config("config", overrides, run_mode=mode, from_shell=True, validate_sweep_overrides=validate_sweeps)
+    except Exception as e:
+        raise ConfigError(hydra_message(e, hydra, overrides)) from None
+
+
+def sweep_jobs(hydra, master: DictConfig) -> list[list[str]]:
+    """The overrides of each job, in Hydra's basic sweeper's order (its own expansion code)."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    params = master.hydra.sweeper.get("params") or {}
+    arguments = [f"{k}={v}" for k, v in params.items()] + [str(o) for o in master.hydra.overrides.task]
+    parsed = OverridesParser.create(config_loader=hydra.config_loader).parse_overrides(arguments)
+    return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+
+
+def _varying(job: list[str], jobs: list[list[str]]) -> list[str]:
+    """The overrides of `job` that differ between jobs (what tells it apart), else all of them."""
+    varying = [o for i, o in enumerate(job) if any(len(j) != len(job) or j[i] != o for j in jobs)]
+    return varying or job
+
+
+def check_job(cfg: DictConfig) -> None:
+    """Everything about one job's config that can be known without building it."""
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        cfg.pop("hydra", None)
+    entries = registry.discover()
+    agent = entries["agents"].get(str(cfg.agent.name))
+    strategy = entries["strategies"].get(str(cfg.buffer.name))
+    usable = lambda e: e is not None and e.error is None and e.cls is not None  # noqa: E731
+    check_schema(cfg, agent.cls.Config if usable(agent) else None, strategy.cls.Config if usable(strategy) else None)
+    check_numbers(cfg)
+    resolve_device(str(cfg.device))
+    if usable(agent):
+        agent.cls.check_config(cfg.agent)
+    if usable(strategy):
+        strategy.cls.check_config(cfg.buffer)
+
+
+# -- Hydra's composition errors, re-said ----------------------------------------------------------------
+
+_CANNOT_OVERRIDE = re.compile(r"Could not (?:override|append to|delete from) '([^']+)'")
+_MERGING = re.compile(r"^Error merging override (\S+)$")
+_BOILERPLATE = ("Set the environment variable HYDRA_FULL_ERROR", "full_key:", "object_type=", "reference_type=",
+                "Config search path", "provider=", "To append to your config use")
+
+
+def hydra_message(e: BaseException, hydra, overrides: list[str]) -> str:
+    """One line for a Hydra composition error: what is wrong, the valid choices, a near match."""
+    from hydra.errors import MissingConfigException, OverrideParseException
+
+    if isinstance(e, OverrideParseException):
+        return f"could not parse the argument {e.override!r}: {str(e).splitlines()[0]} (see klperbench --hydra-help)"
+    if isinstance(e, MissingConfigException) and e.missing_cfg_file and "/" in e.missing_cfg_file:
+        group, _, name = e.missing_cfg_file.rpartition("/")
+        return _unknown_choice(group, name, list(e.options or []))
+    text = str(e)
+    m = _CANNOT_OVERRIDE.search(text)
+    if m:
+        said = _unknown_key(m.group(1), hydra, overrides)
+        if said:
+            return said
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith(_BOILERPLATE)]
+    cause = e.__cause__ or e.__context__
+    if cause is not None:
+        lines += [ln.strip() for ln in str(cause).splitlines()[:1] if ln.strip() and ln.strip() not in lines]
+    merging = _MERGING.match(lines[0]) if lines else None
+    if merging:  # "Error merging override K=V" + the type error: say it as "K=V: <why>"
+        return f"{merging.group(1)}: {'; '.join(lines[1:])}"
+    return "; ".join(lines) or type(e).__name__
+
+
+def _unknown_choice(group: str, name: str, options: list[str]) -> str:
+    near = difflib.get_close_matches(name, options, n=1, cutoff=0.5)
+    hint = f"did you mean {group}={near[0]}? " if near else ""
+    return f"unknown {group} {name!r}: {hint}valid choices: {', '.join(options)}"
+
+
+def _unknown_key(key: str, hydra, overrides: list[str]) -> str | None:
+    """'unknown key K: did you mean ...? <parent> has ...', from the config composed without K."""
+    from hydra.types import RunMode
+
+    bare = key.lstrip("+~")
+    rest = [o for o in overrides if o.partition("=")[0].lstrip("+~") != bare]
+    try:
+        cfg = hydra.compose_config("config", rest, run_mode=RunMode.MULTIRUN, from_shell=True)
+    except Exception:
+        return None
+    with open_dict(cfg):
+        cfg.pop("hydra", None)
+    parent, _, leaf = bare.rpartition(".")
+    node: Any = OmegaConf.select(cfg, parent) if parent else cfg
+    if not isinstance(node, DictConfig):
+        return f"{bare}: {parent} is a value ({node!r}), not a config node with keys"
+    keys = [str(k) for k in node.keys()]
+    groups = [g for g in ("agent", "buffer", "env", "experiment", "budget", "klper_reference") if not parent]
+    near = difflib.get_close_matches(leaf, keys + groups, n=1, cutoff=0.6)
+    hint = f"did you mean {parent + '.' if parent else ''}{near[0]}? " if near else ""
+    where = parent or "the config"
+    return f"unknown key {bare}: {hint}{where} has {', '.join(keys)}"

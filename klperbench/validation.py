@@ -1,0 +1,114 @@
+"""Checks of a composed run config that its types cannot express, shared by the command line's
+preflight (every job of a command, before anything is written) and the run itself.
+
+- `unknown_keys`: keys that the schema of their node does not declare (a `+buffer.sigmaa=0.1`
+  that Hydra's own hint suggests would otherwise be stored and silently ignored).
+- `check_numbers`: impossible budgets, sizes and schedules.
+- `resolve_device`: the device name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from typing import Any
+
+import torch
+
+from klperbench.errors import ConfigError
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cpu":
+        return torch.device("cpu")
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ConfigError(f"device={name!r} but torch finds no CUDA device; use device=cpu or device=auto")
+        return torch.device(name)
+    raise ConfigError(f"device={name!r}; choose one of cpu, cuda, cuda:N, auto")
+
+
+def check_numbers(cfg: Any) -> None:
+    """The numbers of a run that must hold before it starts; ConfigError naming the first that fails."""
+    t, a, b = cfg.train, cfg.agent, cfg.buffer
+    checks = [
+        (t.total_steps >= 1, f"train.total_steps must be >= 1, got {t.total_steps}"),
+        (t.start_steps >= 0, f"train.start_steps must be >= 0, got {t.start_steps}"),
+        (t.total_steps > t.start_steps,
+         f"train.total_steps={t.total_steps} is not above train.start_steps={t.start_steps}: the run would end "
+         "before its first update (the first start_steps steps take random actions and do not learn); "
+         f"raise train.total_steps or lower train.start_steps (e.g. train.start_steps={min(1000, t.total_steps // 10)})"),
+        (t.eval_every > 0, f"train.eval_every must be > 0, got {t.eval_every}"),
+        (t.eval_episodes >= 1, f"train.eval_episodes must be >= 1, got {t.eval_episodes}"),
+        (t.checkpoint_every >= 0, f"train.checkpoint_every must be >= 0 (0: no step schedule), got {t.checkpoint_every}"),
+        (t.checkpoint_every_minutes >= 0, f"train.checkpoint_every_minutes must be >= 0 (0: no time limit), got {t.checkpoint_every_minutes}"),
+        (t.checkpoint_keep >= 1, f"train.checkpoint_keep must be >= 1, got {t.checkpoint_keep}"),
+        (a.batch_size >= 2, f"agent.batch_size must be >= 2 (a covariance needs two samples), got {a.batch_size}"),
+        (b.capacity >= 1, f"buffer.capacity must be >= 1, got {b.capacity}"),
+        (a.batch_size <= b.capacity, f"agent.batch_size={a.batch_size} exceeds buffer.capacity={b.capacity}"),
+        (cfg.log.flush_every >= 1, f"log.flush_every must be >= 1, got {cfg.log.flush_every}"),
+        (cfg.log.histogram_every >= 1, f"log.histogram_every must be >= 1, got {cfg.log.histogram_every}"),
+        (cfg.log.kl_sigma > 0, f"log.kl_sigma must be > 0, got {cfg.log.kl_sigma}"),
+        (cfg.log.progress in ("auto", "bar", "lines", "none"), f"log.progress={cfg.log.progress!r}; choose one of auto, bar, lines, none"),
+        (cfg.seed >= 0, f"seed must be >= 0, got {cfg.seed}"),
+        (cfg.threads is None or cfg.threads >= 1, f"threads must be >= 1 (or null: torch's default), got {cfg.threads}"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            raise ConfigError(message)
+
+
+def _schema_fields(schema: type) -> dict[str, Any]:
+    """Field name -> the dataclass type of that field if it is a nested schema, else None."""
+    import typing
+
+    try:
+        hints = typing.get_type_hints(schema)
+    except Exception:  # a plugin's annotation that does not resolve: check its top-level keys only
+        hints = {}
+    out = {}
+    for f in dataclasses.fields(schema):
+        t = hints.get(f.name)
+        out[f.name] = t if isinstance(t, type) and dataclasses.is_dataclass(t) else None
+    return out
+
+
+def unknown_keys(node: Any, schema: type, path: str) -> list[str]:
+    """Messages for keys of `node` (a DictConfig) that dataclass `schema` does not declare.
+
+    Nested dataclass fields are checked recursively; free-form dict fields (env.kwargs) are not.
+    """
+    from omegaconf import DictConfig
+
+    fields = _schema_fields(schema)
+    problems = []
+    for key in node.keys():
+        key = str(key)
+        where = f"{path}.{key}" if path else key
+        if key not in fields:
+            near = difflib.get_close_matches(key, list(fields), n=1, cutoff=0.6)
+            hint = f"did you mean {path + '.' if path else ''}{near[0]}? " if near else ""
+            problems.append(f"unknown key {where}: {hint}{path or 'the config'} has {', '.join(fields)}")
+        elif fields[key] is not None and isinstance(node[key], DictConfig):
+            problems.extend(unknown_keys(node[key], fields[key], where))
+    return problems
+
+
+def check_schema(cfg: Any, agent_config: type | None, strategy_config: type | None) -> None:
+    """ConfigError for the first key that no schema declares (top level, train, log, env, agent, buffer).
+
+    agent_config/strategy_config: the selected plugin's Config dataclass, or None when the plugin is
+    broken (its own error is reported when the run starts).
+    """
+    from klperbench.config import RunConfig
+
+    problems = unknown_keys(cfg, RunConfig, "")  # agent and buffer are free (Any) here
+    if agent_config is not None:
+        problems += unknown_keys(cfg.agent, agent_config, "agent")
+    if strategy_config is not None:
+        problems += unknown_keys(cfg.buffer, strategy_config, "buffer")
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise ConfigError(problems[0] + more)

@@ -1,0 +1,67 @@
+"""The README's plugin example, built from the README text verbatim, installed and trained with.
+
+Each fenced block whose first line is `# my-replay/<path>` is written to <path>; nothing else is
+added, so a README that leaves out something a stranger needs fails here.
+"""
+
+import json
+import re
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT, TINY, klperbench_cli
+
+BLOCK = re.compile(r"```(?:toml|python)\n# my-replay/(\S+)\n(.*?)```", re.S)
+
+
+def readme_files() -> dict[str, str]:
+    text = (ROOT / "README.md").read_text()
+    files = {path: f"# my-replay/{path}\n{body}" for path, body in BLOCK.findall(text)}
+    return files
+
+
+def test_readme_has_the_whole_plugin():
+    assert set(readme_files()) == {"pyproject.toml", "my_replay/__init__.py"}
+
+
+@pytest.fixture(scope="module")
+def readme_plugin(tmp_path_factory):
+    src = tmp_path_factory.mktemp("my-replay")
+    for path, body in readme_files().items():
+        (src / path).parent.mkdir(parents=True, exist_ok=True)
+        (src / path).write_text(body)
+    site = tmp_path_factory.mktemp("site")
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site), str(src)],
+        capture_output=True, text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    return {"PYTHONPATH": str(site)}
+
+
+@pytest.mark.slow
+def test_readme_plugin_is_listed_and_trains(readme_plugin, tmp_path):
+    help_text = klperbench_cli(["--help"], cwd=tmp_path, env=readme_plugin).stdout
+    (line,) = [ln for ln in help_text.splitlines() if ln.strip().startswith("oldest ")]
+    assert "Uniform replay over the oldest part of the storage." in line and "my-replay 0.1.0" in line
+    r = klperbench_cli(["buffer=oldest", "buffer.fraction=0.25", *TINY], cwd=tmp_path, env=readme_plugin)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (run,) = tmp_path.glob("outputs/runs/*")
+    status = json.loads((run / "status.json").read_text())
+    assert status["status"] == "finished" and status["env_step"] == 600
+
+
+@pytest.mark.parametrize("args,message", [
+    (["buffer.fraction=0"], "buffer.fraction must be in (0, 1], got 0.0"),
+    (["buffer.fraction=1.5"], "buffer.fraction must be in (0, 1], got 1.5"),
+    (["buffer.fractoin=0.3"], "unknown key buffer.fractoin: did you mean buffer.fraction?"),
+    (["buffer.fraction=abc"], "buffer.fraction=abc: Value 'abc' of type 'str' could not be converted to Float"),
+])
+def test_readme_plugin_rejects_bad_parameters(readme_plugin, tmp_path, args, message):
+    r = klperbench_cli(["buffer=oldest", *args, *TINY], cwd=tmp_path, env=readme_plugin)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert r.stderr.strip() == f"klperbench: error: {message}" or message in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "outputs").exists()
