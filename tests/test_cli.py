@@ -53,7 +53,7 @@ def test_mission_multirun_three_strategies_two_seeds(tmp_path):
         finals = [read_eval_table(d / "eval.csv")[-1]["return_mean"] for d in dirs if f"_{buffer}_" in d.name]
         mean, std = np.mean(finals), np.std(finals, ddof=1)
         assert row.split() == ["inverted_pendulum", "td3", buffer, f"{mean:.1f}", "±", f"{std:.1f}", "(2", "seeds)"], row
-    assert summary[5] == f"report (figures, tables, statistics): klperbench-report {dirs[0].parent}"
+    assert summary[5] == f"report (figures, tables, statistics): klperbench-report outputs/multirun/{dirs[0].parent.name}"
     assert len(dirs) == 6, [d.name for d in dirs]
     tag = "_agent.batch_size=32,buffer.capacity=5000"  # overrides of agent/buffer/env keys name the job too
     names = {d.name.split("_", 1)[1] for d in dirs}
