@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--capacity", type=int, default=1_000_000)
@@ -30,10 +31,14 @@ def main() -> None:
     args = p.parse_args()
 
     from klperbench import checkpoint
-    from klperbench.config import compose
-    from klperbench.train import Episode, Trainer
+    from klperbench.compose import compose
+    from klperbench.member import Episode
+    from klperbench.train import Trainer
     from klperbench.logging.metrics import MetricBuffer
 
+    from machine import cpu_model
+
+    print(f"CPU: {cpu_model()}")
     print(f"{'strategy':<9} {'file MB':>8} {'write s':>8} {'load s':>8} {'bare torch.save s':>18}")
     for strategy in args.strategies.split(","):
         cfg = compose(["env=walker2d", "agent=td3", f"buffer={strategy}", f"buffer.capacity={args.capacity}", "log.progress=none"])
@@ -53,7 +58,8 @@ def main() -> None:
             evaluations = [{"env_step": 5000 * i, "return_mean": 1.0} for i in range(1, 201)]
             writes, loads, bare = [], [], []
             for r in range(args.repeats):
-                state = trainer.state_dict(1_000_000, episode, evaluations, metrics, "id", 0)
+                trainer.member.episode = episode
+                state = trainer.state_dict(1_000_000, evaluations, metrics, "id", 0)
                 t0 = time.perf_counter()
                 info = checkpoint.save(trainer.run_dir, state, 1_000_000 + r)
                 writes.append(time.perf_counter() - t0)

@@ -22,7 +22,7 @@ import torch
 
 
 def training_throughput(strategy: str, steps: int, start: int, threads: int, seed: int) -> float:
-    from klperbench.config import compose
+    from klperbench.compose import compose
     from klperbench.logging.read import read_recording
     from klperbench.train import Trainer
 
@@ -114,6 +114,7 @@ def calls_per_second(fn, seconds: float) -> float:
     return n / (time.perf_counter() - t0)
 
 
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=3000, help="training steps per run (after --start)")
@@ -123,6 +124,9 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
 
+    from machine import cpu_model
+
+    print(f"CPU: {cpu_model()}")
     print(f"TD3 on Hopper-v5, {args.steps} training steps, {args.threads} thread(s), median of {args.repeats}")
     results = {}
     for strategy in ("uniform", "per", "klper"):

@@ -25,10 +25,10 @@ import torch
 import yaml
 
 from klperbench import __version__, faults
-from klperbench.errors import KlperbenchError
+from klperbench.errors import CheckpointError
 from klperbench.files import fsync_dir, write_text_atomic
 
-FORMAT = 1  # bump when the dict layout changes; older checkpoints are then refused by name
+FORMAT = 2  # bump when the dict layout changes; older checkpoints are then refused by name (2: members)
 DIRECTORY = "checkpoints"
 MANIFEST = "latest.json"
 
@@ -45,8 +45,6 @@ RESUMABLE_DIFFERENCES = (
 )
 
 
-class CheckpointError(KlperbenchError):
-    """A checkpoint that cannot be used: unreadable, corrupt, or from a different run."""
 
 
 def checkpoint_dir(run_dir: str | Path) -> Path:

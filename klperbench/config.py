@@ -1,4 +1,5 @@
-"""Typed schema of a run, stored in Hydra's ConfigStore; conf/config.yaml builds on it.
+"""Typed schema of a run, stored in Hydra's ConfigStore; conf/config.yaml builds on it. The bottom
+of the configuration layers: it imports no klperbench module above the components (envs, replay).
 
 Public keys: train.total_steps, train.start_steps, train.eval_every, train.eval_episodes,
 agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma, seed, device, threads.
@@ -9,9 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
-from omegaconf import II, MISSING
+from hydra.core.config_store import ConfigStore
+from omegaconf import II, MISSING, OmegaConf
 
 from klperbench.envs import EnvConfig
+from klperbench.replay.klper import paper_default
 
 
 @dataclass
@@ -36,8 +39,8 @@ class LogConfig:
     histogram_every: int = 1_000  # updates per KLPER candidate-KL histogram (scores pooled over them)
     histogram_bins: int = 30
     # Reference variance of the KL diagnostic logged for every strategy (the paper's Figs. 2 and 4);
-    # it follows KLPER's sigma default of the agent, so KLPER's selected score is that same number.
-    kl_sigma: float = II("agent.klper_sigma")
+    # it follows KLPER's sigma default for the agent, so KLPER's selected score is that same number.
+    kl_sigma: float = II("kb_klper_default:sigma,${agent.name}")
     progress: str = "auto"  # auto (bar on a terminal, log lines otherwise), bar, lines, none
     progress_every_s: float = 30.0  # seconds between log lines when not on a terminal
 
@@ -89,11 +92,8 @@ def _path_safe(name: str) -> str:
 
 
 def register_resolvers() -> None:
-    from omegaconf import OmegaConf
-
-    from klperbench.help import help_template
-
-    resolvers = (("kb_first", _first_set), ("kb_tag", _job_tag), ("kb_safe", _path_safe), ("kb_help", help_template))
+    """The resolvers the run config uses (conf/*.yaml and the schema's defaults)."""
+    resolvers = (("kb_first", _first_set), ("kb_tag", _job_tag), ("kb_safe", _path_safe), ("kb_klper_default", paper_default))
     for name, fn in resolvers:
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, fn)
@@ -101,35 +101,7 @@ def register_resolvers() -> None:
 
 register_resolvers()
 
-_stored = False
-
 
 def store_schemas() -> None:
-    from hydra.core.config_store import ConfigStore
-
-    global _stored
-    if _stored:
-        return
-    cs = ConfigStore.instance()
-    cs.store(name="klperbench_run", node=RunConfig)
-    _stored = True
-
-
-def compose(overrides: list[str] | None = None, return_hydra_config: bool = False) -> "DictConfig":  # noqa: F821
-    """The run config for `overrides`, as the command line would build it (for scripts and tests).
-
-    Registers the strategies and agents first, as anything calling `hydra.compose` must.
-    """
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
-
-    from klperbench.cli import register, rewrite_seed_ranges
-
-    register()
-    if GlobalHydra.instance().is_initialized():
-        GlobalHydra.instance().clear()
-    with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
-        return hydra_compose(
-            config_name="config", overrides=rewrite_seed_ranges(list(overrides or [])), return_hydra_config=return_hydra_config
-        )
+    """The run schema as the ConfigStore entry `klperbench_run` (conf/config.yaml's first default)."""
+    ConfigStore.instance().store(name="klperbench_run", node=RunConfig)

@@ -19,3 +19,7 @@ class DivergenceError(KlperbenchError):
     """A loss or KL score became NaN or infinite during training."""
 
     exit_code = 3
+
+
+class CheckpointError(KlperbenchError):
+    """A checkpoint that cannot be used: unreadable, corrupt, or from a different run."""

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from omegaconf import OmegaConf
+
+from klperbench import registry
+
 USAGE = """\
 klperbench: benchmark experience-replay strategies (uniform, PER, KLPER, ...) for TD3 and DDPG.
 
@@ -32,8 +36,6 @@ into its directory under outputs/.
 
 
 def _registry_section() -> str:
-    from klperbench import registry
-
     lines = []
     for kind, (group, option) in registry.GROUPS.items():
         title = "Replay strategies" if kind == "strategies" else "Agents"
@@ -56,3 +58,9 @@ def help_template() -> str:
         + "\n== Config (override any key as KEY=VALUE) ==\n$CONFIG\n"
         + "Hydra's own flags: klperbench --hydra-help\n"
     )
+
+
+def register_resolver() -> None:
+    """Resolver kb_help, which conf/config.yaml's hydra.help.template uses."""
+    if not OmegaConf.has_resolver("kb_help"):
+        OmegaConf.register_new_resolver("kb_help", help_template)

@@ -14,6 +14,11 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from klperbench import registry, rundir, train
+from klperbench.errors import KlperbenchError
+from klperbench.preemption import EXIT_INTERRUPTED, Preempted
+from klperbench.sweep import JOB_CONFIG
+
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -25,12 +30,7 @@ def main(argv: list[str] | None = None) -> int:
         handler.setFormatter(fmt)
         root.addHandler(handler)
 
-    from klperbench import cli, train
-    from klperbench.errors import KlperbenchError
-    from klperbench.preemption import EXIT_INTERRUPTED, Preempted
-    from klperbench.sweep import JOB_CONFIG
-
-    cli.register()
+    registry.register_configs()
     cfg = OmegaConf.load(run_dir / JOB_CONFIG)
     try:
         result = train.run(cfg, run_dir)
@@ -38,17 +38,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"klperbench: preempted: {e}", file=sys.stderr, flush=True)
         return e.exit_code
     except KlperbenchError as e:
-        cli.record_failure(run_dir, e)
+        rundir.record_failure(run_dir, e)
         print(f"klperbench: error: {run_dir.name}: {e}", file=sys.stderr, flush=True)
         return e.exit_code
     except KeyboardInterrupt as e:
-        cli.record_failure(run_dir, e)
-        print(cli.interrupted_message(run_dir), file=sys.stderr, flush=True)
+        rundir.record_failure(run_dir, e)
+        print(rundir.interrupted_message(run_dir), file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
     except BaseException as e:
-        cli.record_failure(run_dir, e)
+        rundir.record_failure(run_dir, e)
         raise
-    cli.report_result(result)
+    print(rundir.result_line(result))
     return 0
 
 

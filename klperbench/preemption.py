@@ -27,8 +27,9 @@ class Preempted(KlperbenchError):
 
     exit_code = EXIT_REQUEUE
 
-    def __init__(self, message: str, signum: int | None = None):
+    def __init__(self, message: str, signum: int | None = None, step: int | None = None):
         super().__init__(message)
+        self.step = step  # the env step of the checkpoint written before stopping
         if signum == signal.SIGINT:
             self.exit_code = EXIT_INTERRUPTED
 

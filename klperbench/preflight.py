@@ -16,6 +16,12 @@ import difflib
 import re
 from typing import Any
 
+from hydra import initialize_config_module
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper  # the sweep expansion Hydra itself uses
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import MissingConfigException, OverrideParseException
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from klperbench import registry
@@ -26,31 +32,6 @@ from klperbench.validation import check_numbers, check_schema, resolve_device
 _NOT_A_RUN = {"--help", "-h", "--hydra-help", "--info", "-i", "--shell-completion", "-sc", "--version",
               "--config-path", "-cp", "--config-name", "-cn", "--config-dir", "-cd", "--experimental-rerun"}
 _TAKES_VALUE = {"--cfg", "-c", "--package", "-p", "--info", "-i"}
-_EXACT_FLOAT_INT = re.compile(r"^[+-]?\d+(\.\d*)?[eE]\+?\d+$")
-
-
-def rewrite_exact_integers(argv: list[str]) -> list[str]:
-    """`train.total_steps=1e6` -> `train.total_steps=1000000`: scientific notation that is an exact
-    integer is written as one, so integer keys accept budgets written the way RL papers write them
-    (float keys take the integer as the same number). `2.5e5` becomes 250000; `1.5e0` stays (an
-    integer key then refuses it by name)."""
-    out = []
-    for arg in argv:
-        key, eq, value = arg.partition("=")
-        if not eq or arg.startswith("-") or key.lstrip("+~").startswith("hydra") or any(c in value for c in "()[]{}'\"$"):
-            out.append(arg)
-            continue
-        items = value.split(",")
-        for i, item in enumerate(items):
-            s = item.strip()
-            if _EXACT_FLOAT_INT.match(s):
-                f = float(s)
-                if f.is_integer() and abs(f) < 2**53:
-                    items[i] = str(int(f))
-        out.append(f"{key}={','.join(items)}")
-    return out
-
-
 def _overrides(argv: list[str]) -> tuple[list[str], bool] | None:
     """(the overrides, whether -m was given), or None when the command composes no job."""
     overrides, multirun, skip = [], False, False
@@ -77,10 +58,6 @@ def check_command(argv: list[str]) -> int:
     if parsed is None:
         return 0
     overrides, multirun = parsed
-    from hydra import initialize_config_module
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.types import RunMode
-
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
     with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
@@ -126,9 +103,6 @@ def _compose(hydra, overrides: list[str], mode, validate_sweeps: bool = True) ->
 
 def sweep_jobs(hydra, master: DictConfig) -> list[list[str]]:
     """The overrides of each job, in Hydra's basic sweeper's order (its own expansion code)."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
     params = master.hydra.sweeper.get("params") or {}
     arguments = [f"{k}={v}" for k, v in params.items()] + [str(o) for o in master.hydra.overrides.task]
     parsed = OverridesParser.create(config_loader=hydra.config_loader).parse_overrides(arguments)
@@ -154,9 +128,9 @@ def check_job(cfg: DictConfig) -> None:
     check_numbers(cfg)
     resolve_device(str(cfg.device))
     if usable(agent):
-        agent.cls.check_config(cfg.agent)
+        agent.cls.check_config(OmegaConf.to_object(cfg.agent))  # typed, as the run will hand it over
     if usable(strategy):
-        strategy.cls.check_config(cfg.buffer)
+        strategy.cls.check_config(OmegaConf.to_object(cfg.buffer))
 
 
 # -- Hydra's composition errors, re-said ----------------------------------------------------------------
@@ -169,8 +143,6 @@ _BOILERPLATE = ("Set the environment variable HYDRA_FULL_ERROR", "full_key:", "o
 
 def hydra_message(e: BaseException, hydra, overrides: list[str]) -> str:
     """One line for a Hydra composition error: what is wrong, the valid choices, a near match."""
-    from hydra.errors import MissingConfigException, OverrideParseException
-
     if isinstance(e, OverrideParseException):
         return f"could not parse the argument {e.override!r}: {str(e).splitlines()[0]} (see klperbench --hydra-help)"
     if isinstance(e, MissingConfigException) and e.missing_cfg_file and "/" in e.missing_cfg_file:
@@ -200,8 +172,6 @@ def _unknown_choice(group: str, name: str, options: list[str]) -> str:
 
 def _unknown_key(key: str, hydra, overrides: list[str]) -> str | None:
     """'unknown key K: did you mean ...? <parent> has ...', from the config composed without K."""
-    from hydra.types import RunMode
-
     bare = key.lstrip("+~")
     rest = [o for o in overrides if o.partition("=")[0].lstrip("+~") != bare]
     try:

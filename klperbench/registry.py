@@ -18,7 +18,14 @@ from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
+from hydra.core.config_store import ConfigStore
+
+from klperbench.agents.base import REQUIRED_METHODS as AGENT_METHODS
+from klperbench.agents.base import AgentConfig
+from klperbench.config import store_schemas
 from klperbench.errors import PluginError
+from klperbench.replay.base import REQUIRED_METHODS as STRATEGY_METHODS
+from klperbench.replay.base import Strategy, StrategyConfig
 
 GROUPS = {"strategies": ("klperbench.strategies", "buffer"), "agents": ("klperbench.agents", "agent")}
 
@@ -52,9 +59,6 @@ def _distribution(ep: EntryPoint) -> str:
 
 def _check_interface(kind: str, cls: Any) -> str | None:
     """None if `cls` implements the interface of `kind`, else what is missing."""
-    from klperbench.agents.base import REQUIRED_METHODS as AGENT_METHODS
-    from klperbench.replay.base import REQUIRED_METHODS as STRATEGY_METHODS
-
     if not inspect.isclass(cls):
         return f"it names {type(cls).__name__} {cls!r}, not a class"
     config = getattr(cls, "Config", None)
@@ -67,8 +71,6 @@ def _check_interface(kind: str, cls: Any) -> str | None:
     if missing:
         return f"{cls.__qualname__} lacks the method(s) {', '.join(missing)}"
     if kind == "strategies":
-        from klperbench.replay.base import Strategy
-
         if "sample" not in {k for c in cls.__mro__ if c is not Strategy for k in vars(c)}:
             return f"{cls.__qualname__} does not implement `sample`"
     return None
@@ -120,12 +122,6 @@ def register_configs() -> None:
     overrides) reaches `get`, whose message names the plugin and why it is broken, instead of
     Hydra's 'config not found'.
     """
-    from hydra.core.config_store import ConfigStore
-
-    from klperbench.agents.base import AgentConfig
-    from klperbench.config import store_schemas
-    from klperbench.replay.base import StrategyConfig
-
     store_schemas()
     cs = ConfigStore.instance()
     for kind, (group, option) in GROUPS.items():

@@ -20,16 +20,21 @@ import logging
 import os
 import shlex
 import signal
+import statistics
 import subprocess
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from klperbench.checkpoint import CheckpointError, manifest
 from klperbench.files import write_text_atomic
 from klperbench.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
+from klperbench.report.collect import find_runs, group
+from klperbench.rundir import STATUS, finished_status, read_status, write_status
 
 log = logging.getLogger("klperbench")
 
@@ -54,9 +59,6 @@ def _submitit_requeue_handler(previous: dict):
 
 def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
     """Train one sweep job in a child process; never raises for the job's own failure."""
-    from klperbench.checkpoint import CheckpointError
-    from klperbench.train import finished_status, write_status
-
     run_dir.mkdir(parents=True, exist_ok=True)
     config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
     try:
@@ -68,8 +70,14 @@ def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
         print(f"klperbench: {run_dir} already finished (final eval return {final:.2f}); not training again", flush=True)
         return final
     write_text_atomic(run_dir / JOB_CONFIG, config_yaml)
-
     child = subprocess.Popen([sys.executable, "-m", "klperbench.job", str(run_dir)])
+    rc, received, previous = _wait_forwarding_signals(child)
+    return _outcome(run_dir, rc, received, previous)
+
+
+def _wait_forwarding_signals(child: subprocess.Popen) -> tuple[int, list[int], dict]:
+    """Wait for the job's child, passing the preemption signals on to it: (exit status, signals
+    received, the handlers that were in place before)."""
     received: list[int] = []
     previous: dict = {}
 
@@ -84,31 +92,28 @@ def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
         # A Ctrl-C at the terminal reaches the child too (same process group): do not send it a second
         # one, which would stop it at once instead of letting it checkpoint.
         received.append(signum)
-        if _own_process_group(child.pid):
-            return
-        forward(signum, frame)
+        if not _own_process_group(child.pid):
+            forward(signum, frame)
 
-    on_main_thread = _on_main_thread()
+    on_main_thread = threading.current_thread() is threading.main_thread()
     if on_main_thread:
         for sig in SIGNALS:
             previous[sig] = signal.signal(sig, forward)
         previous[signal.SIGINT] = signal.signal(signal.SIGINT, interrupt)
     try:
-        rc = child.wait()
+        return child.wait(), received, previous
     finally:
         if on_main_thread:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
 
+
+def _outcome(run_dir: Path, rc: int, received: list[int], previous: dict) -> float | None:
+    """The job's final return, its failure recorded, or the sweep stopped (Ctrl-C, preemption)."""
     if rc == 0:
-        try:
-            return json.loads((run_dir / "status.json").read_text()).get("final_eval_return")
-        except (OSError, ValueError):
-            return None
+        return (read_status(run_dir) or {}).get("final_eval_return")
     if rc < 0:  # killed by a signal: the child could not record it itself
         name = signal.Signals(-rc).name
-        from klperbench.checkpoint import CheckpointError, manifest
-
         try:
             info = manifest(run_dir)
         except CheckpointError:
@@ -139,12 +144,6 @@ def _own_process_group(pid: int) -> bool:
         return os.getpgid(pid) == os.getpgrp()
     except OSError:
         return False
-
-
-def _on_main_thread() -> bool:
-    import threading
-
-    return threading.current_thread() is threading.main_thread()
 
 
 @dataclass
@@ -188,8 +187,6 @@ class SweepSummary:
 
 def results_table(sweep_dir: Path) -> list[str]:
     """Final evaluation return per line (runs that differ only in the seed), finished runs only."""
-    from klperbench.report.collect import find_runs, group
-
     try:
         lines = [line for line in group(find_runs([sweep_dir])) if line.finished]
     except Exception as e:  # the summary must not fail because one run's files are odd
@@ -208,8 +205,6 @@ def results_table(sweep_dir: Path) -> list[str]:
 
 
 def _std(values: list[float]) -> float:
-    import statistics
-
     return statistics.stdev(values)
 
 
@@ -217,7 +212,7 @@ def summarize(sweep_dir: Path) -> SweepSummary:
     jobs = []
     for d in sorted((p for p in Path(sweep_dir).iterdir() if (p / ".hydra").is_dir()), key=_job_order):
         try:
-            s = json.loads((d / "status.json").read_text())
+            s = json.loads((d / STATUS).read_text())
             status, error = s.get("status", "unknown"), s.get("error")
         except FileNotFoundError:
             status, error = "not started", "the job never began training (see its klperbench.log)"

@@ -1,22 +1,26 @@
-"""One training run: the loop where environment, storage, strategy, agent and logger meet.
+"""One training run: the RL step (rl.py) in a loop, and the small pieces around it.
 
-    obs --agent.explore--> action --env.step--> storage.add --> strategy.on_add
-    strategy.sample(b, ctx) --> Batch(indices, weights) --> agent.update(storage.get(indices), weights)
-    strategy.update(indices, td_error); metrics --> MetricBuffer --> recording.rrd
-    every train.eval_every steps: deterministic actor on a separately seeded env --> eval.csv + .rrd
+    Trainer(cfg, run_dir).run()
+        RunLock, finished check                               rundir.py
+        fresh start, or resume from the newest checkpoint     checkpoint.py, Member.load_state_dict
+        for step in range(first, total_steps):
+            rl_step(member, step)                             act, store, sample, update, feed back
+            record its metrics                                logging/metrics.py -> recording.rrd
+            evaluate when due                                 evaluation.py -> eval.csv + .rrd
+            flush when due: recording, progress, status.json
+            checkpoint when due, or on a stop request (SIGTERM/SIGUSR1/SIGUSR2/Ctrl-C)
+        status.json finished, checkpoints deleted
 
-A strategy never reaches into the agent and the agent never into the storage; they meet only here.
+A strategy never reaches into the agent and the agent never into the storage; they meet in rl.py.
 """
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 import random
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,91 +28,44 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from klperbench import __version__, checkpoint, faults, registry
-from klperbench.agents.base import ActionSpec
-from klperbench.envs import make_env, random_state, set_random_state
-from klperbench.errors import ConfigError, DivergenceError
-from klperbench.validation import check_numbers, resolve_device
+from klperbench.errors import DivergenceError
+from klperbench.evaluation import evaluate
 from klperbench.files import write_text_atomic
 from klperbench.logging.metrics import MetricBuffer
 from klperbench.logging.progress import Progress
 from klperbench.logging.rerun_sink import RerunSink, default_blueprint, recording_id
 from klperbench.logging.table import EvalTable, read_eval_table
+from klperbench.member import Member
 from klperbench.preemption import Preempted, StopRequest
-from klperbench.replay.base import SampleContext
-from klperbench.replay.kl import isotropic_variance, kl_score
-from klperbench.replay.storage import Storage
+from klperbench.rl import rl_step
+from klperbench.rundir import CONFIG, EVAL_TABLE, RECORDING, RunLock, RunResult, finished_status, last_eval, write_status
+from klperbench.validation import check_numbers, resolve_device
 
 log = logging.getLogger("klperbench")
 
-RECORDING = "recording.rrd"
-EVAL_TABLE = "eval.csv"
-STATUS = "status.json"
-CONFIG = "config.yaml"  # the resolved config, written when a run starts
+EVAL_KEYS = ("return_mean", "return_std", "return_min", "return_max", "success_rate")
 
 
 @dataclass
-class RunResult:
-    run_dir: Path
-    recording: Path
-    evaluations: list[dict] = field(default_factory=list)
-    steps_per_second: float = 0.0
-    already_finished: bool = False  # run_dir held a finished run of this config; nothing was trained
-    resumed_from: int | None = None  # the checkpoint's env step, if this run continued one
+class Outputs:
+    """What a run writes as it goes, and the clocks of its schedules."""
 
+    sink: RerunSink
+    metrics: MetricBuffer
+    table: EvalTable
+    progress: Progress
+    result: RunResult
+    rec_id: str
+    first_step: int
+    t_start: float = 0.0
+    t_flush: float = 0.0
+    t_checkpoint: float = 0.0
+    steps_at_flush: int = 0
+    checkpoint_time_due: bool = False
 
-def derived_seeds(seed: int, n: int) -> list[int]:
-    """Independent 63-bit seeds for the run's generators, all derived from the run seed."""
-    return [int(s) for s in np.random.SeedSequence(seed).generate_state(n, dtype=np.uint64) >> np.uint64(1)]
-
-
-def write_status(run_dir: Path, **fields) -> None:
-    """status.json, replaced atomically: {'status': 'running' | 'finished' | 'failed', ...}."""
-    write_text_atomic(run_dir / STATUS, json.dumps(fields, indent=2))
-
-
-def evaluate(agent, env, episodes: int, seed: int, device: torch.device) -> dict:
-    """Mean, spread and length of `episodes` returns of the deterministic actor.
-
-    The evaluation env is reseeded with the same seed at every evaluation, so each evaluation starts
-    from the same initial states and the curve's changes come from the policy alone.
-    """
-    returns, lengths, successes = [], [], []
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=seed + ep)
-        done, total, n, info = False, 0.0, 0, {}
-        while not done:
-            o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
-            action = agent.act(o)[0].cpu().numpy()
-            obs, reward, terminated, truncated, info = env.step(action)
-            total += float(reward)
-            n += 1
-            done = terminated or truncated
-        returns.append(total)
-        lengths.append(n)
-        if "is_success" in info:
-            successes.append(float(info["is_success"]))
-    r = np.asarray(returns, dtype=np.float64)
-    return {
-        "return_mean": float(r.mean()),
-        "return_std": float(r.std()),
-        "return_min": float(r.min()),
-        "return_max": float(r.max()),
-        "episodes": episodes,
-        "length_mean": float(np.mean(lengths)),
-        # the success at each episode's last step, for tasks that report info["is_success"]
-        "success_rate": float(np.mean(successes)) if successes else None,
-    }
-
-
-@dataclass
-class Episode:
-    """The training episode in progress, as a checkpoint needs it (see `Trainer._restore_env`)."""
-
-    obs: np.ndarray
-    start_rng: dict | None = None  # the env's generators just before the reset that began it; None: reset(seed)
-    actions: list = field(default_factory=list)
-    episode_return: float = 0.0
-    length: int = 0
+    def close(self) -> None:
+        self.progress.close()
+        self.sink.close()
 
 
 class Trainer:
@@ -123,45 +80,35 @@ class Trainer:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         check_numbers(cfg)
-        self.device = device = resolve_device(cfg.device)
+        self.device = resolve_device(cfg.device)
         agent_cls = registry.get("agents", cfg.agent.name)
         strategy_cls = registry.get("strategies", cfg.buffer.name)
-        agent_cls.check_config(cfg.agent)
-        strategy_cls.check_config(cfg.buffer)
+        self.run_cfg = run = OmegaConf.to_object(cfg)  # typed: RunConfig, TD3Config, KLPERConfig, ...
+        agent_cls.check_config(run.agent)
+        strategy_cls.check_config(run.buffer)
         entries = registry.discover()
         self.code_versions = {
-            "agent": f"{cfg.agent.name} from {entries['agents'][cfg.agent.name].distribution}",
-            "strategy": f"{cfg.buffer.name} from {entries['strategies'][cfg.buffer.name].distribution}",
+            "agent": f"{run.agent.name} from {entries['agents'][run.agent.name].distribution}",
+            "strategy": f"{run.buffer.name} from {entries['strategies'][run.buffer.name].distribution}",
         }
-        if cfg.threads is not None:
-            torch.set_num_threads(int(cfg.threads))
-        torch.use_deterministic_algorithms(bool(cfg.deterministic), warn_only=True)
-
-        self.seed = seed = int(cfg.seed)
-        s_env, s_actions, s_agent, s_strategy, s_torch = derived_seeds(seed, 5)
-        self.env_seed, self.eval_seed = s_env % 2**31, (s_env + 1) % 2**31
-        self.env = make_env(cfg.env, seed=self.env_seed)
-        self.eval_env = make_env(cfg.env, seed=self.eval_seed)
-        self.obs_dim = int(np.prod(self.env.observation_space.shape))
-        low = torch.as_tensor(self.env.action_space.low, dtype=torch.float32)
-        high = torch.as_tensor(self.env.action_space.high, dtype=torch.float32)
-        self.action_dim = low.shape[0]
-
-        torch.manual_seed(s_torch)  # network initialisation
-        self.agent = agent_cls(cfg.agent, self.obs_dim, ActionSpec(low, high), device, torch.Generator(device).manual_seed(s_agent))
-        self.storage = Storage(int(cfg.buffer.capacity), self.obs_dim, self.action_dim, device)
-        self.strategy = strategy_cls(cfg.buffer, self.storage, torch.Generator(device).manual_seed(s_strategy), seed)
-        self.action_rng = np.random.default_rng(s_actions)
-        self.diag_var = isotropic_variance(float(cfg.log.kl_sigma), self.action_dim, device)
-        self.label = f"{cfg.agent.name}/{cfg.buffer.name}/{cfg.env.name}/seed{seed}"
+        if run.threads is not None:
+            torch.set_num_threads(run.threads)
+        torch.use_deterministic_algorithms(run.deterministic, warn_only=True)
+        self.member = Member(run, agent_cls, strategy_cls, self.device)
+        self.label = self.member.label
         self.config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
 
+    # the member's parts, for scripts and tests
+    agent = property(lambda self: self.member.agent)
+    storage = property(lambda self: self.member.storage)
+    strategy = property(lambda self: self.member.strategy)
+    env = property(lambda self: self.member.env)
+
     def close_envs(self) -> None:
-        self.env.close()
-        self.eval_env.close()
+        self.member.close()
 
     # -- checkpoint state ---------------------------------------------------------------------------
-    def state_dict(self, step: int, episode: Episode, evaluations: list[dict], metrics: MetricBuffer, rec_id: str, rec_rows: int) -> dict:
+    def state_dict(self, step: int, evaluations: list[dict], metrics: MetricBuffer, rec_id: str, rec_rows: int) -> dict:
         """Everything the rest of the run depends on, after env step `step` (see checkpoint.py)."""
         np_name, np_keys, np_pos, np_gauss, np_cached = np.random.get_state()
         return {
@@ -170,328 +117,185 @@ class Trainer:
             "code_versions": self.code_versions,
             "config_yaml": self.config_yaml,
             "env_step": step,
-            "agent": self.agent.state_dict(),
-            "storage": self.storage.state_dict(),
-            "strategy": self.strategy.state_dict(),
-            "rng": {
-                "actions": self.action_rng.bit_generator.state,
+            "member": self.member.state_dict(),
+            "rng": {  # the process-wide generators
                 "torch": torch.get_rng_state(),
                 "numpy": [str(np_name), [int(k) for k in np_keys], int(np_pos), int(np_gauss), float(np_cached)],
                 "python": random.getstate(),
-            },
-            "episode": {
-                "obs": torch.from_numpy(np.array(episode.obs, dtype=np.float32)),
-                "start_rng": episode.start_rng,
-                "actions": torch.from_numpy(np.array(episode.actions, dtype=np.float32).reshape(len(episode.actions), self.action_dim)),
-                "return": episode.episode_return,
-                "length": episode.length,
             },
             "evaluations": [dict(e) for e in evaluations],
             "metrics": metrics.pending(),
             "recording": {"id": rec_id, "rows": rec_rows},
         }
 
-    def load_state_dict(self, state: dict) -> Episode:
-        """Restore the parts from a checkpoint; returns the episode in progress, its env restored."""
-        self.agent.load_state_dict(state["agent"])
-        self.storage.load_state_dict(state["storage"])
-        self.strategy.load_state_dict(state["strategy"])
+    def load_state_dict(self, state: dict) -> None:
+        """Restore the parts from a checkpoint, the training env brought to the checkpoint's step."""
+        self.member.load_state_dict(state["member"], int(state["env_step"]))
         rng = state["rng"]
-        self.action_rng.bit_generator.state = rng["actions"]
         torch.set_rng_state(rng["torch"])
         name, keys, pos, gauss, cached = rng["numpy"]
         np.random.set_state((name, np.asarray(keys, dtype=np.uint32), pos, gauss, cached))
         random.setstate(rng["python"])
-        ep = state["episode"]
-        episode = Episode(ep["obs"].numpy(), ep["start_rng"], list(ep["actions"].numpy()), float(ep["return"]), int(ep["length"]))
-        self._restore_env(episode, int(state["env_step"]))
-        return episode
 
-    def _restore_env(self, episode: Episode, step: int) -> None:
-        """Bring the training env to where it was at the checkpoint without pickling a simulator.
-
-        The env's generators were saved just before the reset that began the current episode, and the
-        episode's actions since; resetting with those generators and replaying the actions gives the
-        same simulator state (MuJoCo, Box2D and dm-control step deterministically), which is checked
-        against the observation the checkpoint holds.
-        """
-        obs, _ = self.env.reset(seed=self.env_seed)
-        if episode.start_rng is not None:
-            set_random_state(self.env, episode.start_rng)
-            obs, _ = self.env.reset()
-        for action in episode.actions:
-            obs = self.env.step(action)[0]
-        if not np.array_equal(np.asarray(obs, dtype=np.float32), episode.obs):
-            raise checkpoint.CheckpointError(
-                f"replaying the {len(episode.actions)} actions of the episode in progress at step {step} did not "
-                f"reproduce its observation: env {self.cfg.env.name!r} is not deterministic given its seed, so this "
-                "run cannot be resumed exactly; delete its checkpoints/ to start over"
-            )
-
-    def _finished_result(self) -> RunResult | None:
-        """The result of a run that already finished in run_dir (None if it did not)."""
-        status = finished_status(self.run_dir, self.config_yaml)
-        if status is None:
-            return None
-        return RunResult(self.run_dir, self.run_dir / RECORDING, read_eval_table(self.run_dir / EVAL_TABLE),
-                         float(status.get("steps_per_second", 0.0)), already_finished=True)
-
-    # -- the loop -------------------------------------------------------------------------------------
+    # -- the run --------------------------------------------------------------------------------------
     def run(self) -> RunResult:
         with RunLock(self.run_dir):
             try:
-                done = self._finished_result()
-                if done is not None:
+                status = finished_status(self.run_dir, self.config_yaml)
+                if status is not None:
                     log.info("%s already finished in %s; not training again", self.label, self.run_dir)
-                    return done
-                return self._run()
+                    return RunResult(self.run_dir, self.run_dir / RECORDING, read_eval_table(self.run_dir / EVAL_TABLE),
+                                     float(status.get("steps_per_second", 0.0)), already_finished=True)
+                faults.configure(self.run_dir, self.member.seed)
+                out = self._open()
+                self._train_guarded(out)
+                return self._finish(out)
             finally:
                 self.close_envs()
 
-    def _run(self) -> RunResult:
-        cfg, run_dir, device = self.cfg, self.run_dir, self.device
-        env, agent, storage, strategy = self.env, self.agent, self.storage, self.strategy
-        t, total_steps, start_steps = cfg.train, int(cfg.train.total_steps), int(cfg.train.start_steps)
-        batch_size = int(cfg.agent.batch_size)
-        diag_var = self.diag_var
-        faults.configure(run_dir, self.seed)
-
-        loaded = checkpoint.load(run_dir)
-        blueprint = default_blueprint(getattr(type(strategy), "views", lambda: [])())
+    def _open(self) -> Outputs:
+        """A fresh start, or the state of the newest checkpoint; the recording opened to match."""
+        run_dir, m = self.run_dir, self.member
+        blueprint = default_blueprint(getattr(type(m.strategy), "views", lambda: [])())
         result = RunResult(run_dir, run_dir / RECORDING)
+        loaded = checkpoint.load(run_dir)
         if loaded is None:
-            first_step = 0
-            rec_id = recording_id(run_dir, self.config_yaml)
+            first_step, rec_id = 0, recording_id(run_dir, self.config_yaml)
             sink = RerunSink(run_dir / RECORDING, rec_id, self.label, blueprint)
-            obs, _ = env.reset(seed=self.env_seed)
-            episode = Episode(np.array(obs, dtype=np.float32))
+            m.start()
             write_text_atomic(run_dir / CONFIG, self.config_yaml)
+            pending = None
         else:
             state, info = loaded
             checkpoint.check_compatible(state, self.config_yaml, self.code_versions, run_dir)
-            first_step = int(state["env_step"])
-            episode = self.load_state_dict(state)
-            rec_id = state["recording"]["id"]
+            first_step, rec_id = int(state["env_step"]), state["recording"]["id"]
+            self.load_state_dict(state)
             sink = RerunSink.resumed(run_dir / RECORDING, rec_id, self.label, blueprint, int(state["recording"]["rows"]), first_step)
-            result.evaluations = [dict(e) for e in state["evaluations"]]
+            result.evaluations, result.resumed_from = [dict(e) for e in state["evaluations"]], first_step
+            pending = state["metrics"]
             log.info("%s: resuming from the checkpoint at env step %d (%s)", self.label, first_step, info["file"])
-            result.resumed_from = first_step
-        metrics = MetricBuffer(sink, int(cfg.log.histogram_every), int(cfg.log.histogram_bins))
-        if loaded is not None:
-            metrics.restore_pending(state["metrics"], device)
-            del state, loaded  # the storage copy in the checkpoint dict is no longer needed
-        table = EvalTable(run_dir / EVAL_TABLE, result.evaluations)
-        progress = Progress(total_steps, cfg.log.progress, float(cfg.log.progress_every_s), self.label, start=first_step)
+        run = self.run_cfg
+        metrics = MetricBuffer(sink, run.log.histogram_every, run.log.histogram_bins)
+        if pending is not None:
+            metrics.restore_pending(pending, self.device)
+        progress = Progress(run.train.total_steps, run.log.progress, run.log.progress_every_s, self.label, start=first_step)
         if result.evaluations:
             progress.last_return = result.evaluations[-1]["return_mean"]
-        write_status(run_dir, status="running", env_step=first_step, total_steps=total_steps, resumed_from=result.resumed_from)
+        now = time.perf_counter()
+        out = Outputs(sink, metrics, EvalTable(run_dir / EVAL_TABLE, result.evaluations), progress, result, rec_id,
+                      first_step, now, now, now, first_step)
+        write_status(run_dir, status="running", env_step=first_step, total_steps=run.train.total_steps, resumed_from=result.resumed_from)
+        return out
 
-        obs_host = torch.zeros(self.obs_dim, dtype=torch.float32)
-        obs_host_np = obs_host.numpy()
-        obs = episode.obs
-        flush_every = int(cfg.log.flush_every)
-        ckpt_every, ckpt_every_s = int(t.checkpoint_every), float(t.checkpoint_every_minutes) * 60.0
-        t_start = t_flush = t_checkpoint = time.perf_counter()
-        steps_at_flush = first_step
-        step = first_step
-        time_due = False
-        stop = StopRequest()
+    def _train_guarded(self, out: Outputs) -> None:
+        """The loop, with status.json and the recording left consistent whatever stops it."""
+        stop, total = StopRequest(), self.run_cfg.train.total_steps
+        self.step = out.first_step  # the step in progress, for a failure's status
         try:
             with stop:
-                for step in range(first_step, total_steps):
-                    # -- act ------------------------------------------------------------------------
-                    if step < start_steps:
-                        action = self.action_rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)
-                    else:
-                        obs_host_np[:] = obs
-                        action = agent.explore(obs_host.to(device, non_blocking=True)).cpu().numpy()
-                        if not np.isfinite(action).all():  # stop before a NaN action reaches the simulator
-                            metrics.flush()  # raises DivergenceError naming the first bad loss, if one is
-                            raise DivergenceError(f"training diverged: the actor's action became NaN or inf at env step {step}")
-                    next_obs, reward, terminated, truncated, info = env.step(action)
-                    # Only `terminated` ends bootstrapping; a time-limit cut (`truncated`) is stored as
-                    # non-terminal with its true next observation.
-                    index = storage.add(obs, action, float(reward), next_obs, bool(terminated))
-                    strategy.on_add(index)
-                    episode.actions.append(action)
-                    episode.episode_return += float(reward)
-                    episode.length += 1
-                    if terminated or truncated:
-                        ended = {"train/episode_return": episode.episode_return, "train/episode_length": episode.length}
-                        if "is_success" in info:
-                            ended["train/episode_success"] = float(info["is_success"])
-                        metrics.record(step + 1, ended)
-                        start_rng = random_state(env)
-                        obs, _ = env.reset()
-                        episode = Episode(obs, start_rng)
-                    else:
-                        obs = next_obs
-
-                    # -- learn ----------------------------------------------------------------------
-                    if step >= start_steps and len(storage) >= 2:
-                        storage.flush()
-                        ctx = SampleContext(agent.act, agent.exploration_std, diag_var, step, total_steps)
-                        batch = strategy.sample(batch_size, ctx)
-                        data = storage.get(batch.indices)
-                        kl = batch.kl
-                        if kl is None:  # scored with the actor before the update, as KLPER scores its candidates
-                            with torch.no_grad():
-                                kl = kl_score((agent.act(data.obs) - data.action).unsqueeze(0), diag_var)[0]
-                        update = agent.update(data, batch.weights)
-                        strategy.update(batch.indices, update.td_error)
-                        values = dict(update.metrics)
-                        values["kl/trained_batch"] = kl
-                        for name, v in batch.info.items():
-                            if v.ndim == 0:
-                                values[name] = v
-                        metrics.record(step + 1, values)
-                        candidates = batch.info.get("klper/candidate_kl")
-                        if candidates is not None:
-                            metrics.record_candidates(step + 1, candidates)
-
-                    # -- evaluate, flush, checkpoint ------------------------------------------------
-                    done_steps = step + 1
-                    if done_steps % t.eval_every == 0 or done_steps == total_steps:
-                        row = {"env_step": done_steps, **evaluate(agent, self.eval_env, int(t.eval_episodes), self.eval_seed, device)}
-                        metrics.flush()
-                        result.evaluations.append(row)
-                        table.append(row)
-                        for key in ("return_mean", "return_std", "return_min", "return_max", "success_rate"):
-                            if row[key] is not None:
-                                name = "eval/return" if key == "return_mean" else f"eval/{key}"
-                                sink.scalars(name, np.array([done_steps]), np.array([row[key]]))
-                        progress.last_return = row["return_mean"]
-                    if done_steps % flush_every == 0 or done_steps == total_steps:
-                        now = time.perf_counter()
-                        sps = (done_steps - steps_at_flush) / max(now - t_flush, 1e-9)
-                        metrics.record(done_steps, {"perf/steps_per_second": sps})
-                        metrics.flush()
-                        progress.update(done_steps, sps)
-                        write_status(run_dir, status="running", env_step=done_steps, total_steps=total_steps,
-                                     steps_per_second=sps, last_eval=_last_eval(result.evaluations),
-                                     resumed_from=result.resumed_from)
-                        t_flush, steps_at_flush = now, done_steps
-                        time_due = ckpt_every_s > 0 and now - t_checkpoint >= ckpt_every_s  # checked per flush, not per step
-                    faults.point("step", done_steps)
-                    if done_steps == total_steps:
-                        break
-                    if (ckpt_every > 0 and done_steps % ckpt_every == 0) or time_due or stop.requested:
-                        episode.obs = obs
-                        time_due = False
-                        metrics.flush()
-                        rec_rows = sink.flush()
-                        state = self.state_dict(done_steps, episode, result.evaluations, metrics, rec_id, rec_rows)
-                        written = checkpoint.save(run_dir, state, done_steps, keep=int(t.checkpoint_keep))
-                        del state
-                        t_checkpoint = time.perf_counter()
-                        log.info("%s: checkpoint at env step %d (%.1f MB, %.2f s)", self.label, done_steps,
-                                 written["bytes"] / 1e6, written["seconds_to_write"])
-                        if stop.requested:
-                            raise Preempted(
-                                f"stopped by {stop.name} after env step {done_steps} with a checkpoint there; "
-                                f"to continue, run the same command again or: klperbench resume={run_dir}",
-                                stop.signum,
-                            )
+                self._train(out, stop)
         except Preempted as e:
-            progress.close()
-            sink.close()
-            write_status(run_dir, status="preempted", error=str(e), env_step=step + 1, total_steps=total_steps)
+            out.close()
+            write_status(self.run_dir, status="preempted", error=str(e), env_step=e.step, total_steps=total)
             raise
         except BaseException as e:
-            progress.close()
             try:
-                metrics.flush()
+                out.metrics.flush()
             except Exception:
                 pass
-            sink.close()
-            write_status(run_dir, status="failed", error=f"{type(e).__name__}: {e}", env_step=step, total_steps=total_steps)
+            out.close()
+            write_status(self.run_dir, status="failed", error=f"{type(e).__name__}: {e}", env_step=self.step, total_steps=total)
             raise
 
-        progress.close()
-        sink.close()
-        result.steps_per_second = (total_steps - first_step) / max(time.perf_counter() - t_start, 1e-9)
+    def _train(self, out: Outputs, stop: StopRequest) -> None:
+        train, m = self.run_cfg.train, self.member
+        for step in range(out.first_step, train.total_steps):
+            self.step = step
+            try:
+                ended, values, batch = rl_step(m, step)
+            except DivergenceError:
+                out.metrics.flush()  # raises the DivergenceError naming the first bad loss, if one is
+                raise
+            self._record(out, step + 1, ended, values, batch)
+            done = step + 1
+            if done % train.eval_every == 0 or done == train.total_steps:
+                self._evaluate(out, done)
+            if done % self.run_cfg.log.flush_every == 0 or done == train.total_steps:
+                self._flush(out, done)
+            faults.point("step", done)
+            if done == train.total_steps:
+                return
+            if self._checkpoint_due(out, done) or stop.requested:
+                self._checkpoint(out, done)
+                if stop.requested:
+                    raise Preempted(
+                        f"stopped by {stop.name} after env step {done} with a checkpoint there; "
+                        f"to continue, run the same command again or: klperbench resume={self.run_dir}",
+                        stop.signum, step=done,
+                    )
+
+    # -- the pieces around the step -------------------------------------------------------------------
+    @staticmethod
+    def _record(out: Outputs, step: int, ended: dict, values: dict, batch) -> None:
+        if ended:
+            out.metrics.record(step, ended)
+        if values:
+            out.metrics.record(step, values)
+        candidates = batch.info.get("klper/candidate_kl") if batch is not None else None
+        if candidates is not None:
+            out.metrics.record_candidates(step, candidates)
+
+    def _evaluate(self, out: Outputs, done: int) -> None:
+        m, train = self.member, self.run_cfg.train
+        row = {"env_step": done, **evaluate(m.agent, m.eval_env, train.eval_episodes, m.eval_seed, self.device)}
+        out.metrics.flush()
+        out.result.evaluations.append(row)
+        out.table.append(row)
+        for key in EVAL_KEYS:
+            if row[key] is not None:
+                name = "eval/return" if key == "return_mean" else f"eval/{key}"
+                out.sink.scalars(name, np.array([done]), np.array([row[key]]))
+        out.progress.last_return = row["return_mean"]
+
+    def _flush(self, out: Outputs, done: int) -> None:
+        """Recording, progress and status.json brought up to date; the time checkpoint clock read."""
+        now = time.perf_counter()
+        sps = (done - out.steps_at_flush) / max(now - out.t_flush, 1e-9)
+        out.metrics.record(done, {"perf/steps_per_second": sps})
+        out.metrics.flush()
+        out.progress.update(done, sps)
+        write_status(self.run_dir, status="running", env_step=done, total_steps=self.run_cfg.train.total_steps,
+                     steps_per_second=sps, last_eval=last_eval(out.result.evaluations), resumed_from=out.result.resumed_from)
+        out.t_flush, out.steps_at_flush = now, done
+        every_s = self.run_cfg.train.checkpoint_every_minutes * 60.0
+        out.checkpoint_time_due = every_s > 0 and now - out.t_checkpoint >= every_s  # read per flush, not per step
+
+    def _checkpoint_due(self, out: Outputs, done: int) -> bool:
+        every = self.run_cfg.train.checkpoint_every
+        return (every > 0 and done % every == 0) or out.checkpoint_time_due
+
+    def _checkpoint(self, out: Outputs, done: int) -> None:
+        out.checkpoint_time_due = False
+        out.metrics.flush()
+        rows = out.sink.flush()
+        state = self.state_dict(done, out.result.evaluations, out.metrics, out.rec_id, rows)
+        written = checkpoint.save(self.run_dir, state, done, keep=self.run_cfg.train.checkpoint_keep)
+        del state
+        out.t_checkpoint = time.perf_counter()
+        log.info("%s: checkpoint at env step %d (%.1f MB, %.2f s)", self.label, done, written["bytes"] / 1e6, written["seconds_to_write"])
+
+    def _finish(self, out: Outputs) -> RunResult:
+        out.close()
+        result, total = out.result, self.run_cfg.train.total_steps
+        result.steps_per_second = (total - out.first_step) / max(time.perf_counter() - out.t_start, 1e-9)
         write_status(
-            run_dir,
-            status="finished",
-            env_step=total_steps,
-            total_steps=total_steps,
-            final_eval_return=result.evaluations[-1]["return_mean"],
-            last_eval=_last_eval(result.evaluations),
-            steps_per_second=result.steps_per_second,
-            torch_threads=torch.get_num_threads(),
-            recording=str(result.recording),
-            resumed_from=result.resumed_from,
+            self.run_dir, status="finished", env_step=total, total_steps=total,
+            final_eval_return=result.evaluations[-1]["return_mean"], last_eval=last_eval(result.evaluations),
+            steps_per_second=result.steps_per_second, torch_threads=torch.get_num_threads(),
+            recording=str(result.recording), resumed_from=result.resumed_from,
         )
-        shutil.rmtree(checkpoint.checkpoint_dir(run_dir), ignore_errors=True)  # only a run in progress needs them
+        shutil.rmtree(checkpoint.checkpoint_dir(self.run_dir), ignore_errors=True)  # only a run in progress needs them
         return result
-
-
-def _last_eval(evaluations: list[dict]) -> dict | None:
-    """The newest evaluation, as status.json shows it: env step, mean return (and success rate)."""
-    if not evaluations:
-        return None
-    e = evaluations[-1]
-    keep = ("env_step", "return_mean", "return_std", "success_rate")
-    return {k: e[k] for k in keep if e.get(k) is not None}
-
-
-def finished_status(run_dir: Path, config_yaml: str) -> dict | None:
-    """status.json of a run of this config that finished in run_dir; None if none finished there.
-
-    Raises CheckpointError if the finished run had another config (its files are left as they are).
-    """
-    try:
-        status = json.loads((Path(run_dir) / STATUS).read_text())
-    except (OSError, ValueError):
-        return None
-    if status.get("status") != "finished":
-        return None
-    saved = Path(run_dir) / CONFIG
-    differences = checkpoint.config_differences(saved.read_text(), config_yaml) if saved.exists() else []
-    if differences:
-        raise checkpoint.CheckpointError(
-            f"{run_dir} holds a finished run of a different config: {'; '.join(differences[:12])}. "
-            "Choose a new output directory for this one"
-        )
-    return status
-
-
-class RunDirBusy(ConfigError):
-    """Another process holds the run directory; its files, status.json included, are not ours to touch."""
-
-
-class RunLock:
-    """An exclusive lock on a run directory: two processes never train into the same one.
-
-    flock is released by the kernel when the holder dies, even by SIGKILL, so a killed run never
-    leaves a stale lock behind.
-    """
-
-    def __init__(self, run_dir: Path):
-        self.path = Path(run_dir) / ".lock"
-        self._fd: int | None = None
-
-    def __enter__(self) -> "RunLock":
-        import fcntl
-
-        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            holder = os.pread(self._fd, 64, 0).decode(errors="replace").strip() or "unknown"
-            os.close(self._fd)
-            raise RunDirBusy(f"another klperbench process (pid {holder}) is training in {self.path.parent}; wait for it or use another directory") from None
-        os.ftruncate(self._fd, 0)
-        os.pwrite(self._fd, f"{os.getpid()}\n".encode(), 0)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        import fcntl
-
-        if self._fd is not None:
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-            os.close(self._fd)
-            self._fd = None
 
 
 def run(cfg: DictConfig, run_dir: str | Path) -> RunResult:

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import typing
 from typing import Any
 
 import torch
+from omegaconf import DictConfig
 
+from klperbench.config import RunConfig
 from klperbench.errors import ConfigError
 
 
@@ -62,8 +65,6 @@ def check_numbers(cfg: Any) -> None:
 
 def _schema_fields(schema: type) -> dict[str, Any]:
     """Field name -> the dataclass type of that field if it is a nested schema, else None."""
-    import typing
-
     try:
         hints = typing.get_type_hints(schema)
     except Exception:  # a plugin's annotation that does not resolve: check its top-level keys only
@@ -80,8 +81,6 @@ def unknown_keys(node: Any, schema: type, path: str) -> list[str]:
 
     Nested dataclass fields are checked recursively; free-form dict fields (env.kwargs) are not.
     """
-    from omegaconf import DictConfig
-
     fields = _schema_fields(schema)
     problems = []
     for key in node.keys():
@@ -102,8 +101,6 @@ def check_schema(cfg: Any, agent_config: type | None, strategy_config: type | No
     agent_config/strategy_config: the selected plugin's Config dataclass, or None when the plugin is
     broken (its own error is reported when the run starts).
     """
-    from klperbench.config import RunConfig
-
     problems = unknown_keys(cfg, RunConfig, "")  # agent and buffer are free (Any) here
     if agent_config is not None:
         problems += unknown_keys(cfg.agent, agent_config, "agent")

@@ -32,6 +32,6 @@ def klperbench_cli(args, cwd, env=None, timeout=600):
 
 @pytest.fixture
 def compose():
-    from klperbench.config import compose as _compose
+    from klperbench.compose import compose as _compose
 
     return _compose

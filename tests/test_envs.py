@@ -8,7 +8,7 @@ import torch
 from conftest import TINY, klperbench_cli
 from klperbench.agents.base import ActionSpec, Actor
 from klperbench.envs import EnvConfig, make_env
-from klperbench.envs.listing import config_names
+from klperbench.tasks import config_names
 from klperbench.errors import ConfigError
 
 NAMES = config_names()

@@ -38,7 +38,7 @@ def test_wheel_ships_the_configs_and_runs_from_another_directory(tmp_path):
     code = (
         "import klperbench, klperbench.conf, sys; "
         "assert klperbench.__file__.startswith(sys.argv[1]), klperbench.__file__; "
-        "from klperbench.config import compose; c = compose(['env=walker2d', 'agent=ddpg']); "
+        "from klperbench.compose import compose; c = compose(['env=walker2d', 'agent=ddpg']); "
         "print(c.env.id, c.buffer.n_candidates, c.buffer.sigma)"
     )
     r = subprocess.run([sys.executable, "-c", code, str(target)], cwd=tmp_path, capture_output=True, text=True,

@@ -26,7 +26,7 @@ def curve(task, buffer, seed):
 
 
 def make_run(root: Path, name: str, overrides: list[str], returns: list[float], status="finished", steps=STEPS):
-    from klperbench.config import compose
+    from klperbench.compose import compose
 
     d = root / name
     (d / ".hydra").mkdir(parents=True)

@@ -299,7 +299,8 @@ def test_complete_prefix_of_a_recording_cut_mid_message(tmp_path, references):
 
 def test_two_processes_never_train_into_one_directory(compose, tmp_path):
     from klperbench.errors import ConfigError
-    from klperbench.train import RunLock, Trainer
+    from klperbench.rundir import RunLock
+    from klperbench.train import Trainer
 
     with RunLock(tmp_path):
         with pytest.raises(ConfigError, match=f"another klperbench process \\(pid {os.getpid()}\\) is training in"):

@@ -12,22 +12,24 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
+from klperbench.errors import ConfigError
 from klperbench.replay.storage import Transitions
 
 
 @dataclass
 class AgentConfig:
-    """Fields every agent config has; agents subclass it with their hyperparameters."""
+    """Fields every agent config has, declared once; agents subclass it, changing defaults and adding
+    their own hyperparameters. The defaults are the KLPER paper's TD3 settings."""
 
     name: str = "td3"
     batch_size: int = 256
-    start_steps: int = 25_000
+    start_steps: int = 25_000  # uniform-random actions before learning starts (train.start_steps)
     gamma: float = 0.99
     tau: float = 0.005
     expl_noise: float = 0.1  # std of the Gaussian exploration noise, as a fraction of the action scale
-    # KLPER's defaults follow the agent (paper, Implementation Details).
-    klper_n_candidates: int = 8
-    klper_sigma: float = 0.2
+    hidden: list[int] = field(default_factory=lambda: [256, 256])  # actor and critic hidden layers
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
 
 
 @dataclass
@@ -163,6 +165,20 @@ REQUIRED_METHODS = ("act", "explore", "update", "state_dict", "load_state_dict")
 class DeterministicActorCritic(Agent):
     """Acting, exploration and state handling shared by TD3 and DDPG; subclasses build the networks
     (self.actor, self.actor_target, the critics, self.modules_to_save, self.optimizers) and `update`."""
+
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        """The shared hyperparameters' ranges (AgentConfig's fields)."""
+        checks = [
+            (0 <= cfg.gamma <= 1, f"agent.gamma must be in [0, 1], got {cfg.gamma}"),
+            (0 < cfg.tau <= 1, f"agent.tau must be in (0, 1], got {cfg.tau}"),
+            (cfg.expl_noise >= 0, f"agent.expl_noise must be >= 0, got {cfg.expl_noise}"),
+            (cfg.actor_lr > 0 and cfg.critic_lr > 0, f"agent.actor_lr and agent.critic_lr must be > 0, got {cfg.actor_lr}, {cfg.critic_lr}"),
+            (len(cfg.hidden) >= 1 and all(h >= 1 for h in cfg.hidden), f"agent.hidden must list layer sizes >= 1, got {list(cfg.hidden)}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(message)
 
     def _setup(self, cfg, spec: ActionSpec, device: torch.device, generator: torch.Generator) -> None:
         self.cfg = cfg

@@ -33,17 +33,14 @@ from klperbench.replay.storage import Transitions
 
 @dataclass
 class DDPGConfig(AgentConfig):
+    """The KLPER paper's DDPG settings where they differ from AgentConfig's (TD3's)."""
+
     name: str = "ddpg"
     hidden: list[int] = field(default_factory=lambda: [400, 300])
     actor_lr: float = 1e-4
     critic_lr: float = 3e-4
     batch_size: int = 64
     start_steps: int = 10_000
-    gamma: float = 0.99
-    tau: float = 0.005
-    expl_noise: float = 0.1
-    klper_n_candidates: int = 4
-    klper_sigma: float = 0.1
 
 
 class DDPG(DeterministicActorCritic):

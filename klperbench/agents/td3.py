@@ -11,7 +11,7 @@ Every `policy_delay` critic updates, the actor and all targets are updated:
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 
@@ -27,31 +27,30 @@ from klperbench.agents.base import (
     td_target,
     weighted_mse,
 )
+from klperbench.errors import ConfigError
 from klperbench.replay.storage import Transitions
 
 
 @dataclass
 class TD3Config(AgentConfig):
+    """AgentConfig's shared fields (the KLPER paper's TD3 values) plus TD3's own."""
+
     name: str = "td3"
-    hidden: list[int] = field(default_factory=lambda: [256, 256])
-    actor_lr: float = 1e-3
-    critic_lr: float = 1e-3
-    batch_size: int = 256
-    start_steps: int = 25_000
-    gamma: float = 0.99
-    tau: float = 0.005
-    expl_noise: float = 0.1
     policy_noise: float = 0.2  # target policy smoothing std, fraction of the action scale
     noise_clip: float = 0.5  # its clip, fraction of the action scale
     policy_delay: int = 2
-    klper_n_candidates: int = 8
-    klper_sigma: float = 0.2
 
 
 class TD3(DeterministicActorCritic):
     """TD3: twin critics, clipped double Q, target policy smoothing, delayed actor updates."""
 
     Config = TD3Config
+
+    @classmethod
+    def check_config(cls, cfg) -> None:
+        super().check_config(cfg)
+        if cfg.policy_delay < 1:
+            raise ConfigError(f"agent.policy_delay must be >= 1, got {cfg.policy_delay}")
 
     def __init__(self, cfg: TD3Config, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
         self._setup(cfg, spec, device, generator)

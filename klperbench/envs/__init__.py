@@ -11,7 +11,6 @@ the family.
 
 from __future__ import annotations
 
-import difflib
 import logging
 from dataclasses import dataclass, field
 from typing import Any, Optional
@@ -19,6 +18,7 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 
+from klperbench.envs.naming import near_matches
 from klperbench.errors import ConfigError
 
 
@@ -61,10 +61,6 @@ def route_mujoco_warnings() -> None:
     mujoco.set_mju_user_warning(warn)
 
 
-def near_matches(name: str, choices: list[str], n: int = 8) -> list[str]:
-    return difflib.get_close_matches(name, choices, n=n, cutoff=0.5) or sorted(choices)[:n]
-
-
 def _make_gymnasium(cfg: EnvConfig, kwargs: dict) -> gym.Env:
     if not cfg.id:
         raise ConfigError("env.id is required for family gymnasium (e.g. env.id=Hopper-v5)")
@@ -89,14 +85,14 @@ def make_env(cfg: EnvConfig, seed: int | None = None) -> gym.Env:
         raise ConfigError(f"env.action_repeat={cfg.action_repeat} is only offered for family dmc")
     kwargs = dict(cfg.kwargs or {})
     if cfg.family == "dmc":
-        from klperbench.envs.dmc import make_dmc
+        from klperbench.envs.dmc import make_dmc  # imported on use: dm_control takes seconds to import
 
         env = make_dmc(cfg, seed)
     else:
         if cfg.max_episode_steps is not None:
             kwargs["max_episode_steps"] = int(cfg.max_episode_steps)
         if cfg.family == "robotics":
-            from klperbench.envs.robotics import make_robotics
+            from klperbench.envs.robotics import make_robotics  # on use: gymnasium-robotics is slow to import
 
             env = make_robotics(cfg, kwargs)
         else:

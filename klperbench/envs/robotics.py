@@ -21,6 +21,7 @@ import types
 import gymnasium as gym
 import numpy as np
 
+from klperbench.envs.naming import near_matches
 from klperbench.envs.spaces import Float32Observation
 from klperbench.errors import ConfigError
 
@@ -92,8 +93,6 @@ def make_robotics(cfg, kwargs: dict) -> gym.Env:
     if not cfg.id:
         raise ConfigError("family robotics needs env.id (e.g. env.id=FetchReachDense-v4)")
     if cfg.id not in gym.registry:
-        from klperbench.envs import near_matches
-
         robotics_ids = [k for k, v in gym.registry.items() if "gymnasium_robotics" in str(v.entry_point)]
         raise ConfigError(f"env.id={cfg.id!r} is not a gymnasium-robotics task; near matches: "
                           f"{', '.join(near_matches(cfg.id, robotics_ids))}")

@@ -25,6 +25,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from klperbench.errors import CheckpointError
+
 TIMELINE = "env_step"
 APPLICATION_ID = "klperbench"
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
@@ -131,8 +133,6 @@ class RerunSink:
         """
         import pyarrow.compute as pc
         from rerun.chunk import Chunk, RrdReader
-
-        from klperbench.checkpoint import CheckpointError
 
         path = Path(path)
         advice = "delete the run's checkpoints/ to start the run over"

@@ -21,7 +21,7 @@ from typing import Any, Callable, ClassVar
 
 import torch
 
-from klperbench.replay.storage import Storage
+from klperbench.replay.storage import Storage, Transitions
 
 
 @dataclass
@@ -58,13 +58,16 @@ class Batch:
     weights: (b,) loss weights, or None for equal weights.
     info: tensors to log (scalars, or 1-D like KLPER's candidate scores), keyed by name.
     kl: the trained batch's KL score under ctx.diagnostic_var if the strategy computed it anyway
-        (KLPER with the diagnostic reference); None makes the loop compute it.
+        (KLPER with the diagnostic reference); None makes the loop compute it (kl.trained_batch_kl).
+    data: the trained rows if the strategy gathered them already (`storage.get(indices, obs=...)`);
+        None makes the loop gather them. Either way each row is gathered once.
     """
 
     indices: torch.Tensor
     weights: torch.Tensor | None = None
     info: dict[str, torch.Tensor] = field(default_factory=dict)
     kl: torch.Tensor | None = None
+    data: Transitions | None = None
 
 
 class Strategy:

@@ -62,6 +62,16 @@ def kl_score(a_dot: torch.Tensor, ref_var: torch.Tensor) -> torch.Tensor:
     return gaussian_kl_to_diagonal(mu, batch_covariance(a_dot, mu), ref_var)
 
 
+def trained_batch_kl(kl: torch.Tensor | None, obs: torch.Tensor, action: torch.Tensor, policy, ref_var: torch.Tensor) -> torch.Tensor:
+    """The KL diagnostic of the batch an update trains on (the paper's Figs. 2 and 4): kappa of
+    A_dot = policy(S) - A under N(0, diag(ref_var)), scored with the actor before the update, as
+    KLPER scores its candidates. `kl`, if the strategy computed it already, is returned as it is."""
+    if kl is not None:
+        return kl
+    with torch.no_grad():
+        return kl_score((policy(obs) - action).unsqueeze(0), ref_var)[0]
+
+
 def isotropic_variance(sigma: float, action_dim: int, device: torch.device | str = "cpu") -> torch.Tensor:
     """The paper's reference covariance sigma * I, as its diagonal (sigma is a variance, Eq. 15)."""
     if not sigma > 0:

@@ -28,6 +28,7 @@ import torch
 from omegaconf import II
 
 from klperbench.errors import ConfigError
+from klperbench.logging.rerun_sink import series_view
 from klperbench.replay.base import Batch, SampleContext, Strategy, StrategyConfig, uniform_indices
 from klperbench.replay.kl import kl_score
 
@@ -35,13 +36,23 @@ from klperbench.replay.kl import kl_score
 SELECTIONS = ("min", "max", "random")
 REFERENCES = ("isotropic", "exploration_noise")
 
+# The paper's N and sigma per agent (Implementation Details): DDPG 4 and 0.1, TD3 8 and 0.2. Any other
+# agent gets TD3's. Resolved from ${agent.name} by the config resolver kb_klper_default, so agents
+# carry no KLPER fields.
+PAPER_DEFAULTS = {"ddpg": {"n_candidates": 4, "sigma": 0.1}, "td3": {"n_candidates": 8, "sigma": 0.2}}
+
+
+def paper_default(key: str, agent_name: str):
+    """Resolver kb_klper_default: the paper's value of `key` (n_candidates, sigma) for that agent."""
+    return PAPER_DEFAULTS.get(str(agent_name), PAPER_DEFAULTS["td3"])[key]
+
 
 @dataclass
 class KLPERConfig(StrategyConfig):
     name: str = "klper"
-    # N and sigma default to the agent's (DDPG: 4 and 0.1, TD3: 8 and 0.2; the paper's choices).
-    n_candidates: int = II("agent.klper_n_candidates")
-    sigma: float = II("agent.klper_sigma")  # variance of the isotropic reference N(0, sigma I)
+    # N and sigma default to the paper's for the agent (DDPG: 4 and 0.1, TD3: 8 and 0.2).
+    n_candidates: int = II("kb_klper_default:n_candidates,${agent.name}")
+    sigma: float = II("kb_klper_default:sigma,${agent.name}")  # variance of the isotropic reference N(0, sigma I)
     select: str = "min"  # which candidate trains: min (KLPER), max, random
     reference: str = "isotropic"  # N(0, sigma I), or exploration_noise: N(0, diag(exploration std^2))
 
@@ -103,8 +114,6 @@ class KLPER(Strategy):
     def views(cls) -> list:
         import rerun.blueprint as rrb
 
-        from klperbench.logging.rerun_sink import series_view
-
         return [
             rrb.BarChartView(origin="/klper/candidate_kl_hist", name="KL histogram of candidates"),
             series_view("/klper/candidate_kl_quantiles", "KL quantiles of candidates"),
@@ -132,10 +141,12 @@ class KLPER(Strategy):
             trained_kl = scores[chosen]
         else:
             trained_kl = kl_score(a_dot[chosen].unsqueeze(0), ctx.diagnostic_var)[0]
+        data = self.storage.get(indices, obs=states.view(n, b, -1)[chosen], action=stored_actions.view(n, b, -1)[chosen])
         return Batch(
             indices=indices,
             info={"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen]},
             kl=trained_kl,
+            data=data,
         )
 
 

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from klperbench.errors import ConfigError
+from klperbench.logging.rerun_sink import series_view
 from klperbench.replay.base import Batch, SampleContext, Strategy, StrategyConfig
 from klperbench.replay.sumtree import SumTree
 
@@ -65,8 +66,6 @@ class PrioritizedReplay(Strategy):
 
     @classmethod
     def views(cls) -> list:
-        from klperbench.logging.rerun_sink import series_view
-
         return [series_view("/per", "PER: beta and priorities")]
 
     def on_add(self, index: int) -> None:

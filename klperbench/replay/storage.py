@@ -99,10 +99,14 @@ class Storage:
         """The whole preallocated tensor of one field (rows >= len(self) hold zeros or stale data)."""
         return self._data[name]
 
-    def get(self, indices: torch.Tensor) -> Transitions:
-        """Gather the transitions at `indices` (a 1-D long tensor on the storage's device)."""
+    def get(self, indices: torch.Tensor, **gathered: torch.Tensor) -> Transitions:
+        """Gather the transitions at `indices` (a 1-D long tensor on the storage's device).
+
+        Fields the caller already gathered for these rows (e.g. `obs=`, `action=`, as KLPER does for
+        its candidates) are passed in and used as they are, so no row is gathered twice.
+        """
         d = self._data
-        return Transitions(*(d[k].index_select(0, indices) for k in _FIELDS))
+        return Transitions(*(gathered[k] if k in gathered else d[k].index_select(0, indices) for k in _FIELDS))
 
     def newest_indices(self, n: int) -> torch.Tensor:
         """Row indices of the `n` most recent transitions, oldest first."""

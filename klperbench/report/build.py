@@ -26,8 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from klperbench.report import plots, stats
-from klperbench.report.collect import Line, Run, find_runs, group
+from klperbench.report import plots, stats, viewer
+from klperbench.logging.read import read_recording
+from klperbench.report.collect import Line, Run, find_runs, group, label_of
 
 log = logging.getLogger("klperbench.report")
 
@@ -133,8 +134,6 @@ def score_matrices(lines: list[Line], notes: list[str]) -> tuple[dict[str, np.nd
 
 
 def kl_curves(line: Line, edges: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    from klperbench.logging.read import read_recording
-
     curves = []
     for r in line.finished:
         if not r.recording.exists():
@@ -198,8 +197,6 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
 
 def _viewer_screenshot(report: Report, out: Path) -> None:
     """viewer.png: one run's recording in the Rerun web viewer (a KLPER run if there is one)."""
-    from klperbench.report import viewer
-
     why = viewer.available()
     if why:
         report.notes.append(f"No viewer screenshot: {why}.")
@@ -225,8 +222,6 @@ def _ablation(report: Report, task_lines: list[Line], task: str, param: str, out
         if l.settings.get(param) is None:
             continue
         rest = {k: v for k, v in l.settings.items() if k != param}
-        from klperbench.report.collect import label_of
-
         points.setdefault(label_of(rest), {})[float(l.settings[param])] = [r.returns[-1] for r in l.finished]
     fig = plots.ablation_figure(task, param, points)
     report.figures += plots.save(fig, out, f"ablation_{param.split('.')[-1]}_{_slug(task)}")

@@ -7,6 +7,8 @@ import logging
 import sys
 from pathlib import Path
 
+from klperbench.report.build import build
+
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="klperbench-report", description="Figures, tables and statistics from klperbench runs.")
@@ -18,8 +20,6 @@ def main(argv: list[str] | None = None) -> None:
                    help="skip the Rerun web-viewer screenshot (it needs Chromium and Playwright, and about a minute)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    from klperbench.report.build import build
-
     out = args.out or args.dirs[0] / "report"
     if args.bootstrap < 1:
         p.error(f"--bootstrap must be >= 1, got {args.bootstrap}")

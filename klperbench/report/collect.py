@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from omegaconf import OmegaConf
 
+from klperbench.config import register_resolvers
 from klperbench.logging.table import read_eval_table
 
 # Keys that never separate lines: the seed is what a line averages over; the rest do not change
@@ -70,8 +71,7 @@ def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def load_run(path: Path) -> Run:
-    import klperbench.config  # noqa: F401  (registers the resolvers the saved config uses)
-
+    register_resolvers()  # the saved config's interpolations use them
     cfg = OmegaConf.load(path / ".hydra" / "config.yaml")
     try:
         config = flatten(OmegaConf.to_container(cfg, resolve=True))

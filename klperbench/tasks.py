@@ -12,6 +12,9 @@ import sys
 from dataclasses import dataclass
 from importlib import resources
 
+from klperbench.compose import compose
+from klperbench.envs import make_env
+
 
 @dataclass
 class TaskInfo:
@@ -55,9 +58,6 @@ def episode_length(env) -> int:
 
 
 def describe(name: str) -> TaskInfo:
-    from klperbench.config import compose
-    from klperbench.envs import make_env
-
     cfg = compose([f"env={name}"]).env
     env = make_env(cfg, seed=0)
     try:

@@ -1,0 +1,129 @@
+"""One learner: an agent, its replay (storage + strategy) and its own training and evaluation
+environments, built from one typed run config. The RL step (rl.py) works on a member; a solo run
+trains one, and an ensemble would train K of them in lockstep through the same step.
+
+Every generator a member draws from is derived from its run seed (`derived_seeds`), so a member's
+streams do not depend on what else runs in the process.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from klperbench import checkpoint
+from klperbench.agents.base import ActionSpec
+from klperbench.config import RunConfig
+from klperbench.envs import make_env, random_state, set_random_state
+from klperbench.replay.kl import isotropic_variance
+from klperbench.replay.storage import Storage
+
+
+def derived_seeds(seed: int, n: int) -> list[int]:
+    """Independent 63-bit seeds for the run's generators, all derived from the run seed."""
+    return [int(s) for s in np.random.SeedSequence(seed).generate_state(n, dtype=np.uint64) >> np.uint64(1)]
+
+
+@dataclass
+class Episode:
+    """The training episode in progress, as a checkpoint needs it (see `Member.restore_env`)."""
+
+    obs: np.ndarray
+    start_rng: dict | None = None  # the env's generators just before the reset that began it; None: reset(seed)
+    actions: list = field(default_factory=list)
+    episode_return: float = 0.0
+    length: int = 0
+
+
+class Member:
+    """The parts of one run. `run` is the typed config (RunConfig with the agent's and strategy's
+    own Config dataclasses inside); `agent_cls`/`strategy_cls` come from the registry."""
+
+    def __init__(self, run: RunConfig, agent_cls: type, strategy_cls: type, device: torch.device):
+        self.run, self.device = run, device
+        self.seed = seed = run.seed
+        s_env, s_actions, s_agent, s_strategy, s_torch = derived_seeds(seed, 5)
+        self.env_seed, self.eval_seed = s_env % 2**31, (s_env + 1) % 2**31
+        self.env = make_env(run.env, seed=self.env_seed)
+        self.eval_env = make_env(run.env, seed=self.eval_seed)
+        self.obs_dim = int(np.prod(self.env.observation_space.shape))
+        low = torch.as_tensor(self.env.action_space.low, dtype=torch.float32)
+        high = torch.as_tensor(self.env.action_space.high, dtype=torch.float32)
+        self.action_dim = low.shape[0]
+
+        torch.manual_seed(s_torch)  # network initialisation
+        self.agent = agent_cls(run.agent, self.obs_dim, ActionSpec(low, high), device, torch.Generator(device).manual_seed(s_agent))
+        self.storage = Storage(run.buffer.capacity, self.obs_dim, self.action_dim, device)
+        self.strategy = strategy_cls(run.buffer, self.storage, torch.Generator(device).manual_seed(s_strategy), seed)
+        self.action_rng = np.random.default_rng(s_actions)  # the uniform-random warm-up actions
+        self.diag_var = isotropic_variance(run.log.kl_sigma, self.action_dim, device)  # KL diagnostic reference
+        self.label = f"{run.agent.name}/{run.buffer.name}/{run.env.name}/seed{seed}"
+        self.episode: Episode | None = None
+        self._obs_host = torch.zeros(self.obs_dim, dtype=torch.float32)  # reused for every acting step
+
+    def start(self) -> None:
+        """The first training episode of a fresh run."""
+        obs, _ = self.env.reset(seed=self.env_seed)
+        self.episode = Episode(np.array(obs, dtype=np.float32))
+
+    def close(self) -> None:
+        self.env.close()
+        self.eval_env.close()
+
+    # -- checkpoint state -------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """The member's part of a checkpoint (checkpoint.py): agent, storage, strategy, its own
+        generator and the episode in progress."""
+        e = self.episode
+        return {
+            "agent": self.agent.state_dict(),
+            "storage": self.storage.state_dict(),
+            "strategy": self.strategy.state_dict(),
+            "actions_rng": self.action_rng.bit_generator.state,
+            "episode": {
+                "obs": torch.from_numpy(np.array(e.obs, dtype=np.float32)),
+                "start_rng": e.start_rng,
+                "actions": torch.from_numpy(np.array(e.actions, dtype=np.float32).reshape(len(e.actions), self.action_dim)),
+                "return": e.episode_return,
+                "length": e.length,
+            },
+        }
+
+    def load_state_dict(self, state: dict, step: int) -> None:
+        self.agent.load_state_dict(state["agent"])
+        self.storage.load_state_dict(state["storage"])
+        self.strategy.load_state_dict(state["strategy"])
+        self.action_rng.bit_generator.state = state["actions_rng"]
+        ep = state["episode"]
+        self.episode = Episode(ep["obs"].numpy(), ep["start_rng"], list(ep["actions"].numpy()), float(ep["return"]), int(ep["length"]))
+        self.restore_env(step)
+
+    def restore_env(self, step: int) -> None:
+        """Bring the training env to where it was at the checkpoint without pickling a simulator.
+
+        The env's generators were saved just before the reset that began the current episode, and the
+        episode's actions since; resetting with those generators and replaying the actions gives the
+        same simulator state (MuJoCo, Box2D and dm-control step deterministically), which is checked
+        against the observation the checkpoint holds.
+        """
+        episode = self.episode
+        obs, _ = self.env.reset(seed=self.env_seed)
+        if episode.start_rng is not None:
+            set_random_state(self.env, episode.start_rng)
+            obs, _ = self.env.reset()
+        for action in episode.actions:
+            obs = self.env.step(action)[0]
+        if not np.array_equal(np.asarray(obs, dtype=np.float32), episode.obs):
+            raise checkpoint.CheckpointError(
+                f"replaying the {len(episode.actions)} actions of the episode in progress at step {step} did not "
+                f"reproduce its observation: env {self.run.env.name!r} is not deterministic given its seed, so this "
+                "run cannot be resumed exactly; delete its checkpoints/ to start over"
+            )
+
+    def next_episode(self) -> None:
+        """Reset the training env after an episode ended, saving its generators first (for resume)."""
+        start_rng = random_state(self.env)
+        obs, _ = self.env.reset()
+        self.episode = Episode(obs, start_rng)

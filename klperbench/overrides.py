@@ -1,0 +1,125 @@
+"""The command line's own syntax, rewritten into Hydra overrides before Hydra parses argv.
+
+- `seed=A-B` -> `seed=range(A,B+1)` (A..B inclusive; Hydra alone would read "0-4" as a string).
+- `train.total_steps=1e6` -> `train.total_steps=1000000` (exact integers in scientific notation).
+- `resume=DIR` -> the overrides that made DIR, pointed at DIR.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from klperbench.errors import KlperbenchError
+
+_SEED_KEY = re.compile(r"^(\+{0,2})(seed)=(.*)$")
+_RANGE = re.compile(r"^(-?\d+)-(-?\d+)$")
+_INT = re.compile(r"^-?\d+$")
+_HYDRA_RANGE = re.compile(r"^range\(\s*-?\d+\s*(,\s*-?\d+\s*){0,2}\)$")
+
+
+def rewrite_seed_ranges(argv: list[str]) -> list[str]:
+    """Rewrite `seed=A-B` to `seed=range(A,B+1)`; reject seeds that are not integers.
+
+    Accepted: seed=3, seed=0-4, seed=0,1,2, seed=0-2,7 (expanded to a list), seed=range(0,5).
+    Raises KlperbenchError for seed=4-0, seed=a-b, seed=1.5 and the like.
+    """
+    out = []
+    for arg in argv:
+        m = _SEED_KEY.match(arg)
+        if not m:
+            out.append(arg)
+            continue
+        prefix, key, value = m.groups()
+        value = value.strip()
+        if _HYDRA_RANGE.match(value):
+            out.append(arg)
+            continue
+        items = [v.strip() for v in value.split(",")]
+        seeds: list[str] = []
+        ranges = 0
+        for item in items:
+            r = _RANGE.match(item)
+            if r:
+                a, b = int(r.group(1)), int(r.group(2))
+                if a > b:
+                    raise KlperbenchError(f"seed={value}: the range {item} is empty ({a} > {b}); write seed=A-B with A <= B")
+                seeds += [str(s) for s in range(a, b + 1)]
+                ranges += 1
+            elif _INT.match(item):
+                seeds.append(item)
+            else:
+                raise KlperbenchError(
+                    f"seed={value}: {item!r} is not an integer; seeds are integers: seed=3, seed=0-4 "
+                    "(0 to 4 inclusive), seed=0,1,2 or seed=range(0,5)"
+                )
+        if len(items) == 1 and ranges == 1:
+            a, b = (int(x) for x in _RANGE.match(items[0]).groups())
+            out.append(f"{prefix}{key}=range({a},{b + 1})")
+        else:
+            out.append(f"{prefix}{key}={','.join(seeds)}")
+    return out
+
+
+_EXACT_FLOAT_INT = re.compile(r"^[+-]?\d+(\.\d*)?[eE]\+?\d+$")
+
+
+def rewrite_exact_integers(argv: list[str]) -> list[str]:
+    """`train.total_steps=1e6` -> `train.total_steps=1000000`: scientific notation that is an exact
+    integer is written as one, so integer keys accept budgets written the way RL papers write them
+    (float keys take the integer as the same number). `2.5e5` becomes 250000; `1.5e0` stays (an
+    integer key then refuses it by name)."""
+    out = []
+    for arg in argv:
+        key, eq, value = arg.partition("=")
+        if not eq or arg.startswith("-") or key.lstrip("+~").startswith("hydra") or any(c in value for c in "()[]{}'\"$"):
+            out.append(arg)
+            continue
+        items = value.split(",")
+        for i, item in enumerate(items):
+            s = item.strip()
+            if _EXACT_FLOAT_INT.match(s):
+                f = float(s)
+                if f.is_integer() and abs(f) < 2**53:
+                    items[i] = str(int(f))
+        out.append(f"{key}={','.join(items)}")
+    return out
+
+
+_RESUME = re.compile(r"^\+{0,2}resume=(.*)$")
+
+
+def expand_resume(argv: list[str]) -> list[str]:
+    """`resume=DIR`: the command that made DIR, pointed at DIR, plus any other arguments given.
+
+    DIR is a run directory (it has .hydra/overrides.yaml: the run's own overrides are replayed with
+    hydra.run.dir=DIR) or a sweep directory (it has multirun.yaml: the sweep's overrides, launcher
+    included, are replayed with -m and hydra.sweep.dir=DIR). The run then continues from its newest
+    checkpoint; finished jobs are reported and skipped. An argument given beside resume= that changes
+    the config is refused by the checkpoint check, naming the difference.
+    """
+    found = [(i, m.group(1)) for i, a in enumerate(argv) if (m := _RESUME.match(a))]
+    if not found:
+        return argv
+    if len(found) > 1 or "," in found[0][1]:
+        raise KlperbenchError("resume= takes one directory (a run or a whole sweep), e.g. resume=outputs/multirun/2026-01-01_12-00-00")
+    i, value = found[0]
+    rest = argv[:i] + argv[i + 1 :]
+    where = Path(value).expanduser()
+    if not where.is_dir():
+        raise KlperbenchError(f"resume={value}: no such directory; name a run directory (with .hydra/) or a sweep directory (with multirun.yaml)")
+    if (where / ".hydra" / "overrides.yaml").exists():
+        saved = [str(o) for o in OmegaConf.load(where / ".hydra" / "overrides.yaml")]
+        rest = [a for a in rest if a not in ("-m", "--multirun")]
+        return [*saved, *rest, f"hydra.run.dir={where}"]
+    if (where / "multirun.yaml").exists():
+        hydra_overrides = OmegaConf.load(where / "multirun.yaml").hydra.overrides
+        task = [str(o) for o in hydra_overrides.task]
+        launcher = [str(o) for o in hydra_overrides.hydra if not str(o).startswith(("hydra.sweep.dir=", "hydra.mode="))]
+        rest = [a for a in rest if a not in ("-m", "--multirun")]
+        return ["-m", *task, *launcher, *rest, f"hydra.sweep.dir={where}"]
+    raise KlperbenchError(
+        f"resume={value}: {where} is neither a run directory (no .hydra/overrides.yaml) nor a sweep directory (no multirun.yaml)"
+    )

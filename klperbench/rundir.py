@@ -1,0 +1,164 @@
+"""A run directory's lifecycle: the lock, status.json, the finished-run check, failures and the last
+line a run prints. Nothing here trains; the training loop (train.py) and the command line (cli.py,
+job.py, sweep.py) share it.
+
+    <run dir>/  recording.rrd  eval.csv  status.json  config.yaml  checkpoints/  klperbench.log  .hydra/
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from klperbench import checkpoint
+from klperbench.errors import ConfigError
+from klperbench.files import write_text_atomic
+
+RECORDING = "recording.rrd"
+EVAL_TABLE = "eval.csv"
+STATUS = "status.json"
+CONFIG = "config.yaml"  # the resolved config, written when a run starts
+
+
+@dataclass
+class RunResult:
+    run_dir: Path
+    recording: Path
+    evaluations: list[dict] = field(default_factory=list)
+    steps_per_second: float = 0.0
+    already_finished: bool = False  # run_dir held a finished run of this config; nothing was trained
+    resumed_from: int | None = None  # the checkpoint's env step, if this run continued one
+
+
+def write_status(run_dir: Path, **fields) -> None:
+    """status.json, replaced atomically: {'status': 'running' | 'finished' | 'failed' | 'preempted', ...}."""
+    write_text_atomic(Path(run_dir) / STATUS, json.dumps(fields, indent=2))
+
+
+def read_status(run_dir: Path) -> dict | None:
+    try:
+        return json.loads((Path(run_dir) / STATUS).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def last_eval(evaluations: list[dict]) -> dict | None:
+    """The newest evaluation, as status.json shows it: env step, mean return (and success rate)."""
+    if not evaluations:
+        return None
+    e = evaluations[-1]
+    keep = ("env_step", "return_mean", "return_std", "success_rate")
+    return {k: e[k] for k in keep if e.get(k) is not None}
+
+
+def finished_status(run_dir: Path, config_yaml: str) -> dict | None:
+    """status.json of a run of this config that finished in run_dir; None if none finished there.
+
+    Raises CheckpointError if the finished run had another config (its files are left as they are).
+    """
+    status = read_status(run_dir)
+    if status is None or status.get("status") != "finished":
+        return None
+    saved = Path(run_dir) / CONFIG
+    differences = checkpoint.config_differences(saved.read_text(), config_yaml) if saved.exists() else []
+    if differences:
+        raise checkpoint.CheckpointError(
+            f"{run_dir} holds a finished run of a different config: {'; '.join(differences[:12])}. "
+            "Choose a new output directory for this one"
+        )
+    return status
+
+
+class RunDirBusy(ConfigError):
+    """Another process holds the run directory; its files, status.json included, are not ours to touch."""
+
+
+class RunLock:
+    """An exclusive lock on a run directory: two processes never train into the same one.
+
+    flock is released by the kernel when the holder dies, even by SIGKILL, so a killed run never
+    leaves a stale lock behind.
+    """
+
+    def __init__(self, run_dir: Path):
+        self.path = Path(run_dir) / ".lock"
+        self._fd: int | None = None
+
+    def __enter__(self) -> "RunLock":
+        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(self._fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            os.close(self._fd)
+            raise RunDirBusy(f"another klperbench process (pid {holder}) is training in {self.path.parent}; wait for it or use another directory") from None
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, f"{os.getpid()}\n".encode(), 0)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
+
+
+
+def record_failure(run_dir: Path, e: BaseException) -> None:
+    """status.json says failed, with the error, unless the run itself already said so.
+
+    A finished run's status stays (a refused attempt to reuse its directory does not undo it), and
+    so does that of a directory another process is training in.
+    """
+    if isinstance(e, RunDirBusy):
+        return
+    current = (read_status(run_dir) or {}).get("status")
+    if current not in ("failed", "finished"):
+        write_status(Path(run_dir), status="failed", error=f"{type(e).__name__}: {e}")
+
+
+def is_fresh(run_dir: Path) -> bool:
+    """True if run_dir holds only what Hydra wrote for this command (no earlier run's files)."""
+    return all(p.name in (".hydra", "klperbench.log") for p in Path(run_dir).iterdir())
+
+
+def remove_refused(run_dir: Path) -> None:
+    """Delete the directory Hydra made for a command refused before training (and an `outputs/runs`
+    or `outputs` above it that is left empty)."""
+    shutil.rmtree(run_dir, ignore_errors=True)
+    for parent in (run_dir.parent, run_dir.parent.parent):
+        if parent.name not in ("runs", "outputs"):
+            break
+        try:
+            parent.rmdir()  # outputs/runs and outputs, if Hydra made them for this command alone
+        except OSError:
+            break
+
+
+def interrupted_message(run_dir: Path) -> str:
+    """What a run stopped at once (second Ctrl-C) tells the user: where it can continue from."""
+    try:
+        info = checkpoint.manifest(run_dir)
+    except checkpoint.CheckpointError:
+        info = None
+    if not info:
+        return f"klperbench: stopped at once; {run_dir} has no checkpoint, so the same command starts over"
+    return (f"klperbench: stopped at once; the newest checkpoint is at env step {info['env_step']}: "
+            f"to continue, run the same command again or: klperbench resume={run_dir}")
+
+
+def result_line(result: RunResult) -> str:
+    """The run's last line: where it is, its final evaluation return (and the first, to show the
+    learning), and its recording."""
+    evals = result.evaluations
+    final = evals[-1]["return_mean"] if evals else float("nan")
+    if result.already_finished:
+        return f"klperbench: {result.run_dir} already finished (final eval return {final:.2f}); not training again; recording: {result.recording}"
+    first = f", from {evals[0]['return_mean']:.2f} at step {evals[0]['env_step']}" if len(evals) > 1 else ""
+    resumed = f", resumed from env step {result.resumed_from}" if result.resumed_from is not None else ""
+    return (f"klperbench: finished {result.run_dir} (final eval return {final:.2f} at step {evals[-1]['env_step'] if evals else 0}"
+            f"{first}{resumed}); recording: {result.recording}")

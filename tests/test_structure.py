@@ -1,0 +1,82 @@
+"""The layout of a run: KLPER's defaults owned by the strategy, typed configs handed to components,
+each trained row gathered once, the KL diagnostic in one helper."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from klperbench.agents.base import AgentConfig
+from klperbench.agents.ddpg import DDPGConfig
+from klperbench.agents.td3 import TD3Config
+from klperbench.replay.base import SampleContext
+from klperbench.replay.kl import kl_score, trained_batch_kl
+from klperbench.replay.klper import KLPER, KLPERConfig, paper_default
+from klperbench.replay.storage import Storage
+
+
+@pytest.mark.parametrize("agent,n,sigma", [("td3", 8, 0.2), ("ddpg", 4, 0.1)])
+def test_klper_defaults_follow_the_agent_from_the_strategy_side(compose, agent, n, sigma):
+    cfg = compose([f"agent={agent}", "buffer=klper"])
+    assert (cfg.buffer.n_candidates, cfg.buffer.sigma, cfg.log.kl_sigma) == (n, sigma, sigma)
+    assert not [k for k in cfg.agent if str(k).startswith("klper")]  # agents carry no KLPER fields
+    assert compose([f"agent={agent}", "buffer=klper", "buffer.n_candidates=2"]).buffer.n_candidates == 2
+
+
+def test_an_unknown_agent_gets_td3s_klper_defaults():
+    assert (paper_default("n_candidates", "sac"), paper_default("sigma", "sac")) == (8, 0.2)
+
+
+def test_shared_agent_fields_are_declared_once():
+    def defaults(cls):
+        return {f.name: f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+                for f in dataclasses.fields(cls)}
+
+    base = defaults(AgentConfig)
+    assert {"batch_size", "start_steps", "gamma", "tau", "expl_noise", "hidden", "actor_lr", "critic_lr"} <= set(base)
+    # TD3 declares only its own fields; DDPG only the shared fields whose defaults differ (the paper's)
+    assert set(vars(TD3Config)["__annotations__"]) == {"name", "policy_noise", "noise_clip", "policy_delay"}
+    ddpg_own = set(vars(DDPGConfig)["__annotations__"]) - {"name"}
+    assert ddpg_own == {"hidden", "actor_lr", "critic_lr", "batch_size", "start_steps"}
+    assert all(defaults(DDPGConfig)[k] != base[k] for k in ddpg_own)
+
+
+def test_components_receive_typed_configs(compose, tmp_path):
+    from klperbench.train import Trainer
+
+    trainer = Trainer(compose(["env=pendulum", "buffer=klper", "buffer.capacity=1000", "agent.batch_size=8"]), tmp_path)
+    try:
+        assert type(trainer.agent.cfg) is TD3Config and type(trainer.strategy.cfg) is KLPERConfig
+        assert isinstance(trainer.strategy.cfg.n_candidates, int) and isinstance(trainer.agent.cfg.gamma, float)
+    finally:
+        trainer.close_envs()
+
+
+def test_klper_hands_over_the_trained_rows_gathered_once():
+    rng = np.random.default_rng(0)
+    s = Storage(200, 3, 2)
+    for _ in range(200):
+        s.add(rng.normal(size=3), rng.normal(size=2), float(rng.normal()), rng.normal(size=3), bool(rng.random() < 0.1))
+    cfg = KLPERConfig(n_candidates=4, sigma=0.2, capacity=200)
+    var = torch.full((2,), 0.2, dtype=torch.float64)
+    ctx = SampleContext(lambda o: o[:, :2] * 0.1, torch.full((2,), 0.1), var, 0, 10)
+    batch = KLPER(cfg, s, torch.Generator().manual_seed(1), seed=0).sample(16, ctx)
+    again = s.get(batch.indices)
+    for field in ("obs", "action", "reward", "next_obs", "terminated"):
+        assert torch.equal(getattr(batch.data, field), getattr(again, field)), field
+    # the diagnostic: KLPER's own score is used as is; otherwise scored from the rows, as Eq. 15
+    assert trained_batch_kl(batch.kl, again.obs, again.action, ctx.policy, var) is batch.kl
+    expected = kl_score((ctx.policy(again.obs) - again.action).unsqueeze(0), var)[0]
+    assert torch.equal(trained_batch_kl(None, again.obs, again.action, ctx.policy, var), expected)
+    assert torch.allclose(batch.kl, expected)
+
+
+def test_storage_get_uses_fields_already_gathered():
+    s = Storage(10, 2, 1)
+    for i in range(10):
+        s.add(np.full(2, i), np.full(1, -i), float(i), np.full(2, i + 1), False)
+    idx = torch.tensor([3, 7])
+    given = torch.zeros(2, 2)
+    t = s.get(idx, obs=given)
+    assert t.obs is given and t.reward.tolist() == [3.0, 7.0] and t.action[:, 0].tolist() == [-3.0, -7.0]
