@@ -102,6 +102,17 @@ def register_resolvers() -> None:
 register_resolvers()
 
 
+def typed_run(cfg: Any, agent_config: type, strategy_config: type) -> RunConfig:
+    """The run config as dataclass instances (RunConfig, the agent's and the strategy's Config, EnvConfig),
+    interpolations resolved and every value checked against its declared type.
+
+    `cfg` may be the composed config or one loaded back from YAML (a sweep job's): it is merged onto
+    the schema, so either way components receive the same typed objects.
+    """
+    schema = OmegaConf.structured(RunConfig(agent=agent_config(), buffer=strategy_config(), env=EnvConfig()))
+    return OmegaConf.to_object(OmegaConf.merge(schema, cfg))
+
+
 def store_schemas() -> None:
     """The run schema as the ConfigStore entry `klperbench_run` (conf/config.yaml's first default)."""
     ConfigStore.instance().store(name="klperbench_run", node=RunConfig)

@@ -28,6 +28,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from klperbench import __version__, checkpoint, faults, registry
+from klperbench.config import typed_run
 from klperbench.errors import DivergenceError
 from klperbench.evaluation import evaluate
 from klperbench.files import write_text_atomic
@@ -83,7 +84,7 @@ class Trainer:
         self.device = resolve_device(cfg.device)
         agent_cls = registry.get("agents", cfg.agent.name)
         strategy_cls = registry.get("strategies", cfg.buffer.name)
-        self.run_cfg = run = OmegaConf.to_object(cfg)  # typed: RunConfig, TD3Config, KLPERConfig, ...
+        self.run_cfg = run = typed_run(cfg, agent_cls.Config, strategy_cls.Config)  # RunConfig, TD3Config, KLPERConfig, ...
         agent_cls.check_config(run.agent)
         strategy_cls.check_config(run.buffer)
         entries = registry.discover()
