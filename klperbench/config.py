@@ -38,9 +38,10 @@ class LogConfig:
     flush_every: int = 1_000  # environment steps between buffered writes to the recording
     histogram_every: int = 1_000  # updates per KLPER candidate-KL histogram (scores pooled over them)
     histogram_bins: int = 30
-    # Reference variance of the KL diagnostic logged for every strategy (the paper's Figs. 2 and 4);
-    # it follows KLPER's sigma default for the agent, so KLPER's selected score is that same number.
-    kl_sigma: float = II("kb_klper_default:sigma,${agent.name}")
+    # Reference variance of the KL diagnostic logged for every strategy: 0.1 for every agent, the
+    # reference both of the paper's KL figures state ("KL to N(0, 0.1 I)", Figs. 2 and 4), so TD3 runs
+    # can be set beside the paper's TD3 figure. (KLPER's own TD3 reference, sigma=0.2, is another.)
+    kl_sigma: float = 0.1
     progress: str = "auto"  # auto (bar on a terminal, log lines otherwise), bar, lines, none
     progress_every_s: float = 30.0  # seconds between log lines when not on a terminal
 

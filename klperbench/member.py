@@ -52,6 +52,7 @@ class Member:
         low = torch.as_tensor(self.env.action_space.low, dtype=torch.float32)
         high = torch.as_tensor(self.env.action_space.high, dtype=torch.float32)
         self.action_dim = low.shape[0]
+        self.action_scale = ((high - low) / 2).to(device)  # TD3's max_action, per dimension
 
         torch.manual_seed(s_torch)  # network initialisation
         self.agent = agent_cls(run.agent, self.obs_dim, ActionSpec(low, high), device, torch.Generator(device).manual_seed(s_agent))

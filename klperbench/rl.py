@@ -5,7 +5,7 @@
     s', r, terminated, truncated = env.step(a)
     storage <- (s, a, r, s', terminated)           bootstraps through truncated  store
     B = strategy.sample(b, ctx)                    indices, weights              sample
-    kappa(B) under N(0, log.kl_sigma I)            the pre-update actor          diagnose
+    kappa(B), its terms, off-policy measure        the pre-update actor          diagnose
     td_error = agent.update(B, weights)            TD3 / DDPG                    update
     strategy.update(B.indices, td_error)           e.g. PER's priorities         feed back
 
@@ -20,7 +20,7 @@ import numpy as np
 from klperbench.errors import DivergenceError
 from klperbench.member import Member
 from klperbench.replay.base import SampleContext
-from klperbench.replay.kl import trained_batch_kl
+from klperbench.replay.kl import trained_batch_diagnostics
 
 
 def act(m: Member, step: int) -> np.ndarray:
@@ -57,13 +57,13 @@ def store(m: Member, step: int, action: np.ndarray) -> dict:
 def learn(m: Member, step: int) -> tuple[dict, object]:
     """Sample, diagnose, update, feed back. Returns the update's scalars and the strategy's Batch."""
     m.storage.flush()
-    ctx = SampleContext(m.agent.act, m.agent.exploration_std, m.diag_var, step, m.run.train.total_steps)
+    ctx = SampleContext(m.agent.act, m.agent.exploration_std, m.diag_var, step, m.run.train.total_steps, m.action_scale)
     batch = m.strategy.sample(m.run.agent.batch_size, ctx)
     data = batch.data if batch.data is not None else m.storage.get(batch.indices)
-    kl = trained_batch_kl(batch.kl, data.obs, data.action, m.agent.act, m.diag_var)
+    diagnostics = trained_batch_diagnostics(batch, data.obs, data.action, m.agent.act, m.diag_var, m.agent.exploration_std)
     update = m.agent.update(data, batch.weights)
     m.strategy.update(batch.indices, update.td_error)
-    values = {**update.metrics, "kl/trained_batch": kl}
+    values = {**update.metrics, **diagnostics}
     values.update({name: v for name, v in batch.info.items() if v.ndim == 0})
     return values, batch
 

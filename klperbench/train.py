@@ -3,6 +3,7 @@
     Trainer(cfg, run_dir).run()
         RunLock, finished check                               rundir.py
         fresh start, or resume from the newest checkpoint     checkpoint.py, Member.load_state_dict
+        evaluate at step 0 (a fresh run): the untrained policy
         for step in range(first, total_steps):
             rl_step(member, step)                             act, store, sample, update, feed back
             record its metrics                                logging/metrics.py -> recording.rrd
@@ -149,6 +150,8 @@ class Trainer:
                                      float(status.get("steps_per_second", 0.0)), already_finished=True)
                 faults.configure(self.run_dir, self.member.seed)
                 out = self._open()
+                if out.first_step == 0:
+                    self._evaluate(out, 0)  # the untrained policy, as the TD3 reference code does: curves start at 0
                 self._train_guarded(out)
                 return self._finish(out)
             finally:

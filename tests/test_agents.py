@@ -136,3 +136,26 @@ def test_loop_stores_terminated_not_truncated(compose, tmp_path):
     # ...stored as non-terminal, with the episode's true last observation as next state
     np.testing.assert_array_equal(nxt[truncated][:, 1], obs[truncated][:, 1])
     np.testing.assert_array_equal(nxt[:, 0], obs[:, 0] + 1)
+
+
+def test_ddpg_critic_weight_decay_is_l2_on_the_critic_only():
+    """agent.critic_weight_decay (the original DDPG's 1e-2): Adam's L2 term on the critic's parameters;
+    default 0 (the KLPER paper, "Our DDPG")."""
+    assert DDPGConfig().critic_weight_decay == 0.0
+    agent = DDPG(OmegaConf.structured(DDPGConfig(hidden=[8], critic_weight_decay=1e-2)), OBS, SPEC, torch.device("cpu"),
+                 torch.Generator().manual_seed(0))
+    assert [g["weight_decay"] for g in agent.critic_opt.param_groups] == [1e-2]
+    assert [g["weight_decay"] for g in agent.actor_opt.param_groups] == [0.0]
+    # with zero gradient, one Adam step moves each parameter by -lr * sign(w theta) (bias-corrected m/sqrt(v))
+    p = torch.nn.Parameter(torch.tensor([0.5, -2.0]))
+    opt = torch.optim.Adam([p], lr=0.1, weight_decay=1e-2)
+    p.grad = torch.zeros(2)
+    opt.step()
+    assert p.detach().tolist() == pytest.approx([0.4, -1.9], abs=1e-6)
+
+
+def test_bad_ddpg_weight_decay_is_refused():
+    from klperbench.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="agent.critic_weight_decay must be >= 0, got -0.1"):
+        DDPG.check_config(DDPGConfig(critic_weight_decay=-0.1))

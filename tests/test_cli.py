@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import TINY, klperbench_cli
-from klperbench.cli import rewrite_seed_ranges
+from klperbench.overrides import rewrite_seed_ranges
 from klperbench.errors import KlperbenchError
 from klperbench.logging.read import read_recording
 from klperbench.logging.table import read_eval_table
@@ -67,7 +67,7 @@ def test_mission_multirun_three_strategies_two_seeds(tmp_path):
         ids.add(rec.recording_id)
         table = read_eval_table(d / "eval.csv")
         steps, values = rec.scalars["eval/return"]
-        assert steps.tolist() == [row["env_step"] for row in table] == [300, 600]
+        assert steps.tolist() == [row["env_step"] for row in table] == [0, 300, 600]  # step 0: the untrained policy
         assert values.tolist() == [row["return_mean"] for row in table]
         assert rec.scalars["eval/return_std"][1].tolist() == [row["return_std"] for row in table]
         kl_steps, kl = rec.scalars["kl/trained_batch"]
@@ -181,6 +181,8 @@ PREFLIGHT = [
     (["train.total_steps=300", "train.start_steps=1000"],
      "train.total_steps=300 is not above train.start_steps=1000: the run would end before its first update", None),
     (["threads=0"], "threads must be >= 1", None),
+    (["agent=ddpg", "agent.critic_weight_decay=-1"], "agent.critic_weight_decay must be >= 0, got -1.0", None),
+    (["agent.tau=0"], "agent.tau must be in (0, 1], got 0.0", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),
     (["-m", "experiment=paper_td3", "train.start_steps=2000000"], "sweep job 0 (buffer=klper seed=0): train.total_steps=600 is not above", None),
@@ -204,7 +206,7 @@ def test_refused_before_anything_is_written(tmp_path, monkeypatch, capsys, args,
 
 
 def test_scientific_notation_budgets_are_integers():
-    from klperbench.preflight import rewrite_exact_integers
+    from klperbench.overrides import rewrite_exact_integers
 
     assert rewrite_exact_integers(["train.total_steps=1e6", "train.start_steps=2.5e4", "train.eval_every=5E3"]) == [
         "train.total_steps=1000000", "train.start_steps=25000", "train.eval_every=5000"]
@@ -215,7 +217,7 @@ def test_scientific_notation_budgets_are_integers():
 
 
 def test_scientific_notation_composes_as_integer(compose):
-    from klperbench.preflight import rewrite_exact_integers
+    from klperbench.overrides import rewrite_exact_integers
 
     cfg = compose(rewrite_exact_integers(["train.total_steps=1e6", "agent.actor_lr=1e3"]))
     assert cfg.train.total_steps == 1_000_000 and isinstance(cfg.train.total_steps, int)

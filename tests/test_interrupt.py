@@ -50,7 +50,7 @@ def test_ctrl_c_checkpoints_says_how_to_continue_and_resumes(tmp_path):
     assert again.returncode == 0, again.stderr[-2000:]
     assert "resumed from env step 700" in again.stdout
     assert status_of(run_dir)["status"] == "finished"
-    assert [e["env_step"] for e in read_eval_table(run_dir / "eval.csv")] == [300, 600, 900, 1000]
+    assert [e["env_step"] for e in read_eval_table(run_dir / "eval.csv")] == [0, 300, 600, 900, 1000]
 
 
 @pytest.mark.slow
@@ -90,6 +90,7 @@ def test_status_json_follows_the_run(tmp_path):
     status = status_of(run_dir)
     assert status["status"] == "running" and status["env_step"] == 400 and status["total_steps"] == 1000
     assert status["steps_per_second"] > 0
-    (first_eval,) = read_eval_table(run_dir / "eval.csv")
+    untrained, first_eval = read_eval_table(run_dir / "eval.csv")
+    assert untrained["env_step"] == 0
     assert status["last_eval"] == {k: first_eval[k] for k in ("env_step", "return_mean", "return_std")}
     assert status["last_eval"]["env_step"] == 300

@@ -1,4 +1,6 @@
-"""Eqs. 12, 13 and 15 against independent computations."""
+"""Eqs. 11, 12 and 14 against independent computations."""
+
+import math
 
 import numpy as np
 import pytest
@@ -96,3 +98,34 @@ def test_covariance_needs_two_samples():
         batch_covariance(torch.zeros(1, 1, 2))
     with pytest.raises(ValueError, match="sigma"):
         isotropic_variance(0.0, 2)
+
+
+def constructed_batch(std: float) -> torch.Tensor:
+    """A_dot of 4 transitions in l = 3 dimensions with mean exactly 0 and sample covariance (1/(b-1),
+    Eq. 12) exactly std^2 I: the columns of a 4 x 4 Hadamard matrix, scaled."""
+    h = torch.tensor([[1.0, 1.0, 1.0], [-1.0, 1.0, -1.0], [1.0, -1.0, -1.0], [-1.0, -1.0, 1.0]], dtype=torch.float64)
+    return h * std * (3 / 4) ** 0.5
+
+
+@pytest.mark.parametrize("sigma,expected,chosen_std", [
+    (0.2, [3.07, 1.21, 0.37], 0.3),   # sigma above the batches' variances: the rule picks the WIDEST spread
+    (0.1, [2.10, 0.47, 0.01], 0.3),   # still the widest
+    (0.01, [0.00, 2.42, 8.70], 0.1),  # sigma = the exploration variance: the narrowest, as the paper intends
+])
+def test_the_rule_is_not_monotone_in_how_off_policy_a_batch_is(sigma, expected, chosen_std):
+    """README, "What the KL rule prefers": with zero-mean A_dot of std 0.1, 0.2 and 0.3 per dimension
+    (0.1 is on-policy data's, the exploration noise's), the minimum-KL candidate is the most
+    off-policy one whenever sigma is above the batches' variances."""
+    stds = (0.1, 0.2, 0.3)
+    a_dot = torch.stack([constructed_batch(s) for s in stds])
+    for s, batch in zip(stds, a_dot):  # the construction is exact
+        assert torch.allclose(batch_mean(batch.unsqueeze(0))[0], torch.zeros(3, dtype=torch.float64), atol=1e-15)
+        assert torch.allclose(batch_covariance(batch.unsqueeze(0))[0], s**2 * torch.eye(3, dtype=torch.float64))
+    scores = kl_score(a_dot, torch.full((3,), sigma, dtype=torch.float64))
+    closed_form = [1.5 * (s**2 / sigma - 1 - math.log(s**2 / sigma)) for s in stds]  # l/2 (r - 1 - ln r)
+    assert scores.tolist() == pytest.approx(closed_form, rel=1e-12)
+    assert [round(x, 2) for x in scores.tolist()] == expected
+    assert stds[int(torch.argmin(scores))] == chosen_std
+    # an exactly on-policy batch (A_dot = 0) has a singular covariance: the largest score, never chosen
+    zero = torch.zeros(1, 4, 3, dtype=torch.float64)
+    assert kl_score(zero, torch.full((3,), sigma, dtype=torch.float64))[0] > scores.max()

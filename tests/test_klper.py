@@ -15,7 +15,7 @@ OBS_DIM, ACT_DIM = 4, 2
 
 
 def numpy_kl(a_dot, var):
-    """Independent Eq. 15: KL(N(mu, S) || N(0, diag(var))) with numpy."""
+    """Independent Eq. 14: KL(N(mu, S) || N(0, diag(var))) with numpy."""
     mu = a_dot.mean(0)
     cov = np.cov(a_dot, rowvar=False, ddof=1).reshape(ACT_DIM, ACT_DIM)
     return 0.5 * (np.trace(cov / var) + (mu**2 / var).sum() - ACT_DIM + np.log(var).sum() - np.linalg.slogdet(cov)[1])
@@ -151,3 +151,29 @@ def test_variants_are_klper_with_other_defaults():
     b = KLPERRandom(cfg(8, cls=KLPERRandom), storage, torch.Generator().manual_seed(9), seed=0)
     for _ in range(10):
         assert torch.equal(a.sample(16, ctx()).indices, b.sample(16, ctx()).indices)
+
+
+def test_normalized_action_units_score_a_dot_over_the_action_scale():
+    """buffer.action_units=normalized: kappa of A_dot / scale against N(0, sigma I) equals kappa of the
+    raw A_dot against N(0, sigma scale^2 I) (an independent identity of Eq. 14), so the choice does too."""
+    scale = torch.tensor([3.0, 0.5])
+    storage = make_storage()
+    policy = lambda s: torch.tanh(s[:, :ACT_DIM])  # noqa: E731
+    c = SampleContext(policy, 0.1 * scale, torch.full((ACT_DIM,), 0.2, dtype=torch.float64), 0, 10, action_scale=scale)
+    normalized = cfg(8, sigma=0.2)
+    normalized.action_units = "normalized"
+    a = KLPER(normalized, storage, torch.Generator().manual_seed(5), seed=0).sample(32, c)
+    raw = KLPER(cfg(8), storage, torch.Generator().manual_seed(5), seed=0)
+    raw.reference_variance = lambda ctx: 0.2 * scale.double() ** 2  # sigma in raw units: sigma * scale^2
+    b = raw.sample(32, c)
+    np.testing.assert_allclose(a.info["klper/candidate_kl"].numpy(), b.info["klper/candidate_kl"].numpy(), rtol=1e-6)
+    assert torch.equal(a.indices, b.indices)
+    # the diagnostic stays in raw units against log.kl_sigma
+    assert a.kl.item() == pytest.approx(numpy_kl(a.a_dot.double().numpy(), np.full(ACT_DIM, 0.2)), rel=1e-6)
+
+
+def test_bad_action_units():
+    c = cfg(4)
+    c.action_units = "percent"
+    with pytest.raises(ConfigError, match="buffer.action_units='percent'; choose one of raw, normalized"):
+        KLPER(c, make_storage(10), torch.Generator(), seed=0)

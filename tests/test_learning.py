@@ -1,8 +1,9 @@
-"""One real learning test: TD3 (with the default KLPER replay) balances InvertedPendulum-v5.
+"""One real learning test: TD3 (with the default KLPER replay) learns Pendulum-v1, the quick start's task.
 
-Measured here with threads=1: seed 0 reached 1000 at 15k steps with KLPER and at 17k with uniform
-replay (seeds 1 and 2 of uniform at 15k and 20k); the TD3 paper's curves reach 1000 by 25k steps
-with 1k random start steps.
+Measured here with threads=1 (seeds 0 and 1, evaluation every 1,000 steps): the untrained policy
+returns about -1500 (-1524 and -1541 at step 1000), and by 8,000 steps -182 and -222 (seed 0 passes
+-400 at 6,000 steps). A swing-up solved to about -150..-200 is the usual mark for this task. It replaced
+InvertedPendulum-v5, which needed 15-20k steps (over three minutes of CI) to reach 1000.
 """
 
 import pytest
@@ -11,13 +12,13 @@ from klperbench.train import Trainer
 
 
 @pytest.mark.slow
-def test_td3_learns_inverted_pendulum(compose, tmp_path):
+def test_td3_learns_pendulum(compose, tmp_path):
     cfg = compose([
-        "env=inverted_pendulum", "agent=td3", "buffer=klper", "seed=0", "threads=1",
-        "train.total_steps=20000", "train.start_steps=1000", "train.eval_every=1000", "train.eval_episodes=5",
+        "env=pendulum", "agent=td3", "buffer=klper", "seed=0", "threads=1",
+        "train.total_steps=8000", "train.start_steps=1000", "train.eval_every=1000", "train.eval_episodes=5",
         "log.progress=none",
     ])
     result = Trainer(cfg, tmp_path).run()
     returns = [e["return_mean"] for e in result.evaluations]
-    assert returns[0] < 100  # it starts unable to balance...
-    assert max(returns) >= 900, returns  # ...and learns to within the budget
+    assert result.evaluations[0]["env_step"] == 0 and returns[0] < -900  # it starts unable to swing up...
+    assert max(returns) > -400, returns  # ...and learns to within the budget

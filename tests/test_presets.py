@@ -15,7 +15,7 @@ def sweep_params(compose, *overrides):
 @pytest.mark.parametrize("preset,agent,batch", [("paper_td3", "td3", 256), ("paper_ddpg", "ddpg", 64)])
 def test_paper_grids(compose, preset, agent, batch):
     cfg, params = sweep_params(compose, f"experiment={preset}")
-    assert params == {"env": PAPER_TASKS, "buffer": "klper,per,uniform", "seed": "range(0,5)"}
+    assert params == {"env": PAPER_TASKS, "buffer": "klper,per,uniform,klper_random,klper_true_noise", "seed": "range(0,5)"}
     assert (cfg.agent.name, cfg.agent.batch_size, cfg.train.total_steps, cfg.train.eval_every, cfg.train.eval_episodes) == (
         agent, batch, 1_000_000, 5000, 5)
 

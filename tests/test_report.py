@@ -211,6 +211,7 @@ def test_end_to_end_multirun_then_report(tmp_path):
     out = sweep / "report"
     assert png_size(out / "curves_inverted_pendulum.png") == (800, 500)
     assert png_size(out / "kl_inverted_pendulum.png") == (800, 500)
+    assert png_size(out / "offpolicy_inverted_pendulum.png") == (800, 500)
     rows = read_csv(out / "results.csv")
     assert sorted(r["line"] for r in rows) == ["td3 klper", "td3 uniform"] and all(r["seeds"] == "2" for r in rows)
     # the commands name the recordings relative to the report folder, and work from anywhere

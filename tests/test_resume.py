@@ -120,9 +120,9 @@ def _start(run_dir: Path, cwd: Path) -> subprocess.Popen:
     args = [str(exe), *RUN, "buffer=uniform", f"hydra.run.dir={run_dir}"]
     proc = subprocess.Popen(args, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while time.time() < deadline:  # wait until training is under way (an evaluation was written)
+    while time.time() < deadline:  # wait until training is under way (an evaluation after step 0 was written)
         table = run_dir / "eval.csv"
-        if table.exists() and len(table.read_text().splitlines()) >= 2:
+        if table.exists() and len(table.read_text().splitlines()) >= 3:
             return proc
         time.sleep(0.05)
     raise AssertionError("the run never evaluated")

@@ -31,7 +31,7 @@ def test_bootstrap_interval_is_stable_and_contains_the_estimate():
 def test_stratified_bootstrap_resamples_within_tasks():
     # task 0 always scores 0, task 1 always 1: any within-task resample keeps the column means
     m = np.column_stack([np.zeros(6), np.ones(6)])
-    samples = stats.stratified_bootstrap(m, lambda s: s[:, 1].mean() - s[:, 0].mean(), 50, np.random.default_rng(0))
+    samples = stats.stratified_bootstrap(m, lambda s: s[:, 1].mean() - s[:, 0].mean(), 50, seed=0)
     assert np.all(samples == 1.0)
 
 

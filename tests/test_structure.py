@@ -11,7 +11,7 @@ from klperbench.agents.base import AgentConfig
 from klperbench.agents.ddpg import DDPGConfig
 from klperbench.agents.td3 import TD3Config
 from klperbench.replay.base import SampleContext
-from klperbench.replay.kl import kl_score, trained_batch_kl
+from klperbench.replay.kl import kl_score, mean_term, offpolicy_measure, trained_batch_diagnostics
 from klperbench.replay.klper import KLPER, KLPERConfig, paper_default
 from klperbench.replay.storage import Storage
 
@@ -19,7 +19,7 @@ from klperbench.replay.storage import Storage
 @pytest.mark.parametrize("agent,n,sigma", [("td3", 8, 0.2), ("ddpg", 4, 0.1)])
 def test_klper_defaults_follow_the_agent_from_the_strategy_side(compose, agent, n, sigma):
     cfg = compose([f"agent={agent}", "buffer=klper"])
-    assert (cfg.buffer.n_candidates, cfg.buffer.sigma, cfg.log.kl_sigma) == (n, sigma, sigma)
+    assert (cfg.buffer.n_candidates, cfg.buffer.sigma, cfg.log.kl_sigma) == (n, sigma, 0.1)  # the figures' reference
     assert not [k for k in cfg.agent if str(k).startswith("klper")]  # agents carry no KLPER fields
     assert compose([f"agent={agent}", "buffer=klper", "buffer.n_candidates=2"]).buffer.n_candidates == 2
 
@@ -37,7 +37,7 @@ def test_shared_agent_fields_are_declared_once():
     assert {"batch_size", "start_steps", "gamma", "tau", "expl_noise", "hidden", "actor_lr", "critic_lr"} <= set(base)
     # TD3 declares only its own fields; DDPG only the shared fields whose defaults differ (the paper's)
     assert set(vars(TD3Config)["__annotations__"]) == {"name", "policy_noise", "noise_clip", "policy_delay"}
-    ddpg_own = set(vars(DDPGConfig)["__annotations__"]) - {"name"}
+    ddpg_own = set(vars(DDPGConfig)["__annotations__"]) - {"name", "critic_weight_decay"}
     assert ddpg_own == {"hidden", "actor_lr", "critic_lr", "batch_size", "start_steps"}
     assert all(defaults(DDPGConfig)[k] != base[k] for k in ddpg_own)
 
@@ -65,11 +65,34 @@ def test_klper_hands_over_the_trained_rows_gathered_once():
     again = s.get(batch.indices)
     for field in ("obs", "action", "reward", "next_obs", "terminated"):
         assert torch.equal(getattr(batch.data, field), getattr(again, field)), field
-    # the diagnostic: KLPER's own score is used as is; otherwise scored from the rows, as Eq. 15
-    assert trained_batch_kl(batch.kl, again.obs, again.action, ctx.policy, var) is batch.kl
-    expected = kl_score((ctx.policy(again.obs) - again.action).unsqueeze(0), var)[0]
-    assert torch.equal(trained_batch_kl(None, again.obs, again.action, ctx.policy, var), expected)
-    assert torch.allclose(batch.kl, expected)
+    # the diagnostics: KLPER's own score and A_dot are used as they are; otherwise from one actor pass
+    expl = torch.full((2,), 0.1)
+    a_dot = ctx.policy(again.obs) - again.action
+    assert torch.equal(batch.a_dot, a_dot)
+    d = trained_batch_diagnostics(batch, again.obs, again.action, ctx.policy, var, expl)
+    assert d["kl/trained_batch"] is batch.kl
+    plain = type(batch)(indices=batch.indices)
+    expected = kl_score(a_dot.unsqueeze(0), var)[0]
+    e = trained_batch_diagnostics(plain, again.obs, again.action, ctx.policy, var, expl)
+    assert torch.equal(e["kl/trained_batch"], expected) and torch.allclose(batch.kl, expected)
+    mu = a_dot.double().mean(0)
+    assert e["kl/trained_batch_mean_term"].item() == pytest.approx(0.5 * float((mu**2 / 0.2).sum()), rel=1e-12)
+    assert (e["kl/trained_batch_mean_term"] + e["kl/trained_batch_spread_term"]).item() == pytest.approx(expected.item())
+    assert e["offpolicy/trained_batch"].item() == pytest.approx(float((a_dot.double() ** 2 / expl.double() ** 2).mean()), rel=1e-12)
+
+
+def test_offpolicy_measure_grows_with_the_mismatch_where_kl_does_not():
+    """On-policy data (A_dot = -exploration noise) measures about 1; drifted data more, though the KL
+    rule against sigma = 0.2 prefers it (README, "What the KL rule prefers")."""
+    g = torch.Generator().manual_seed(0)
+    on_policy = 0.1 * torch.randn(1, 4096, 3, generator=g, dtype=torch.float64)
+    drifted = 0.3 * torch.randn(1, 4096, 3, generator=g, dtype=torch.float64)
+    std = torch.full((3,), 0.1, dtype=torch.float64)
+    assert offpolicy_measure(on_policy, std).item() == pytest.approx(1.0, abs=0.05)
+    assert offpolicy_measure(drifted, std).item() == pytest.approx(9.0, rel=0.05)
+    var = torch.full((3,), 0.2, dtype=torch.float64)
+    assert kl_score(drifted, var).item() < kl_score(on_policy, var).item()  # the rule picks the drifted batch
+    assert mean_term(on_policy, var).item() == pytest.approx(0.0, abs=1e-3)
 
 
 def test_storage_get_uses_fields_already_gathered():

@@ -40,7 +40,7 @@ def test_failed_and_killed_jobs_do_not_take_the_sweep_down(tmp_path, launcher):
     assert sorted(jobs) == ["0", "1", "2", "3"]
     for ok in ("0", "3"):  # the others ran to the end and kept everything
         assert status(jobs[ok])["status"] == "finished"
-        assert [line.split(",")[0] for line in (jobs[ok] / "eval.csv").read_text().splitlines()] == ["env_step", "300", "600"]
+        assert [line.split(",")[0] for line in (jobs[ok] / "eval.csv").read_text().splitlines()] == ["env_step", "0", "300", "600"]
     assert status(jobs["1"])["status"] == "failed" and status(jobs["1"])["error"] == "killed by SIGKILL; its newest checkpoint is at env step 200"
     assert status(jobs["2"])["status"] == "failed" and "'CartPole-v1' has action space Discrete(2)" in status(jobs["2"])["error"]
     summary = r.stderr[r.stderr.index("klperbench: sweep "):]
@@ -65,7 +65,7 @@ def basic_sweep(tmp_path_factory):
     r = klperbench_cli(["-m", "buffer=uniform,per", *SMALL, f"hydra.sweep.dir={sweep}"], cwd=sweep.parent)
     assert r.returncode == 0, r.stderr[-3000:]
     tables = {k: (d / "eval.csv").read_text() for k, d in job_dirs(sweep).items()}
-    assert sorted(tables) == ["0", "1"] and all(len(t.splitlines()) == 3 for t in tables.values())
+    assert sorted(tables) == ["0", "1"] and all(len(t.splitlines()) == 4 for t in tables.values())  # header, 0, 300, 600
     return tables
 
 
@@ -103,7 +103,7 @@ def test_submitit_requeues_a_preempted_job_which_resumes_exactly(tmp_path):
     job_pid, deadline = None, time.time() + 180
     while time.time() < deadline:  # the submitit job process, once its training has evaluated once
         tables = list(sweep.glob("0_*/eval.csv"))
-        if tables and len(tables[0].read_text().splitlines()) >= 2:
+        if tables and len(tables[0].read_text().splitlines()) >= 3:  # header, step 0, the first scheduled one
             found = subprocess.run(["pgrep", "-f", "submitit.core._submit"], capture_output=True, text=True).stdout.split()
             if found:
                 job_pid = int(found[0])

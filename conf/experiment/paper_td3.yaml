@@ -1,7 +1,7 @@
 # @package _global_
-# The paper's TD3 grid: its six tasks x uniform, PER, KLPER x 5 seeds, its hyperparameters and
+# The paper's TD3 grid: its six tasks x uniform, PER, KLPER and the controls klper_random, klper_true_noise x 5 seeds, its hyperparameters and
 # evaluation schedule (every 5,000 steps, 5 episodes), 1M steps per run (the TD3 paper's budget).
-#   klperbench -m experiment=paper_td3                 90 runs
+#   klperbench -m experiment=paper_td3                 150 runs
 #   klperbench -m experiment=paper_td3 budget=laptop   the small form (see conf/budget/laptop.yaml)
 defaults:
   - override /agent: td3
@@ -13,7 +13,7 @@ hydra:
   sweeper:
     params:
       env: hopper,walker2d,halfcheetah,inverted_pendulum,reacher,lunarlander
-      buffer: klper,per,uniform
+      buffer: klper,per,uniform,klper_random,klper_true_noise  # with the two controls (README, "What the KL rule prefers")
       seed: range(0,5)
   sweep:
     dir: outputs/multirun/paper_td3/${now:%Y-%m-%d_%H-%M-%S}

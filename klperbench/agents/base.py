@@ -95,12 +95,13 @@ class Critic(nn.Module):
         return self.net(torch.cat([obs, action], dim=-1)).squeeze(-1)
 
 
-def adam(params, lr: float, device: torch.device) -> torch.optim.Adam:
-    """Adam, fused into one kernel per step where this torch supports it for the device."""
+def adam(params, lr: float, device: torch.device, weight_decay: float = 0.0) -> torch.optim.Adam:
+    """Adam, fused into one kernel per step where this torch supports it for the device.
+    `weight_decay` is L2 regularisation (w * theta added to the gradient), as in Lillicrap et al."""
     try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
     except (RuntimeError, TypeError, ValueError):
-        return torch.optim.Adam(params, lr=lr)
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
 
 
 @torch.no_grad()

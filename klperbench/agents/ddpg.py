@@ -28,6 +28,7 @@ from klperbench.agents.base import (
     td_target,
     weighted_mse,
 )
+from klperbench.errors import ConfigError
 from klperbench.replay.storage import Transitions
 
 
@@ -41,12 +42,21 @@ class DDPGConfig(AgentConfig):
     critic_lr: float = 3e-4
     batch_size: int = 64
     start_steps: int = 10_000
+    # L2 weight decay of the critic. 0 follows the KLPER paper and the TD3 paper's "Our DDPG", which
+    # drop it; the original DDPG (Lillicrap et al., 2016) used 1e-2: agent.critic_weight_decay=1e-2.
+    critic_weight_decay: float = 0.0
 
 
 class DDPG(DeterministicActorCritic):
     """DDPG with the KLPER paper's networks and learning rates."""
 
     Config = DDPGConfig
+
+    @classmethod
+    def check_config(cls, cfg) -> None:
+        super().check_config(cfg)
+        if not cfg.critic_weight_decay >= 0:
+            raise ConfigError(f"agent.critic_weight_decay must be >= 0, got {cfg.critic_weight_decay}")
 
     def __init__(self, cfg: DDPGConfig, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
         self._setup(cfg, spec, device, generator)
@@ -57,7 +67,7 @@ class DDPG(DeterministicActorCritic):
         self.critic = Critic(obs_dim, action_dim, hidden).to(device)
         self.critic_target = copy.deepcopy(self.critic)
         self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, device)
-        self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr, device)
+        self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr, device, weight_decay=cfg.critic_weight_decay)
         self.modules_to_save = {
             "actor": self.actor, "actor_target": self.actor_target,
             "critic": self.critic, "critic_target": self.critic_target,

@@ -51,7 +51,8 @@ def default_blueprint(strategy_views: list) -> rrb.Blueprint:
     views: list = [
         series_view("/eval", "Evaluation return"),
         series_view("/train", "Training episodes"),
-        series_view("/kl", "KL of the trained batch"),
+        series_view("/kl", "KL of the trained batch (and its mean and spread terms)"),
+        series_view("/offpolicy", "Off-policy measure of the trained batch (1: on-policy)"),
         series_view("/loss", "Losses"),
         series_view("/q", "Mean Q"),
         series_view("/perf", "Steps per second"),

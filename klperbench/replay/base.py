@@ -41,6 +41,8 @@ class SampleContext:
     exploration_std: (l,) std of the Gaussian exploration noise per action dimension, action units.
     diagnostic_var: (l,) reference variance of the KL diagnostic logged for every strategy.
     step, total_steps: the environment step now and the run's budget (for schedules such as PER's beta).
+    action_scale: (l,) half the action range per dimension (TD3's max_action), for strategies that
+        measure actions in units of it; None where the caller does not know it (ones are then assumed).
     """
 
     policy: Callable[[torch.Tensor], torch.Tensor]
@@ -48,6 +50,7 @@ class SampleContext:
     diagnostic_var: torch.Tensor
     step: int
     total_steps: int
+    action_scale: torch.Tensor | None = None
 
 
 @dataclass
@@ -58,9 +61,11 @@ class Batch:
     weights: (b,) loss weights, or None for equal weights.
     info: tensors to log (scalars, or 1-D like KLPER's candidate scores), keyed by name.
     kl: the trained batch's KL score under ctx.diagnostic_var if the strategy computed it anyway
-        (KLPER with the diagnostic reference); None makes the loop compute it (kl.trained_batch_kl).
+        (KLPER with the diagnostic reference); None makes the loop compute it (kl.trained_batch_diagnostics).
     data: the trained rows if the strategy gathered them already (`storage.get(indices, obs=...)`);
         None makes the loop gather them. Either way each row is gathered once.
+    a_dot: (b, l) ctx.policy(obs) - action of the trained rows if the strategy computed it (KLPER);
+        None makes the loop's diagnostics run the actor once more.
     """
 
     indices: torch.Tensor
@@ -68,6 +73,7 @@ class Batch:
     info: dict[str, torch.Tensor] = field(default_factory=dict)
     kl: torch.Tensor | None = None
     data: Transitions | None = None
+    a_dot: torch.Tensor | None = None
 
 
 class Strategy:

@@ -1,8 +1,8 @@
-"""The KL score of a batch (KLPER, Eqs. 12, 13 and 15), batched over candidate batches.
+"""The KL score of a batch (KLPER, Eqs. 11, 12 and 14), batched over candidate batches.
 
 Notation follows the paper: for a batch of b transitions with stored actions A (b x l) and states S,
-A_dot = actor(S) - A (Eq. 11), mu = mean of A_dot over the batch (Eq. 12), Sigma = its covariance with
-the 1/(b-1) normalisation (Eq. 13), and kappa = KL(N(mu, Sigma) || N(0, V)) (Eq. 15), where the paper's
+A_dot = actor(S) - A (Eq. 10), mu = mean of A_dot over the batch (Eq. 11), Sigma = its covariance with
+the 1/(b-1) normalisation (Eq. 12), and kappa = KL(N(mu, Sigma) || N(0, V)) (Eq. 14), where the paper's
 reference is V = sigma * I and the true-noise variant uses V = diag(v).
 
 All functions take a leading candidate axis: A_dot of shape (N, b, l) gives N scores at once.
@@ -20,12 +20,12 @@ EIGENVALUE_FLOOR = 1e-8
 
 
 def batch_mean(a_dot: torch.Tensor) -> torch.Tensor:
-    """Eq. 12: mu_omega = (1/b) sum_i A_dot_i, over the batch axis. (N, b, l) -> (N, l)."""
+    """Eq. 11: mu_omega = (1/b) sum_i A_dot_i, over the batch axis. (N, b, l) -> (N, l)."""
     return a_dot.mean(dim=-2)
 
 
 def batch_covariance(a_dot: torch.Tensor, mu: torch.Tensor | None = None) -> torch.Tensor:
-    """Eq. 13: Sigma_omega = 1/(b-1) sum_k (a_k - mu)^T (a_k - mu). (N, b, l) -> (N, l, l)."""
+    """Eq. 12: Sigma_omega = 1/(b-1) sum_k (a_k - mu)^T (a_k - mu). (N, b, l) -> (N, l, l)."""
     b = a_dot.shape[-2]
     if b < 2:
         raise ValueError(f"a covariance needs at least two samples per batch, got b={b}")
@@ -36,7 +36,7 @@ def batch_covariance(a_dot: torch.Tensor, mu: torch.Tensor | None = None) -> tor
 
 
 def gaussian_kl_to_diagonal(mu: torch.Tensor, sigma_cov: torch.Tensor, ref_var: torch.Tensor) -> torch.Tensor:
-    """Eq. 15 in closed form: KL(N(mu, Sigma) || N(0, diag(ref_var))), batched over leading axes.
+    """Eq. 14 in closed form: KL(N(mu, Sigma) || N(0, diag(ref_var))), batched over leading axes.
 
     KL = 1/2 [ tr(V^-1 Sigma) + mu^T V^-1 mu - l + ln det V - ln det Sigma ].
 
@@ -57,23 +57,46 @@ def gaussian_kl_to_diagonal(mu: torch.Tensor, sigma_cov: torch.Tensor, ref_var: 
 
 
 def kl_score(a_dot: torch.Tensor, ref_var: torch.Tensor) -> torch.Tensor:
-    """kappa for each candidate batch: Eqs. 12, 13 and 15 chained. (N, b, l) -> (N,) in float64."""
+    """kappa for each candidate batch: Eqs. 11, 12 and 14 chained. (N, b, l) -> (N,) in float64."""
     mu = batch_mean(a_dot)
     return gaussian_kl_to_diagonal(mu, batch_covariance(a_dot, mu), ref_var)
 
 
-def trained_batch_kl(kl: torch.Tensor | None, obs: torch.Tensor, action: torch.Tensor, policy, ref_var: torch.Tensor) -> torch.Tensor:
-    """The KL diagnostic of the batch an update trains on (the paper's Figs. 2 and 4): kappa of
-    A_dot = policy(S) - A under N(0, diag(ref_var)), scored with the actor before the update, as
-    KLPER scores its candidates. `kl`, if the strategy computed it already, is returned as it is."""
-    if kl is not None:
-        return kl
-    with torch.no_grad():
-        return kl_score((policy(obs) - action).unsqueeze(0), ref_var)[0]
+def mean_term(a_dot: torch.Tensor, ref_var: torch.Tensor) -> torch.Tensor:
+    """The part of Eq. 14 that the mean alone makes: mu^T V^-1 mu / 2. (N, b, l) -> (N,) in float64.
+    The rest of kappa (the spread term) depends on Sigma only and is smallest at Sigma = V."""
+    mu = batch_mean(a_dot.double())
+    return 0.5 * (mu * mu / ref_var.double()).sum(-1)
+
+
+def offpolicy_measure(a_dot: torch.Tensor, exploration_std: torch.Tensor) -> torch.Tensor:
+    """How far the stored actions are from the current policy, in units of the exploration variance:
+    mean over the batch and the l dimensions of A_dot_ij^2 / s_j^2 (s: the exploration std). 1 in
+    expectation for data the current policy explored itself; it grows with any mismatch (policy drift,
+    random warm-up actions), unlike kappa. (N, b, l) -> (N,) in float64."""
+    return (a_dot.double() ** 2 / exploration_std.double() ** 2).mean(dim=(-2, -1))
+
+
+def trained_batch_diagnostics(batch, obs: torch.Tensor, action: torch.Tensor, policy, ref_var: torch.Tensor,
+                              exploration_std: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The diagnostics of the batch an update trains on, scored with the actor before the update, as
+    KLPER scores its candidates: kappa under N(0, diag(ref_var)) (the paper's Figs. 2 and 4), its
+    mean and spread terms, and the off-policy measure. A_dot = policy(S) - A (Eq. 10) comes from the
+    strategy when it has it (`batch.a_dot`; KLPER), else from one actor pass; `batch.kl`, if given,
+    is used as kappa."""
+    a_dot = getattr(batch, "a_dot", None)
+    if a_dot is None:
+        with torch.no_grad():
+            a_dot = policy(obs) - action
+    a_dot = a_dot.unsqueeze(0)
+    kl = batch.kl if batch.kl is not None else kl_score(a_dot, ref_var)[0]
+    mean = mean_term(a_dot, ref_var)[0]
+    return {"kl/trained_batch": kl, "kl/trained_batch_mean_term": mean, "kl/trained_batch_spread_term": kl - mean,
+            "offpolicy/trained_batch": offpolicy_measure(a_dot, exploration_std)[0]}
 
 
 def isotropic_variance(sigma: float, action_dim: int, device: torch.device | str = "cpu") -> torch.Tensor:
-    """The paper's reference covariance sigma * I, as its diagonal (sigma is a variance, Eq. 15)."""
+    """The paper's reference covariance sigma * I, as its diagonal (sigma is a variance, Eq. 14)."""
     if not sigma > 0:
         raise ValueError(f"sigma must be > 0, got {sigma}")
     return torch.full((action_dim,), float(sigma), dtype=torch.float64, device=device)

@@ -2,8 +2,8 @@
 current policy, and the control variants that make the comparison honest.
 
 Each update draws N candidate batches of b transitions in one index draw, runs the current actor on
-all N*b states in one forward pass without gradients, forms A_dot = actor(S) - A (Eq. 11), and scores
-every candidate at once with kappa = KL(N(mu, Sigma) || N(0, V)) (Eqs. 12, 13, 15; see `kl.py`).
+all N*b states in one forward pass without gradients, forms A_dot = actor(S) - A (Eq. 10), and scores
+every candidate at once with kappa = KL(N(mu, Sigma) || N(0, V)) (Eqs. 11, 12, 14; see `kl.py`).
 
 | name              | reference V (`buffer.reference`)       | trains on (`buffer.select`) |
 |-------------------|----------------------------------------|-----------------------------|
@@ -30,11 +30,12 @@ from omegaconf import II
 from klperbench.errors import ConfigError
 from klperbench.logging.rerun_sink import series_view
 from klperbench.replay.base import Batch, SampleContext, Strategy, StrategyConfig, uniform_indices
-from klperbench.replay.kl import kl_score
+from klperbench.replay.kl import kl_score, offpolicy_measure
 
 
 SELECTIONS = ("min", "max", "random")
 REFERENCES = ("isotropic", "exploration_noise")
+ACTION_UNITS = ("raw", "normalized")
 
 # The paper's N and sigma per agent (Implementation Details): DDPG 4 and 0.1, TD3 8 and 0.2. Any other
 # agent gets TD3's. Resolved from ${agent.name} by the config resolver kb_klper_default, so agents
@@ -55,6 +56,9 @@ class KLPERConfig(StrategyConfig):
     sigma: float = II("kb_klper_default:sigma,${agent.name}")  # variance of the isotropic reference N(0, sigma I)
     select: str = "min"  # which candidate trains: min (KLPER), max, random
     reference: str = "isotropic"  # N(0, sigma I), or exploration_noise: N(0, diag(exploration std^2))
+    # A_dot in the env's action units (raw, the paper) or divided by the action scale per dimension
+    # (normalized), so that sigma means the same on every task (InvertedPendulum's scale is 3).
+    action_units: str = "raw"
 
 
 @dataclass
@@ -105,6 +109,8 @@ class KLPER(Strategy):
             raise ConfigError(f"buffer.n_candidates must be >= 1, got {cfg.n_candidates}")
         if cfg.select not in SELECTIONS:
             raise ConfigError(f"buffer.select={cfg.select!r}; choose one of {', '.join(SELECTIONS)}")
+        if cfg.action_units not in ACTION_UNITS:
+            raise ConfigError(f"buffer.action_units={cfg.action_units!r}; choose one of {', '.join(ACTION_UNITS)}")
         if cfg.reference not in REFERENCES:
             raise ConfigError(f"buffer.reference={cfg.reference!r}; choose one of {', '.join(REFERENCES)}")
         if cfg.reference == "isotropic" and not float(cfg.sigma) > 0:
@@ -118,12 +124,21 @@ class KLPER(Strategy):
             rrb.BarChartView(origin="/klper/candidate_kl_hist", name="KL histogram of candidates"),
             series_view("/klper/candidate_kl_quantiles", "KL quantiles of candidates"),
             series_view("/klper/selected_kl", "KL of the selected candidate"),
+            series_view("/klper/offpolicy", "Off-policy measure: selected vs median candidate"),
         ]
 
+    def units(self, ctx: SampleContext) -> torch.Tensor | None:
+        """The per-dimension divisor of A_dot for scoring: the action scale (normalized), or None (raw)."""
+        if self.cfg.action_units == "normalized" and ctx.action_scale is not None:
+            return ctx.action_scale
+        return None
+
     def reference_variance(self, ctx: SampleContext) -> torch.Tensor:
-        """Diagonal of the reference covariance V, shape (l,)."""
+        """Diagonal of the reference covariance V, shape (l,), in the units A_dot is scored in."""
         if self.reference == "exploration_noise":
-            return ctx.exploration_std.double() ** 2
+            unit = self.units(ctx)
+            std = ctx.exploration_std if unit is None else ctx.exploration_std / unit
+            return std.double() ** 2
         return torch.full_like(ctx.diagnostic_var, float(self.cfg.sigma))
 
     def sample(self, batch_size: int, ctx: SampleContext) -> Batch:
@@ -132,21 +147,24 @@ class KLPER(Strategy):
         states = self.storage.field("obs").index_select(0, idx)
         stored_actions = self.storage.field("action").index_select(0, idx)
         with torch.no_grad():
-            a_dot = (ctx.policy(states) - stored_actions).view(n, b, -1)  # Eq. 11
-        ref_var = self.reference_variance(ctx)
-        scores = kl_score(a_dot, ref_var)  # Eq. 15 for all N candidates, (N,)
+            a_dot = (ctx.policy(states) - stored_actions).view(n, b, -1)  # Eq. 10
+        ref_var, unit = self.reference_variance(ctx), self.units(ctx)
+        scores = kl_score(a_dot if unit is None else a_dot / unit, ref_var)  # Eq. 14 for all N candidates, (N,)
         chosen = select_candidate(scores, self.selection, self.generator)
         indices = idx.view(n, b)[chosen]
-        if torch.equal(ref_var, ctx.diagnostic_var):
+        if unit is None and torch.equal(ref_var, ctx.diagnostic_var):  # the diagnostic is in raw units
             trained_kl = scores[chosen]
         else:
             trained_kl = kl_score(a_dot[chosen].unsqueeze(0), ctx.diagnostic_var)[0]
         data = self.storage.get(indices, obs=states.view(n, b, -1)[chosen], action=stored_actions.view(n, b, -1)[chosen])
+        offpolicy = offpolicy_measure(a_dot, ctx.exploration_std)  # (N,): was the chosen one more off-policy?
         return Batch(
             indices=indices,
-            info={"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen]},
+            info={"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen],
+                  "klper/offpolicy/selected": offpolicy[chosen], "klper/offpolicy/median": offpolicy.median()},
             kl=trained_kl,
             data=data,
+            a_dot=a_dot[chosen],
         )
 
 

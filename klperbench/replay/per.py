@@ -1,6 +1,6 @@
 """Proportional prioritized experience replay (Schaul et al., 2016), with a vectorised sum tree.
 
-P(i) = p_i^alpha / sum_k p_k^alpha                         (PER, Eq. 1; KLPER paper, Eq. 9)
+P(i) = p_i^alpha / sum_k p_k^alpha                         (PER, Eq. 1; KLPER paper, Eq. 7)
 w_i  = (n * P(i))^-beta / max_j w_j                          (importance weights, max over the batch)
 beta = beta0 + (1 - beta0) * min(1, step / total_steps)      (linear annealing to 1 over the run)
 p_i  = |delta_i| + eps after each update; new transitions enter at the running maximum of p.

@@ -7,6 +7,7 @@ Output (self-contained; paths inside are relative):
                                and P(KLPER > baseline) with its interval
     curves_<task>.png/.svg     learning curves, mean +- half a std over seeds (paper Figs. 1, 3)
     kl_<task>.png/.svg         KL of the trained batches (paper Figs. 2, 4)
+    offpolicy_<task>.png/.svg  the off-policy measure of the trained batches, beside the KL
     ablation_<param>_<task>.png/.svg  final return against N or sigma, when runs differ in those
     rerun_commands.sh         one `rerun` command per line, opening its runs side by side
 """
@@ -133,14 +134,21 @@ def score_matrices(lines: list[Line], notes: list[str]) -> tuple[dict[str, np.nd
     return matrices, tasks
 
 
-def kl_curves(line: Line, edges: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    curves = []
+DIAGNOSTICS = ("kl/trained_batch", "offpolicy/trained_batch")
+
+
+def diagnostic_curves(line: Line, edges: np.ndarray) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+    """The per-update diagnostics of each finished run (each recording read once), binned on the
+    evaluation grid."""
+    curves: dict[str, list] = {name: [] for name in DIAGNOSTICS}
     for r in line.finished:
         if not r.recording.exists():
             continue
-        series = read_recording(r.recording).scalars.get("kl/trained_batch")
-        if series is not None and series[0].size:
-            curves.append(plots.binned(series[0], series[1], edges))
+        scalars = read_recording(r.recording).scalars
+        for name in DIAGNOSTICS:
+            series = scalars.get(name)
+            if series is not None and series[0].size:
+                curves[name].append(plots.binned(series[0], series[1], edges))
     return curves
 
 
@@ -177,10 +185,16 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
         fig = plots.curve_figure(task, series, "evaluation return", f"{task}: learning curves (mean; shading: half a sample std, ddof=1)")
         report.figures += plots.save(fig, tmp, f"curves_{_slug(task)}")
         edges = np.unique(np.concatenate([[0], *[r.steps for l in task_lines for r in l.finished]]))
-        kl = {l.label: kl_curves(l, edges) for l in task_lines}
+        diagnostics = {l.label: diagnostic_curves(l, edges) for l in task_lines}
+        kl = {label: d["kl/trained_batch"] for label, d in diagnostics.items()}
         if any(kl.values()):
             fig = plots.curve_figure(task, kl, "KL of the trained batch", f"{task}: KL score of the trained batches (binned per evaluation)")
             report.figures += plots.save(fig, tmp, f"kl_{_slug(task)}")
+        offpolicy = {label: d["offpolicy/trained_batch"] for label, d in diagnostics.items()}
+        if any(offpolicy.values()):  # beside the KL: a measure that grows with the mismatch (README, strategies)
+            fig = plots.curve_figure(task, offpolicy, "mean A_dot^2 / exploration variance",
+                                     f"{task}: off-policy measure of the trained batches (1: on-policy; binned per evaluation)")
+            report.figures += plots.save(fig, tmp, f"offpolicy_{_slug(task)}")
         for param in ("buffer.n_candidates", "buffer.sigma"):
             _ablation(report, task_lines, task, param, tmp)
 

@@ -2,7 +2,9 @@
 Statistical Precipice", NeurIPS 2021), implemented as the `rliable` library defines them.
 
 rliable 1.2.0 does not import beside pandas 3 (its dependency arch 7.2.0 breaks there), so the same
-published estimators are written out here and tested against values computed by hand.
+published estimators are computed here with SciPy's (`stats.trim_mean`, `stats.bootstrap`, whose
+independent resampling of several samples is the stratified bootstrap, and `stats.mannwhitneyu`) and
+tested against values computed by hand.
 
 Scores are arrays of shape (runs, tasks): one row per seed, one column per task.
 
@@ -19,13 +21,13 @@ Scores are arrays of shape (runs, tasks): one row per seed, one column per task.
 from __future__ import annotations
 
 import numpy as np
+from scipy import stats as scipy_stats
 
 
 def trimmed_mean(values: np.ndarray, proportion: float = 0.25) -> float:
-    """Mean after cutting int(proportion * n) values from each end of the sorted array."""
-    x = np.sort(np.asarray(values, dtype=np.float64).ravel())
-    k = int(proportion * x.size)
-    return float(x[k : x.size - k].mean())
+    """Mean after cutting int(proportion * n) values from each end of the sorted array
+    (scipy.stats.trim_mean, which rliable calls)."""
+    return float(scipy_stats.trim_mean(np.asarray(values, dtype=np.float64).ravel(), proportion))
 
 
 def iqm(scores: np.ndarray) -> float:
@@ -33,52 +35,48 @@ def iqm(scores: np.ndarray) -> float:
     return trimmed_mean(scores, 0.25)
 
 
-def stratified_bootstrap(scores: np.ndarray, statistic, reps: int, rng: np.random.Generator) -> np.ndarray:
-    """`statistic` on `reps` resamples that redraw the runs of each task independently."""
-    scores = np.asarray(scores, dtype=np.float64)
-    runs, tasks = scores.shape
-    out = np.empty(reps)
-    cols = np.arange(tasks)
-    for r in range(reps):
-        rows = rng.integers(0, runs, size=(runs, tasks))
-        out[r] = statistic(scores[rows, cols])
-    return out
+def _bootstrap(samples: tuple[np.ndarray, ...], statistic, reps: int, seed: int):
+    """scipy.stats.bootstrap over independent samples: each is resampled on its own (with several
+    samples, one per task, that is the stratified bootstrap), percentile interval at 95%."""
+    return scipy_stats.bootstrap(samples, statistic, n_resamples=reps, vectorized=False, paired=False,
+                                 confidence_level=0.95, method="percentile", rng=np.random.default_rng(seed))
 
 
-def interval(samples: np.ndarray, confidence: float = 0.95) -> tuple[float, float]:
-    lo = (1 - confidence) / 2 * 100
-    return float(np.percentile(samples, lo)), float(np.percentile(samples, 100 - lo))
+def stratified_bootstrap(scores: np.ndarray, statistic, reps: int, seed: int = 0) -> np.ndarray:
+    """`statistic` of a (runs, tasks) matrix on `reps` resamples that redraw the runs of each task
+    independently (the bootstrap distribution)."""
+    columns = tuple(np.asarray(scores, dtype=np.float64).T)
+    return _bootstrap(columns, lambda *cols: statistic(np.column_stack(cols)), reps, seed).bootstrap_distribution
 
 
 def iqm_with_ci(scores: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
     """(IQM, 95% low, 95% high) with a stratified bootstrap over runs within tasks."""
-    rng = np.random.default_rng(seed)
-    lo, hi = interval(stratified_bootstrap(scores, iqm, reps, rng))
-    return iqm(scores), lo, hi
+    columns = tuple(np.asarray(scores, dtype=np.float64).T)
+    ci = _bootstrap(columns, lambda *cols: iqm(np.concatenate(cols)), reps, seed).confidence_interval
+    return iqm(scores), float(ci.low), float(ci.high)
+
+
+def _mann_whitney_probability(a: np.ndarray, b: np.ndarray) -> float:
+    """P(a > b) for one task: the Mann-Whitney U of a over b divided by n m (ties count 1/2)."""
+    return float(scipy_stats.mannwhitneyu(a, b, method="asymptotic").statistic) / (a.size * b.size)
 
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     """P(X > Y) averaged over tasks; x: (n, tasks), y: (m, tasks)."""
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-    per_task = []
-    for t in range(x.shape[1]):
-        a, b = x[:, t][:, None], y[:, t][None, :]
-        per_task.append(((a > b) + 0.5 * (a == b)).mean())
-    return float(np.mean(per_task))
+    return float(np.mean([_mann_whitney_probability(x[:, t], y[:, t]) for t in range(x.shape[1])]))
 
 
 def probability_of_improvement_with_ci(x, y, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """P(X > Y) with a 95% interval that resamples the runs of X and of Y independently, per task."""
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
-    rng = np.random.default_rng(seed)
-    n, m, tasks = x.shape[0], y.shape[0], x.shape[1]
-    cols = np.arange(tasks)
-    samples = np.empty(reps)
-    for r in range(reps):
-        xr = x[rng.integers(0, n, size=(n, tasks)), cols]
-        yr = y[rng.integers(0, m, size=(m, tasks)), cols]
-        samples[r] = probability_of_improvement(xr, yr)
-    lo, hi = interval(samples)
-    return probability_of_improvement(x, y), lo, hi
+    tasks = x.shape[1]
+
+    def statistic(*samples):
+        return np.mean([_mann_whitney_probability(samples[t], samples[tasks + t]) for t in range(tasks)])
+
+    ci = _bootstrap((*x.T, *y.T), statistic, reps, seed).confidence_interval
+    return probability_of_improvement(x, y), float(ci.low), float(ci.high)
 
 
 def min_max_normalise(per_task: dict[str, np.ndarray]) -> dict[str, float]:

@@ -1,0 +1,135 @@
+"""Parity of klperbench's TD3 (uniform replay) with stable-baselines3's TD3 under the same settings.
+
+    pip install -e '.[bench]'
+    python benchmarks/parity_sb3.py                              # HalfCheetah-v5, 5 seeds x 100k steps each
+    python benchmarks/parity_sb3.py --steps 3000 --start 1000 --seeds 2 --eval-every 1000   # a smoke run
+
+Both sides use the KLPER paper's TD3 settings: 256-256 networks, Adam lr 1e-3, batch 256, `--start`
+uniform-random steps (25k), exploration noise N(0, (0.1 scale)^2), target smoothing 0.2 / clip 0.5,
+policy delay 2, tau 0.005, gamma 0.99, a 1M replay buffer, one update per step, and bootstrapping
+through time-limit truncation (SB3: handle_timeout_termination=True; klperbench: terminated only).
+The evaluation protocol is klperbench's for both: the deterministic actor every `--eval-every` steps
+(and at step 0) over `--eval-episodes` episodes of a separate env reset with seeds eval_seed + i.
+
+klperbench's runs are a sweep of its own command line; SB3's are written as run directories of the
+same shape (eval.csv, status.json, .hydra/config.yaml with agent.name=sb3_td3), so
+`klperbench-report OUT/klperbench OUT/sb3` draws both. This script prints the final-return table:
+mean, std (ddof=1), IQM with a 95% stratified-bootstrap interval, and P(klperbench > SB3) with its
+interval, plus the CPU model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def klperbench_runs(args, out: Path) -> list[float]:
+    sweep = out / "klperbench"
+    cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", "agent=td3", "buffer=uniform",
+           f"seed=0-{args.seeds - 1}", f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
+           f"train.eval_every={args.eval_every}", f"train.eval_episodes={args.eval_episodes}", "log.progress=lines",
+           "hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}", f"hydra.sweep.dir={sweep}"]
+    subprocess.run(cmd, check=True)
+    return [json.loads((d / "status.json").read_text())["final_eval_return"] for d in sorted(sweep.glob("*_seed*"))]
+
+
+def sb3_run(args, seed: int, out: Path) -> float:
+    """One SB3 TD3 run, written as a klperbench-shaped run directory; returns its final return."""
+    import torch
+    from omegaconf import OmegaConf
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from klperbench.compose import compose
+    from klperbench.envs import make_env
+    from klperbench.evaluation import evaluate
+    from klperbench.logging.table import EvalTable
+    from klperbench.member import derived_seeds
+
+    torch.set_num_threads(1)
+    cfg = compose([f"env={args.env}", "buffer=uniform", f"seed={seed}", "agent.name=sb3_td3",
+                   f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
+                   f"train.eval_every={args.eval_every}", f"train.eval_episodes={args.eval_episodes}"])
+    run_dir = out / "sb3" / f"{seed}_sb3_td3_uniform_{args.env}_seed{seed}"
+    (run_dir / ".hydra").mkdir(parents=True, exist_ok=True)
+    (run_dir / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+    s_env = derived_seeds(seed, 5)[0]
+    env, eval_env = make_env(cfg.env, seed=s_env % 2**31), make_env(cfg.env, seed=(s_env + 1) % 2**31)
+    eval_seed = (s_env + 1) % 2**31
+    scale = (env.action_space.high - env.action_space.low) / 2
+    model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=args.start, batch_size=256,
+                tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_delay=2, target_policy_noise=0.2,
+                target_noise_clip=0.5, action_noise=NormalActionNoise(np.zeros_like(scale), 0.1 * scale),
+                policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
+    table = EvalTable(run_dir / "eval.csv")
+
+    class Actor:  # klperbench's evaluate() calls agent.act(obs tensor) -> action tensor
+        @staticmethod
+        def act(obs):
+            return torch.as_tensor(model.predict(obs.numpy(), deterministic=True)[0])
+
+    def evaluate_at(step: int) -> dict:
+        row = {"env_step": step, **evaluate(Actor, eval_env, args.eval_episodes, eval_seed, torch.device("cpu"))}
+        table.append(row)
+        return row
+
+    class Every(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps % args.eval_every == 0 or self.num_timesteps == args.steps:
+                evaluate_at(self.num_timesteps)
+            return True
+
+    evaluate_at(0)
+    model.learn(total_timesteps=args.steps, callback=Every())
+    final = list(np.genfromtxt(run_dir / "eval.csv", delimiter=",", names=True)["return_mean"])[-1]
+    (run_dir / "status.json").write_text(json.dumps({"status": "finished", "final_eval_return": float(final)}))
+    return float(final)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="halfcheetah", help="a klperbench env config name (default halfcheetah)")
+    p.add_argument("--steps", type=int, default=100_000)
+    p.add_argument("--start", type=int, default=25_000)
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--eval-every", type=int, default=5_000)
+    p.add_argument("--eval-episodes", type=int, default=5)
+    p.add_argument("--jobs", type=int, default=2, help="runs at once (one torch thread each)")
+    p.add_argument("--out", type=Path, default=ROOT / "outputs" / "parity_sb3")
+    args = p.parse_args()
+
+    from machine import cpu_model
+
+    from klperbench.report import stats
+
+    print(f"CPU: {cpu_model()}; {args.env}, {args.seeds} seeds x {args.steps} steps, {args.jobs} runs at once", flush=True)
+    ours = klperbench_runs(args, args.out)
+    with ProcessPoolExecutor(args.jobs) as pool:
+        theirs = list(pool.map(sb3_run, [args] * args.seeds, range(args.seeds), [args.out] * args.seeds))
+    x, y = np.array(ours)[:, None], np.array(theirs)[:, None]
+    lo, hi = min(x.min(), y.min()), max(x.max(), y.max())
+    nx, ny = (x - lo) / (hi - lo), (y - lo) / (hi - lo)  # for the IQM intervals on a common scale
+    print("| implementation | seeds | final return mean | std (ddof=1) | IQM [95% CI] |")
+    print("|---|---|---|---|---|")
+    for name, raw, norm in (("klperbench TD3", x, nx), ("stable-baselines3 TD3", y, ny)):
+        iqm, ci_lo, ci_hi = stats.iqm_with_ci(norm, reps=5000)
+        back = lambda v: lo + v * (hi - lo)  # noqa: E731
+        print(f"| {name} | {raw.size} | {raw.mean():.1f} | {raw.std(ddof=1):.1f} | {back(iqm):.1f} [{back(ci_lo):.1f}, {back(ci_hi):.1f}] |")
+    prob, p_lo, p_hi = stats.probability_of_improvement_with_ci(x, y, reps=5000)
+    print(f"P(klperbench > SB3) = {prob:.2f} [{p_lo:.2f}, {p_hi:.2f}]; runs: klperbench {np.round(ours, 1).tolist()}, "
+          f"SB3 {np.round(theirs, 1).tolist()}")
+    print(f"curves: klperbench-report {args.out / 'klperbench'} {args.out / 'sb3'}")
+
+
+if __name__ == "__main__":
+    main()
