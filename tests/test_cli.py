@@ -183,6 +183,7 @@ PREFLIGHT = [
     (["threads=0"], "threads must be >= 1", None),
     (["agent=ddpg", "agent.critic_weight_decay=-1"], "agent.critic_weight_decay must be >= 0, got -1.0", None),
     (["agent.tau=0"], "agent.tau must be in (0, 1], got 0.0", None),
+    (["buffer.action_units=percent"], "buffer.action_units='percent'; choose one of raw, normalized", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),
     (["-m", "experiment=paper_td3", "train.start_steps=2000000"], "sweep job 0 (buffer=klper seed=0): train.total_steps=600 is not above", None),
