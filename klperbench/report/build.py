@@ -163,40 +163,11 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
     _notes_on_completeness(runs, lines, report.notes)
 
     report.results = results_rows(lines)
-    matrices, agg_tasks = score_matrices(lines, report.notes)
-    for lab, m in matrices.items():
-        point, lo, hi = stats.iqm_with_ci(m, reps=reps, seed=seed)
-        report.aggregate.append({"line": lab, "runs": m.shape[0], "tasks": m.shape[1], "iqm": point, "ci_low": lo, "ci_high": hi,
-                                 "mean": float(m.mean())})
-    klper = [lab for lab in matrices if lab.split()[1:2] == ["klper"]] if matrices else []
-    for k in klper:
-        for base in matrices:
-            if base == k or base.split()[1:2] == ["klper"]:
-                continue
-            p, lo, hi = stats.probability_of_improvement_with_ci(matrices[k], matrices[base], reps=reps, seed=seed)
-            report.improvement.append({"x": k, "y": base, "p": p, "ci_low": lo, "ci_high": hi, "tasks": len(agg_tasks)})
-
-    tasks = sorted({l.task for l in lines})
-    for task in _progress(tasks, "figures"):
+    _aggregate(report, reps, seed)
+    for task in _progress(sorted({l.task for l in lines}), "figures"):
         task_lines = [l for l in lines if l.task == task and l.finished]
-        if not task_lines:
-            continue
-        series = {l.label: [(r.steps, r.returns) for r in l.finished] for l in task_lines}
-        fig = plots.curve_figure(task, series, "evaluation return", f"{task}: learning curves (mean; shading: half a sample std, ddof=1)")
-        report.figures += plots.save(fig, tmp, f"curves_{_slug(task)}")
-        edges = np.unique(np.concatenate([[0], *[r.steps for l in task_lines for r in l.finished]]))
-        diagnostics = {l.label: diagnostic_curves(l, edges) for l in task_lines}
-        kl = {label: d["kl/trained_batch"] for label, d in diagnostics.items()}
-        if any(kl.values()):
-            fig = plots.curve_figure(task, kl, "KL of the trained batch", f"{task}: KL score of the trained batches (binned per evaluation)")
-            report.figures += plots.save(fig, tmp, f"kl_{_slug(task)}")
-        offpolicy = {label: d["offpolicy/trained_batch"] for label, d in diagnostics.items()}
-        if any(offpolicy.values()):  # beside the KL: a measure that grows with the mismatch (README, strategies)
-            fig = plots.curve_figure(task, offpolicy, "mean A_dot^2 / exploration variance",
-                                     f"{task}: off-policy measure of the trained batches (1: on-policy; binned per evaluation)")
-            report.figures += plots.save(fig, tmp, f"offpolicy_{_slug(task)}")
-        for param in ("buffer.n_candidates", "buffer.sigma"):
-            _ablation(report, task_lines, task, param, tmp)
+        if task_lines:
+            _task_figures(report, task, task_lines, tmp)
 
     if screenshot:
         _viewer_screenshot(report, tmp)
@@ -207,6 +178,42 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
     tmp.rename(out)  # the finished report appears at once; a crash leaves no half-written folder
     report.figures = [out / f.name for f in report.figures]
     return report
+
+
+def _aggregate(report: Report, reps: int, seed: int) -> None:
+    """IQM of every line over the tasks, and P(KLPER line > each baseline line), with intervals."""
+    matrices, agg_tasks = score_matrices(report.lines, report.notes)
+    for lab, m in matrices.items():
+        point, lo, hi = stats.iqm_with_ci(m, reps=reps, seed=seed)
+        report.aggregate.append({"line": lab, "runs": m.shape[0], "tasks": m.shape[1], "iqm": point, "ci_low": lo, "ci_high": hi,
+                                 "mean": float(m.mean())})
+    klper = [lab for lab in matrices if lab.split()[1:2] == ["klper"]]
+    for k in klper:
+        for base in matrices:
+            if base == k or base.split()[1:2] == ["klper"]:
+                continue
+            p, lo, hi = stats.probability_of_improvement_with_ci(matrices[k], matrices[base], reps=reps, seed=seed)
+            report.improvement.append({"x": k, "y": base, "p": p, "ci_low": lo, "ci_high": hi, "tasks": len(agg_tasks)})
+
+
+def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) -> None:
+    """Learning curves, the KL of the trained batches and the off-policy measure beside it, ablations."""
+    series = {l.label: [(r.steps, r.returns) for r in l.finished] for l in task_lines}
+    fig = plots.curve_figure(task, series, "evaluation return", f"{task}: learning curves (mean; shading: half a sample std, ddof=1)")
+    report.figures += plots.save(fig, tmp, f"curves_{_slug(task)}")
+    edges = np.unique(np.concatenate([[0], *[r.steps for l in task_lines for r in l.finished]]))
+    diagnostics = {l.label: diagnostic_curves(l, edges) for l in task_lines}
+    kl = {label: d["kl/trained_batch"] for label, d in diagnostics.items()}
+    if any(kl.values()):
+        fig = plots.curve_figure(task, kl, "KL of the trained batch", f"{task}: KL score of the trained batches (binned per evaluation)")
+        report.figures += plots.save(fig, tmp, f"kl_{_slug(task)}")
+    offpolicy = {label: d["offpolicy/trained_batch"] for label, d in diagnostics.items()}
+    if any(offpolicy.values()):  # beside the KL: a measure that grows with the mismatch (README, strategies)
+        fig = plots.curve_figure(task, offpolicy, "mean A_dot^2 / exploration variance",
+                                 f"{task}: off-policy measure of the trained batches (1: on-policy; binned per evaluation)")
+        report.figures += plots.save(fig, tmp, f"offpolicy_{_slug(task)}")
+    for param in ("buffer.n_candidates", "buffer.sigma"):
+        _ablation(report, task_lines, task, param, tmp)
 
 
 def _viewer_screenshot(report: Report, out: Path) -> None:
