@@ -11,7 +11,7 @@ klperbench: benchmark experience-replay strategies (uniform, PER, KLPER, ...) fo
 
 Usage: klperbench [-m] [KEY=VALUE ...]
   klperbench                                          TD3 + KLPER on Hopper-v5 (the default experiment)
-  klperbench env=inverted_pendulum train.total_steps=20000
+  klperbench env=pendulum train.total_steps=8000 train.start_steps=1000 train.eval_every=1000   the quick start
   klperbench -m buffer=klper,per,uniform env=walker2d seed=0-4      15 runs; seed=A-B is inclusive
   klperbench -m buffer=klper buffer.n_candidates=1,2,4,8,16         ablation over N
   klperbench -m hydra/launcher=joblib buffer=klper,per,uniform seed=0-2   parallel local jobs
@@ -24,7 +24,8 @@ Usage: klperbench [-m] [KEY=VALUE ...]
   klperbench -m hydra/launcher=slurm hydra.launcher.partition=P ...   SLURM via submitit (extra: slurm)
   klperbench -m hydra/launcher=ray ...                Ray (extra: ray)
 
-Public keys: seed, device (cpu|cuda|auto), threads (torch threads, default 1; null: one per core),
+Public keys: seed, device (cpu|cuda|auto), threads (torch threads, default 1: a second thread gains ~10%
+  on an idle 2-core machine and loses several-fold when other work shares the cores; null: one per core),
   train.total_steps (1e6 works), train.start_steps, train.eval_every, train.eval_episodes,
   agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma,
   train.checkpoint_every (steps, 0: off), train.checkpoint_every_minutes, train.checkpoint_keep, resume.
