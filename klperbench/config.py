@@ -55,6 +55,10 @@ class RunConfig:
     # on an idle 2-core machine (93 -> 102 steps/s, Hopper-v5) and lose ~7x when other work shares the
     # cores (13.7 vs 95.7 steps/s measured). null: torch's default (one per core).
     threads: Optional[int] = 1
+    # fp32, or bf16: autocast on the update's forward passes (weights, Adam state and the KL scores
+    # stay fp32/float64). Off by default until learning parity is shown (README, "Speed"). fp64: every
+    # network in float64, the verification mode (an ensemble member equals its solo run).
+    precision: str = "fp32"
     deterministic: bool = True  # torch.use_deterministic_algorithms (same seed, same run)
     # A run directory (or a sweep directory) to continue: its own overrides are used, see cli.py
     resume: Optional[str] = None

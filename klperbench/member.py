@@ -1,6 +1,6 @@
 """One learner: an agent, its replay (storage + strategy) and its own training and evaluation
-environments, built from one typed run config. The RL step (rl.py) works on a member; a solo run
-trains one, and an ensemble would train K of them in lockstep through the same step.
+environments, built from one typed run config; and a Group, K members trained in lockstep. The RL
+step (rl.py) works on a group: a solo run is a group of one, an ensemble a group of K.
 
 Every generator a member draws from is derived from its run seed (`derived_seeds`), so a member's
 streams do not depend on what else runs in the process.
@@ -17,6 +17,7 @@ from klperbench import checkpoint
 from klperbench.agents.base import ActionSpec
 from klperbench.config import RunConfig
 from klperbench.envs import make_env, random_state, set_random_state
+from klperbench.replay.base import SampleContext
 from klperbench.replay.kl import isotropic_variance
 from klperbench.replay.storage import Storage
 
@@ -56,13 +57,14 @@ class Member:
 
         torch.manual_seed(s_torch)  # network initialisation
         self.agent = agent_cls(run.agent, self.obs_dim, ActionSpec(low, high), device, torch.Generator(device).manual_seed(s_agent))
+        if run.precision == "fp64":
+            self.agent.to_dtype(torch.float64)
         self.storage = Storage(run.buffer.capacity, self.obs_dim, self.action_dim, device)
         self.strategy = strategy_cls(run.buffer, self.storage, torch.Generator(device).manual_seed(s_strategy), seed)
         self.action_rng = np.random.default_rng(s_actions)  # the uniform-random warm-up actions
         self.diag_var = isotropic_variance(run.log.kl_sigma, self.action_dim, device)  # KL diagnostic reference
         self.label = f"{run.agent.name}/{run.buffer.name}/{run.env.name}/seed{seed}"
         self.episode: Episode | None = None
-        self._obs_host = torch.zeros(self.obs_dim, dtype=torch.float32)  # reused for every acting step
 
     def start(self) -> None:
         """The first training episode of a fresh run."""
@@ -72,6 +74,11 @@ class Member:
     def close(self) -> None:
         self.env.close()
         self.eval_env.close()
+
+    def context(self, step: int) -> SampleContext:
+        """What the strategy may know at env step `step` (replay/base.py)."""
+        return SampleContext(self.agent.act, self.agent.exploration_std, self.diag_var, step, self.run.train.total_steps,
+                             self.action_scale)
 
     # -- checkpoint state -------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -128,3 +135,40 @@ class Member:
         start_rng = random_state(self.env)
         obs, _ = self.env.reset()
         self.episode = Episode(obs, start_rng)
+
+
+def stackable(agent) -> bool:
+    """Agents whose update is written for K stacked members (agents/stack.py): TD3, DDPG and their
+    subclasses. Other agents (plugins) train in a group one member at a time."""
+    return hasattr(agent, "stack") and hasattr(type(agent), "update_stack")
+
+
+class Group:
+    """K members of one agent class and config on one task, trained in lockstep (rl.py): one
+    batched actor pass acts for all K, one stacked update trains all K (agents/stack.py). Members
+    of a non-stackable agent are acted and updated one after the other."""
+
+    def __init__(self, members: list[Member], precision: str = "fp32"):
+        self.members, self.precision = list(members), precision
+        self.device = members[0].device
+        self.stack = None
+        self._restack()
+
+    def _restack(self) -> None:
+        agents = [m.agent for m in self.members]
+        if agents and stackable(agents[0]):
+            self.stack = type(agents[0]).stack_members(agents, self.precision)
+        self._obs_host = torch.zeros(len(self.members), self.members[0].obs_dim) if self.members else None
+
+    def remove(self, member: Member) -> None:
+        """A member leaves (it failed); the others go on as a stack of K - 1."""
+        self.members.remove(member)
+        if self.members:
+            self._restack()
+
+    def observations(self) -> torch.Tensor:
+        """The K members' current observations as one (K, m) tensor on the device."""
+        host = self._obs_host.numpy()
+        for k, m in enumerate(self.members):
+            host[k] = m.episode.obs
+        return self._obs_host.to(self.device, non_blocking=True)

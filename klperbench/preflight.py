@@ -26,7 +26,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from klperbench import registry
 from klperbench.errors import ConfigError
-from klperbench.validation import check_numbers, check_schema, resolve_device
+from klperbench.validation import check_numbers, check_precision, check_schema, resolve_device
 
 # Flags after which Hydra prints or does something other than composing jobs: no preflight.
 _NOT_A_RUN = {"--help", "-h", "--hydra-help", "--info", "-i", "--shell-completion", "-sc", "--version",
@@ -126,7 +126,7 @@ def check_job(cfg: DictConfig) -> None:
     usable = lambda e: e is not None and e.error is None and e.cls is not None  # noqa: E731
     check_schema(cfg, agent.cls.Config if usable(agent) else None, strategy.cls.Config if usable(strategy) else None)
     check_numbers(cfg)
-    resolve_device(str(cfg.device))
+    check_precision(str(cfg.precision), resolve_device(str(cfg.device)))
     if usable(agent):
         agent.cls.check_config(OmegaConf.to_object(cfg.agent))  # typed, as the run will hand it over
     if usable(strategy):

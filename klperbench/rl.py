@@ -1,37 +1,52 @@
-"""The RL step: one environment step of a member and, after the random warm-up, one update.
+"""The RL step: one environment step of every member of a group and, after the random warm-up, one
+update of every member. A solo run is a group of one; an ensemble of K steps its K members in lockstep.
 
-    a  = uniform(low, high)                        while step < start_steps      act
-       = clip(pi(s) + N(0, (0.1 scale)^2))          after (agent.explore)
-    s', r, terminated, truncated = env.step(a)
-    storage <- (s, a, r, s', terminated)           bootstraps through truncated  store
-    B = strategy.sample(b, ctx)                    indices, weights              sample
-    kappa(B), its terms, off-policy measure        the pre-update actor          diagnose
-    td_error = agent.update(B, weights)            TD3 / DDPG                    update
-    strategy.update(B.indices, td_error)           e.g. PER's priorities         feed back
+    a_k = uniform(low, high)                       while step < start_steps      act
+        = clip(pi_k(s_k) + N(0, (0.1 scale)^2))     after: one batched actor pass for the K members
+    s'_k, r_k, terminated_k, truncated_k = env_k.step(a_k)
+    storage_k <- (s_k, a_k, r_k, s'_k, terminated_k)  bootstraps through truncated  store
+    B_k = strategy_k.sample(b, ctx_k)              indices, weights              sample
+    kappa(B_k), its terms, off-policy measure      the pre-update actors, batched   diagnose
+    td_error = update of the K members             one stacked TD3 / DDPG step   update
+    strategy_k.update(B_k.indices, td_error_k)     e.g. PER's priorities         feed back
 
-Everything around it (evaluation, flushing, checkpoints, preemption) is in train.py. The step
-returns the values to record; it writes nothing itself.
+Member k draws from its own generators only (member.py), so it takes exactly the steps its solo run
+takes, up to the rounding of batched matmuls. Everything around the step (evaluation, flushing,
+checkpoints, preemption) is in train.py; the step returns the values to record and writes nothing.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
+import torch
 
-from klperbench.errors import DivergenceError
-from klperbench.member import Member
-from klperbench.replay.base import SampleContext
+from klperbench.agents.base import UpdateResult
+from klperbench.member import Group, Member
 from klperbench.replay.kl import trained_batch_diagnostics
+from klperbench.replay.storage import stack_transitions
 
 
-def act(m: Member, step: int) -> np.ndarray:
-    """The behaviour action: uniform during the warm-up, then the actor with exploration noise."""
-    if step < m.run.train.start_steps:
-        return m.action_rng.uniform(m.env.action_space.low, m.env.action_space.high).astype(np.float32)
-    m._obs_host.numpy()[:] = m.episode.obs
-    action = m.agent.explore(m._obs_host.to(m.device, non_blocking=True)).cpu().numpy()
-    if not np.isfinite(action).all():  # stop before a NaN action reaches the simulator
-        raise DivergenceError(f"training diverged: the actor's action became NaN or inf at env step {step}")
-    return action
+@dataclass
+class StepResult:
+    """One member's step: the episode's metrics if it ended, the update's values, the strategy's
+    batch (None during the warm-up), or the reason the member cannot go on (a NaN action)."""
+
+    ended: dict = field(default_factory=dict)
+    values: dict = field(default_factory=dict)
+    batch: object | None = None
+    error: str | None = None
+
+
+def act(g: Group, step: int) -> np.ndarray:
+    """The K behaviour actions (K, l): uniform during the warm-up, then the actors with exploration noise."""
+    if step < g.members[0].run.train.start_steps:
+        return np.stack([m.action_rng.uniform(m.env.action_space.low, m.env.action_space.high).astype(np.float32) for m in g.members])
+    obs = g.observations()
+    if g.stack is not None:
+        return type(g.stack.lead).explore_stack(g.stack, obs).cpu().numpy()
+    return np.stack([m.agent.explore(o).cpu().numpy() for m, o in zip(g.members, obs)])
 
 
 def store(m: Member, step: int, action: np.ndarray) -> dict:
@@ -54,24 +69,66 @@ def store(m: Member, step: int, action: np.ndarray) -> dict:
     return ended
 
 
-def learn(m: Member, step: int) -> tuple[dict, object]:
-    """Sample, diagnose, update, feed back. Returns the update's scalars and the strategy's Batch."""
-    m.storage.flush()
-    ctx = SampleContext(m.agent.act, m.agent.exploration_std, m.diag_var, step, m.run.train.total_steps, m.action_scale)
-    batch = m.strategy.sample(m.run.agent.batch_size, ctx)
-    data = batch.data if batch.data is not None else m.storage.get(batch.indices)
-    diagnostics = trained_batch_diagnostics(batch, data.obs, data.action, m.agent.act, m.diag_var, m.agent.exploration_std)
-    update = m.agent.update(data, batch.weights)
-    m.strategy.update(batch.indices, update.td_error)
-    values = {**update.metrics, **diagnostics}
-    values.update({name: v for name, v in batch.info.items() if v.ndim == 0})
-    return values, batch
+def a_dots(g: Group, batches: list, data: list) -> torch.Tensor:
+    """A_dot = pi_k(S_k) - A_k (Eq. 10) of each member's trained batch, (K, b, l): the strategy's own
+    where it computed it (KLPER), else from one batched pass of the pre-update actors."""
+    given = [b.a_dot for b in batches]
+    if all(a is not None for a in given):
+        return torch.stack(given)
+    obs, action = torch.stack([d.obs for d in data]), torch.stack([d.action for d in data])
+    if g.stack is not None:
+        policy = type(g.stack.lead).act_stack(g.stack, obs)
+    else:
+        policy = torch.stack([m.agent.act(o) for m, o in zip(g.members, obs)])
+    return torch.stack([a if a is not None else policy[k] - action[k] for k, a in enumerate(given)])
 
 
-def rl_step(m: Member, step: int) -> tuple[dict, dict, object | None]:
-    """Env step `step` (0-based) of member m: (episode metrics, update metrics, batch or None)."""
-    ended = store(m, step, act(m, step))
-    if step < m.run.train.start_steps or len(m.storage) < 2:
-        return ended, {}, None
-    values, batch = learn(m, step)
-    return ended, values, batch
+def update(g: Group, batches: list, data: list):
+    """One update of every member: one stacked step, or one member at a time for other agents."""
+    weights = [b.weights for b in batches]
+    if g.stack is not None:
+        w = None if all(x is None for x in weights) else torch.stack(
+            [x if x is not None else torch.ones(len(d), device=g.device) for x, d in zip(weights, data)])
+        return type(g.stack.lead).update_stack(g.stack, stack_transitions(data), w)
+    results = [m.agent.update(d, w) for m, d, w in zip(g.members, data, weights)]
+    keys = set.intersection(*(set(r.metrics) for r in results))
+    return UpdateResult(torch.stack([r.td_error for r in results]), {k: torch.stack([r.metrics[k] for r in results]) for k in keys})
+
+
+def learn(g: Group, step: int) -> list[StepResult]:
+    """Sample, diagnose, update, feed back, for every member; each result holds its values and Batch."""
+    members, lead = g.members, g.members[0]
+    batches = []
+    for m in members:
+        m.storage.flush()
+        batches.append(m.strategy.sample(m.run.agent.batch_size, m.context(step)))
+    data = [b.data if b.data is not None else m.storage.get(b.indices) for m, b in zip(members, batches)]
+    own_kl = [b.kl for b in batches]
+    kl = None if any(x is None for x in own_kl) else torch.stack(own_kl)
+    diagnostics = trained_batch_diagnostics(a_dots(g, batches, data), lead.diag_var, lead.agent.exploration_std, kl)
+    result = update(g, batches, data)
+    out = []
+    for k, (m, batch) in enumerate(zip(members, batches)):
+        m.strategy.update(batch.indices, result.td_error[k])
+        values = {name: v[k] for name, v in {**result.metrics, **diagnostics}.items()}
+        values.update({name: v for name, v in batch.info.items() if v.ndim == 0})
+        out.append(StepResult(values=values, batch=batch))
+    return out
+
+
+def rl_step(g: Group, step: int) -> dict[Member, StepResult]:
+    """Env step `step` (0-based) of every member of g. A member whose action is NaN or inf leaves the
+    group before its env steps (its result says why); the others go on unchanged."""
+    actions = act(g, step)
+    results = {}
+    for m, action in zip(list(g.members), actions):
+        if np.isfinite(action).all():
+            results[m] = StepResult(ended=store(m, step, action))
+        else:  # stop before a NaN action reaches the simulator
+            results[m] = StepResult(error=f"training diverged: the actor's action became NaN or inf at env step {step}")
+            g.remove(m)
+    if not g.members or step < g.members[0].run.train.start_steps or len(g.members[0].storage) < 2:
+        return results
+    for m, learned in zip(g.members, learn(g, step)):
+        results[m].values, results[m].batch = learned.values, learned.batch
+    return results

@@ -32,6 +32,7 @@ class RunResult:
     steps_per_second: float = 0.0
     already_finished: bool = False  # run_dir held a finished run of this config; nothing was trained
     resumed_from: int | None = None  # the checkpoint's env step, if this run continued one
+    error: BaseException | None = None  # why this member of a group stopped (status.json says failed)
 
 
 def write_status(run_dir: Path, **fields) -> None:

@@ -1,15 +1,19 @@
-"""One training run: the RL step (rl.py) in a loop, and the small pieces around it.
+"""Training: the RL step (rl.py) in a loop over a group of K runs, and the small pieces around it.
+A solo run is a group of one (`Trainer(cfg, run_dir).run()`); an ensemble job trains K runs of one
+task and agent config in lockstep (`Trainer.group([(cfg, run_dir), ...]).run_all()`), each run
+writing exactly the files its solo run writes.
 
-    Trainer(cfg, run_dir).run()
-        RunLock, finished check                               rundir.py
-        fresh start, or resume from the newest checkpoint     checkpoint.py, Member.load_state_dict
-        evaluate at step 0 (a fresh run): the untrained policy
+    RunLock and finished check per run                        rundir.py
+    fresh start, or resume from each run's newest checkpoint  checkpoint.py, Member.load_state_dict
+    runs at the same step train together (a Group: one stack of K agents, agents/stack.py)
+        evaluate at step 0 (fresh runs): the untrained policy
         for step in range(first, total_steps):
-            rl_step(member, step)                             act, store, sample, update, feed back
-            record its metrics                                logging/metrics.py -> recording.rrd
-            evaluate when due                                 evaluation.py -> eval.csv + .rrd
-            flush when due: recording, progress, status.json
-            checkpoint when due, or on a stop request (SIGTERM/SIGUSR1/SIGUSR2/Ctrl-C)
+            rl_step(group, step)                              act, store, sample, update, feed back
+            per run: record its metrics                       logging/metrics.py -> recording.rrd
+                     evaluate when due                        evaluation.py -> eval.csv + .rrd
+                     flush when due: recording, progress, status.json
+                     a run that fails (diverges) leaves the group; the others go on
+            checkpoint every run when due, or on a stop request (SIGTERM/SIGUSR1/SIGUSR2/Ctrl-C)
         status.json finished, checkpoints deleted
 
 A strategy never reaches into the agent and the agent never into the storage; they meet in rl.py.
@@ -21,6 +25,7 @@ import logging
 import random
 import shutil
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,11 +42,11 @@ from klperbench.logging.metrics import MetricBuffer
 from klperbench.logging.progress import Progress
 from klperbench.logging.rerun_sink import RerunSink, default_blueprint, recording_id
 from klperbench.logging.table import EvalTable, read_eval_table
-from klperbench.member import Member
+from klperbench.member import Group, Member
 from klperbench.preemption import Preempted, StopRequest
 from klperbench.rl import rl_step
-from klperbench.rundir import CONFIG, EVAL_TABLE, RECORDING, RunLock, RunResult, finished_status, last_eval, write_status
-from klperbench.validation import check_numbers, resolve_device
+from klperbench.rundir import CONFIG, STATUS, EVAL_TABLE, RECORDING, RunLock, RunResult, finished_status, last_eval, write_status
+from klperbench.validation import check_numbers, check_precision, resolve_device
 
 log = logging.getLogger("klperbench")
 
@@ -70,12 +75,10 @@ class Outputs:
         self.sink.close()
 
 
-class Trainer:
-    """Builds a run's parts from its config, then `run()` trains; the parts stay inspectable.
 
-    `run()` continues from the newest checkpoint in `run_dir` if there is one (after checking it
-    belongs to this config), and reports a finished run as finished without training again.
-    """
+
+class Run:
+    """One run of a group: its config, directory and member, and what it writes (`out`, once open)."""
 
     def __init__(self, cfg: DictConfig, run_dir: str | Path):
         self.cfg = cfg
@@ -83,6 +86,7 @@ class Trainer:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         check_numbers(cfg)
         self.device = resolve_device(cfg.device)
+        check_precision(cfg.precision, self.device)
         agent_cls = registry.get("agents", cfg.agent.name)
         strategy_cls = registry.get("strategies", cfg.buffer.name)
         self.run_cfg = run = typed_run(cfg, agent_cls.Config, strategy_cls.Config)  # RunConfig, TD3Config, KLPERConfig, ...
@@ -93,26 +97,21 @@ class Trainer:
             "agent": f"{run.agent.name} from {entries['agents'][run.agent.name].distribution}",
             "strategy": f"{run.buffer.name} from {entries['strategies'][run.buffer.name].distribution}",
         }
-        if run.threads is not None:
-            torch.set_num_threads(run.threads)
-        torch.use_deterministic_algorithms(run.deterministic, warn_only=True)
-        self.member = Member(run, agent_cls, strategy_cls, self.device)
-        self.label = self.member.label
         self.config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
+        self.agent_cls, self.strategy_cls = agent_cls, strategy_cls
+        self.member: Member | None = None
+        self.out: Outputs | None = None
+        self.result: RunResult | None = None  # set once the run finished, failed or was found finished
 
-    # the member's parts, for scripts and tests
-    agent = property(lambda self: self.member.agent)
-    storage = property(lambda self: self.member.storage)
-    strategy = property(lambda self: self.member.strategy)
-    env = property(lambda self: self.member.env)
-
-    def close_envs(self) -> None:
-        self.member.close()
+    def build(self) -> None:
+        self.member = Member(self.run_cfg, self.agent_cls, self.strategy_cls, self.device)
+        self.label = self.member.label
 
     # -- checkpoint state ---------------------------------------------------------------------------
-    def state_dict(self, step: int, evaluations: list[dict], metrics: MetricBuffer, rec_id: str, rec_rows: int) -> dict:
+    def state_dict(self, step: int) -> dict:
         """Everything the rest of the run depends on, after env step `step` (see checkpoint.py)."""
         np_name, np_keys, np_pos, np_gauss, np_cached = np.random.get_state()
+        out = self.out
         return {
             "format": checkpoint.FORMAT,
             "klperbench_version": __version__,
@@ -125,9 +124,9 @@ class Trainer:
                 "numpy": [str(np_name), [int(k) for k in np_keys], int(np_pos), int(np_gauss), float(np_cached)],
                 "python": random.getstate(),
             },
-            "evaluations": [dict(e) for e in evaluations],
-            "metrics": metrics.pending(),
-            "recording": {"id": rec_id, "rows": rec_rows},
+            "evaluations": [dict(e) for e in out.result.evaluations],
+            "metrics": out.metrics.pending(),
+            "recording": {"id": out.rec_id, "rows": out.sink.flush()},
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -139,104 +138,227 @@ class Trainer:
         np.random.set_state((name, np.asarray(keys, dtype=np.uint32), pos, gauss, cached))
         random.setstate(rng["python"])
 
-    # -- the run --------------------------------------------------------------------------------------
+
+class Trainer:
+    """Builds the runs' parts from their configs, then `run_all()` trains them; the parts stay
+    inspectable. Each run continues from its newest checkpoint (after checking it belongs to its
+    config), and a finished run is reported as finished without training again."""
+
+    def __init__(self, cfg: DictConfig, run_dir: str | Path):
+        self._build([Run(cfg, run_dir)])
+
+    @classmethod
+    def group(cls, jobs: list[tuple[DictConfig, str | Path]]) -> "Trainer":
+        """K runs of one task and agent config (they may differ in seed and strategy), trained together."""
+        trainer = cls.__new__(cls)
+        trainer._build([Run(cfg, run_dir) for cfg, run_dir in jobs])
+        return trainer
+
+    def _build(self, runs: list[Run]) -> None:
+        self.runs = runs
+        first = runs[0].run_cfg
+        if first.threads is not None:
+            torch.set_num_threads(first.threads)
+        torch.use_deterministic_algorithms(first.deterministic, warn_only=True)
+        for r in runs:
+            r.build()
+        self.device, self.precision = runs[0].device, first.precision
+        self.step = 0
+
+    # the (first) run's parts, for scripts and tests
+    member = property(lambda self: self.runs[0].member)
+    agent = property(lambda self: self.member.agent)
+    storage = property(lambda self: self.member.storage)
+    strategy = property(lambda self: self.member.strategy)
+    env = property(lambda self: self.member.env)
+    run_dir = property(lambda self: self.runs[0].run_dir)
+    run_cfg = property(lambda self: self.runs[0].run_cfg)
+    label = property(lambda self: self.member.label)
+
+    def close_envs(self) -> None:
+        for r in self.runs:
+            r.member.close()
+
+    # -- the runs ---------------------------------------------------------------------------------------
     def run(self) -> RunResult:
-        with RunLock(self.run_dir):
+        """Train the one run (a solo Trainer); its failure is raised."""
+        result = self.run_all()[0]
+        if result.error is not None:
+            raise result.error
+        return result
+
+    def run_all(self) -> list[RunResult]:
+        """Train every run; a run that fails leaves the group (its RunResult holds the error)."""
+        with ExitStack() as locks:
             try:
-                status = finished_status(self.run_dir, self.config_yaml)
-                if status is not None:
-                    log.info("%s already finished in %s; not training again", self.label, self.run_dir)
-                    return RunResult(self.run_dir, self.run_dir / RECORDING, read_eval_table(self.run_dir / EVAL_TABLE),
-                                     float(status.get("steps_per_second", 0.0)), already_finished=True)
-                faults.configure(self.run_dir, self.member.seed)
-                out = self._open()
-                if out.first_step == 0:
-                    self._evaluate(out, 0)  # the untrained policy, as the TD3 reference code does: curves start at 0
-                self._train_guarded(out)
-                return self._finish(out)
+                for r in self.runs:
+                    locks.enter_context(RunLock(r.run_dir))
+                todo = [r for r in self.runs if not self._found_finished(r)]
+                if todo:
+                    faults.configure(todo[0].run_dir, todo[0].member.seed)
+                for r in todo:
+                    self._open(r)
+                for first_step in sorted({r.out.first_step for r in todo}):  # runs at the same step train together
+                    self._train_together([r for r in todo if r.out.first_step == first_step])
+                return [r.result for r in self.runs]
             finally:
                 self.close_envs()
 
-    def _open(self) -> Outputs:
+    def _found_finished(self, r: Run) -> bool:
+        status = finished_status(r.run_dir, r.config_yaml)
+        if status is None:
+            return False
+        log.info("%s already finished in %s; not training again", r.label, r.run_dir)
+        r.result = RunResult(r.run_dir, r.run_dir / RECORDING, read_eval_table(r.run_dir / EVAL_TABLE),
+                             float(status.get("steps_per_second", 0.0)), already_finished=True)
+        return True
+
+    def _train_together(self, runs: list[Run]) -> None:
+        group = Group([r.member for r in runs], self.precision)
+        if len(runs) > 1:
+            log.info("training %d runs together (one stack of %s agents): %s", len(runs), runs[0].run_cfg.agent.name,
+                     ", ".join(r.run_dir.name for r in runs))
+        live = [r for r in runs if not self._step0(r)]
+        self._train_guarded(live, group)
+        for r in live:
+            if r.result is None:
+                r.result = self._finish(r)
+
+    def _step0(self, r: Run) -> bool:
+        """The evaluation of the untrained policy, as the TD3 reference code does (curves start at 0);
+        True if it failed the run."""
+        if r.out.first_step == 0:
+            return not self._guard(r, None, lambda: self._evaluate(r, 0))
+        return False
+
+    def _open(self, r: Run) -> None:
         """A fresh start, or the state of the newest checkpoint; the recording opened to match."""
-        run_dir, m = self.run_dir, self.member
+        run_dir, m = r.run_dir, r.member
         blueprint = default_blueprint(getattr(type(m.strategy), "views", lambda: [])())
         result = RunResult(run_dir, run_dir / RECORDING)
         loaded = checkpoint.load(run_dir)
         if loaded is None:
-            first_step, rec_id = 0, recording_id(run_dir, self.config_yaml)
-            sink = RerunSink(run_dir / RECORDING, rec_id, self.label, blueprint)
+            first_step, rec_id = 0, recording_id(run_dir, r.config_yaml)
+            sink = RerunSink(run_dir / RECORDING, rec_id, r.label, blueprint)
             m.start()
-            write_text_atomic(run_dir / CONFIG, self.config_yaml)
+            write_text_atomic(run_dir / CONFIG, r.config_yaml)
             pending = None
         else:
             state, info = loaded
-            checkpoint.check_compatible(state, self.config_yaml, self.code_versions, run_dir)
+            checkpoint.check_compatible(state, r.config_yaml, r.code_versions, run_dir)
             first_step, rec_id = int(state["env_step"]), state["recording"]["id"]
-            self.load_state_dict(state)
-            sink = RerunSink.resumed(run_dir / RECORDING, rec_id, self.label, blueprint, int(state["recording"]["rows"]), first_step)
+            r.load_state_dict(state)
+            sink = RerunSink.resumed(run_dir / RECORDING, rec_id, r.label, blueprint, int(state["recording"]["rows"]), first_step)
             result.evaluations, result.resumed_from = [dict(e) for e in state["evaluations"]], first_step
             pending = state["metrics"]
-            log.info("%s: resuming from the checkpoint at env step %d (%s)", self.label, first_step, info["file"])
-        run = self.run_cfg
+            log.info("%s: resuming from the checkpoint at env step %d (%s)", r.label, first_step, info["file"])
+        run = r.run_cfg
         metrics = MetricBuffer(sink, run.log.histogram_every, run.log.histogram_bins)
         if pending is not None:
-            metrics.restore_pending(pending, self.device)
-        progress = Progress(run.train.total_steps, run.log.progress, run.log.progress_every_s, self.label, start=first_step)
+            metrics.restore_pending(pending, r.device)
+        mode = "lines" if len(self.runs) > 1 and run.log.progress in ("auto", "bar") else run.log.progress  # one bar per run is unreadable
+        progress = Progress(run.train.total_steps, mode, run.log.progress_every_s, r.label, start=first_step)
         if result.evaluations:
             progress.last_return = result.evaluations[-1]["return_mean"]
         now = time.perf_counter()
-        out = Outputs(sink, metrics, EvalTable(run_dir / EVAL_TABLE, result.evaluations), progress, result, rec_id,
-                      first_step, now, now, now, first_step)
+        r.out = Outputs(sink, metrics, EvalTable(run_dir / EVAL_TABLE, result.evaluations), progress, result, rec_id,
+                        first_step, now, now, now, first_step)
         write_status(run_dir, status="running", env_step=first_step, total_steps=run.train.total_steps, resumed_from=result.resumed_from)
-        return out
 
-    def _train_guarded(self, out: Outputs) -> None:
-        """The loop, with status.json and the recording left consistent whatever stops it."""
-        stop, total = StopRequest(), self.run_cfg.train.total_steps
-        self.step = out.first_step  # the step in progress, for a failure's status
+    def _train_guarded(self, live: list[Run], group: Group) -> None:
+        """The loop, with every run's status.json and recording left consistent whatever stops it."""
+        if not live:
+            return
+        stop, total = StopRequest(), live[0].run_cfg.train.total_steps
+        self.step = live[0].out.first_step  # the step in progress, for a failure's status
         try:
             with stop:
-                self._train(out, stop)
+                self._train(live, group, stop)
         except Preempted as e:
-            out.close()
-            write_status(self.run_dir, status="preempted", error=str(e), env_step=e.step, total_steps=total)
+            for r in self._open_runs(live):
+                r.out.close()
+                write_status(r.run_dir, status="preempted", error=str(e), env_step=e.step, total_steps=total)
             raise
         except BaseException as e:
-            try:
-                out.metrics.flush()
-            except Exception:
-                pass
-            out.close()
-            write_status(self.run_dir, status="failed", error=f"{type(e).__name__}: {e}", env_step=self.step, total_steps=total)
+            for r in self._open_runs(live):
+                self._fail(r, e, flush=True)
             raise
 
-    def _train(self, out: Outputs, stop: StopRequest) -> None:
-        train, m = self.run_cfg.train, self.member
-        for step in range(out.first_step, train.total_steps):
-            self.step = step
+    @staticmethod
+    def _open_runs(runs: list[Run]) -> list[Run]:
+        return [r for r in runs if r.result is None]
+
+    def _fail(self, r: Run, e: BaseException, flush: bool = False) -> None:
+        """A run stops: what it logged so far is written, status.json says why."""
+        if flush:
             try:
-                ended, values, batch = rl_step(m, step)
-            except DivergenceError:
-                out.metrics.flush()  # raises the DivergenceError naming the first bad loss, if one is
-                raise
-            self._record(out, step + 1, ended, values, batch)
+                r.out.metrics.flush()
+            except Exception:
+                pass
+        r.out.close()
+        write_status(r.run_dir, status="failed", error=f"{type(e).__name__}: {e}", env_step=self.step,
+                     total_steps=r.run_cfg.train.total_steps)
+        r.result = r.out.result
+        r.result.error = e
+        if len(self.runs) > 1:
+            log.error("%s failed at env step %d and leaves the group: %s", r.label, self.step, e)
+
+    def _guard(self, r: Run, group: Group | None, work) -> bool:
+        """Run one run's bookkeeping; an ordinary exception fails that run alone (it leaves the group)."""
+        try:
+            work()
+            return True
+        except Exception as e:
+            self._fail(r, e)
+            if group is not None and r.member in group.members:
+                group.remove(r.member)
+            return False
+
+    def _train(self, live: list[Run], group: Group, stop: StopRequest) -> None:
+        train = live[0].run_cfg.train
+        for step in range(live[0].out.first_step, train.total_steps):
+            self.step = step
+            results = rl_step(group, step)
             done = step + 1
-            if done % train.eval_every == 0 or done == train.total_steps:
-                self._evaluate(out, done)
-            if done % self.run_cfg.log.flush_every == 0 or done == train.total_steps:
-                self._flush(out, done)
+            for r in list(live):
+                res = results[r.member]
+                ok = res.error is None and self._guard(r, group, lambda: self._after_step(r, done, res))
+                if not ok:
+                    if res.error is not None:
+                        self._fail(r, self._divergence(r, res.error))
+                    live.remove(r)
             faults.point("step", done)
-            if done == train.total_steps:
+            if not live or done == train.total_steps:
                 return
-            if self._checkpoint_due(out, done) or stop.requested:
-                self._checkpoint(out, done)
+            if any(self._checkpoint_due(r, done) for r in live) or stop.requested:
+                for r in list(live):
+                    if not self._guard(r, group, lambda: self._checkpoint(r, done)):
+                        live.remove(r)
                 if stop.requested:
+                    where = live[0].run_dir if len(self.runs) == 1 else live[0].run_dir.parent
                     raise Preempted(
                         f"stopped by {stop.name} after env step {done} with a checkpoint there; "
-                        f"to continue, run the same command again or: klperbench resume={self.run_dir}",
+                        f"to continue, run the same command again or: klperbench resume={where}",
                         stop.signum, step=done,
                     )
+
+    @staticmethod
+    def _divergence(r: Run, message: str) -> DivergenceError:
+        """The error of a NaN action: the first bad loss, if one came before it, else the action."""
+        try:
+            r.out.metrics.flush()
+        except DivergenceError as e:
+            return e
+        return DivergenceError(message)
+
+    def _after_step(self, r: Run, done: int, res) -> None:
+        """A run's bookkeeping after env step `done`: metrics, evaluation and flush when due."""
+        self._record(r.out, done, res.ended, res.values, res.batch)
+        train = r.run_cfg.train
+        if done % train.eval_every == 0 or done == train.total_steps:
+            self._evaluate(r, done)
+        if done % r.run_cfg.log.flush_every == 0 or done == train.total_steps:
+            self._flush(r, done)
 
     # -- the pieces around the step -------------------------------------------------------------------
     @staticmethod
@@ -249,9 +371,9 @@ class Trainer:
         if candidates is not None:
             out.metrics.record_candidates(step, candidates)
 
-    def _evaluate(self, out: Outputs, done: int) -> None:
-        m, train = self.member, self.run_cfg.train
-        row = {"env_step": done, **evaluate(m.agent, m.eval_env, train.eval_episodes, m.eval_seed, self.device)}
+    def _evaluate(self, r: Run, done: int) -> None:
+        m, train, out = r.member, r.run_cfg.train, r.out
+        row = {"env_step": done, **evaluate(m.agent, m.eval_env, train.eval_episodes, m.eval_seed, r.device)}
         out.metrics.flush()
         out.result.evaluations.append(row)
         out.table.append(row)
@@ -261,47 +383,54 @@ class Trainer:
                 out.sink.scalars(name, np.array([done]), np.array([row[key]]))
         out.progress.last_return = row["return_mean"]
 
-    def _flush(self, out: Outputs, done: int) -> None:
+    def _flush(self, r: Run, done: int) -> None:
         """Recording, progress and status.json brought up to date; the time checkpoint clock read."""
-        now = time.perf_counter()
+        out, now = r.out, time.perf_counter()
         sps = (done - out.steps_at_flush) / max(now - out.t_flush, 1e-9)
         out.metrics.record(done, {"perf/steps_per_second": sps})
         out.metrics.flush()
         out.progress.update(done, sps)
-        write_status(self.run_dir, status="running", env_step=done, total_steps=self.run_cfg.train.total_steps,
+        write_status(r.run_dir, status="running", env_step=done, total_steps=r.run_cfg.train.total_steps,
                      steps_per_second=sps, last_eval=last_eval(out.result.evaluations), resumed_from=out.result.resumed_from)
         out.t_flush, out.steps_at_flush = now, done
-        every_s = self.run_cfg.train.checkpoint_every_minutes * 60.0
+        every_s = r.run_cfg.train.checkpoint_every_minutes * 60.0
         out.checkpoint_time_due = every_s > 0 and now - out.t_checkpoint >= every_s  # read per flush, not per step
 
-    def _checkpoint_due(self, out: Outputs, done: int) -> bool:
-        every = self.run_cfg.train.checkpoint_every
-        return (every > 0 and done % every == 0) or out.checkpoint_time_due
+    @staticmethod
+    def _checkpoint_due(r: Run, done: int) -> bool:
+        every = r.run_cfg.train.checkpoint_every
+        return (every > 0 and done % every == 0) or r.out.checkpoint_time_due
 
-    def _checkpoint(self, out: Outputs, done: int) -> None:
+    def _checkpoint(self, r: Run, done: int) -> None:
+        out = r.out
         out.checkpoint_time_due = False
         out.metrics.flush()
-        rows = out.sink.flush()
-        state = self.state_dict(done, out.result.evaluations, out.metrics, out.rec_id, rows)
-        written = checkpoint.save(self.run_dir, state, done, keep=self.run_cfg.train.checkpoint_keep)
+        state = r.state_dict(done)
+        written = checkpoint.save(r.run_dir, state, done, keep=r.run_cfg.train.checkpoint_keep)
         del state
         out.t_checkpoint = time.perf_counter()
-        log.info("%s: checkpoint at env step %d (%.1f MB, %.2f s)", self.label, done, written["bytes"] / 1e6, written["seconds_to_write"])
+        log.info("%s: checkpoint at env step %d (%.1f MB, %.2f s)", r.label, done, written["bytes"] / 1e6, written["seconds_to_write"])
 
-    def _finish(self, out: Outputs) -> RunResult:
+    def _finish(self, r: Run) -> RunResult:
+        out = r.out
         out.close()
-        result, total = out.result, self.run_cfg.train.total_steps
+        result, total = out.result, r.run_cfg.train.total_steps
         result.steps_per_second = (total - out.first_step) / max(time.perf_counter() - out.t_start, 1e-9)
         write_status(
-            self.run_dir, status="finished", env_step=total, total_steps=total,
+            r.run_dir, status="finished", env_step=total, total_steps=total,
             final_eval_return=result.evaluations[-1]["return_mean"], last_eval=last_eval(result.evaluations),
             steps_per_second=result.steps_per_second, torch_threads=torch.get_num_threads(),
-            recording=str(result.recording), resumed_from=result.resumed_from,
+            recording=str(result.recording), resumed_from=result.resumed_from, members_together=len(self.runs),
         )
-        shutil.rmtree(checkpoint.checkpoint_dir(self.run_dir), ignore_errors=True)  # only a run in progress needs them
+        shutil.rmtree(checkpoint.checkpoint_dir(r.run_dir), ignore_errors=True)  # only a run in progress needs them
         return result
 
 
 def run(cfg: DictConfig, run_dir: str | Path) -> RunResult:
     """Train one agent with one replay strategy; every file goes into `run_dir`."""
     return Trainer(cfg, run_dir).run()
+
+
+def run_group(jobs: list[tuple[DictConfig, str | Path]]) -> list[RunResult]:
+    """Train K runs of one task and agent config together; each run's files go into its own directory."""
+    return Trainer.group(jobs).run_all()

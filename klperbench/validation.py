@@ -33,6 +33,28 @@ def resolve_device(name: str) -> torch.device:
     raise ConfigError(f"device={name!r}; choose one of cpu, cuda, cuda:N, auto")
 
 
+PRECISIONS = ("fp32", "bf16", "fp64")  # fp64: verification (ensemble == solo runs)
+
+
+def cpu_has_bf16() -> bool:
+    """True if the CPU executes bf16 matmuls natively (avx512_bf16 or AMX; /proc/cpuinfo on Linux)."""
+    try:
+        flags = open("/proc/cpuinfo").read()
+    except OSError:
+        return False
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
+def check_precision(precision: str, device: torch.device) -> None:
+    """precision=fp32|bf16; bf16 refused on a CPU without bf16 instructions (it would emulate bf16 and
+    run several times slower than fp32, not faster)."""
+    if precision not in PRECISIONS:
+        raise ConfigError(f"precision={precision!r}; choose one of {', '.join(PRECISIONS)}")
+    if precision == "bf16" and device.type == "cpu" and not cpu_has_bf16():
+        raise ConfigError("precision=bf16 needs a CPU with bf16 instructions (avx512_bf16 or AMX), which this one "
+                          "lacks: bf16 would be emulated and slower than fp32; use precision=fp32 (the default)")
+
+
 def check_numbers(cfg: Any) -> None:
     """The numbers of a run that must hold before it starts; ConfigError naming the first that fails."""
     t, a, b = cfg.train, cfg.agent, cfg.buffer

@@ -83,7 +83,7 @@ def test_td3_delays_actor_and_target_updates():
 def test_soft_update_formula():
     src, dst = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
     expected = [0.1 * s + 0.9 * d for s, d in zip(src.parameters(), dst.parameters())]
-    soft_update(dst, src, 0.1)
+    soft_update(list(dst.parameters()), list(src.parameters()), 0.1)
     for e, d in zip(expected, dst.parameters()):
         torch.testing.assert_close(d, e)
 
@@ -144,8 +144,8 @@ def test_ddpg_critic_weight_decay_is_l2_on_the_critic_only():
     assert DDPGConfig().critic_weight_decay == 0.0
     agent = DDPG(OmegaConf.structured(DDPGConfig(hidden=[8], critic_weight_decay=1e-2)), OBS, SPEC, torch.device("cpu"),
                  torch.Generator().manual_seed(0))
-    assert [g["weight_decay"] for g in agent.critic_opt.param_groups] == [1e-2]
-    assert [g["weight_decay"] for g in agent.actor_opt.param_groups] == [0.0]
+    assert [g["weight_decay"] for g in agent.optimizers["critic"].param_groups] == [1e-2]
+    assert [g["weight_decay"] for g in agent.optimizers["actor"].param_groups] == [0.0]
     # with zero gradient, one Adam step moves each parameter by -lr * sign(w theta) (bias-corrected m/sqrt(v))
     p = torch.nn.Parameter(torch.tensor([0.5, -2.0]))
     opt = torch.optim.Adam([p], lr=0.1, weight_decay=1e-2)

@@ -69,11 +69,10 @@ def test_klper_hands_over_the_trained_rows_gathered_once():
     expl = torch.full((2,), 0.1)
     a_dot = ctx.policy(again.obs) - again.action
     assert torch.equal(batch.a_dot, a_dot)
-    d = trained_batch_diagnostics(batch, again.obs, again.action, ctx.policy, var, expl)
-    assert d["kl/trained_batch"] is batch.kl
-    plain = type(batch)(indices=batch.indices)
+    d = trained_batch_diagnostics(a_dot.unsqueeze(0), var, expl, kl=batch.kl.unsqueeze(0))
+    assert torch.equal(d["kl/trained_batch"], batch.kl.unsqueeze(0))
     expected = kl_score(a_dot.unsqueeze(0), var)[0]
-    e = trained_batch_diagnostics(plain, again.obs, again.action, ctx.policy, var, expl)
+    e = {k: v[0] for k, v in trained_batch_diagnostics(a_dot.unsqueeze(0), var, expl).items()}
     assert torch.equal(e["kl/trained_batch"], expected) and torch.allclose(batch.kl, expected)
     mu = a_dot.double().mean(0)
     assert e["kl/trained_batch_mean_term"].item() == pytest.approx(0.5 * float((mu**2 / 0.2).sum()), rel=1e-12)

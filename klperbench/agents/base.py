@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from klperbench.errors import ConfigError
-from klperbench.replay.storage import Transitions
+from klperbench.replay.storage import Transitions, stack_transitions
 
 
 @dataclass
@@ -83,6 +83,11 @@ class Actor(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.center + self.scale * self.net(obs)
 
+    @staticmethod
+    def stacked_forward(st, obs: torch.Tensor) -> torch.Tensor:
+        """The same for K stacked members (agents/stack.py): obs (K, n, m) -> (K, n, l)."""
+        return st.buffers["center"] + st.buffers["scale"] * st.mlp(obs)
+
 
 class Critic(nn.Module):
     """Q(s, a) with the action concatenated to the state at the input (TD3 paper's "Our DDPG")."""
@@ -94,6 +99,11 @@ class Critic(nn.Module):
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([obs, action], dim=-1)).squeeze(-1)
 
+    @staticmethod
+    def stacked_forward(st, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The same for K stacked members: (K, n, m), (K, n, l) -> (K, n)."""
+        return st.mlp(torch.cat([obs, action], dim=-1)).squeeze(-1)
+
 
 def adam(params, lr: float, device: torch.device, weight_decay: float = 0.0) -> torch.optim.Adam:
     """Adam, fused into one kernel per step where this torch supports it for the device.
@@ -104,10 +114,17 @@ def adam(params, lr: float, device: torch.device, weight_decay: float = 0.0) -> 
         return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
 
 
+def optimizer_step(optimizer: torch.optim.Optimizer, losses: torch.Tensor) -> None:
+    """One step on the sum of the K members' losses: member k's gradient is that of its own loss."""
+    optimizer.zero_grad(set_to_none=True)
+    losses.sum().backward()
+    optimizer.step()
+
+
 @torch.no_grad()
-def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
-    """theta' <- tau * theta + (1 - tau) * theta' (Lillicrap et al., 2016)."""
-    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: float) -> None:
+    """theta' <- tau * theta + (1 - tau) * theta' (Lillicrap et al., 2016), over parameter lists."""
+    torch._foreach_lerp_(target, source, tau)
 
 
 def td_target(reward, terminated, next_q, gamma: float) -> torch.Tensor:
@@ -120,9 +137,10 @@ def td_target(reward, terminated, next_q, gamma: float) -> torch.Tensor:
 
 
 def weighted_mse(pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
-    """mean_i w_i (pred_i - target_i)^2, with w = 1 when weights is None."""
+    """mean_i w_i (pred_i - target_i)^2 over the last (batch) axis, with w = 1 when weights is None:
+    (K, b) -> (K,), one loss per stacked member."""
     sq = (pred - target).pow(2)
-    return sq.mean() if weights is None else (weights * sq).mean()
+    return sq.mean(-1) if weights is None else (weights * sq).mean(-1)
 
 
 class Agent:
@@ -164,8 +182,10 @@ REQUIRED_METHODS = ("act", "explore", "update", "state_dict", "load_state_dict")
 
 
 class DeterministicActorCritic(Agent):
-    """Acting, exploration and state handling shared by TD3 and DDPG; subclasses build the networks
-    (self.actor, self.actor_target, the critics, self.modules_to_save, self.optimizers) and `update`."""
+    """Acting, exploration and state handling shared by TD3 and DDPG. Subclasses build the networks
+    (self.actor, self.actor_target, the critics, self.modules_to_save), call `_stack_up` with their
+    optimizers, and write the update once, for K stacked members, as `update_stack` (agents/stack.py).
+    `update` trains this agent alone: the stack of one."""
 
     @classmethod
     def check_config(cls, cfg: Any) -> None:
@@ -189,26 +209,80 @@ class DeterministicActorCritic(Agent):
         self._expl_std = (float(cfg.expl_noise) * self.spec.scale).float()
         self.total_updates = 0
 
+    def _stack_up(self, optimizers: dict[str, tuple[list[str], float, float]]) -> None:
+        """This agent as a stack of one; `stack_members` joins agents into a stack of K."""
+        from klperbench.agents.stack import Stack
+
+        self.optimizer_spec = optimizers
+        Stack([self], optimizers)
+
+    @classmethod
+    def stack_members(cls, agents: list, precision: str = "fp32"):
+        """Train `agents` (same class and config) as one stack from now on; returns the Stack."""
+        from klperbench.agents.stack import Stack
+
+        return Stack(agents, agents[0].optimizer_spec, precision)
+
+    @classmethod
+    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
+        """One update of K stacked members: batch fields (K, b, ...), weights (K, b) or None;
+        returns td_error (K, b) and metrics of shape (K,)."""
+        raise NotImplementedError
+
+    def update(self, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
+        """One update of this agent alone (its stack must be the stack of one)."""
+        if self.stack.k != 1:
+            raise RuntimeError("this agent trains in a stack of several members: update it through update_stack")
+        batch1 = stack_transitions([batch])
+        result = self.update_stack(self.stack, batch1, None if weights is None else weights.unsqueeze(0))
+        return UpdateResult(td_error=result.td_error[0], metrics={k: v[0] for k, v in result.metrics.items()})
+
+    @property
+    def optimizers(self) -> dict:
+        return self.stack.optimizers  # shared by the stack's members
+
     def noise(self, shape: torch.Size, std: torch.Tensor) -> torch.Tensor:
         return torch.randn(shape, generator=self.generator, device=self.device) * std
 
+    def to_dtype(self, dtype: torch.dtype) -> None:
+        """All networks (and the optimizer state, fresh) in `dtype`: float64 for precision=fp64, the
+        verification mode in which an ensemble member equals its solo run to rounding of 1e-12."""
+        for m in self.modules_to_save.values():
+            m.to(dtype)
+        self._stack_up(self.optimizer_spec)
+
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.actor(obs)
+        return self.actor(obs.to(self.actor.scale.dtype))
 
     @torch.no_grad()
     def explore(self, obs: torch.Tensor) -> torch.Tensor:
-        a = self.actor(obs)
+        a = self.actor(obs.to(self.actor.scale.dtype))
         return torch.clamp(a + self.noise(a.shape, self._expl_std), self.spec.low, self.spec.high)
 
     @property
     def exploration_std(self) -> torch.Tensor:
         return self._expl_std
 
+    @staticmethod
+    @torch.no_grad()
+    def act_stack(st, obs: torch.Tensor) -> torch.Tensor:
+        """`act` for K stacked members: obs (K, n, m) -> (K, n, l), member k's actor on its slice."""
+        return st.net("actor")(obs)
+
+    @classmethod
+    @torch.no_grad()
+    def explore_stack(cls, st, obs: torch.Tensor) -> torch.Tensor:
+        """`explore` for K stacked members: obs (K, m) -> (K, l), each with its own noise draw."""
+        a = cls.act_stack(st, obs.unsqueeze(1)).squeeze(1)
+        spec = st.lead.spec
+        return torch.clamp(a + st.noise(a.shape, st.lead.exploration_std), spec.low, spec.high)
+
     def state_dict(self) -> dict:
+        """Modules and optimizers in a solo agent's layout (copies: the parameters are views of a stack)."""
         return {
-            "modules": {k: m.state_dict() for k, m in self.modules_to_save.items()},
-            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+            "modules": {k: {n: v.clone() for n, v in m.state_dict().items()} for k, m in self.modules_to_save.items()},
+            "optimizers": {k: self.stack.optimizer_state(self, k) for k in self.stack.optimizers},
             "generator": self.generator.get_state(),
             "total_updates": self.total_updates,
         }
@@ -216,7 +290,7 @@ class DeterministicActorCritic(Agent):
     def load_state_dict(self, state: dict) -> None:
         for k, m in self.modules_to_save.items():
             m.load_state_dict(state["modules"][k])
-        for k, o in self.optimizers.items():
-            o.load_state_dict(state["optimizers"][k])
+        for k in self.stack.optimizers:
+            self.stack.load_optimizer_state(self, k, state["optimizers"][k])
         self.generator.set_state(state["generator"])
-        self.total_updates = int(state["total_updates"])
+        self.total_updates = self.stack.total_updates = int(state["total_updates"])

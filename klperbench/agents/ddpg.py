@@ -23,7 +23,7 @@ from klperbench.agents.base import (
     Critic,
     DeterministicActorCritic,
     UpdateResult,
-    adam,
+    optimizer_step,
     soft_update,
     td_target,
     weighted_mse,
@@ -66,37 +66,37 @@ class DDPG(DeterministicActorCritic):
         self.actor_target = copy.deepcopy(self.actor)
         self.critic = Critic(obs_dim, action_dim, hidden).to(device)
         self.critic_target = copy.deepcopy(self.critic)
-        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, device)
-        self.critic_opt = adam(self.critic.parameters(), cfg.critic_lr, device, weight_decay=cfg.critic_weight_decay)
         self.modules_to_save = {
             "actor": self.actor, "actor_target": self.actor_target,
             "critic": self.critic, "critic_target": self.critic_target,
         }
-        self.optimizers = {"actor": self.actor_opt, "critic": self.critic_opt}
+        self._stack_up({"actor": (["actor"], cfg.actor_lr, 0.0), "critic": (["critic"], cfg.critic_lr, cfg.critic_weight_decay)})
 
-    def update(self, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
-        cfg = self.cfg
+    @classmethod
+    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
+        """The equations above, for K stacked members at once (agents/stack.py): fields (K, b, ...)."""
+        cfg = st.lead.cfg
         s, a, r, s2, term = batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated
+        actor, critic = st.net("actor"), st.net("critic")
 
-        with torch.no_grad():
-            y = td_target(r, term, self.critic_target(s2, self.actor_target(s2)), cfg.gamma)
+        with torch.no_grad(), st.autocast():
+            q_next = st.net("critic_target")(s2, st.net("actor_target")(s2)).float()
+            y = td_target(r, term, q_next, cfg.gamma)
 
-        q = self.critic(s, a)
-        critic_loss = weighted_mse(q, y, weights)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_opt.step()
+        with st.autocast():
+            q = critic(s, a).float()
+        critic_loss = weighted_mse(q, y, weights)  # (K,): one per member
+        optimizer_step(st.optimizers["critic"], critic_loss)
 
-        actor_loss = -self.critic(s, self.actor(s)).mean()
-        self.actor_opt.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.actor_opt.step()
+        with st.autocast():
+            actor_loss = -critic(s, actor(s)).float().mean(-1)
+        optimizer_step(st.optimizers["actor"], actor_loss)
 
-        soft_update(self.actor_target, self.actor, cfg.tau)
-        soft_update(self.critic_target, self.critic, cfg.tau)
-        self.total_updates += 1
+        soft_update(st.params("actor_target"), st.params("actor"), cfg.tau)
+        soft_update(st.params("critic_target"), st.params("critic"), cfg.tau)
+        st.step_done()
 
         return UpdateResult(
             td_error=(q - y).detach(),
-            metrics={"loss/critic": critic_loss.detach(), "loss/actor": actor_loss.detach(), "q/mean": q.detach().mean()},
+            metrics={"loss/critic": critic_loss.detach(), "loss/actor": actor_loss.detach(), "q/mean": q.detach().mean(-1)},
         )

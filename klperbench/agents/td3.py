@@ -22,7 +22,7 @@ from klperbench.agents.base import (
     Critic,
     DeterministicActorCritic,
     UpdateResult,
-    adam,
+    optimizer_step,
     soft_update,
     td_target,
     weighted_mse,
@@ -62,44 +62,42 @@ class TD3(DeterministicActorCritic):
         self.critic2 = Critic(obs_dim, action_dim, hidden).to(device)
         self.critic1_target = copy.deepcopy(self.critic1)
         self.critic2_target = copy.deepcopy(self.critic2)
-        self.actor_opt = adam(self.actor.parameters(), cfg.actor_lr, device)
-        self.critic_opt = adam([*self.critic1.parameters(), *self.critic2.parameters()], cfg.critic_lr, device)
         self.modules_to_save = {
             "actor": self.actor, "actor_target": self.actor_target,
             "critic1": self.critic1, "critic2": self.critic2,
             "critic1_target": self.critic1_target, "critic2_target": self.critic2_target,
         }
-        self.optimizers = {"actor": self.actor_opt, "critic": self.critic_opt}
+        self._stack_up({"actor": (["actor"], cfg.actor_lr, 0.0), "critic": (["critic1", "critic2"], cfg.critic_lr, 0.0)})
         self._smooth_std = (cfg.policy_noise * self.spec.scale).float()
         self._smooth_clip = (cfg.noise_clip * self.spec.scale).float()
 
-    def update(self, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
-        cfg = self.cfg
+    @classmethod
+    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
+        """The equations above, for K stacked members at once (agents/stack.py): fields (K, b, ...)."""
+        lead, cfg = st.lead, st.lead.cfg
         s, a, r, s2, term = batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated
+        actor, critic1, critic2 = st.net("actor"), st.net("critic1"), st.net("critic2")
+        low, high, clip = lead.spec.low, lead.spec.high, lead._smooth_clip
 
-        with torch.no_grad():
-            eps = self.noise(a.shape, self._smooth_std)
-            eps = torch.maximum(torch.minimum(eps, self._smooth_clip), -self._smooth_clip)
-            a2 = torch.maximum(torch.minimum(self.actor_target(s2) + eps, self.spec.high), self.spec.low)
-            q_next = torch.minimum(self.critic1_target(s2, a2), self.critic2_target(s2, a2))
+        with torch.no_grad(), st.autocast():
+            eps = torch.maximum(torch.minimum(st.noise(a.shape, lead._smooth_std), clip), -clip)
+            a2 = torch.maximum(torch.minimum(st.net("actor_target")(s2) + eps, high), low)
+            q_next = torch.minimum(st.net("critic1_target")(s2, a2), st.net("critic2_target")(s2, a2)).float()
             y = td_target(r, term, q_next, cfg.gamma)
 
-        q1, q2 = self.critic1(s, a), self.critic2(s, a)
-        critic_loss = weighted_mse(q1, y, weights) + weighted_mse(q2, y, weights)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_opt.step()
+        with st.autocast():
+            q1, q2 = critic1(s, a).float(), critic2(s, a).float()
+        critic_loss = weighted_mse(q1, y, weights) + weighted_mse(q2, y, weights)  # (K,): one per member
+        optimizer_step(st.optimizers["critic"], critic_loss)
 
-        metrics = {"loss/critic": critic_loss.detach(), "q/mean": q1.detach().mean()}
-        self.total_updates += 1
-        if self.total_updates % cfg.policy_delay == 0:
-            actor_loss = -self.critic1(s, self.actor(s)).mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_opt.step()
-            soft_update(self.actor_target, self.actor, cfg.tau)
-            soft_update(self.critic1_target, self.critic1, cfg.tau)
-            soft_update(self.critic2_target, self.critic2, cfg.tau)
+        metrics = {"loss/critic": critic_loss.detach(), "q/mean": q1.detach().mean(-1)}
+        st.step_done()
+        if st.total_updates % cfg.policy_delay == 0:
+            with st.autocast():
+                actor_loss = -critic1(s, actor(s)).float().mean(-1)
+            optimizer_step(st.optimizers["actor"], actor_loss)
+            for name in ("actor", "critic1", "critic2"):
+                soft_update(st.params(f"{name}_target"), st.params(name), cfg.tau)
             metrics["loss/actor"] = actor_loss.detach()  # logged on the updates that have one
 
         td_error = torch.maximum((q1 - y).abs(), (q2 - y).abs()).detach()

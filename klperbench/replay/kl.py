@@ -77,22 +77,16 @@ def offpolicy_measure(a_dot: torch.Tensor, exploration_std: torch.Tensor) -> tor
     return (a_dot.double() ** 2 / exploration_std.double() ** 2).mean(dim=(-2, -1))
 
 
-def trained_batch_diagnostics(batch, obs: torch.Tensor, action: torch.Tensor, policy, ref_var: torch.Tensor,
-                              exploration_std: torch.Tensor) -> dict[str, torch.Tensor]:
-    """The diagnostics of the batch an update trains on, scored with the actor before the update, as
-    KLPER scores its candidates: kappa under N(0, diag(ref_var)) (the paper's Figs. 2 and 4), its
-    mean and spread terms, and the off-policy measure. A_dot = policy(S) - A (Eq. 10) comes from the
-    strategy when it has it (`batch.a_dot`; KLPER), else from one actor pass; `batch.kl`, if given,
-    is used as kappa."""
-    a_dot = getattr(batch, "a_dot", None)
-    if a_dot is None:
-        with torch.no_grad():
-            a_dot = policy(obs) - action
-    a_dot = a_dot.unsqueeze(0)
-    kl = batch.kl if batch.kl is not None else kl_score(a_dot, ref_var)[0]
-    mean = mean_term(a_dot, ref_var)[0]
+def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, exploration_std: torch.Tensor,
+                              kl: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """The diagnostics of the batches an update trains on, for K members at once: A_dot (K, b, l) =
+    policy(S) - A (Eq. 10) with the actor before the update, as KLPER scores its candidates. kappa
+    under N(0, diag(ref_var)) (the paper's Figs. 2 and 4), its mean and spread terms, and the
+    off-policy measure, each of shape (K,). `kl`, if given (a strategy's own score), is used as kappa."""
+    kl = kl_score(a_dot, ref_var) if kl is None else kl
+    mean = mean_term(a_dot, ref_var)
     return {"kl/trained_batch": kl, "kl/trained_batch_mean_term": mean, "kl/trained_batch_spread_term": kl - mean,
-            "offpolicy/trained_batch": offpolicy_measure(a_dot, exploration_std)[0]}
+            "offpolicy/trained_batch": offpolicy_measure(a_dot, exploration_std)}
 
 
 def isotropic_variance(sigma: float, action_dim: int, device: torch.device | str = "cpu") -> torch.Tensor:

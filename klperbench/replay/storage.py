@@ -31,6 +31,11 @@ class Transitions:
 _FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
 
 
+def stack_transitions(batches: list[Transitions]) -> Transitions:
+    """K batches of the same size as one with a leading member axis: fields (K, b, ...)."""
+    return Transitions(*(torch.stack([getattr(b, f) for b in batches]) for f in _FIELDS))
+
+
 class Storage:
     """Ring buffer of `capacity` transitions; the oldest is overwritten once full."""
 

@@ -1,0 +1,149 @@
+"""K actor-critics of the same shapes trained as one: every parameter of every member's modules is a
+view of one stacked (K, ...) tensor, so one batched matmul evaluates the K networks and one Adam step
+updates the K members. Adam is elementwise, so one Adam over stacked tensors is K Adams with the same
+hyperparameters; a solo run is a stack of one (K = 1), through the same code.
+
+    stack = Stack(agents, optimizers={"critic": (["critic1", "critic2"], lr, weight_decay), ...})
+    stack.net("critic1")(obs, action)    (K, n, m), (K, n, l) -> (K, n)      one torch.baddbmm per layer
+    stack.noise((K, b, l), std)          member k's draw from member k's own generator
+    stack.optimizers["critic"].step()    all K members' critics
+
+The members' own modules stay usable one at a time (evaluation, acting, state_dict): their parameters
+share memory with the stack, so a stack update is visible in every member and a member's
+load_state_dict writes into the stack. Each member's optimizer state is exported in the layout a
+per-member torch Adam over that member's parameters has (`optimizer_state`), so checkpoints do not
+depend on which members trained together.
+"""
+
+from __future__ import annotations
+
+import copy
+from contextlib import nullcontext
+
+import torch
+from torch import nn
+
+PRECISIONS = ("fp32", "bf16", "fp64")
+
+
+def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+    """The Linear/ReLU/Tanh layers of an nn.Sequential, with weights (K, out, in) and biases (K, out):
+    x (K, n, in) -> (K, n, out); member k's slice is member k's network (x_k W_k^T + b_k per layer)."""
+    i = 0
+    for kind in kinds:
+        if kind is nn.Linear:
+            weight, bias = params[i], params[i + 1]
+            x = torch.baddbmm(bias.unsqueeze(-2), x, weight.transpose(-1, -2))
+            i += 2
+        elif kind is nn.ReLU:
+            x = torch.relu(x)
+        elif kind is nn.Tanh:
+            x = torch.tanh(x)
+        else:
+            raise TypeError(f"stacked_mlp has no batched form of layer {kind.__name__}")
+    return x
+
+
+class StackedModule:
+    """One module of every member (each member's `critic1`, say), its parameters stacked and the
+    members' own parameters made views of the stack. Calls the module's `stacked_forward`."""
+
+    def __init__(self, modules: list[nn.Module]):
+        self.template = modules[0]
+        self.kinds = [type(layer) for layer in self.template.net]
+        self.params: list[torch.Tensor] = []
+        for per_member in zip(*(list(m.parameters()) for m in modules)):
+            stacked = torch.stack([p.detach() for p in per_member]).requires_grad_(True)
+            for k, p in enumerate(per_member):
+                p.data = stacked.data[k]  # the member's parameter now lives in the stack
+            self.params.append(stacked)
+        self.buffers = {name: torch.stack([dict(m.named_buffers())[name] for m in modules]).unsqueeze(-2)
+                        for name, _ in self.template.named_buffers()}  # (K, 1, ...): broadcast over the batch
+
+    def __call__(self, *inputs: torch.Tensor) -> torch.Tensor:
+        dtype = self.params[0].dtype  # float64 under precision=fp64; data arrive as float32
+        return self.template.stacked_forward(self, *(x if x.dtype == dtype else x.to(dtype) for x in inputs))
+
+    def mlp(self, x: torch.Tensor) -> torch.Tensor:
+        return stacked_mlp(self.kinds, self.params, x)
+
+
+class Stack:
+    """The stacked networks and optimizers of K agents of one class and config (see the module doc).
+
+    optimizers: name -> (module names, lr, weight decay), e.g. TD3's critic optimizer over critic1 and
+    critic2. Agents keep `stack` and `stack_index`; `total_updates` is shared (members update in lockstep).
+    """
+
+    def __init__(self, agents: list, optimizers: dict[str, tuple[list[str], float, float]], precision: str = "fp32"):
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        states = [a.state_dict() for a in agents] if hasattr(agents[0], "stack") else None
+        self.agents, self.k = list(agents), len(agents)
+        self.lead = agents[0]
+        self.device = self.lead.device
+        self.precision = precision
+        self.modules = {name: StackedModule([a.modules_to_save[name] for a in agents]) for name in self.lead.modules_to_save}
+        from klperbench.agents.base import adam
+
+        self.optimizer_modules = {name: modules for name, (modules, _, _) in optimizers.items()}
+        self.optimizers = {
+            name: adam([p for m in modules for p in self.modules[m].params], lr, self.device, weight_decay=wd)
+            for name, (modules, lr, wd) in optimizers.items()
+        }
+        self.total_updates = self.lead.total_updates
+        for k, agent in enumerate(agents):
+            agent.stack, agent.stack_index = self, k
+        if states is not None:  # agents that trained before (another stack): carry their optimizer state over
+            for agent, state in zip(agents, states):
+                for name in self.optimizers:
+                    self.load_optimizer_state(agent, name, state["optimizers"][name])
+
+    def net(self, name: str) -> StackedModule:
+        return self.modules[name]
+
+    def params(self, name: str) -> list[torch.Tensor]:
+        return self.modules[name].params
+
+    def autocast(self):
+        """bf16 autocast for forward passes under precision=bf16 (master weights and Adam stay fp32)."""
+        if self.precision == "bf16":
+            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
+        return nullcontext()
+
+    def noise(self, shape: tuple[int, ...], std: torch.Tensor) -> torch.Tensor:
+        """Gaussian noise of shape (K, ...): member k's slice drawn from member k's generator, exactly
+        the draw its solo run makes (torch.randn(shape[1:]))."""
+        draws = [torch.randn(shape[1:], generator=a.generator, device=self.device) for a in self.agents]
+        return torch.stack(draws) * std
+
+    def step_done(self) -> None:
+        self.total_updates += 1
+        for agent in self.agents:
+            agent.total_updates = self.total_updates
+
+    # -- one member's optimizer state, in a per-member Adam's layout -----------------------------------
+    def optimizer_state(self, agent, name: str) -> dict:
+        k, full = agent.stack_index, self.optimizers[name].state_dict()
+        state = {i: {key: (v[k].clone() if v.dim() > 0 else v.clone()) for key, v in s.items()} for i, s in full["state"].items()}
+        return {"state": state, "param_groups": copy.deepcopy(full["param_groups"])}
+
+    def load_optimizer_state(self, agent, name: str, member_state: dict) -> None:
+        """Write one member's saved optimizer state (optimizer_state's layout) into its slice."""
+        opt, k = self.optimizers[name], agent.stack_index
+        params = [p for group in opt.param_groups for p in group["params"]]
+        for i, saved in member_state["state"].items():
+            p = params[int(i)]
+            slot = opt.state[p]
+            for key, v in saved.items():
+                v = v.to(self.device)
+                if v.dim() == 0:
+                    slot[key] = v.clone()  # the step count: the same for every member of a lockstep stack
+                else:
+                    if key not in slot:
+                        slot[key] = torch.zeros_like(p)
+                    slot[key][k].copy_(v)
+        for group, saved_group in zip(opt.param_groups, member_state["param_groups"]):
+            for key, value in saved_group.items():
+                if key != "params":
+                    group[key] = value
