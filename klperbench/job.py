@@ -1,9 +1,11 @@
-"""`python -m klperbench.job RUN_DIR`: train one sweep job; the child process of sweep.run_isolated.
+"""`python -m klperbench.job RUN_DIR [RUN_DIR ...]`: train one sweep job (the child process of
+sweep.run_isolated), or a group of jobs as one ensemble (the ensemble launcher's child, ensemble.py).
 
-The job's resolved config is read from RUN_DIR/.job-config.yaml; log lines go to stderr and are
-appended to RUN_DIR/klperbench.log (the file Hydra opened for the job). The exit status is the one a
-single run would have: 0 finished, 2 bad config or plugin, 3 divergence, 75 preempted (checkpoint
-written), 1 anything else (with its traceback).
+Each job's resolved config is read from RUN_DIR/.job-config.yaml; log lines go to stderr and are
+appended to RUN_DIR/klperbench.log (the file Hydra opened for the job; in a group, the lines that
+name another run stay out of it). The exit status is the one a single run would have: 0 finished,
+2 bad config or plugin, 3 divergence, 75 preempted (checkpoint written), 1 anything else (with its
+traceback); for a group, 0 if every run finished, else the first failed run's status.
 """
 
 from __future__ import annotations
@@ -20,17 +22,42 @@ from klperbench.preemption import EXIT_INTERRUPTED, Preempted
 from klperbench.sweep import JOB_CONFIG
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    run_dir = Path(argv[0])
+class OnlyThisRun(logging.Filter):
+    """In a group's child: keep the records that name another run of the group out of a run's log."""
+
+    def __init__(self, own: str, others: list[str]):
+        super().__init__()
+        self.own, self.others = own, others
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        return self.own in message or not any(o in message for o in self.others)
+
+
+def _log_to(run_dirs: list[Path]) -> None:
     fmt = logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
     root = logging.getLogger()
     root.setLevel(logging.INFO)
-    for handler in (logging.StreamHandler(sys.stderr), logging.FileHandler(run_dir / "klperbench.log", mode="a")):
+    stream = logging.StreamHandler(sys.stderr)
+    stream.setFormatter(fmt)
+    root.addHandler(stream)
+    names = [d.name for d in run_dirs]
+    for d in run_dirs:
+        handler = logging.FileHandler(d / "klperbench.log", mode="a")
         handler.setFormatter(fmt)
+        if len(run_dirs) > 1:
+            handler.addFilter(OnlyThisRun(d.name, [n for n in names if n != d.name]))
         root.addHandler(handler)
 
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    run_dirs = [Path(a) for a in argv]
+    _log_to(run_dirs)
     registry.register_configs()
+    if len(run_dirs) > 1:
+        return group_main(run_dirs)
+    run_dir = run_dirs[0]
     cfg = OmegaConf.load(run_dir / JOB_CONFIG)
     try:
         result = train.run(cfg, run_dir)
@@ -50,6 +77,32 @@ def main(argv: list[str] | None = None) -> int:
         raise
     print(rundir.result_line(result))
     return 0
+
+
+def group_main(run_dirs: list[Path]) -> int:
+    """K jobs of one task and agent config trained together (train.run_group)."""
+    jobs = [(OmegaConf.load(d / JOB_CONFIG), d) for d in run_dirs]
+    try:
+        results = train.run_group(jobs)
+    except Preempted as e:
+        print(f"klperbench: preempted: {e}", file=sys.stderr, flush=True)
+        return e.exit_code
+    except BaseException as e:
+        for d in run_dirs:
+            rundir.record_failure(d, e)
+        if isinstance(e, KlperbenchError):
+            print(f"klperbench: error: group of {len(run_dirs)} runs: {e}", file=sys.stderr, flush=True)
+            return e.exit_code
+        if isinstance(e, KeyboardInterrupt):
+            return EXIT_INTERRUPTED
+        raise
+    for result in results:
+        if result.error is None:
+            print(rundir.result_line(result))
+        else:
+            print(f"klperbench: error: {result.run_dir.name}: {result.error}", file=sys.stderr, flush=True)
+    failed = [r.error for r in results if r.error is not None]
+    return 0 if not failed else getattr(failed[0], "exit_code", 1)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,142 @@
+"""`hydra/launcher=ensemble`: a multirun's jobs grouped by task and agent config, each group trained
+as one ensemble in one child process (train.Trainer.group: K runs in lockstep, one stack of agents).
+
+    launcher process: every job's directory and .hydra/ written as Hydra does (run_job)
+        jobs grouped: same config but for seed and buffer (the strategy and its parameters), at most
+        hydra.launcher.max_members per group; jobs that do not fit together form other groups
+        per group: python -m klperbench.job DIR_1 ... DIR_K   (hydra.launcher.groups_at_once at a time)
+    each run writes exactly what its solo job writes, so reports, the viewer and resume= are unchanged.
+
+A group's child that is killed (SIGKILL, the OOM killer) leaves each unfinished member failed with
+its newest checkpoint named; `klperbench resume=<sweep dir>` resumes every member. Preemption signals
+and Ctrl-C reach the children as in sweep.py.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides, run_job, setup_globals
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from klperbench.checkpoint import CheckpointError, manifest
+from klperbench.errors import ConfigError
+from klperbench.files import write_text_atomic
+from klperbench.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
+from klperbench.rundir import read_status, write_status
+from klperbench.sweep import JOB_CONFIG
+
+log = logging.getLogger("klperbench")
+
+GROUP_FREE = ("seed", "buffer", "resume")  # what members of one group may differ in
+
+
+def group_key(cfg: DictConfig) -> str:
+    """Jobs with equal keys train together: the whole config but the seed and the strategy."""
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    return OmegaConf.to_yaml({k: v for k, v in plain.items() if k not in GROUP_FREE})
+
+
+def groups(jobs: list[tuple[DictConfig, Path]], max_members: int) -> list[list[tuple[DictConfig, Path]]]:
+    """Jobs split into groups of one key, each of at most max_members, in job order."""
+    if max_members < 1:
+        raise ConfigError(f"hydra.launcher.max_members must be >= 1, got {max_members}")
+    by_key: dict[str, list] = {}
+    for job in jobs:
+        by_key.setdefault(group_key(job[0]), []).append(job)
+    return [same[i:i + max_members] for same in by_key.values() for i in range(0, len(same), max_members)]
+
+
+def _prepare(cfg: DictConfig):
+    """The task function under this launcher: writes the job's config for its group's child."""
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    write_text_atomic(run_dir / JOB_CONFIG, OmegaConf.to_yaml(cfg, resolve=True))
+    return cfg, run_dir
+
+
+def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
+    if launcher.groups_at_once < 1:
+        raise ConfigError(f"hydra.launcher.groups_at_once must be >= 1, got {launcher.groups_at_once}")
+    setup_globals()
+    config, context = launcher.config, launcher.hydra_context
+    configure_log(config.hydra.hydra_logging, config.hydra.verbose)
+    Path(str(config.hydra.sweep.dir)).mkdir(parents=True, exist_ok=True)
+    returns, jobs = [], []
+    for idx, overrides in enumerate(job_overrides, start=initial_job_idx):
+        log.info("\t#%d : %s", idx, " ".join(filter_overrides(overrides)))
+        sweep_config = context.config_loader.load_sweep_config(config, list(overrides))
+        with open_dict(sweep_config):
+            sweep_config.hydra.job.id = idx
+            sweep_config.hydra.job.num = idx
+        ret = run_job(hydra_context=context, task_function=_prepare, config=sweep_config,
+                      job_dir_key="hydra.sweep.dir", job_subdir_key="hydra.sweep.subdir")
+        configure_log(config.hydra.hydra_logging, config.hydra.verbose)
+        returns.append(ret)
+        jobs.append(ret.return_value)
+    planned = groups(jobs, launcher.max_members)
+    log.info("ensemble launcher: %d jobs in %d group%s (same task and agent config, at most %d each): %s",
+             len(jobs), len(planned), "s" * (len(planned) != 1), launcher.max_members,
+             "; ".join(f"{len(g)} x {g[0][0].agent.name} on {g[0][0].env.name}" for g in planned))
+    run_groups([[run_dir for _, run_dir in g] for g in planned], launcher.groups_at_once)
+    for ret, (_, run_dir) in zip(returns, jobs):
+        ret.return_value = (read_status(run_dir) or {}).get("final_eval_return")
+        ret.status = JobStatus.COMPLETED
+    return returns
+
+
+def run_groups(planned: list[list[Path]], at_once: int) -> None:
+    """One child process per group, at most `at_once` at a time, with the preemption signals and
+    Ctrl-C passed on as sweep.py does; a killed child's unfinished members are marked failed."""
+    pending, running, received = list(planned), {}, []
+
+    def forward(signum, frame):
+        received.append(signum)
+        for child in running.values():
+            if signum != signal.SIGINT:  # a terminal's Ctrl-C reached the children already (same process group)
+                child.send_signal(signum)
+
+    previous = {sig: signal.signal(sig, forward) for sig in (*SIGNALS, signal.SIGINT)}
+    try:
+        while pending or running:
+            while pending and len(running) < at_once and not received:
+                dirs = pending.pop(0)
+                running[tuple(dirs)] = subprocess.Popen([sys.executable, "-m", "klperbench.job", *map(str, dirs)])
+            if not running:
+                break
+            for dirs, child in list(running.items()):
+                rc = child.poll()
+                if rc is not None:
+                    del running[dirs]
+                    _outcome(list(dirs), rc)
+            time.sleep(0.2)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if signal.SIGINT in received:
+        raise SystemExit(EXIT_INTERRUPTED)
+    if received:
+        raise SystemExit(EXIT_REQUEUE)
+
+
+def _outcome(dirs: list[Path], rc: int) -> None:
+    if rc >= 0:
+        if rc not in (0, EXIT_REQUEUE, EXIT_INTERRUPTED):
+            log.error("group of %d runs ended with exit status %d (see each run's status.json and klperbench.log)", len(dirs), rc)
+        return
+    name = signal.Signals(-rc).name
+    for run_dir in dirs:
+        if (read_status(run_dir) or {}).get("status") in ("finished", "failed"):
+            continue
+        try:
+            info = manifest(run_dir)
+        except CheckpointError:
+            info = None
+        where = f"its newest checkpoint is at env step {info['env_step']}" if info else "it had written no checkpoint"
+        write_status(run_dir, status="failed", error=f"killed by {name} (its group's process); {where}", killed_by=name)
+    log.error("the process of a group of %d runs was killed by %s", len(dirs), name)
