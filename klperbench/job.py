@@ -18,6 +18,7 @@ from omegaconf import OmegaConf
 
 from klperbench import registry, rundir, train
 from klperbench.errors import KlperbenchError
+from klperbench.member import run_label
 from klperbench.preemption import EXIT_INTERRUPTED, Preempted
 from klperbench.sweep import JOB_CONFIG
 
@@ -25,28 +26,30 @@ from klperbench.sweep import JOB_CONFIG
 class OnlyThisRun(logging.Filter):
     """In a group's child: keep the records that name another run of the group out of a run's log."""
 
-    def __init__(self, own: str, others: list[str]):
+    def __init__(self, own: set[str], others: set[str]):
         super().__init__()
-        self.own, self.others = own, others
+        self.own, self.others = own, others - own  # a label two runs share names both
 
     def filter(self, record: logging.LogRecord) -> bool:
         message = record.getMessage()
-        return self.own in message or not any(o in message for o in self.others)
+        return any(o in message for o in self.own) or not any(o in message for o in self.others)
 
 
 def _log_to(run_dirs: list[Path]) -> None:
+    """Log lines to stderr and to each run's klperbench.log (in a group, the lines of that run and
+    those that name no run of the group: a run is named by its directory or its label)."""
     fmt = logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
     root = logging.getLogger()
     root.setLevel(logging.INFO)
     stream = logging.StreamHandler(sys.stderr)
     stream.setFormatter(fmt)
     root.addHandler(stream)
-    names = [d.name for d in run_dirs]
+    names = {d: {d.name, run_label(OmegaConf.load(d / JOB_CONFIG))} for d in run_dirs} if len(run_dirs) > 1 else {}
     for d in run_dirs:
         handler = logging.FileHandler(d / "klperbench.log", mode="a")
         handler.setFormatter(fmt)
-        if len(run_dirs) > 1:
-            handler.addFilter(OnlyThisRun(d.name, [n for n in names if n != d.name]))
+        if names:
+            handler.addFilter(OnlyThisRun(names[d], set().union(*(n for o, n in names.items() if o != d))))
         root.addHandler(handler)
 
 

@@ -27,6 +27,11 @@ def derived_seeds(seed: int, n: int) -> list[int]:
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(n, dtype=np.uint64) >> np.uint64(1)]
 
 
+def run_label(run) -> str:
+    """How logs name a run: agent/strategy/task/seed (from a typed or a plain config)."""
+    return f"{run.agent.name}/{run.buffer.name}/{run.env.name}/seed{run.seed}"
+
+
 @dataclass
 class Episode:
     """The training episode in progress, as a checkpoint needs it (see `Member.restore_env`)."""
@@ -63,7 +68,7 @@ class Member:
         self.strategy = strategy_cls(run.buffer, self.storage, torch.Generator(device).manual_seed(s_strategy), seed)
         self.action_rng = np.random.default_rng(s_actions)  # the uniform-random warm-up actions
         self.diag_var = isotropic_variance(run.log.kl_sigma, self.action_dim, device)  # KL diagnostic reference
-        self.label = f"{run.agent.name}/{run.buffer.name}/{run.env.name}/seed{seed}"
+        self.label = run_label(run)
         self.episode: Episode | None = None
 
     def start(self) -> None:

@@ -69,6 +69,7 @@ def check_command(argv: list[str]) -> int:
         if not multirun:
             check_job(master)
             return 1
+        check_launcher(master.hydra.launcher)
         jobs = sweep_jobs(hydra, master)
         checked: set[tuple[str, ...]] = set()  # jobs that differ only in the seed compose alike: check one
         for number, job in enumerate(jobs):
@@ -77,6 +78,17 @@ def check_command(argv: list[str]) -> int:
             except ConfigError as e:
                 raise ConfigError(f"sweep job {number} ({' '.join(_varying(job, jobs))}): {e}") from None
         return len(jobs)
+
+
+def check_launcher(launcher: DictConfig) -> None:
+    """The ensemble launcher's options (hydra/launcher=ensemble, ensemble.py)."""
+    if not str(launcher.get("_target_", "")).endswith(".EnsembleLauncher"):
+        return
+    for key in ("max_members", "groups_at_once"):
+        value = launcher.get(key)
+        if not isinstance(value, int) or value < 1:
+            raise ConfigError(f"hydra.launcher.{key} must be an integer >= 1, got {value!r} "
+                              "(max_members: runs trained together in one process; groups_at_once: such processes at a time)")
 
 
 def _check_sweep_job(hydra, master: DictConfig, job: list[str], checked: set) -> None:

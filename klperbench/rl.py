@@ -5,7 +5,7 @@ update of every member. A solo run is a group of one; an ensemble of K steps its
         = clip(pi_k(s_k) + N(0, (0.1 scale)^2))     after: one batched actor pass for the K members
     s'_k, r_k, terminated_k, truncated_k = env_k.step(a_k)
     storage_k <- (s_k, a_k, r_k, s'_k, terminated_k)  bootstraps through truncated  store
-    B_k = strategy_k.sample(b, ctx_k)              indices, weights              sample
+    B_k = strategy_k.sample(b, ctx_k)              KLPER: one batched scoring pass  sample
     kappa(B_k), its terms, off-policy measure      the pre-update actors, batched   diagnose
     td_error = update of the K members             one stacked TD3 / DDPG step   update
     strategy_k.update(B_k.indices, td_error_k)     e.g. PER's priorities         feed back
@@ -95,13 +95,37 @@ def update(g: Group, batches: list, data: list):
     return UpdateResult(torch.stack([r.td_error for r in results]), {k: torch.stack([r.metrics[k] for r in results]) for k in keys})
 
 
+def sample(g: Group, step: int) -> list:
+    """Every member's Batch. Strategies that score candidates with the policy (KLPER: propose, then
+    choose) get their policies' actions from one batched pass over the members that need them."""
+    contexts = [m.context(step) for m in g.members]
+    for m in g.members:
+        m.storage.flush()
+    proposals = {}
+    if g.stack is not None:
+        proposals = {k: m.strategy.propose(m.run.agent.batch_size, contexts[k])
+                     for k, m in enumerate(g.members) if hasattr(m.strategy, "propose")}
+    actions = policy_actions(g, {k: p.states for k, p in proposals.items()})
+    return [m.strategy.choose(proposals[k], actions[k], contexts[k]) if k in proposals
+            else m.strategy.sample(m.run.agent.batch_size, contexts[k]) for k, m in enumerate(g.members)]
+
+
+def policy_actions(g: Group, states: dict[int, torch.Tensor]) -> dict[int, torch.Tensor]:
+    """pi_k(states_k) for the listed members, one batched actor pass per distinct shape of states."""
+    out, by_shape = {}, {}
+    for k, s in states.items():
+        by_shape.setdefault(tuple(s.shape), []).append(k)
+    for ks in by_shape.values():
+        members = None if len(ks) == len(g.members) else torch.tensor(ks, device=g.device)
+        actions = type(g.stack.lead).act_stack(g.stack, torch.stack([states[k] for k in ks]), members)
+        out.update(zip(ks, actions))
+    return out
+
+
 def learn(g: Group, step: int) -> list[StepResult]:
     """Sample, diagnose, update, feed back, for every member; each result holds its values and Batch."""
     members, lead = g.members, g.members[0]
-    batches = []
-    for m in members:
-        m.storage.flush()
-        batches.append(m.strategy.sample(m.run.agent.batch_size, m.context(step)))
+    batches = sample(g, step)
     data = [b.data if b.data is not None else m.storage.get(b.indices) for m, b in zip(members, batches)]
     own_kl = [b.kl for b in batches]
     kl = None if any(x is None for x in own_kl) else torch.stack(own_kl)

@@ -266,9 +266,11 @@ class DeterministicActorCritic(Agent):
 
     @staticmethod
     @torch.no_grad()
-    def act_stack(st, obs: torch.Tensor) -> torch.Tensor:
-        """`act` for K stacked members: obs (K, n, m) -> (K, n, l), member k's actor on its slice."""
-        return st.net("actor")(obs)
+    def act_stack(st, obs: torch.Tensor, members: torch.Tensor | None = None) -> torch.Tensor:
+        """`act` for K stacked members: obs (K, n, m) -> (K, n, l), member k's actor on its slice;
+        for the listed `members` only, obs (len(members), n, m)."""
+        actor = st.net("actor") if members is None else st.net("actor").subset(members)
+        return actor(obs)
 
     @classmethod
     @torch.no_grad()

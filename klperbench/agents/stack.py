@@ -64,6 +64,13 @@ class StackedModule:
         dtype = self.params[0].dtype  # float64 under precision=fp64; data arrive as float32
         return self.template.stacked_forward(self, *(x if x.dtype == dtype else x.to(dtype) for x in inputs))
 
+    def subset(self, members: torch.Tensor) -> "StackedModule":
+        """The same module for some members only (a copy of their slices: for forward passes)."""
+        view = copy.copy(self)
+        view.params = [p.detach().index_select(0, members) for p in self.params]
+        view.buffers = {k: v.index_select(0, members) for k, v in self.buffers.items()}
+        return view
+
     def mlp(self, x: torch.Tensor) -> torch.Tensor:
         return stacked_mlp(self.kinds, self.params, x)
 

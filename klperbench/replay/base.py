@@ -76,8 +76,23 @@ class Batch:
     a_dot: torch.Tensor | None = None
 
 
+@dataclass
+class Proposal:
+    """The first half of a sample that scores candidates with the policy (KLPER): `states` (n, m) to
+    run the policy on, and whatever the strategy needs to finish (`payload`)."""
+
+    states: torch.Tensor
+    payload: dict = field(default_factory=dict)
+
+
 class Strategy:
-    """Base class of replay strategies. Subclasses implement `sample`; the hooks default to no-ops."""
+    """Base class of replay strategies. Subclasses implement `sample`; the hooks default to no-ops.
+
+    A strategy that runs the policy on states it drew may split `sample` into `propose` (returns a
+    Proposal) and `choose(proposal, actions, ctx)` (actions = ctx.policy(proposal.states)), with
+    sample = choose(propose(...), policy(states)). An ensemble then runs the policies of all such
+    members in one batched pass (rl.py); a strategy with `sample` alone works everywhere.
+    """
 
     Config: ClassVar[type] = StrategyConfig
 

@@ -29,7 +29,7 @@ from omegaconf import II
 
 from klperbench.errors import ConfigError
 from klperbench.logging.rerun_sink import series_view
-from klperbench.replay.base import Batch, SampleContext, Strategy, StrategyConfig, uniform_indices
+from klperbench.replay.base import Batch, Proposal, SampleContext, Strategy, StrategyConfig, uniform_indices
 from klperbench.replay.kl import kl_score, offpolicy_measure
 
 
@@ -142,12 +142,24 @@ class KLPER(Strategy):
         return torch.full_like(ctx.diagnostic_var, float(self.cfg.sigma))
 
     def sample(self, batch_size: int, ctx: SampleContext) -> Batch:
+        proposal = self.propose(batch_size, ctx)
+        with torch.no_grad():
+            actions = ctx.policy(proposal.states)
+        return self.choose(proposal, actions, ctx)
+
+    def propose(self, batch_size: int, ctx: SampleContext) -> Proposal:
+        """N candidate batches of b transitions in one index draw: their states, to score."""
         n, b = self.n_candidates, batch_size
         idx = uniform_indices(self.storage, n * b, self.generator)
         states = self.storage.field("obs").index_select(0, idx)
         stored_actions = self.storage.field("action").index_select(0, idx)
-        with torch.no_grad():
-            a_dot = (ctx.policy(states) - stored_actions).view(n, b, -1)  # Eq. 10
+        return Proposal(states, {"idx": idx, "stored_actions": stored_actions, "n": n, "b": b})
+
+    def choose(self, proposal: Proposal, actions: torch.Tensor, ctx: SampleContext) -> Batch:
+        """Score the N candidates with the policy's actions on their states and pick one (Eqs. 10-14)."""
+        p = proposal.payload
+        n, b, idx, states, stored_actions = p["n"], p["b"], p["idx"], proposal.states, p["stored_actions"]
+        a_dot = (actions - stored_actions).view(n, b, -1)  # Eq. 10
         ref_var, unit = self.reference_variance(ctx), self.units(ctx)
         scores = kl_score(a_dot if unit is None else a_dot / unit, ref_var)  # Eq. 14 for all N candidates, (N,)
         chosen = select_candidate(scores, self.selection, self.generator)

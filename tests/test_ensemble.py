@@ -1,0 +1,218 @@
+"""Ensembles: K runs trained in lockstep as one stack of agents (agents/stack.py, rl.py, train.py,
+hydra/launcher=ensemble). What they must hold: member k is its solo run (exactly in float64, to
+rounding in fp32), each member writes its solo job's files, failures stay with their member."""
+
+import json
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from conftest import TINY, klperbench_cli
+from klperbench.agents.base import ActionSpec
+from klperbench.agents.ddpg import DDPG, DDPGConfig
+from klperbench.agents.td3 import TD3, TD3Config
+from klperbench.replay.storage import Transitions, stack_transitions
+
+OBS, ACT, B = 7, 3, 16
+SPEC = ActionSpec(-torch.ones(ACT), torch.ones(ACT))
+
+
+def make(cls, config, seed, dtype):
+    torch.manual_seed(seed)
+    agent = cls(OmegaConf.structured(config), OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(seed))
+    if dtype is torch.float64:
+        agent.to_dtype(torch.float64)
+    return agent
+
+
+def batch(seed, dtype=torch.float32):
+    g = torch.Generator().manual_seed(1000 + seed)
+    return Transitions(torch.randn(B, OBS, generator=g, dtype=dtype), torch.rand(B, ACT, generator=g, dtype=dtype) * 2 - 1,
+                       torch.randn(B, generator=g, dtype=dtype), torch.randn(B, OBS, generator=g, dtype=dtype),
+                       (torch.rand(B, generator=g) < 0.2).to(dtype))
+
+
+@pytest.mark.parametrize("cls,config", [(TD3, TD3Config(hidden=[32, 32], policy_delay=2)),
+                                        (DDPG, DDPGConfig(hidden=[32, 24], critic_weight_decay=1e-2))])
+def test_float64_member_update_equals_its_solo_update(cls, config):
+    """Three updates of a stack of 3 (one member with PER-like weights) against each agent updated
+    alone: parameters, TD errors, metrics and the exported optimizer state agree to 1e-12."""
+    solo = [make(cls, config, s, torch.float64) for s in range(3)]
+    members = [make(cls, config, s, torch.float64) for s in range(3)]
+    stack = cls.stack_members(members)
+    w = torch.rand(B, generator=torch.Generator().manual_seed(5), dtype=torch.float64) + 0.5
+    for it in range(3):
+        data = [batch(10 * it + s, torch.float64) for s in range(3)]
+        alone = [a.update(d, w if s == 1 else None) for s, (a, d) in enumerate(zip(solo, data))]
+        weights = torch.stack([torch.ones(B, dtype=torch.float64), w, torch.ones(B, dtype=torch.float64)])
+        together = cls.update_stack(stack, stack_transitions(data), weights)
+        for k, r in enumerate(alone):
+            assert torch.allclose(r.td_error, together.td_error[k], rtol=0, atol=1e-12)
+            assert set(r.metrics) == set(together.metrics)
+            for name, v in r.metrics.items():
+                assert abs(float(v) - float(together.metrics[name][k])) < 1e-12, name
+    for a, m in zip(solo, members):
+        sa, sm = a.state_dict(), m.state_dict()
+        for name in sa["modules"]:
+            for key, v in sa["modules"][name].items():
+                assert sm["modules"][name][key].shape == v.shape  # a solo agent's layout, not the stack's
+                assert torch.allclose(v, sm["modules"][name][key], rtol=0, atol=1e-12), (name, key)
+        for name in sa["optimizers"]:
+            for i, slot in sa["optimizers"][name]["state"].items():
+                for key, v in slot.items():
+                    assert torch.allclose(v.double(), sm["optimizers"][name]["state"][i][key].double(), rtol=0, atol=1e-12)
+        assert sa["total_updates"] == sm["total_updates"] == 3
+
+
+def test_fp32_members_differ_from_solo_by_rounding_only():
+    solo = [make(TD3, TD3Config(hidden=[32, 32]), s, torch.float32) for s in range(3)]
+    members = [make(TD3, TD3Config(hidden=[32, 32]), s, torch.float32) for s in range(3)]
+    stack = TD3.stack_members(members)
+    for it in range(4):
+        data = [batch(10 * it + s) for s in range(3)]
+        for a, d in zip(solo, data):
+            a.update(d, None)
+        TD3.update_stack(stack, stack_transitions(data), None)
+    for a, m in zip(solo, members):
+        for p, q in zip(a.actor.parameters(), m.actor.parameters()):
+            assert torch.allclose(p, q, rtol=0, atol=1e-5)
+
+
+def test_member_modules_share_memory_with_the_stack_and_load_into_it():
+    members = [make(TD3, TD3Config(hidden=[8]), s, torch.float32) for s in range(2)]
+    stack = TD3.stack_members(members)
+    saved = members[1].state_dict()
+    TD3.update_stack(stack, stack_transitions([batch(0), batch(1)]), None)
+    w = stack.params("critic1")[0]
+    assert torch.equal(members[1].critic1.net[0].weight, w[1])  # the update is visible in the member's module
+    members[1].load_state_dict(saved)  # and loading a member writes its slice of the stack
+    assert torch.equal(w[1], saved["modules"]["critic1"]["net.0.weight"])
+    assert saved["modules"]["critic1"]["net.0.weight"].untyped_storage().nbytes() == w[1].numel() * 4  # a copy, not the stack
+
+
+def test_stacked_noise_is_each_members_solo_draw():
+    members = [make(TD3, TD3Config(hidden=[8]), s, torch.float32) for s in range(3)]
+    stack = TD3.stack_members(members)
+    std = torch.full((ACT,), 0.3)
+    drawn = stack.noise((3, 5, ACT), std)
+    for k in range(3):
+        g = torch.Generator().manual_seed(k)
+        assert torch.equal(drawn[k], torch.randn((5, ACT), generator=g) * std)
+
+
+def test_fp64_ensemble_reproduces_the_solo_runs(compose, tmp_path):
+    """uniform, PER and KLPER members of one InvertedPendulum-v5 ensemble, in float64, give exactly
+    the evaluation returns of their solo runs (every random stream is the member's own)."""
+    from klperbench.train import Trainer
+
+    base = ["env=inverted_pendulum", "train.total_steps=900", "train.start_steps=300", "train.eval_every=300",
+            "train.eval_episodes=2", "agent.batch_size=64", "log.progress=none", "precision=fp64", "seed=2"]
+    strategies = ["buffer=uniform", "buffer=per", "buffer=klper"]
+    solo = [Trainer(compose([*base, s]), tmp_path / f"solo{i}").run() for i, s in enumerate(strategies)]
+    group = Trainer.group([(compose([*base, s]), tmp_path / f"member{i}") for i, s in enumerate(strategies)]).run_all()
+    for alone, member in zip(solo, group):
+        assert member.error is None
+        assert [e["return_mean"] for e in member.evaluations] == [e["return_mean"] for e in alone.evaluations]
+        assert json.loads((member.run_dir / "status.json").read_text())["members_together"] == 3
+    assert len({tuple(e["return_mean"] for e in r.evaluations) for r in solo}) > 1  # the strategies did differ
+
+
+def test_a_diverging_member_leaves_and_the_others_finish(compose, tmp_path):
+    from klperbench.train import Trainer
+
+    jobs = [(compose([*TINY, f"seed={s}", "buffer=uniform", "precision=fp64"]), tmp_path / f"m{s}") for s in range(3)]
+    trainer = Trainer.group(jobs)
+    bad = trainer.runs[1].member.strategy
+    plain = bad.sample
+
+    def poisoned(batch_size, ctx):
+        b = plain(batch_size, ctx)
+        if ctx.step >= 400:
+            b.weights = torch.full((batch_size,), float("nan"))
+        return b
+
+    bad.sample = poisoned
+    results = trainer.run_all()
+    assert results[0].error is None and results[2].error is None
+    assert "diverged" in str(results[1].error)
+    statuses = [json.loads((d / "status.json").read_text()) for _, d in jobs]
+    assert [s["status"] for s in statuses] == ["finished", "failed", "finished"]
+    assert "loss/critic" in statuses[1]["error"] and statuses[1]["env_step"] <= 500
+    solo = Trainer(compose([*TINY, "seed=2", "buffer=uniform", "precision=fp64"]), tmp_path / "solo2").run()
+    assert [e["return_mean"] for e in results[2].evaluations] == [e["return_mean"] for e in solo.evaluations]  # unaffected
+
+
+def test_grouping_by_task_and_agent_config(compose):
+    from klperbench.ensemble import groups
+
+    jobs = [(compose(["env=pendulum", f"buffer={b}", f"seed={s}"]), f"{b}{s}") for b in ("klper", "per") for s in range(3)]
+    jobs += [(compose(["env=hopper", "seed=0"]), "hopper"), (compose(["env=pendulum", "agent=ddpg", "seed=0"]), "ddpg"),
+             (compose(["env=pendulum", "agent.actor_lr=3e-4", "seed=0"]), "lr")]
+    planned = groups(jobs, max_members=4)
+    assert [[d for _, d in g] for g in planned] == [["klper0", "klper1", "klper2", "per0"], ["per1", "per2"], ["hopper"], ["ddpg"], ["lr"]]
+    from klperbench.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="max_members must be >= 1"):
+        groups(jobs, 0)
+
+
+def test_precision_bf16_refused_without_bf16_instructions(monkeypatch):
+    from klperbench import validation
+    from klperbench.errors import ConfigError
+
+    monkeypatch.setattr(validation, "cpu_has_bf16", lambda: False)
+    with pytest.raises(ConfigError, match="precision=bf16 needs a CPU with bf16 instructions"):
+        validation.check_precision("bf16", torch.device("cpu"))
+    validation.check_precision("bf16", torch.device("cuda"))  # GPUs: no CPU check
+    with pytest.raises(ConfigError, match="choose one of fp32, bf16, fp64"):
+        validation.check_precision("fp16", torch.device("cpu"))
+
+
+def test_ensemble_launcher_from_the_command_line(tmp_path):
+    """Two tasks make two groups (said in the log, not an error); each member writes its solo job's
+    files; the sweep summary covers all; bad launcher options are refused before anything is written."""
+    sweep = tmp_path / "sweep"
+    args = ["-m", *[a for a in TINY if not a.startswith(("env=", "log.progress="))], "log.progress=lines",
+            "env=inverted_pendulum,pendulum", "buffer=uniform,klper",
+            "seed=0", "hydra/launcher=ensemble", f"hydra.sweep.dir={sweep}"]
+    p = klperbench_cli(args, tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    said = p.stdout + p.stderr
+    assert "4 jobs in 2 groups" in said and "2 x td3 on inverted_pendulum; 2 x td3 on pendulum" in said
+    runs = sorted(d for d in sweep.iterdir() if d.is_dir())
+    assert len(runs) == 4
+    for d in runs:
+        status = json.loads((d / "status.json").read_text())
+        assert status["status"] == "finished" and status["members_together"] == 2
+        assert (d / "recording.rrd").stat().st_size > 0 and (d / ".hydra" / "overrides.yaml").exists()
+        assert len((d / "eval.csv").read_text().splitlines()) == 1 + 3  # header, steps 0, 300, 600
+        labels = {o: f"td3/{o.name.split('_')[2]}/{'pendulum' if '_pendulum_' in o.name and 'inverted' not in o.name else 'inverted_pendulum'}/seed0"
+                  for o in runs}
+        own = (d / "klperbench.log").read_text()
+        assert f"{labels[d]}: step 600/600" in own  # its progress lines, not its group's other members'
+        assert not any(f"{labels[o]}: step 600/600" in own for o in runs if labels[o] != labels[d])
+    assert "4 of 4 jobs finished" in p.stdout
+    for bad, message in (("hydra.launcher.max_members=0", "hydra.launcher.max_members must be an integer >= 1, got 0"),
+                         ("hydra.launcher.groups_at_once=-1", "hydra.launcher.groups_at_once must be an integer >= 1, got -1")):
+        other = tmp_path / "refused"
+        p = klperbench_cli([*args[:-1], f"hydra.sweep.dir={other}", bad], tmp_path)
+        assert p.returncode == 2 and message in p.stderr and len(p.stderr.strip().splitlines()) == 1
+        assert not other.exists()
+
+
+def test_sigkill_of_an_ensemble_process_every_member_resumes(tmp_path):
+    sweep = tmp_path / "sweep"
+    args = ["-m", *TINY, "buffer=uniform,per", "seed=0", "train.checkpoint_every=300", "hydra/launcher=ensemble",
+            f"hydra.sweep.dir={sweep}"]
+    p = klperbench_cli(args, tmp_path, env={"KLPERBENCH_FAULT": "step@450"})
+    assert p.returncode != 0
+    runs = sorted(d for d in sweep.iterdir() if d.is_dir())
+    for d in runs:
+        status = json.loads((d / "status.json").read_text())
+        assert status["status"] == "failed" and "killed by SIGKILL" in status["error"] and "env step 300" in status["error"]
+    p = klperbench_cli([f"resume={sweep}"], tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    for d in runs:
+        status = json.loads((d / "status.json").read_text())
+        assert status["status"] == "finished" and status["resumed_from"] == 300
