@@ -69,18 +69,28 @@ def store(m: Member, step: int, action: np.ndarray) -> dict:
     return ended
 
 
-def a_dots(g: Group, batches: list, data: list) -> torch.Tensor:
-    """A_dot = pi_k(S_k) - A_k (Eq. 10) of each member's trained batch, (K, b, l): the strategy's own
-    where it computed it (KLPER), else from one batched pass of the pre-update actors."""
-    given = [b.a_dot for b in batches]
-    if all(a is not None for a in given):
-        return torch.stack(given)
-    obs, action = torch.stack([d.obs for d in data]), torch.stack([d.action for d in data])
-    if g.stack is not None:
-        policy = type(g.stack.lead).act_stack(g.stack, obs)
-    else:
-        policy = torch.stack([m.agent.act(o) for m, o in zip(g.members, obs)])
-    return torch.stack([a if a is not None else policy[k] - action[k] for k, a in enumerate(given)])
+def diagnose(batches: list, data: list, policy_actions: list, diag_var: torch.Tensor, exploration_std: torch.Tensor) -> list[dict]:
+    """The KL diagnostic of each member's trained batch, with A_dot = pi(S) - A (Eq. 10) under the
+    pre-update actor: the strategy's own A_dot where it has one (KLPER, every update), else from
+    pi(S) of the update's actor step (every policy_delay-th TD3 update, every DDPG update), so no
+    extra actor pass is made. A member with neither this update gets no diagnostic values (its
+    curves have a point every policy_delay updates). Members diagnosed together in one batched call."""
+    a_dot = {}
+    for k, (b, d, pi) in enumerate(zip(batches, data, policy_actions)):
+        if b.a_dot is not None:
+            a_dot[k] = b.a_dot
+        elif pi is not None:
+            a_dot[k] = pi - d.action
+    out = [{} for _ in batches]
+    if not a_dot:
+        return out
+    ks = list(a_dot)
+    own = [batches[k].kl for k in ks]
+    kl = None if any(x is None for x in own) else torch.stack(own)
+    values = trained_batch_diagnostics(torch.stack([a_dot[k] for k in ks]), diag_var, exploration_std, kl)
+    for i, k in enumerate(ks):
+        out[k] = {name: v[i] for name, v in values.items()}
+    return out
 
 
 def update(g: Group, batches: list, data: list):
@@ -123,18 +133,23 @@ def policy_actions(g: Group, states: dict[int, torch.Tensor]) -> dict[int, torch
 
 
 def learn(g: Group, step: int) -> list[StepResult]:
-    """Sample, diagnose, update, feed back, for every member; each result holds its values and Batch."""
-    members, lead = g.members, g.members[0]
+    """Sample, update, diagnose, feed back, for every member; each result holds its values and Batch."""
+    members = g.members
     batches = sample(g, step)
     data = [b.data if b.data is not None else m.storage.get(b.indices) for m, b in zip(members, batches)]
-    own_kl = [b.kl for b in batches]
-    kl = None if any(x is None for x in own_kl) else torch.stack(own_kl)
-    diagnostics = trained_batch_diagnostics(a_dots(g, batches, data), lead.diag_var, lead.agent.exploration_std, kl)
+    before = None
+    if g.stack is None:  # other agents: the pre-update actors' pass, for the diagnostic
+        before = [m.agent.act(d.obs) for m, d in zip(members, data)]
     result = update(g, batches, data)
+    if before is None:
+        before = [None] * len(members) if result.policy_actions is None else list(result.policy_actions)
+    lead = members[0]  # a group shares the agent config and the task: one reference, one exploration std
+    diagnostics = diagnose(batches, data, before, lead.diag_var, lead.agent.exploration_std)
     out = []
     for k, (m, batch) in enumerate(zip(members, batches)):
         m.strategy.update(batch.indices, result.td_error[k])
-        values = {name: v[k] for name, v in {**result.metrics, **diagnostics}.items()}
+        values = {name: v[k] for name, v in result.metrics.items()}
+        values.update(diagnostics[k])
         values.update({name: v for name, v in batch.info.items() if v.ndim == 0})
         out.append(StepResult(values=values, batch=batch))
     return out

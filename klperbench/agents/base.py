@@ -53,10 +53,13 @@ class ActionSpec:
 
 @dataclass
 class UpdateResult:
-    """td_error: (b,) per-sample TD error used for priorities; metrics: scalar tensors to log."""
+    """td_error: (b,) per-sample TD error used for priorities; metrics: scalar tensors to log;
+    policy_actions: pi(S) of the batch's states with the actor before this update, where the update
+    computed it anyway (the actor step's forward pass), for the KL diagnostic (rl.py); else None."""
 
     td_error: torch.Tensor
     metrics: dict[str, torch.Tensor] = field(default_factory=dict)
+    policy_actions: torch.Tensor | None = None
 
 
 def mlp(sizes: list[int], output_activation: type[nn.Module] | None = None) -> nn.Sequential:
@@ -112,6 +115,12 @@ def adam(params, lr: float, device: torch.device, weight_decay: float = 0.0) -> 
         return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
     except (RuntimeError, TypeError, ValueError):
         return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
+
+
+def full(x: torch.Tensor) -> torch.Tensor:
+    """A forward pass's output in full precision: bf16 (autocast, precision=bf16) to float32; float32
+    and float64 as they are."""
+    return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
 
 
 def optimizer_step(optimizer: torch.optim.Optimizer, losses: torch.Tensor) -> None:
@@ -235,7 +244,8 @@ class DeterministicActorCritic(Agent):
             raise RuntimeError("this agent trains in a stack of several members: update it through update_stack")
         batch1 = stack_transitions([batch])
         result = self.update_stack(self.stack, batch1, None if weights is None else weights.unsqueeze(0))
-        return UpdateResult(td_error=result.td_error[0], metrics={k: v[0] for k, v in result.metrics.items()})
+        actions = None if result.policy_actions is None else result.policy_actions[0]
+        return UpdateResult(td_error=result.td_error[0], metrics={k: v[0] for k, v in result.metrics.items()}, policy_actions=actions)
 
     @property
     def optimizers(self) -> dict:

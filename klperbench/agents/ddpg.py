@@ -23,6 +23,7 @@ from klperbench.agents.base import (
     Critic,
     DeterministicActorCritic,
     UpdateResult,
+    full,
     optimizer_step,
     soft_update,
     td_target,
@@ -80,16 +81,17 @@ class DDPG(DeterministicActorCritic):
         actor, critic = st.net("actor"), st.net("critic")
 
         with torch.no_grad(), st.autocast():
-            q_next = st.net("critic_target")(s2, st.net("actor_target")(s2)).float()
+            q_next = full(st.net("critic_target")(s2, st.net("actor_target")(s2)))
             y = td_target(r, term, q_next, cfg.gamma)
 
         with st.autocast():
-            q = critic(s, a).float()
+            q = full(critic(s, a))
         critic_loss = weighted_mse(q, y, weights)  # (K,): one per member
         optimizer_step(st.optimizers["critic"], critic_loss)
 
         with st.autocast():
-            actor_loss = -critic(s, actor(s)).float().mean(-1)
+            pi_s = actor(s)  # not changed yet in this update: pi(S) for the KL diagnostic too
+            actor_loss = -full(critic(s, pi_s)).mean(-1)
         optimizer_step(st.optimizers["actor"], actor_loss)
 
         soft_update(st.params("actor_target"), st.params("actor"), cfg.tau)
@@ -99,4 +101,5 @@ class DDPG(DeterministicActorCritic):
         return UpdateResult(
             td_error=(q - y).detach(),
             metrics={"loss/critic": critic_loss.detach(), "loss/actor": actor_loss.detach(), "q/mean": q.detach().mean(-1)},
+            policy_actions=full(pi_s.detach()),
         )

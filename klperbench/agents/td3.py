@@ -22,6 +22,7 @@ from klperbench.agents.base import (
     Critic,
     DeterministicActorCritic,
     UpdateResult,
+    full,
     optimizer_step,
     soft_update,
     td_target,
@@ -82,23 +83,25 @@ class TD3(DeterministicActorCritic):
         with torch.no_grad(), st.autocast():
             eps = torch.maximum(torch.minimum(st.noise(a.shape, lead._smooth_std), clip), -clip)
             a2 = torch.maximum(torch.minimum(st.net("actor_target")(s2) + eps, high), low)
-            q_next = torch.minimum(st.net("critic1_target")(s2, a2), st.net("critic2_target")(s2, a2)).float()
+            q_next = full(torch.minimum(st.net("critic1_target")(s2, a2), st.net("critic2_target")(s2, a2)))
             y = td_target(r, term, q_next, cfg.gamma)
 
         with st.autocast():
-            q1, q2 = critic1(s, a).float(), critic2(s, a).float()
+            q1, q2 = full(critic1(s, a)), full(critic2(s, a))
         critic_loss = weighted_mse(q1, y, weights) + weighted_mse(q2, y, weights)  # (K,): one per member
         optimizer_step(st.optimizers["critic"], critic_loss)
 
         metrics = {"loss/critic": critic_loss.detach(), "q/mean": q1.detach().mean(-1)}
         st.step_done()
+        pi_s = None
         if st.total_updates % cfg.policy_delay == 0:
             with st.autocast():
-                actor_loss = -critic1(s, actor(s)).float().mean(-1)
+                pi_s = actor(s)  # the actor has not changed yet in this update: pi(S) for the diagnostic too
+                actor_loss = -full(critic1(s, pi_s)).mean(-1)
             optimizer_step(st.optimizers["actor"], actor_loss)
             for name in ("actor", "critic1", "critic2"):
                 soft_update(st.params(f"{name}_target"), st.params(name), cfg.tau)
             metrics["loss/actor"] = actor_loss.detach()  # logged on the updates that have one
 
         td_error = torch.maximum((q1 - y).abs(), (q2 - y).abs()).detach()
-        return UpdateResult(td_error=td_error, metrics=metrics)
+        return UpdateResult(td_error=td_error, metrics=metrics, policy_actions=None if pi_s is None else full(pi_s.detach()))

@@ -1,0 +1,84 @@
+"""The mission sweep at a short budget: the ensemble launcher against one job per core under joblib.
+
+    python benchmarks/ensemble_speed.py [--env hopper] [--steps 3000] [--start 1000] [--seeds 5]
+
+The same jobs (klper, per, uniform x `--seeds` seeds: 15 by default, TD3, `--start` random steps then
+`--steps` training steps, evaluations at step 0 and at the end) run as whole `klperbench -m` commands,
+back to back on this machine:
+
+    joblib       hydra/launcher=joblib n_jobs=<cores>, one torch thread per job (the baseline)
+    ensemble     hydra/launcher=ensemble, the jobs split into <cores> groups run at once, one thread each
+    ensemble-1   hydra/launcher=ensemble, one group of all jobs, <cores> threads
+    ... and the ensemble arms again with precision=bf16 where the CPU has bf16 instructions.
+
+The figure is aggregate env steps per second over the command's wall time (start-up, the random
+phase, evaluations and writing included): jobs x (start + steps) / seconds. Ratios are against the
+joblib arm of the same run. The CPU model is printed first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sweep(args, launcher: list[str], extra: list[str]) -> float:
+    with tempfile.TemporaryDirectory() as d:
+        cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", "agent=td3",
+               "buffer=klper,per,uniform", f"seed=0-{args.seeds - 1}", f"train.total_steps={args.start + args.steps}",
+               f"train.start_steps={args.start}", f"train.eval_every={args.start + args.steps}", "train.eval_episodes=1",
+               "log.progress=none", f"hydra.sweep.dir={d}/sweep", *launcher, *extra]
+        t = time.perf_counter()
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        seconds = time.perf_counter() - t
+        if p.returncode != 0:
+            raise SystemExit(f"{' '.join(cmd)} failed ({p.returncode}):\n{p.stderr[-2000:]}")
+    jobs = 3 * args.seeds
+    return jobs * (args.start + args.steps) / seconds
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="hopper")
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--start", type=int, default=1000)
+    p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--no-bf16", action="store_true")
+    args = p.parse_args()
+    sys.path.insert(0, str(Path(__file__).parent))
+    from machine import cpu_model
+
+    from klperbench.validation import cpu_has_bf16
+
+    cores = os.cpu_count() or 1
+    jobs = 3 * args.seeds
+    per_group = -(-jobs // cores)
+    print(f"CPU: {cpu_model()} ({cores} cores); {jobs} jobs of {args.env}, {args.start} random + {args.steps} training steps", flush=True)
+    arms = [
+        ("joblib, 1 thread per job", ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={cores}"], []),
+        (f"ensemble, {cores} groups of <= {per_group} at once, 1 thread each",
+         ["hydra/launcher=ensemble", f"hydra.launcher.max_members={per_group}", f"hydra.launcher.groups_at_once={cores}"], []),
+        (f"ensemble, 1 group of {jobs}, {cores} threads", ["hydra/launcher=ensemble", f"hydra.launcher.max_members={jobs}"], [f"threads={cores}"]),
+    ]
+    precisions = ["fp32"] + (["bf16"] if cpu_has_bf16() and not args.no_bf16 else [])
+    baseline = None
+    print("| arm | precision | aggregate env steps/s | vs joblib fp32 |")
+    print("|---|---|---|---|")
+    for name, launcher, extra in arms:
+        for precision in precisions if name.startswith("ensemble") else ["fp32"]:
+            sps = sweep(args, launcher, [*extra, f"precision={precision}"])
+            baseline = baseline or sps
+            print(f"| {name} | {precision} | {sps:.1f} | {sps / baseline:.2f}x |", flush=True)
+    if len(precisions) == 1:
+        print("bf16: not measured (this CPU has no bf16 instructions, or --no-bf16)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,166 @@
+"""One agent at the limit: klperbench's solo TD3 against a minimal TD3 loop and stable-baselines3.
+
+    pip install -e '.[bench]'        # stable-baselines3, for its arm (skipped if absent)
+    python benchmarks/solo_speed.py [--env Hopper-v5] [--steps 3000] [--start 1000] [--repeats 3] [--threads 1]
+
+Arms, each a whole run in this process, alternated over `--repeats` rounds, the median reported:
+    minimal      a hand-written TD3 loop on klperbench's Storage: the same networks, fused Adam and
+                 equations, no logging, no diagnostics, no evaluation (the lower bound on overhead)
+    klperbench   klperbench's Trainer with uniform, PER and KLPER (N=8) replay
+    sb3          stable-baselines3's TD3 with the same hyperparameters
+The figure is training-phase env steps per second: `--steps` steps after `--start` random ones,
+timed from the first update to the last (klperbench: its recorded perf/steps_per_second over the
+flushes inside the training phase). Ratios are printed against the minimal loop and against SB3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
+    """TD3 (Fujimoto et al., 2018) in 40 lines: the floor any loop around it is measured against."""
+    import gymnasium as gym
+    from torch import nn
+
+    from klperbench.replay.storage import Storage
+
+    env = gym.make(env_id)
+    m, l = env.observation_space.shape[0], env.action_space.shape[0]
+    scale = torch.as_tensor(env.action_space.high, dtype=torch.float32)
+    torch.manual_seed(seed)
+    mlp = lambda i, o, out=None: nn.Sequential(nn.Linear(i, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, o), *([out] if out else []))  # noqa: E731
+    actor, q1, q2 = mlp(m, l, nn.Tanh()), mlp(m + l, 1), mlp(m + l, 1)
+    actor_t, q1_t, q2_t = (copy.deepcopy(n) for n in (actor, q1, q2))
+    opt_a = torch.optim.Adam(actor.parameters(), 1e-3, fused=True)
+    opt_c = torch.optim.Adam([*q1.parameters(), *q2.parameters()], 1e-3, fused=True)
+    storage, rng = Storage(steps + start, m, l), np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    t0 = None
+    for step in range(start + steps):
+        if step == start:
+            t0 = time.perf_counter()
+        if step < start:
+            a = rng.uniform(-1, 1, l).astype(np.float32) * scale.numpy()
+        else:
+            with torch.no_grad():
+                a = (scale * actor(torch.as_tensor(obs, dtype=torch.float32)) + 0.1 * scale * torch.randn(l)).clamp(-scale, scale).numpy()
+        nxt, r, term, trunc, _ = env.step(a)
+        storage.add(obs, a, float(r), nxt, bool(term))
+        obs = env.reset()[0] if term or trunc else nxt
+        if step < start:
+            continue
+        storage.flush()
+        b = storage.get(torch.randint(0, len(storage), (256,)))
+        with torch.no_grad():
+            eps = (0.2 * scale * torch.randn_like(b.action)).clamp(-0.5 * scale, 0.5 * scale)
+            a2 = (scale * actor_t(b.next_obs) + eps).clamp(-scale, scale)
+            x2 = torch.cat([b.next_obs, a2], -1)
+            y = b.reward + 0.99 * (1 - b.terminated) * torch.minimum(q1_t(x2), q2_t(x2)).squeeze(-1)
+        x = torch.cat([b.obs, b.action], -1)
+        loss = (q1(x).squeeze(-1) - y).pow(2).mean() + (q2(x).squeeze(-1) - y).pow(2).mean()
+        opt_c.zero_grad(set_to_none=True)
+        loss.backward()
+        opt_c.step()
+        if step % 2 == 0:
+            pi_loss = -q1(torch.cat([b.obs, scale * actor(b.obs)], -1)).mean()
+            opt_a.zero_grad(set_to_none=True)
+            pi_loss.backward()
+            opt_a.step()
+            with torch.no_grad():
+                for t, s in ((actor_t, actor), (q1_t, q1), (q2_t, q2)):
+                    torch._foreach_lerp_(list(t.parameters()), list(s.parameters()), 0.005)
+    return steps / (time.perf_counter() - t0)
+
+
+def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: int) -> float:
+    from klperbench.compose import compose
+    from klperbench.logging.read import read_recording
+    from klperbench.train import Trainer
+
+    overrides = [f"env={env_name}", f"buffer={strategy}", f"train.total_steps={start + steps}", f"train.start_steps={start}",
+                 f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
+                 f"seed={seed}"]
+    with tempfile.TemporaryDirectory() as d:
+        result = Trainer(compose(overrides), d).run()
+        at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
+    return float(np.median(sps[(at > start + 500) & (at < start + steps)]))
+
+
+def sb3(env_id: str, steps: int, start: int, seed: int) -> float:
+    import gymnasium as gym
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    env = gym.make(env_id)
+    scale = env.action_space.high
+    model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=start + steps, learning_starts=start, batch_size=256,
+                tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_delay=2, target_policy_noise=0.2,
+                target_noise_clip=0.5, action_noise=NormalActionNoise(np.zeros_like(scale), 0.1 * scale),
+                policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
+    marks = {}
+
+    class Clock(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps in (start + 1, start + steps):
+                marks[self.num_timesteps] = time.perf_counter()
+            return True
+
+    model.learn(total_timesteps=start + steps, callback=Clock())
+    return (steps - 1) / (marks[start + steps] - marks[start + 1])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="hopper", help="klperbench env config name (default hopper = Hopper-v5)")
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--start", type=int, default=1000)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args()
+    sys.path.insert(0, str(Path(__file__).parent))
+    from machine import cpu_model
+
+    from klperbench.compose import compose
+
+    torch.set_num_threads(args.threads)
+    env_id = compose([f"env={args.env}"]).env.id
+    arms = {"minimal TD3 loop": lambda s: minimal(env_id, args.steps, args.start, s)}
+    for strategy in ("uniform", "per", "klper"):
+        arms[f"klperbench {strategy}"] = lambda s, strategy=strategy: klperbench_run(args.env, strategy, args.steps, args.start, s)
+    try:
+        import stable_baselines3  # noqa: F401
+
+        arms["stable-baselines3 TD3"] = lambda s: sb3(env_id, args.steps, args.start, s)
+    except ImportError:
+        print("stable-baselines3 not installed (pip install -e '.[bench]'): its arm is skipped")
+    print(f"CPU: {cpu_model()}; {env_id}, {args.start} random + {args.steps} training steps, {args.threads} thread(s), "
+          f"median of {args.repeats} alternated rounds", flush=True)
+    figures = {name: [] for name in arms}
+    for r in range(args.repeats):
+        for name, arm in arms.items():
+            torch.set_num_threads(args.threads)
+            figures[name].append(arm(r))
+    median = {name: statistics.median(v) for name, v in figures.items()}
+    floor, ref = median["minimal TD3 loop"], median.get("stable-baselines3 TD3")
+    print("| arm | training steps/s (median) | runs | vs minimal | vs SB3 |")
+    print("|---|---|---|---|---|")
+    for name, value in median.items():
+        vs_sb3 = f"{value / ref:.2f}x" if ref else "n/a"
+        print(f"| {name} | {value:.1f} | {', '.join(f'{v:.0f}' for v in figures[name])} | {value / floor:.2f}x | {vs_sb3} |")
+    u = median["klperbench uniform"]
+    print(f"KLPER/uniform {median['klperbench klper'] / u:.2f}, PER/uniform {median['klperbench per'] / u:.2f}")
+
+
+if __name__ == "__main__":
+    main()
