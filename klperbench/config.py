@@ -2,7 +2,7 @@
 of the configuration layers: it imports no klperbench module above the components (envs, replay).
 
 Public keys: train.total_steps, train.start_steps, train.eval_every, train.eval_episodes,
-agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma, seed, device, threads.
+agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma, seed, device, threads, precision.
 """
 
 from __future__ import annotations

@@ -3,8 +3,10 @@ as one ensemble in one child process (train.Trainer.group: K runs in lockstep, o
 
     launcher process: every job's directory and .hydra/ written as Hydra does (run_job)
         jobs grouped: same config but for seed and buffer (the strategy and its parameters), at most
-        hydra.launcher.max_members per group; jobs that do not fit together form other groups
-        per group: python -m klperbench.job DIR_1 ... DIR_K   (hydra.launcher.groups_at_once at a time)
+        hydra.launcher.max_members per group (default: a task's jobs split evenly over the processes
+        that run at once); jobs that do not fit together form other groups
+        per group: python -m klperbench.job DIR_1 ... DIR_K   (hydra.launcher.groups_at_once at a time;
+        default one per `threads` cores, one on a GPU)
     each run writes exactly what its solo job writes, so reports, the viewer and resume= are unchanged.
 
 A group's child that is killed (SIGKILL, the OOM killer) leaves each unfinished member failed with
@@ -15,6 +17,7 @@ and Ctrl-C reach the children as in sweep.py.
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import subprocess
 import sys
@@ -43,14 +46,30 @@ def group_key(cfg: DictConfig) -> str:
     return OmegaConf.to_yaml({k: v for k, v in plain.items() if k not in GROUP_FREE})
 
 
-def groups(jobs: list[tuple[DictConfig, Path]], max_members: int) -> list[list[tuple[DictConfig, Path]]]:
-    """Jobs split into groups of one key, each of at most max_members, in job order."""
-    if max_members < 1:
+def groups(jobs: list[tuple[DictConfig, Path]], max_members: int | None, at_once: int) -> list[list[tuple[DictConfig, Path]]]:
+    """Jobs split into groups of one key, in job order: at most max_members each, or (None) each
+    key's jobs split evenly over `at_once` groups."""
+    if max_members is not None and max_members < 1:
         raise ConfigError(f"hydra.launcher.max_members must be >= 1, got {max_members}")
     by_key: dict[str, list] = {}
     for job in jobs:
         by_key.setdefault(group_key(job[0]), []).append(job)
-    return [same[i:i + max_members] for same in by_key.values() for i in range(0, len(same), max_members)]
+    out = []
+    for same in by_key.values():
+        size = max_members or -(-len(same) // at_once)
+        out += [same[i:i + size] for i in range(0, len(same), size)]
+    return out
+
+
+def processes_at_once(requested: int | None, cfg: DictConfig) -> int:
+    """hydra.launcher.groups_at_once, or (None) one group per `threads` cores on a CPU, one on a GPU."""
+    if requested is not None:
+        if requested < 1:
+            raise ConfigError(f"hydra.launcher.groups_at_once must be >= 1, got {requested}")
+        return requested
+    if str(cfg.device) != "cpu":
+        return 1
+    return max(1, (os.cpu_count() or 1) // int(cfg.threads or os.cpu_count() or 1))
 
 
 def _prepare(cfg: DictConfig):
@@ -61,8 +80,6 @@ def _prepare(cfg: DictConfig):
 
 
 def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
-    if launcher.groups_at_once < 1:
-        raise ConfigError(f"hydra.launcher.groups_at_once must be >= 1, got {launcher.groups_at_once}")
     setup_globals()
     config, context = launcher.config, launcher.hydra_context
     configure_log(config.hydra.hydra_logging, config.hydra.verbose)
@@ -79,11 +96,12 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
         configure_log(config.hydra.hydra_logging, config.hydra.verbose)
         returns.append(ret)
         jobs.append(ret.return_value)
-    planned = groups(jobs, launcher.max_members)
-    log.info("ensemble launcher: %d jobs in %d group%s (same task and agent config, at most %d each): %s",
-             len(jobs), len(planned), "s" * (len(planned) != 1), launcher.max_members,
+    at_once = processes_at_once(launcher.groups_at_once, jobs[0][0])
+    planned = groups(jobs, launcher.max_members, at_once)
+    log.info("ensemble launcher: %d jobs in %d group%s of one task and agent config, %d at a time: %s",
+             len(jobs), len(planned), "s" * (len(planned) != 1), at_once,
              "; ".join(f"{len(g)} x {g[0][0].agent.name} on {g[0][0].env.name}" for g in planned))
-    run_groups([[run_dir for _, run_dir in g] for g in planned], launcher.groups_at_once)
+    run_groups([[run_dir for _, run_dir in g] for g in planned], at_once)
     for ret, (_, run_dir) in zip(returns, jobs):
         ret.return_value = (read_status(run_dir) or {}).get("final_eval_return")
         ret.status = JobStatus.COMPLETED

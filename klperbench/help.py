@@ -15,6 +15,8 @@ Usage: klperbench [-m] [KEY=VALUE ...]
   klperbench -m buffer=klper,per,uniform env=walker2d seed=0-4      15 runs; seed=A-B is inclusive
   klperbench -m buffer=klper buffer.n_candidates=1,2,4,8,16         ablation over N
   klperbench -m hydra/launcher=joblib buffer=klper,per,uniform seed=0-2   parallel local jobs
+  klperbench -m hydra/launcher=ensemble hydra.launcher.groups_at_once=2 buffer=klper,per,uniform seed=0-4
+                                                      the 15 runs as ensembles: K runs per process, one stacked update
   klperbench --cfg job                                print the composed config
   klperbench-tasks                                    every task: family, observation/action sizes
   klperbench -m experiment=paper_td3 budget=laptop    a preset grid (paper_td3, paper_ddpg, ablation_n, ...)
@@ -28,7 +30,9 @@ Public keys: seed, device (cpu|cuda|auto), threads (torch threads, default 1: a 
   on an idle 2-core machine and loses several-fold when other work shares the cores; null: one per core),
   train.total_steps (1e6 works), train.start_steps, train.eval_every, train.eval_episodes,
   agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma,
-  train.checkpoint_every (steps, 0: off), train.checkpoint_every_minutes, train.checkpoint_keep, resume.
+  train.checkpoint_every (steps, 0: off), train.checkpoint_every_minutes, train.checkpoint_keep, resume,
+  precision (fp32 default; bf16: autocast forward passes, needs bf16 CPU instructions or a GPU; fp64: verification),
+  hydra.launcher.max_members and hydra.launcher.groups_at_once (under hydra/launcher=ensemble).
 Ctrl-C makes a run checkpoint and stop (a second Ctrl-C stops at once); run the same command again to
 continue. SIGTERM, SIGUSR1 or SIGUSR2 make it checkpoint and exit with status 75 (requeue me).
 Each run writes recording.rrd (open with `rerun RUN_DIR/recording.rrd`), eval.csv and status.json

@@ -86,8 +86,8 @@ def check_launcher(launcher: DictConfig) -> None:
         return
     for key in ("max_members", "groups_at_once"):
         value = launcher.get(key)
-        if not isinstance(value, int) or value < 1:
-            raise ConfigError(f"hydra.launcher.{key} must be an integer >= 1, got {value!r} "
+        if value is not None and (not isinstance(value, int) or value < 1):
+            raise ConfigError(f"hydra.launcher.{key} must be an integer >= 1 or null (automatic), got {value!r} "
                               "(max_members: runs trained together in one process; groups_at_once: such processes at a time)")
 
 

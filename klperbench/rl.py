@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from klperbench.agents.base import UpdateResult
+from klperbench.agents.base import UpdateResult, full
 from klperbench.member import Group, Member
 from klperbench.replay.kl import trained_batch_diagnostics
 from klperbench.replay.storage import stack_transitions
@@ -121,14 +121,16 @@ def sample(g: Group, step: int) -> list:
 
 
 def policy_actions(g: Group, states: dict[int, torch.Tensor]) -> dict[int, torch.Tensor]:
-    """pi_k(states_k) for the listed members, one batched actor pass per distinct shape of states."""
+    """pi_k(states_k) for the listed members, one batched actor pass per distinct shape of states
+    (under precision=bf16 in bf16: KLPER picks the fp32 choice in >= 99% of updates, README "Speed")."""
     out, by_shape = {}, {}
     for k, s in states.items():
         by_shape.setdefault(tuple(s.shape), []).append(k)
     for ks in by_shape.values():
         members = None if len(ks) == len(g.members) else torch.tensor(ks, device=g.device)
-        actions = type(g.stack.lead).act_stack(g.stack, torch.stack([states[k] for k in ks]), members)
-        out.update(zip(ks, actions))
+        with g.stack.autocast():
+            actions = type(g.stack.lead).act_stack(g.stack, torch.stack([states[k] for k in ks]), members)
+        out.update(zip(ks, full(actions)))
     return out
 
 

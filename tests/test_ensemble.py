@@ -149,12 +149,25 @@ def test_grouping_by_task_and_agent_config(compose):
     jobs = [(compose(["env=pendulum", f"buffer={b}", f"seed={s}"]), f"{b}{s}") for b in ("klper", "per") for s in range(3)]
     jobs += [(compose(["env=hopper", "seed=0"]), "hopper"), (compose(["env=pendulum", "agent=ddpg", "seed=0"]), "ddpg"),
              (compose(["env=pendulum", "agent.actor_lr=3e-4", "seed=0"]), "lr")]
-    planned = groups(jobs, max_members=4)
+    planned = groups(jobs, max_members=4, at_once=1)
     assert [[d for _, d in g] for g in planned] == [["klper0", "klper1", "klper2", "per0"], ["per1", "per2"], ["hopper"], ["ddpg"], ["lr"]]
+    automatic = groups(jobs, max_members=None, at_once=2)  # each task's jobs split evenly over 2 processes
+    assert [[d for _, d in g] for g in automatic] == [["klper0", "klper1", "klper2"], ["per0", "per1", "per2"], ["hopper"], ["ddpg"], ["lr"]]
+    mission = [(compose(["env=walker2d", f"buffer={b}", f"seed={s}"]), f"{b}{s}") for b in ("klper", "per", "uniform") for s in range(5)]
+    assert [len(g) for g in groups(mission, None, 2)] == [8, 7]
     from klperbench.errors import ConfigError
 
     with pytest.raises(ConfigError, match="max_members must be >= 1"):
-        groups(jobs, 0)
+        groups(jobs, 0, 1)
+
+
+def test_processes_at_once_follow_the_cores_and_threads(compose, monkeypatch):
+    from klperbench import ensemble
+
+    monkeypatch.setattr(ensemble.os, "cpu_count", lambda: 8)
+    assert ensemble.processes_at_once(None, compose([])) == 8
+    assert ensemble.processes_at_once(None, compose(["threads=2"])) == 4
+    assert ensemble.processes_at_once(3, compose([])) == 3
 
 
 def test_precision_bf16_refused_without_bf16_instructions(monkeypatch):
@@ -175,11 +188,11 @@ def test_ensemble_launcher_from_the_command_line(tmp_path):
     sweep = tmp_path / "sweep"
     args = ["-m", *[a for a in TINY if not a.startswith(("env=", "log.progress="))], "log.progress=lines",
             "env=inverted_pendulum,pendulum", "buffer=uniform,klper",
-            "seed=0", "hydra/launcher=ensemble", f"hydra.sweep.dir={sweep}"]
+            "seed=0", "hydra/launcher=ensemble", "hydra.launcher.max_members=2", f"hydra.sweep.dir={sweep}"]
     p = klperbench_cli(args, tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
     said = p.stdout + p.stderr
-    assert "4 jobs in 2 groups" in said and "2 x td3 on inverted_pendulum; 2 x td3 on pendulum" in said
+    assert "4 jobs in 2 groups" in said and "2 x td3 on inverted_pendulum; 2 x td3 on pendulum" in said, said
     runs = sorted(d for d in sweep.iterdir() if d.is_dir())
     assert len(runs) == 4
     for d in runs:
@@ -193,19 +206,23 @@ def test_ensemble_launcher_from_the_command_line(tmp_path):
         assert f"{labels[d]}: step 600/600" in own  # its progress lines, not its group's other members'
         assert not any(f"{labels[o]}: step 600/600" in own for o in runs if labels[o] != labels[d])
     assert "4 of 4 jobs finished" in p.stdout
-    for bad, message in (("hydra.launcher.max_members=0", "hydra.launcher.max_members must be an integer >= 1, got 0"),
-                         ("hydra.launcher.groups_at_once=-1", "hydra.launcher.groups_at_once must be an integer >= 1, got -1")):
+    for bad, message in (("hydra.launcher.max_members=0", "hydra.launcher.max_members must be an integer >= 1 or null (automatic), got 0"),
+                         ("hydra.launcher.groups_at_once=-1", "hydra.launcher.groups_at_once must be an integer >= 1 or null (automatic), got -1")):
         other = tmp_path / "refused"
         p = klperbench_cli([*args[:-1], f"hydra.sweep.dir={other}", bad], tmp_path)
         assert p.returncode == 2 and message in p.stderr and len(p.stderr.strip().splitlines()) == 1
         assert not other.exists()
 
 
-def test_sigkill_of_an_ensemble_process_every_member_resumes(tmp_path):
+def test_sigkill_of_an_ensemble_process_every_member_resumes_exactly(tmp_path):
+    """The group's process is killed after step 450 (checkpoints at 300); resume= continues both
+    members from there, and their evaluations equal those of an ensemble never interrupted."""
+    def args(sweep):
+        return ["-m", *TINY, "buffer=uniform,per", "seed=0", "train.checkpoint_every=300", "hydra/launcher=ensemble",
+                "hydra.launcher.max_members=2", f"hydra.sweep.dir={sweep}"]
+
     sweep = tmp_path / "sweep"
-    args = ["-m", *TINY, "buffer=uniform,per", "seed=0", "train.checkpoint_every=300", "hydra/launcher=ensemble",
-            f"hydra.sweep.dir={sweep}"]
-    p = klperbench_cli(args, tmp_path, env={"KLPERBENCH_FAULT": "step@450"})
+    p = klperbench_cli(args(sweep), tmp_path, env={"KLPERBENCH_FAULT": "step@450"})
     assert p.returncode != 0
     runs = sorted(d for d in sweep.iterdir() if d.is_dir())
     for d in runs:
@@ -213,6 +230,9 @@ def test_sigkill_of_an_ensemble_process_every_member_resumes(tmp_path):
         assert status["status"] == "failed" and "killed by SIGKILL" in status["error"] and "env step 300" in status["error"]
     p = klperbench_cli([f"resume={sweep}"], tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
+    whole = tmp_path / "whole"
+    assert klperbench_cli(args(whole), tmp_path).returncode == 0
     for d in runs:
         status = json.loads((d / "status.json").read_text())
-        assert status["status"] == "finished" and status["resumed_from"] == 300
+        assert status["status"] == "finished" and status["resumed_from"] == 300 and status["members_together"] == 2
+        assert (d / "eval.csv").read_text() == (whole / d.name / "eval.csv").read_text()

@@ -16,15 +16,18 @@ from omegaconf import DictConfig
 @dataclass
 class EnsembleLauncherConf:
     _target_: str = "hydra_plugins.klperbench_ensemble_launcher.ensemble_launcher.EnsembleLauncher"
-    max_members: int = 16  # runs per group (one process, one stack of agents); larger groups are split
-    groups_at_once: int = 1  # group processes running at the same time (each uses `threads` threads)
+    # Runs per group (one process, one stack of agents); null: as many as fill groups_at_once processes
+    # (a task's 15 jobs on 2 cores: groups of 8 and 7), on a GPU all of a task's jobs.
+    max_members: Optional[int] = None
+    # Group processes at the same time; null: one per `threads` cores (CPU), one on a GPU.
+    groups_at_once: Optional[int] = None
 
 
 ConfigStore.instance().store(group="hydra/launcher", name="ensemble", node=EnsembleLauncherConf, provider="klperbench")
 
 
 class EnsembleLauncher(Launcher):
-    def __init__(self, max_members: int = 16, groups_at_once: int = 1) -> None:
+    def __init__(self, max_members: Optional[int] = None, groups_at_once: Optional[int] = None) -> None:
         self.max_members, self.groups_at_once = max_members, groups_at_once
         self.config: Optional[DictConfig] = None
         self.hydra_context: Optional[HydraContext] = None

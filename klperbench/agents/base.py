@@ -12,6 +12,7 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
+from klperbench.agents.stack import Stack
 from klperbench.errors import ConfigError
 from klperbench.replay.storage import Transitions, stack_transitions
 
@@ -106,15 +107,6 @@ class Critic(nn.Module):
     def stacked_forward(st, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The same for K stacked members: (K, n, m), (K, n, l) -> (K, n)."""
         return st.mlp(torch.cat([obs, action], dim=-1)).squeeze(-1)
-
-
-def adam(params, lr: float, device: torch.device, weight_decay: float = 0.0) -> torch.optim.Adam:
-    """Adam, fused into one kernel per step where this torch supports it for the device.
-    `weight_decay` is L2 regularisation (w * theta added to the gradient), as in Lillicrap et al."""
-    try:
-        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
-    except (RuntimeError, TypeError, ValueError):
-        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
 
 
 def full(x: torch.Tensor) -> torch.Tensor:
@@ -220,16 +212,12 @@ class DeterministicActorCritic(Agent):
 
     def _stack_up(self, optimizers: dict[str, tuple[list[str], float, float]]) -> None:
         """This agent as a stack of one; `stack_members` joins agents into a stack of K."""
-        from klperbench.agents.stack import Stack
-
         self.optimizer_spec = optimizers
         Stack([self], optimizers)
 
     @classmethod
     def stack_members(cls, agents: list, precision: str = "fp32"):
         """Train `agents` (same class and config) as one stack from now on; returns the Stack."""
-        from klperbench.agents.stack import Stack
-
         return Stack(agents, agents[0].optimizer_spec, precision)
 
     @classmethod

@@ -44,6 +44,15 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor) 
     return x
 
 
+def adam(params, lr: float, device: torch.device, weight_decay: float = 0.0) -> torch.optim.Adam:
+    """Adam, fused into one kernel per step where this torch supports it for the device.
+    `weight_decay` is L2 regularisation (w * theta added to the gradient), as in Lillicrap et al."""
+    try:
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
+    except (RuntimeError, TypeError, ValueError):
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
+
+
 class StackedModule:
     """One module of every member (each member's `critic1`, say), its parameters stacked and the
     members' own parameters made views of the stack. Calls the module's `stacked_forward`."""
@@ -91,8 +100,6 @@ class Stack:
         self.device = self.lead.device
         self.precision = precision
         self.modules = {name: StackedModule([a.modules_to_save[name] for a in agents]) for name in self.lead.modules_to_save}
-        from klperbench.agents.base import adam
-
         self.optimizer_modules = {name: modules for name, (modules, _, _) in optimizers.items()}
         self.optimizers = {
             name: adam([p for m in modules for p in self.modules[m].params], lr, self.device, weight_decay=wd)
