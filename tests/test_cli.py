@@ -186,6 +186,12 @@ PREFLIGHT = [
     (["buffer.action_units=percent"], "buffer.action_units='percent'; choose one of raw, normalized", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),
+    (["precision=fp16"], "precision='fp16'; choose one of fp32, bf16, fp64", None),
+    (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.max_members=0"],
+     "hydra.launcher.max_members must be an integer >= 1 or null (automatic), got 0", None),
+    (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.groups_at_once=0"],
+     "hydra.launcher.groups_at_once must be an integer >= 1 or null (automatic), got 0", None),
+    (["-m", "seed=0,1", "hydra/launcher=ensembel"], "unknown hydra/launcher 'ensembel': did you mean hydra/launcher=ensemble?", None),
     (["-m", "experiment=paper_td3", "train.start_steps=2000000"], "sweep job 0 (buffer=klper seed=0): train.total_steps=600 is not above", None),
 ]
 
