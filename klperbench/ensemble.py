@@ -28,12 +28,11 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides, run_job, setup_globals
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from klperbench.checkpoint import CheckpointError, manifest
 from klperbench.errors import ConfigError
 from klperbench.files import write_text_atomic
 from klperbench.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
-from klperbench.rundir import read_status, write_status
-from klperbench.sweep import JOB_CONFIG
+from klperbench.rundir import read_status
+from klperbench.sweep import JOB_CONFIG, record_killed
 
 log = logging.getLogger("klperbench")
 
@@ -151,10 +150,5 @@ def _outcome(dirs: list[Path], rc: int) -> None:
     for run_dir in dirs:
         if (read_status(run_dir) or {}).get("status") in ("finished", "failed"):
             continue
-        try:
-            info = manifest(run_dir)
-        except CheckpointError:
-            info = None
-        where = f"its newest checkpoint is at env step {info['env_step']}" if info else "it had written no checkpoint"
-        write_status(run_dir, status="failed", error=f"killed by {name} (its group's process); {where}", killed_by=name)
+        record_killed(run_dir, name, " (its group's process)")
     log.error("the process of a group of %d runs was killed by %s", len(dirs), name)

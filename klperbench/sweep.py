@@ -114,12 +114,7 @@ def _outcome(run_dir: Path, rc: int, received: list[int], previous: dict) -> flo
         return (read_status(run_dir) or {}).get("final_eval_return")
     if rc < 0:  # killed by a signal: the child could not record it itself
         name = signal.Signals(-rc).name
-        try:
-            info = manifest(run_dir)
-        except CheckpointError:
-            info = None
-        where = f"its newest checkpoint is at env step {info['env_step']}" if info else "it had written no checkpoint"
-        write_status(run_dir, status="failed", error=f"killed by {name}; {where}", killed_by=name)
+        record_killed(run_dir, name)
         log.error("job %s was killed by %s", run_dir.name, name)
         return None
     if signal.SIGINT in received:
@@ -136,6 +131,17 @@ def _outcome(run_dir: Path, rc: int, received: list[int], previous: dict) -> flo
         return None
     log.error("job %s failed with exit status %d (see its status.json and klperbench.log)", run_dir.name, rc)
     return None
+
+
+def record_killed(run_dir: Path, signal_name: str, whose: str = "") -> None:
+    """status.json of a job whose process a signal killed (it could not say so itself): failed, with
+    where it can resume from."""
+    try:
+        info = manifest(run_dir)
+    except CheckpointError:
+        info = None
+    where = f"its newest checkpoint is at env step {info['env_step']}" if info else "it had written no checkpoint"
+    write_status(run_dir, status="failed", error=f"killed by {signal_name}{whose}; {where}", killed_by=signal_name)
 
 
 def _own_process_group(pid: int) -> bool:

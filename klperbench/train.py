@@ -45,7 +45,7 @@ from klperbench.logging.table import EvalTable, read_eval_table
 from klperbench.member import Group, Member
 from klperbench.preemption import Preempted, StopRequest
 from klperbench.rl import rl_step
-from klperbench.rundir import CONFIG, STATUS, EVAL_TABLE, RECORDING, RunLock, RunResult, finished_status, last_eval, write_status
+from klperbench.rundir import CONFIG, EVAL_TABLE, RECORDING, RunLock, RunResult, finished_status, last_eval, write_status
 from klperbench.validation import check_numbers, check_precision, resolve_device
 
 log = logging.getLogger("klperbench")
