@@ -129,3 +129,19 @@ def test_the_rule_is_not_monotone_in_how_off_policy_a_batch_is(sigma, expected, 
     # an exactly on-policy batch (A_dot = 0) has a singular covariance: the largest score, never chosen
     zero = torch.zeros(1, 4, 3, dtype=torch.float64)
     assert kl_score(zero, torch.full((3,), sigma, dtype=torch.float64))[0] > scores.max()
+
+
+def test_sync_free_logdet_matches_the_eigenvalue_form():
+    """The GPU form (Cholesky of Sigma + floor I, no error check) against eigvalsh with the floor, on
+    covariances of A_dot-sized batches; and finite on a singular one."""
+    from klperbench.replay.kl import EIGENVALUE_FLOOR, batch_covariance, floored_logdet
+
+    g = torch.Generator().manual_seed(3)
+    a = 0.1 * torch.randn(16, 256, 6, generator=g, dtype=torch.float64) * torch.linspace(0.2, 2, 6, dtype=torch.float64)
+    cov = batch_covariance(a)
+    exact = floored_logdet(cov)
+    assert torch.allclose(floored_logdet(cov, sync_free=True), exact, rtol=0, atol=1e-4)
+    assert torch.allclose(exact, torch.logdet(cov), rtol=0, atol=1e-10)  # the floor is far below these eigenvalues
+    singular = batch_covariance(torch.zeros(1, 8, 3, dtype=torch.float64))
+    value = floored_logdet(singular, sync_free=True)
+    assert torch.isfinite(value).all() and abs(float(value[0]) - 3 * math.log(EIGENVALUE_FLOOR)) < 1e-6

@@ -50,10 +50,24 @@ def gaussian_kl_to_diagonal(mu: torch.Tensor, sigma_cov: torch.Tensor, ref_var: 
     l = mu64.shape[-1]
     trace_term = (torch.diagonal(cov64, dim1=-2, dim2=-1) / var64).sum(-1)
     mean_term = (mu64 * mu64 / var64).sum(-1)
-    eigenvalues = torch.linalg.eigvalsh(cov64).clamp_min(EIGENVALUE_FLOOR)
-    logdet_sigma = eigenvalues.log().sum(-1)
+    logdet_sigma = floored_logdet(cov64, sync_free=cov64.device.type != "cpu")
     logdet_ref = var64.log().sum()
     return 0.5 * (trace_term + mean_term - l + logdet_ref - logdet_sigma)
+
+
+def floored_logdet(cov: torch.Tensor, sync_free: bool = False) -> torch.Tensor:
+    """ln det Sigma with Sigma's eigenvalues floored at EIGENVALUE_FLOOR (always finite), batched.
+
+    On the CPU: eigvalsh, the floor exact. On a GPU, eigvalsh's error check makes the host wait for the
+    device at every call; `sync_free` uses the Cholesky factor of Sigma + floor * I instead
+    (cholesky_ex, which checks nothing): the same value wherever every eigenvalue is well above the
+    floor (tests/test_kl.py), a finite one where Sigma is singular.
+    """
+    if not sync_free:
+        return torch.linalg.eigvalsh(cov).clamp_min(EIGENVALUE_FLOOR).log().sum(-1)
+    eye = torch.eye(cov.shape[-1], dtype=cov.dtype, device=cov.device)
+    factor, _ = torch.linalg.cholesky_ex(cov + EIGENVALUE_FLOOR * eye)
+    return 2 * torch.diagonal(factor, dim1=-2, dim2=-1).log().sum(-1)
 
 
 def kl_score(a_dot: torch.Tensor, ref_var: torch.Tensor) -> torch.Tensor:
