@@ -15,8 +15,8 @@ Usage: klperbench [-m] [KEY=VALUE ...]
   klperbench -m buffer=klper,per,uniform env=walker2d seed=0-4      15 runs; seed=A-B is inclusive
   klperbench -m buffer=klper buffer.n_candidates=1,2,4,8,16         ablation over N
   klperbench -m hydra/launcher=joblib buffer=klper,per,uniform seed=0-2   parallel local jobs
-  klperbench -m hydra/launcher=ensemble hydra.launcher.groups_at_once=2 buffer=klper,per,uniform seed=0-4
-                                                      the 15 runs as ensembles: K runs per process, one stacked update
+  klperbench -m hydra/launcher=ensemble buffer=klper,per,uniform seed=0-4   the same 15 runs as ensembles:
+                                                      K runs per process in lockstep, one stacked update
   klperbench --cfg job                                print the composed config
   klperbench-tasks                                    every task: family, observation/action sizes
   klperbench -m experiment=paper_td3 budget=laptop    a preset grid (paper_td3, paper_ddpg, ablation_n, ...)

@@ -236,3 +236,23 @@ def test_sigkill_of_an_ensemble_process_every_member_resumes_exactly(tmp_path):
         status = json.loads((d / "status.json").read_text())
         assert status["status"] == "finished" and status["resumed_from"] == 300 and status["members_together"] == 2
         assert (d / "eval.csv").read_text() == (whole / d.name / "eval.csv").read_text()
+
+
+def test_ctrl_c_checkpoints_every_member_and_resume_continues(tmp_path):
+    sweep = tmp_path / "sweep"
+    args = ["-m", *TINY, "buffer=uniform,klper", "seed=1", "train.checkpoint_every=0", "hydra/launcher=ensemble",
+            "hydra.launcher.max_members=2", f"hydra.sweep.dir={sweep}"]
+    from test_interrupt import run_in_session
+
+    p = run_in_session(args, tmp_path, fault="ctrl-c:step@450")  # its own process group gets the Ctrl-C
+    assert p.returncode == 130, p.stderr[-3000:]
+    runs = sorted(d for d in sweep.iterdir() if d.is_dir())
+    for d in runs:
+        status = json.loads((d / "status.json").read_text())
+        assert status["status"] == "preempted" and status["env_step"] == 450, status
+    assert f"klperbench resume={sweep}" in p.stderr
+    p = klperbench_cli([f"resume={sweep}"], tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    for d in runs:
+        status = json.loads((d / "status.json").read_text())
+        assert status["status"] == "finished" and status["resumed_from"] == 450
