@@ -218,17 +218,17 @@ class Trainer:
         if len(runs) > 1:
             log.info("training %d runs together (one stack of %s agents): %s", len(runs), runs[0].run_cfg.agent.name,
                      ", ".join(r.run_dir.name for r in runs))
-        live = [r for r in runs if not self._step0(r)]
+        live = [r for r in runs if not self._step0(r, group)]
         self._train_guarded(live, group)
         for r in live:
             if r.result is None:
                 r.result = self._finish(r)
 
-    def _step0(self, r: Run) -> bool:
+    def _step0(self, r: Run, group: Group) -> bool:
         """The evaluation of the untrained policy, as the TD3 reference code does (curves start at 0);
-        True if it failed the run."""
+        True if it failed the run (which then leaves the group)."""
         if r.out.first_step == 0:
-            return not self._guard(r, None, lambda: self._evaluate(r, 0))
+            return not self._guard(r, group, lambda: self._evaluate(r, 0))
         return False
 
     def _open(self, r: Run) -> None:
