@@ -4,6 +4,7 @@ rounding in fp32), each member writes its solo job's files, failures stay with t
 
 import json
 
+import numpy as np
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -256,3 +257,29 @@ def test_ctrl_c_checkpoints_every_member_and_resume_continues(tmp_path):
     for d in runs:
         status = json.loads((d / "status.json").read_text())
         assert status["status"] == "finished" and status["resumed_from"] == 450
+
+
+def test_bf16_ensemble_trains_where_the_cpu_has_bf16(compose, tmp_path):
+    """precision=bf16: the update's forward passes in bf16 (the recorded losses are finite and differ
+    from fp32's), weights and Adam state fp32; refused with the reason on CPUs without bf16."""
+    from klperbench.errors import ConfigError
+    from klperbench.train import Trainer
+    from klperbench.validation import cpu_has_bf16
+
+    jobs = lambda precision: [(compose([*TINY, f"seed={s}", "buffer=klper", f"precision={precision}"]),  # noqa: E731
+                               tmp_path / f"{precision}{s}") for s in range(2)]
+    if not cpu_has_bf16():
+        with pytest.raises(ConfigError, match="bf16 instructions"):
+            Trainer.group(jobs("bf16"))
+        return
+    low = Trainer.group(jobs("bf16"))
+    assert all(p.dtype == torch.float32 for p in low.runs[0].member.agent.actor.parameters())
+    results = low.run_all()
+    assert all(r.error is None for r in results)
+    full = Trainer.group(jobs("fp32")).run_all()
+    assert [e["env_step"] for e in results[0].evaluations] == [e["env_step"] for e in full[0].evaluations]
+    from klperbench.logging.read import read_recording
+
+    loss = lambda r: read_recording(r.recording).scalars["loss/critic"][1]  # noqa: E731
+    low_loss, full_loss = loss(results[0]), loss(full[0])
+    assert np.isfinite(low_loss).all() and low_loss.shape == full_loss.shape and not np.array_equal(low_loss, full_loss)
