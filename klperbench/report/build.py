@@ -157,7 +157,8 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
     if not runs:
         raise FileNotFoundError(f"no run directories (with .hydra/config.yaml) under {', '.join(map(str, paths))}")
     lines = group(runs)
-    tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent if out.parent.exists() else None))
+    out.parent.mkdir(parents=True, exist_ok=True)  # -o docs/new/report: made, so the rename below stays on one filesystem
+    tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a report is for colleagues to read
     report = Report(out, lines, reps)
     _notes_on_completeness(runs, lines, report.notes)
