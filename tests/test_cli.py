@@ -71,8 +71,13 @@ def test_mission_multirun_three_strategies_two_seeds(tmp_path):
         assert values.tolist() == [row["return_mean"] for row in table]
         assert rec.scalars["eval/return_std"][1].tolist() == [row["return_std"] for row in table]
         kl_steps, kl = rec.scalars["kl/trained_batch"]
-        assert len(kl) == 400 and np.isfinite(kl).all()  # one per update: steps 200..599
-        assert kl_steps[0] == 201 and kl_steps[-1] == 600
+        # KLPER: one per update (steps 200..599, from its own A_dot); the others: one per actor step (every
+        # policy_delay = 2nd update, from the actor pass that step makes), none at the other updates
+        buffer = d.name.split("_")[2]
+        assert len(kl) == (400 if buffer == "klper" else 200) and np.isfinite(kl).all(), (buffer, len(kl))
+        if buffer != "klper":
+            assert kl_steps.tolist() == list(range(202, 601, 2))  # after env steps 202, 204, ...: updates 2, 4, ...
+        assert kl_steps[0] == (201 if buffer == "klper" else 202) and kl_steps[-1] == 600
         for key in ("loss/critic", "loss/actor", "q/mean", "train/episode_return", "perf/steps_per_second"):
             assert key in rec.scalars, key
         if "_klper_" in d.name:
