@@ -6,22 +6,17 @@ as one ensemble in one child process (train.Trainer.group: K runs in lockstep, o
         hydra.launcher.max_members per group (default: a task's jobs split evenly over the processes
         that run at once); jobs that do not fit together form other groups
         per group: python -m klperbench.job DIR_1 ... DIR_K   (hydra.launcher.groups_at_once at a time;
-        default one per `threads` cores, one on a GPU)
+        default one per `threads` cores, one on a GPU), or with hydra.launcher.cluster=slurm one SLURM
+        array task per group (groups.py; default max_members: all of a task's jobs in one group)
     each run writes exactly what its solo job writes, so reports, the viewer and resume= are unchanged.
 
-A group's child that is killed (SIGKILL, the OOM killer) leaves each unfinished member failed with
-its newest checkpoint named; `klperbench resume=<sweep dir>` resumes every member. Preemption signals
-and Ctrl-C reach the children as in sweep.py.
+Killed groups, preemption, requeue and Ctrl-C: groups.py.
 """
 
 from __future__ import annotations
 
 import logging
 import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 from hydra.core.hydra_config import HydraConfig
@@ -30,9 +25,9 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from klperbench.errors import ConfigError
 from klperbench.files import write_text_atomic
-from klperbench.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
+from klperbench.groups import run_here, run_on_cluster
 from klperbench.rundir import read_status
-from klperbench.sweep import JOB_CONFIG, record_killed
+from klperbench.sweep import JOB_CONFIG
 
 log = logging.getLogger("klperbench")
 
@@ -95,60 +90,18 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
         configure_log(config.hydra.hydra_logging, config.hydra.verbose)
         returns.append(ret)
         jobs.append(ret.return_value)
-    at_once = processes_at_once(launcher.groups_at_once, jobs[0][0])
-    planned = groups(jobs, launcher.max_members, at_once)
-    log.info("ensemble launcher: %d jobs in %d group%s of one task and agent config, %d at a time: %s",
-             len(jobs), len(planned), "s" * (len(planned) != 1), at_once,
+    cluster = launcher.options.cluster
+    at_once = 1 if cluster else processes_at_once(launcher.options.groups_at_once, jobs[0][0])
+    planned = groups(jobs, launcher.options.max_members, at_once)
+    log.info("ensemble launcher: %d jobs in %d group%s of one task and agent config, %s: %s",
+             len(jobs), len(planned), "s" * (len(planned) != 1), f"one {cluster} job each" if cluster else f"{at_once} at a time",
              "; ".join(f"{len(g)} x {g[0][0].agent.name} on {g[0][0].env.name}" for g in planned))
-    run_groups([[run_dir for _, run_dir in g] for g in planned], at_once)
+    dirs = [[run_dir for _, run_dir in g] for g in planned]
+    if cluster:
+        run_on_cluster(dirs, launcher.options, Path(str(config.hydra.sweep.dir)) / ".submitit", int(jobs[0][0].threads or 1))
+    else:
+        run_here(dirs, at_once)
     for ret, (_, run_dir) in zip(returns, jobs):
         ret.return_value = (read_status(run_dir) or {}).get("final_eval_return")
         ret.status = JobStatus.COMPLETED
     return returns
-
-
-def run_groups(planned: list[list[Path]], at_once: int) -> None:
-    """One child process per group, at most `at_once` at a time, with the preemption signals and
-    Ctrl-C passed on as sweep.py does; a killed child's unfinished members are marked failed."""
-    pending, running, received = list(planned), {}, []
-
-    def forward(signum, frame):
-        received.append(signum)
-        for child in running.values():
-            if signum != signal.SIGINT:  # a terminal's Ctrl-C reached the children already (same process group)
-                child.send_signal(signum)
-
-    previous = {sig: signal.signal(sig, forward) for sig in (*SIGNALS, signal.SIGINT)}
-    try:
-        while pending or running:
-            while pending and len(running) < at_once and not received:
-                dirs = pending.pop(0)
-                running[tuple(dirs)] = subprocess.Popen([sys.executable, "-m", "klperbench.job", *map(str, dirs)])
-            if not running:
-                break
-            for dirs, child in list(running.items()):
-                rc = child.poll()
-                if rc is not None:
-                    del running[dirs]
-                    _outcome(list(dirs), rc)
-            time.sleep(0.2)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    if signal.SIGINT in received:
-        raise SystemExit(EXIT_INTERRUPTED)
-    if received:
-        raise SystemExit(EXIT_REQUEUE)
-
-
-def _outcome(dirs: list[Path], rc: int) -> None:
-    if rc >= 0:
-        if rc not in (0, EXIT_REQUEUE, EXIT_INTERRUPTED):
-            log.error("group of %d runs ended with exit status %d (see each run's status.json and klperbench.log)", len(dirs), rc)
-        return
-    name = signal.Signals(-rc).name
-    for run_dir in dirs:
-        if (read_status(run_dir) or {}).get("status") in ("finished", "failed"):
-            continue
-        record_killed(run_dir, name, " (its group's process)")
-    log.error("the process of a group of %d runs was killed by %s", len(dirs), name)

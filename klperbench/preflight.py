@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import difflib
 import re
+import tempfile
+from pathlib import Path
 from typing import Any
 
 from hydra import initialize_config_module
@@ -26,6 +28,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from klperbench import registry
 from klperbench.errors import ConfigError
+from klperbench.executor import executor
 from klperbench.validation import check_numbers, check_precision, check_schema, resolve_device
 
 # Flags after which Hydra prints or does something other than composing jobs: no preflight.
@@ -89,6 +92,15 @@ def check_launcher(launcher: DictConfig) -> None:
         if value is not None and (not isinstance(value, int) or value < 1):
             raise ConfigError(f"hydra.launcher.{key} must be an integer >= 1 or null (automatic), got {value!r} "
                               "(max_members: runs trained together in one process; groups_at_once: such processes at a time)")
+    if launcher.get("cluster") is not None:
+        for key, least in (("timeout_min", 1), ("array_parallelism", 1), ("signal_delay_s", 0), ("max_num_timeout", 0)):
+            if not isinstance(launcher.get(key), int) or launcher.get(key) < least:
+                raise ConfigError(f"hydra.launcher.{key} must be an integer >= {least}, got {launcher.get(key)!r}")
+        with tempfile.TemporaryDirectory() as folder:
+            try:
+                executor(launcher, Path(folder), 1)
+            except ValueError as e:
+                raise ConfigError(str(e)) from None
 
 
 def _check_sweep_job(hydra, master: DictConfig, job: list[str], checked: set) -> None:
@@ -162,6 +174,9 @@ def hydra_message(e: BaseException, hydra, overrides: list[str]) -> str:
         return _unknown_choice(group, name, list(e.options or []))
     text = str(e)
     m = _CANNOT_OVERRIDE.search(text)
+    if m and m.group(1).lstrip("+~").startswith("hydra."):  # Hydra's own config: say its reason, and the '+' form
+        cause = str(e.__cause__ or "").splitlines()[0] if e.__cause__ else "no such key"
+        return f"could not override {m.group(1)}: {cause}; a key Hydra's config does not have yet is added with a leading '+' (+{m.group(1).lstrip('+~')}.KEY=VALUE)"
     if m:
         said = _unknown_key(m.group(1), hydra, overrides)
         if said:

@@ -136,12 +136,16 @@ def _outcome(run_dir: Path, rc: int, received: list[int], previous: dict) -> flo
 def record_killed(run_dir: Path, signal_name: str, whose: str = "") -> None:
     """status.json of a job whose process a signal killed (it could not say so itself): failed, with
     where it can resume from."""
+    write_status(run_dir, status="failed", error=f"killed by {signal_name}{whose}; {resume_point(run_dir)}", killed_by=signal_name)
+
+
+def resume_point(run_dir: Path) -> str:
+    """Where a run that stopped can resume from, in words (its newest checkpoint's env step)."""
     try:
         info = manifest(run_dir)
     except CheckpointError:
         info = None
-    where = f"its newest checkpoint is at env step {info['env_step']}" if info else "it had written no checkpoint"
-    write_status(run_dir, status="failed", error=f"killed by {signal_name}{whose}; {where}", killed_by=signal_name)
+    return f"its newest checkpoint is at env step {info['env_step']}" if info else "it had written no checkpoint"
 
 
 def _own_process_group(pid: int) -> bool:

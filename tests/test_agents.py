@@ -80,6 +80,42 @@ def test_td3_delays_actor_and_target_updates():
     assert not all(torch.equal(a, b) for a, b in zip(target_before, agent.critic1_target.parameters()))
 
 
+@pytest.mark.parametrize("cls,config", [(TD3, TD3Config), (DDPG, DDPGConfig)])
+def test_actor_step_follows_dq_da_and_leaves_the_critic_gradient_alone(cls, config):
+    """The actor's loss -mean Q1(s, pi(s)) reaches the actor through dQ1/da (Adam's first step moves
+    each weight by lr * sign of its gradient); the critic's gradient after the update is that of the
+    critic loss alone (the actor's loss does not add to it: the critic is frozen in the actor step)."""
+    import copy
+
+    torch.manual_seed(0)
+    extra = {"policy_delay": 1, "policy_noise": 0.0, "noise_clip": 0.0} if cls is TD3 else {}
+    agent = cls(OmegaConf.structured(config(hidden=[8, 8], gamma=GAMMA, **extra)), OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(0))
+    critic_name = "critic1" if cls is TD3 else "critic"
+    names = ("critic1", "critic2") if cls is TD3 else ("critic",)
+    ref = copy.deepcopy(agent)
+    bt = batch(TERMINATED)
+    with torch.no_grad():
+        a2 = ref.actor_target(bt.next_obs)
+        targets = [ref.modules_to_save[n + "_target"] for n in names]
+        y = bt.reward + GAMMA * (1 - bt.terminated) * torch.stack([t(bt.next_obs, a2) for t in targets]).min(0).values
+    ref_critics = [ref.modules_to_save[n] for n in names]
+    critic_loss = sum(((c(bt.obs, bt.action) - y) ** 2).mean() for c in ref_critics)
+    grads = torch.autograd.grad(critic_loss, [p for c in ref_critics for p in c.parameters()])
+    actor_before = [p.clone() for p in agent.actor.parameters()]
+    agent.update(bt, None)
+    stacked = [p for n in names for p in agent.stack.params(n)]
+    for g, p in zip(grads, stacked):
+        torch.testing.assert_close(p.grad[0], g)
+    critic = copy.deepcopy(agent.modules_to_save[critic_name])  # the updated critic the actor step used
+    actor = copy.deepcopy(ref.actor)
+    actor_loss = -critic(bt.obs, actor(bt.obs)).mean()
+    actor_grads = torch.autograd.grad(actor_loss, list(actor.parameters()))
+    for before, after, g in zip(actor_before, agent.actor.parameters(), actor_grads):
+        moved = (after - before).detach()
+        big = g.abs() > 1e-6
+        assert big.any() and torch.equal(torch.sign(moved[big]), -torch.sign(g[big]))
+
+
 def test_soft_update_formula():
     src, dst = torch.nn.Linear(3, 2), torch.nn.Linear(3, 2)
     expected = [0.1 * s + 0.9 * d for s, d in zip(src.parameters(), dst.parameters())]

@@ -3,6 +3,7 @@ hydra/launcher=ensemble). What they must hold: member k is its solo run (exactly
 rounding in fp32), each member writes its solo job's files, failures stay with their member."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -283,3 +284,63 @@ def test_bf16_ensemble_trains_where_the_cpu_has_bf16(compose, tmp_path):
     loss = lambda r: read_recording(r.recording).scalars["loss/critic"][1]  # noqa: E731
     low_loss, full_loss = loss(results[0]), loss(full[0])
     assert np.isfinite(low_loss).all() and low_loss.shape == full_loss.shape and not np.array_equal(low_loss, full_loss)
+
+
+def test_cluster_groups_run_as_submitit_jobs_and_a_requeued_group_resumes_exactly(tmp_path):
+    """hydra.launcher.cluster=local: the group is one submitit job (what a SLURM array task is under
+    cluster=slurm). SLURM's pre-time-limit signal (USR2) to the job: every member checkpoints, submitit
+    requeues the job, every member resumes, and the evaluations equal those of the group trained here."""
+    pytest.importorskip("submitit")
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    args = ["-m", *TINY, "threads=1", "buffer=uniform,per", "seed=0", "train.total_steps=2400", "train.checkpoint_every=1000",
+            "hydra/launcher=ensemble", "hydra.launcher.max_members=2"]
+    here = tmp_path / "here"
+    assert klperbench_cli([*args, f"hydra.sweep.dir={here}"], tmp_path).returncode == 0
+
+    sweep = tmp_path / "sweep"
+    cmd = [str(Path(sys.executable).with_name("klperbench")), *args, "hydra.launcher.cluster=local", "hydra.launcher.timeout_min=10",
+           f"hydra.sweep.dir={sweep}"]
+    env = {k: v for k, v in os.environ.items() if k not in ("KLPERBENCH_FAULT", "HYDRA_FULL_ERROR")}
+    driver = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    job_pid, deadline = None, time.time() + 180
+    while time.time() < deadline and job_pid is None:  # the submitit job, once both members have evaluated once
+        tables = list(sweep.glob("*/eval.csv"))
+        if len(tables) == 2 and all(len(t.read_text().splitlines()) >= 3 for t in tables):
+            found = subprocess.run(["pgrep", "-f", "submitit.core._submit"], capture_output=True, text=True).stdout.split()
+            job_pid = int(found[0]) if found else None
+        time.sleep(0.05)
+    assert job_pid is not None, "the group's submitit job never started training"
+    os.kill(job_pid, signal.SIGUSR2)
+    out, err = driver.communicate(timeout=300)
+    assert driver.returncode == 0, err[-3000:]
+    assert "2 jobs in 1 group of one task and agent config, one local job each" in out + err
+    logs = "".join(p.read_text() for p in sweep.glob(".submitit/*/*_log.err")) + "".join(p.read_text() for p in sweep.glob(".submitit/*_log.err"))
+    assert "Caught signal SIGUSR2" in logs and "requeueing it through submitit" in logs
+    for d in sorted(p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        status = json.loads((d / "status.json").read_text())
+        assert status["status"] == "finished" and 300 <= status["resumed_from"] < 2400 and status["members_together"] == 2
+        assert (d / "eval.csv").read_text() == (here / d.name / "eval.csv").read_text()
+
+
+@pytest.mark.parametrize("bad, message", [
+    ("hydra.launcher.cluster=kubernetes", "hydra.launcher.cluster must be one of local, slurm or null (the groups train here), got 'kubernetes'"),
+    ("hydra.launcher.timeout_min=0", "hydra.launcher.timeout_min must be an integer >= 1, got 0"),
+    ("+hydra.launcher.submitit.slurm_partitoin=cpu", "Unknown argument 'partitoin' for executor 'slurm' in parameter 'slurm_partitoin'"),
+    ("hydra.launcher.submitit.slurm_qos=low", "could not override hydra.launcher.submitit.slurm_qos: Key 'slurm_qos' is not in struct; "
+     "a key Hydra's config does not have yet is added with a leading '+'"),
+    pytest.param("hydra.launcher.cluster=slurm", 'hydra.launcher.cluster=slurm: Could not detect "srun"',
+                 marks=pytest.mark.skipif(bool(shutil.which("srun")), reason="this machine is a SLURM node")),
+])
+def test_bad_cluster_options_are_refused_before_anything_is_written(tmp_path, bad, message):
+    pytest.importorskip("submitit")
+    sweep = tmp_path / "sweep"
+    cluster = [] if "cluster=" in bad else ["hydra.launcher.cluster=local"]
+    p = klperbench_cli(["-m", *TINY, "buffer=uniform,per", "hydra/launcher=ensemble", *cluster, bad, f"hydra.sweep.dir={sweep}"], tmp_path)
+    assert p.returncode == 2 and message in p.stderr, p.stderr[-3000:]
+    assert p.stderr.startswith("klperbench: error:") and not sweep.exists()

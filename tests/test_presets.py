@@ -35,6 +35,10 @@ def test_ablation_presets(compose):
     one = compose(["experiment=ablation_sigma", "klper_reference=sigma_0.05"]).buffer
     assert (one.reference, one.sigma) == ("isotropic", 0.05)
     assert compose(["experiment=ablation_sigma", "klper_reference=true_noise"]).buffer.reference == "exploration_noise"
+    cfg, params = sweep_params(compose, "experiment=study_td3")  # docs/study_td3: what it was run with
+    assert params == {"env": "halfcheetah,hopper", "buffer": "uniform,per,klper,klper_random,klper_true_noise", "seed": "range(0,3)"}
+    assert (cfg.agent.name, cfg.train.total_steps, cfg.train.start_steps, cfg.train.eval_every, cfg.train.eval_episodes) == (
+        "td3", 100_000, 25_000, 5000, 5)
     cfg, params = sweep_params(compose, "experiment=dmc")
     assert params["env"].split(",")[0] == "cheetah-run" and cfg.train.total_steps == 500_000
 

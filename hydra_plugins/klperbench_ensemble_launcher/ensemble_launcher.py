@@ -1,34 +1,48 @@
 """Hydra's view of klperbench's ensemble launcher (`hydra/launcher=ensemble`). Hydra only loads
-launchers from the hydra_plugins package; the launcher's work is in klperbench/ensemble.py.
-(No `from __future__ import annotations`: Hydra executes this module before it is in sys.modules,
-where dataclasses cannot resolve string annotations.)"""
+launchers from the hydra_plugins package; the launcher's work is in klperbench/ensemble.py and
+klperbench/groups.py. (No `from __future__ import annotations`: Hydra executes this module before it
+is in sys.modules, where dataclasses cannot resolve string annotations.)"""
 
-from dataclasses import dataclass
-from typing import Optional, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional, Sequence
 
 from hydra.core.config_store import ConfigStore
 from hydra.core.utils import JobReturn
 from hydra.plugins.launcher import Launcher
 from hydra.types import HydraContext, TaskFunction
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 
 @dataclass
 class EnsembleLauncherConf:
     _target_: str = "hydra_plugins.klperbench_ensemble_launcher.ensemble_launcher.EnsembleLauncher"
     # Runs per group (one process, one stack of agents); null: as many as fill groups_at_once processes
-    # (a task's 15 jobs on 2 cores: groups of 8 and 7), on a GPU all of a task's jobs.
+    # (a task's 15 jobs on 2 cores: groups of 8 and 7), on a GPU or a cluster all of a task's jobs.
     max_members: Optional[int] = None
-    # Group processes at the same time; null: one per `threads` cores (CPU), one on a GPU.
+    # Group processes at the same time on this machine; null: one per `threads` cores (CPU), one on a GPU.
     groups_at_once: Optional[int] = None
+    # null: the groups train here. slurm: one SLURM array task per group, through submitit (extra
+    # 'slurm'); local: submitit's local executor (the same path on this machine). Options below as in
+    # conf/hydra/launcher/slurm.yaml; any other submitit parameter by its AutoExecutor name in `submitit`
+    # with a leading '+' (e.g. +hydra.launcher.submitit.slurm_account=abc).
+    cluster: Optional[str] = None
+    partition: Optional[str] = None
+    timeout_min: int = 240  # per task; a group that needs longer checkpoints and is requeued
+    signal_delay_s: int = 120  # SLURM's USR2 this long before the time limit: every member checkpoints
+    max_num_timeout: int = 20  # requeues after a time limit (preemptions do not count)
+    cpus_per_task: Optional[int] = None  # null: the runs' `threads`
+    mem_gb: Optional[float] = None  # null: the partition's default (a member holds its replay memory)
+    gpus_per_node: Optional[int] = None
+    array_parallelism: int = 90
+    submitit: Dict[str, Any] = field(default_factory=dict)
 
 
 ConfigStore.instance().store(group="hydra/launcher", name="ensemble", node=EnsembleLauncherConf, provider="klperbench")
 
 
 class EnsembleLauncher(Launcher):
-    def __init__(self, max_members: Optional[int] = None, groups_at_once: Optional[int] = None) -> None:
-        self.max_members, self.groups_at_once = max_members, groups_at_once
+    def __init__(self, **options: Any) -> None:
+        self.options = OmegaConf.structured(EnsembleLauncherConf(**options))
         self.config: Optional[DictConfig] = None
         self.hydra_context: Optional[HydraContext] = None
 

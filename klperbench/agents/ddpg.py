@@ -91,7 +91,7 @@ class DDPG(DeterministicActorCritic):
 
         with st.autocast():
             pi_s = actor(s)  # not changed yet in this update: pi(S) for the KL diagnostic too
-            actor_loss = -full(critic(s, pi_s)).mean(-1)
+            actor_loss = -full(critic.frozen()(s, pi_s)).mean(-1)  # dQ/da only
         optimizer_step(st.optimizers["actor"], actor_loss)
 
         soft_update(st.params("actor_target"), st.params("actor"), cfg.tau)

@@ -80,6 +80,14 @@ class StackedModule:
         view.buffers = {k: v.index_select(0, members) for k, v in self.buffers.items()}
         return view
 
+    def frozen(self) -> "StackedModule":
+        """The same networks with their parameters detached: a backward pass reaches the inputs only.
+        The actor's loss -Q1(s, pi(s)) needs dQ1/da, not dQ1/dtheta (which the next critic step's
+        zero_grad would discard), so this skips one weight-gradient matmul per critic layer."""
+        view = copy.copy(self)
+        view.params = [p.detach() for p in self.params]
+        return view
+
     def mlp(self, x: torch.Tensor) -> torch.Tensor:
         return stacked_mlp(self.kinds, self.params, x)
 

@@ -97,7 +97,7 @@ class TD3(DeterministicActorCritic):
         if st.total_updates % cfg.policy_delay == 0:
             with st.autocast():
                 pi_s = actor(s)  # the actor has not changed yet in this update: pi(S) for the diagnostic too
-                actor_loss = -full(critic1(s, pi_s)).mean(-1)
+                actor_loss = -full(critic1.frozen()(s, pi_s)).mean(-1)  # dQ1/da only
             optimizer_step(st.optimizers["actor"], actor_loss)
             for name in ("actor", "critic1", "critic2"):
                 soft_update(st.params(f"{name}_target"), st.params(name), cfg.tau)
