@@ -212,6 +212,7 @@ def test_end_to_end_multirun_then_report(tmp_path):
     assert png_size(out / "curves_inverted_pendulum.png") == (800, 500)
     assert png_size(out / "kl_inverted_pendulum.png") == (800, 500)
     assert png_size(out / "offpolicy_inverted_pendulum.png") == (800, 500)
+    assert png_size(out / "klper_choice_inverted_pendulum.png") == (800, 500)  # KLPER's chosen / median candidate
     rows = read_csv(out / "results.csv")
     assert sorted(r["line"] for r in rows) == ["td3 klper", "td3 uniform"] and all(r["seeds"] == "2" for r in rows)
     # the commands name the recordings relative to the report folder, and work from anywhere
@@ -227,3 +228,14 @@ def test_end_to_end_multirun_then_report(tmp_path):
     # nothing on stderr but what matters, and a report others can read
     assert rep.stderr == ""
     assert (out.stat().st_mode & 0o777) == 0o777 & ~current_umask()
+
+
+def test_klper_choice_ratio_is_chosen_over_median_on_common_bins():
+    from klperbench.report.build import choice_ratio
+
+    selected = [(np.array([200.0, 400.0, 600.0]), np.array([1.0, 3.0, 2.0]))]
+    median = [(np.array([400.0, 600.0, 800.0]), np.array([6.0, 8.0, 1.0]))]
+    ((steps, ratio),) = choice_ratio(selected, median)
+    np.testing.assert_array_equal(steps, [400.0, 600.0])
+    np.testing.assert_allclose(ratio, [3.0 / 6.0, 2.0 / 8.0])
+    assert choice_ratio([(np.array([1.0]), np.array([1.0]))], [(np.array([2.0]), np.array([1.0]))]) == []

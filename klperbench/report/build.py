@@ -134,7 +134,7 @@ def score_matrices(lines: list[Line], notes: list[str]) -> tuple[dict[str, np.nd
     return matrices, tasks
 
 
-DIAGNOSTICS = ("kl/trained_batch", "offpolicy/trained_batch")
+DIAGNOSTICS = ("kl/trained_batch", "offpolicy/trained_batch", "klper/offpolicy/selected", "klper/offpolicy/median")
 
 
 def diagnostic_curves(line: Line, edges: np.ndarray) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
@@ -213,8 +213,24 @@ def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) 
         fig = plots.curve_figure(task, offpolicy, "mean A_dot^2 / exploration variance",
                                  f"{task}: off-policy measure of the trained batches (1: on-policy; binned per evaluation)")
         report.figures += plots.save(fig, tmp, f"offpolicy_{_slug(task)}")
+    choice = {label: choice_ratio(d["klper/offpolicy/selected"], d["klper/offpolicy/median"]) for label, d in diagnostics.items()}
+    if any(choice.values()):  # KLPER-family lines: was the trained candidate more or less off-policy than a typical one?
+        fig = plots.curve_figure(task, choice, "off-policy measure: chosen / median candidate",
+                                 f"{task}: the trained candidate against the median of the N (below 1: less off-policy)")
+        fig.axes[0].axhline(1.0, color="grey", linewidth=0.8, linestyle="--")
+        report.figures += plots.save(fig, tmp, f"klper_choice_{_slug(task)}")
     for param in ("buffer.n_candidates", "buffer.sigma"):
         _ablation(report, task_lines, task, param, tmp)
+
+
+def choice_ratio(selected: list, median: list) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per run, binned off-policy measure of the chosen candidate over the candidates' median."""
+    out = []
+    for (s_steps, s_vals), (m_steps, m_vals) in zip(selected, median):
+        common, i, j = np.intersect1d(s_steps, m_steps, return_indices=True)
+        if common.size:
+            out.append((common, s_vals[i] / m_vals[j]))
+    return out
 
 
 def _viewer_screenshot(report: Report, out: Path) -> None:
