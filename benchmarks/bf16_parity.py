@@ -72,7 +72,7 @@ def main() -> None:
     p.add_argument("--fp32", type=Path, help="runs in fp32 (default: train them)")
     p.add_argument("--env", default="halfcheetah")
     p.add_argument("--buffer", default="uniform")
-    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--seeds", type=int, default=3, help="seeds 0 .. N-1 of each arm (trained, or picked out of --bf16/--fp32)")
     p.add_argument("--steps", type=int, default=100_000)
     p.add_argument("--start", type=int, default=25_000)
     p.add_argument("--out", type=Path, default=ROOT / "outputs" / "bf16_parity")
@@ -82,7 +82,8 @@ def main() -> None:
 
     print(f"CPU: {cpu_model()}")
     arms = {"bf16": args.bf16 or train(args.out, args, "bf16"), "fp32": args.fp32 or train(args.out, args, "fp32")}
-    returns = {name: final_returns(where, args.env, args.buffer, name) for name, where in arms.items()}
+    returns = {name: {seed: v for seed, v in final_returns(where, args.env, args.buffer, name).items() if seed < args.seeds}
+               for name, where in arms.items()}  # seeds 0 .. --seeds-1 of each arm
     for name, r in returns.items():
         if len(r) < 2:
             raise SystemExit(f"the {name} arm has {len(r)} finished {args.env}/{args.buffer} run(s) under {arms[name]}; need >= 2")
