@@ -31,12 +31,14 @@ from klperbench.replay.storage import stack_transitions
 @dataclass
 class StepResult:
     """One member's step: the episode's metrics if it ended, the update's values, the strategy's
-    batch (None during the warm-up), or the reason the member cannot go on (a NaN action)."""
+    batch (None during the warm-up), or why the member cannot go on: a NaN action (`error`), or an
+    exception raised by its env, storage or strategy (`failure`)."""
 
     ended: dict = field(default_factory=dict)
     values: dict = field(default_factory=dict)
     batch: object | None = None
     error: str | None = None
+    failure: BaseException | None = None
 
 
 def act(g: Group, step: int) -> np.ndarray:
@@ -105,19 +107,35 @@ def update(g: Group, batches: list, data: list):
     return UpdateResult(torch.stack([r.td_error for r in results]), {k: torch.stack([r.metrics[k] for r in results]) for k in keys})
 
 
-def sample(g: Group, step: int) -> list:
-    """Every member's Batch. Strategies that score candidates with the policy (KLPER: propose, then
-    choose) get their policies' actions from one batched pass over the members that need them."""
+def sample(g: Group, step: int, failures: dict) -> list:
+    """Every member's Batch (None for a member whose strategy raised: its error is in `failures`).
+    Strategies that score candidates with the policy (KLPER: propose, then choose) get their
+    policies' actions from one batched pass over the members that need them."""
     contexts = [m.context(step) for m in g.members]
     for m in g.members:
-        m.storage.flush()
+        attempt(failures, m, m.storage.flush)
     proposals = {}
     if g.stack is not None:
-        proposals = {k: m.strategy.propose(m.run.agent.batch_size, contexts[k])
-                     for k, m in enumerate(g.members) if hasattr(m.strategy, "propose")}
+        for k, m in enumerate(g.members):
+            if hasattr(m.strategy, "propose") and m not in failures:
+                p = attempt(failures, m, lambda m=m, k=k: m.strategy.propose(m.run.agent.batch_size, contexts[k]))
+                if p is not None:
+                    proposals[k] = p
     actions = policy_actions(g, {k: p.states for k, p in proposals.items()})
-    return [m.strategy.choose(proposals[k], actions[k], contexts[k]) if k in proposals
-            else m.strategy.sample(m.run.agent.batch_size, contexts[k]) for k, m in enumerate(g.members)]
+    return [None if m in failures else
+            attempt(failures, m, lambda m=m, k=k: m.strategy.choose(proposals[k], actions[k], contexts[k]) if k in proposals
+                    else m.strategy.sample(m.run.agent.batch_size, contexts[k]))
+            for k, m in enumerate(g.members)]
+
+
+def attempt(failures: dict, m: Member, work):
+    """work() for member m; an exception there (a strategy's bug, a bad index) is m's failure
+    alone: recorded in `failures`, returns None, and m leaves the group after this step."""
+    try:
+        return work()
+    except Exception as e:
+        failures[m] = e
+        return None
 
 
 def policy_actions(g: Group, states: dict[int, torch.Tensor]) -> dict[int, torch.Tensor]:
@@ -134,11 +152,20 @@ def policy_actions(g: Group, states: dict[int, torch.Tensor]) -> dict[int, torch
     return out
 
 
-def learn(g: Group, step: int) -> list[StepResult]:
-    """Sample, update, diagnose, feed back, for every member; each result holds its values and Batch."""
-    members = g.members
-    batches = sample(g, step)
-    data = [b.data if b.data is not None else m.storage.get(b.indices) for m, b in zip(members, batches)]
+def learn(g: Group, step: int) -> dict[Member, StepResult]:
+    """Sample, update, diagnose, feed back, for every member; each result holds its values and Batch.
+    A member whose strategy or storage raises leaves the group first; the others update without it."""
+    failures: dict = {}
+    batches = dict(zip(list(g.members), sample(g, step, failures)))
+    data = {m: attempt(failures, m, lambda m=m, b=b: b.data if b.data is not None else m.storage.get(b.indices))
+            for m, b in batches.items() if m not in failures}
+    for m in failures:
+        g.remove(m)
+    members = list(g.members)
+    out = {m: StepResult(failure=e) for m, e in failures.items()}
+    if not members:
+        return out
+    batches, data = [batches[m] for m in members], [data[m] for m in members]
     before = None
     if g.stack is None:  # other agents: the pre-update actors' pass, for the diagnostic
         before = [m.agent.act(d.obs) for m, d in zip(members, data)]
@@ -147,29 +174,35 @@ def learn(g: Group, step: int) -> list[StepResult]:
         before = [None] * len(members) if result.policy_actions is None else list(result.policy_actions)
     lead = members[0]  # a group shares the agent config and the task: one reference, one exploration std
     diagnostics = diagnose(batches, data, before, lead.diag_var, lead.agent.exploration_std)
-    out = []
     for k, (m, batch) in enumerate(zip(members, batches)):
-        m.strategy.update(batch.indices, result.td_error[k])
         values = {name: v[k] for name, v in result.metrics.items()}
         values.update(diagnostics[k])
         values.update({name: v for name, v in batch.info.items() if v.ndim == 0})
-        out.append(StepResult(values=values, batch=batch))
+        out[m] = StepResult(values=values, batch=batch)
+        attempt(failures, m, lambda m=m, batch=batch, k=k: m.strategy.update(batch.indices, result.td_error[k]))
+    for m, e in failures.items():
+        if m in g.members:  # its feedback failed: it updated this step, and leaves now
+            g.remove(m)
+            out[m] = StepResult(failure=e)
     return out
 
 
 def rl_step(g: Group, step: int) -> dict[Member, StepResult]:
-    """Env step `step` (0-based) of every member of g. A member whose action is NaN or inf leaves the
-    group before its env steps (its result says why); the others go on unchanged."""
+    """Env step `step` (0-based) of every member of g. A member whose action is NaN or inf, or whose
+    env or strategy raises, leaves the group (its result says why); the others go on unchanged."""
     actions = act(g, step)
     results = {}
     for m, action in zip(list(g.members), actions):
         if np.isfinite(action).all():
-            results[m] = StepResult(ended=store(m, step, action))
+            failures: dict = {}
+            ended = attempt(failures, m, lambda m=m, action=action: store(m, step, action))
+            results[m] = StepResult(ended=ended or {}, failure=failures.get(m))
         else:  # stop before a NaN action reaches the simulator
             results[m] = StepResult(error=f"training diverged: the actor's action became NaN or inf at env step {step}")
+        if results[m].error is not None or results[m].failure is not None:
             g.remove(m)
     if not g.members or step < g.members[0].run.train.start_steps or len(g.members[0].storage) < 2:
         return results
-    for m, learned in zip(g.members, learn(g, step)):
-        results[m].values, results[m].batch = learned.values, learned.batch
+    for m, learned in learn(g, step).items():
+        results[m] = StepResult(results[m].ended, learned.values, learned.batch, failure=learned.failure)
     return results

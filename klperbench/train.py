@@ -233,10 +233,12 @@ class Trainer:
             done = step + 1
             for r in list(live):
                 res = results[r.member]
-                ok = res.error is None and self._guard(r, group, lambda: self._after_step(r, done, res))
+                ok = res.error is None and res.failure is None and self._guard(r, group, lambda: self._after_step(r, done, res))
                 if not ok:
                     if res.error is not None:
                         self._fail(r, self._divergence(r, res.error))
+                    elif res.failure is not None:  # its env, storage or strategy raised: it alone stops
+                        self._fail(r, res.failure, flush=True)
                     live.remove(r)
             faults.point("step", done)
             if not live or done == train.total_steps:
