@@ -99,6 +99,20 @@ def check_launcher_extra(argv: list[str]) -> None:
                 )
 
 
+ONE_MODE = {"--cfg": "prints one job's config", "-c": "prints one job's config", "--info": "prints Hydra's information",
+            "-i": "prints Hydra's information", "--shell-completion": "installs shell completion", "-sc": "installs shell completion"}
+
+
+def check_modes(argv: list[str]) -> None:
+    """Hydra runs one of -m, --cfg, --info, --shell-completion; say so instead of its traceback."""
+    if not any(a in ("-m", "--multirun") for a in argv):
+        return
+    other = next((a for a in argv if a.partition("=")[0] in ONE_MODE), None)
+    if other is not None:
+        raise KlperbenchError(f"{other.partition('=')[0]} {ONE_MODE[other.partition('=')[0]]} and cannot be combined with -m; drop -m "
+                              "and give one value per swept key (e.g. klperbench buffer=per --cfg job) to see what a job gets")
+
+
 def _missing(module: str) -> bool:
     try:
         return importlib.util.find_spec(module) is None
@@ -117,6 +131,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         argv = rewrite_exact_integers(rewrite_seed_ranges(expand_resume(argv)))
         check_launcher_extra(argv)
+        check_modes(argv)
         register()
         preflight.check_command(argv)  # every job composed and checked before Hydra writes anything
     except KlperbenchError as e:

@@ -152,6 +152,7 @@ BAD_INPUTS = [
     (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper, klper_max", None),
     (["+buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma?", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
+    (["-m", "buffer=klper,per", "--cfg", "job"], "--cfg prints one job's config and cannot be combined with -m", "klperbench buffer=per --cfg job"),
 ]
 
 
