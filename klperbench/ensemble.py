@@ -16,55 +16,19 @@ Killed groups, preemption, requeue and Ctrl-C: groups.py.
 from __future__ import annotations
 
 import logging
-import os
 from pathlib import Path
 
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides, run_job, setup_globals
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from klperbench.errors import ConfigError
 from klperbench.files import write_text_atomic
+from klperbench.grouping import groups, processes_at_once
 from klperbench.groups import run_here, run_on_cluster
 from klperbench.rundir import read_status
 from klperbench.sweep import JOB_CONFIG
 
 log = logging.getLogger("klperbench")
-
-GROUP_FREE = ("seed", "buffer", "resume")  # what members of one group may differ in
-
-
-def group_key(cfg: DictConfig) -> str:
-    """Jobs with equal keys train together: the whole config but the seed and the strategy."""
-    plain = OmegaConf.to_container(cfg, resolve=True)
-    return OmegaConf.to_yaml({k: v for k, v in plain.items() if k not in GROUP_FREE})
-
-
-def groups(jobs: list[tuple[DictConfig, Path]], max_members: int | None, at_once: int) -> list[list[tuple[DictConfig, Path]]]:
-    """Jobs split into groups of one key, in job order: at most max_members each, or (None) each
-    key's jobs split evenly over `at_once` groups."""
-    if max_members is not None and max_members < 1:
-        raise ConfigError(f"hydra.launcher.max_members must be >= 1, got {max_members}")
-    by_key: dict[str, list] = {}
-    for job in jobs:
-        by_key.setdefault(group_key(job[0]), []).append(job)
-    out = []
-    for same in by_key.values():
-        size = max_members or -(-len(same) // at_once)
-        out += [same[i:i + size] for i in range(0, len(same), size)]
-    return out
-
-
-def processes_at_once(requested: int | None, cfg: DictConfig) -> int:
-    """hydra.launcher.groups_at_once, or (None) one group per `threads` cores on a CPU, one on a GPU."""
-    if requested is not None:
-        if requested < 1:
-            raise ConfigError(f"hydra.launcher.groups_at_once must be >= 1, got {requested}")
-        return requested
-    if str(cfg.device) != "cpu":
-        return 1
-    return max(1, (os.cpu_count() or 1) // int(cfg.threads or os.cpu_count() or 1))
-
 
 def _prepare(cfg: DictConfig):
     """The task function under this launcher: writes the job's config for its group's child."""

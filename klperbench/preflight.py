@@ -29,7 +29,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from klperbench import registry
 from klperbench.errors import ConfigError
 from klperbench.executor import executor
-from klperbench.validation import check_numbers, check_precision, check_schema, resolve_device
+from klperbench.grouping import groups, processes_at_once, replay_bytes
+from klperbench.validation import available_memory, check_numbers, check_precision, check_schema, resolve_device
 
 # Flags after which Hydra prints or does something other than composing jobs: no preflight.
 _NOT_A_RUN = {"--help", "-h", "--hydra-help", "--info", "-i", "--shell-completion", "-sc", "--version",
@@ -74,12 +75,14 @@ def check_command(argv: list[str]) -> int:
             return 1
         check_launcher(master.hydra.launcher)
         jobs = sweep_jobs(hydra, master)
-        checked: set[tuple[str, ...]] = set()  # jobs that differ only in the seed compose alike: check one
+        checked: dict[tuple[str, ...], DictConfig] = {}  # jobs that differ only in the seed compose alike: check one
+        configs = []
         for number, job in enumerate(jobs):
             try:
-                _check_sweep_job(hydra, master, job, checked)
+                configs.append(_check_sweep_job(hydra, master, job, checked))
             except ConfigError as e:
                 raise ConfigError(f"sweep job {number} ({' '.join(_varying(job, jobs))}): {e}") from None
+        check_ensemble_memory(master.hydra.launcher, configs)
         return len(jobs)
 
 
@@ -103,19 +106,79 @@ def check_launcher(launcher: DictConfig) -> None:
                 raise ConfigError(str(e)) from None
 
 
-def _check_sweep_job(hydra, master: DictConfig, job: list[str], checked: set) -> None:
+def check_ensemble_memory(launcher: DictConfig, configs: list[DictConfig]) -> None:
+    """The ensemble launcher's groups (here, not on a cluster) must fit in memory once their replay
+    storage is full: at most groups_at_once groups at a time, the largest counted. Refused with the
+    max_members that fits, rather than the OOM killer hours into the sweep."""
+    if not str(launcher.get("_target_", "")).endswith(".EnsembleLauncher") or launcher.get("cluster") is not None or not configs:
+        return
+    available = available_memory()
+    if available is None:
+        return
+    configs = [_without_hydra(c) for c in configs]
+    at_once = processes_at_once(launcher.get("groups_at_once"), configs[0])
+    planned = groups([(c, None) for c in configs], launcher.get("max_members"), at_once)
+    need = []
+    for group in planned:
+        cfg = group[0][0]
+        dims = _env_dims(cfg.env)
+        if dims is None:
+            return  # an env that cannot be made is that job's own failure, said when it runs
+        need.append((len(group), replay_bytes(cfg, *dims), cfg.env.name))
+    peak = sorted(need, key=lambda n: n[0] * n[1], reverse=True)[:at_once]
+    total = sum(k * per + PROCESS_BYTES for k, per, _ in peak)
+    if total <= 0.9 * available:
+        return
+    per_member = max(per for _, per, _ in peak)
+    fits = lambda groups_at_once: int((0.9 * available / groups_at_once - PROCESS_BYTES) // per_member)  # noqa: E731
+    if fits(len(peak)) >= 1:
+        hint = f"set hydra.launcher.max_members={fits(len(peak))}"
+    elif fits(1) >= 1:
+        hint = f"set hydra.launcher.groups_at_once=1 hydra.launcher.max_members={fits(1)}"
+    else:
+        hint = f"one run alone needs {per_member / 1e9:.1f} GB: set a smaller buffer.capacity"
+    k, per, env = peak[0]
+    raise ConfigError(f"the ensemble's groups would need about {total / 1e9:.1f} GB once their replay memory is full "
+                      f"({len(peak)} group(s) at a time, the largest {k} runs x {per / 1e9:.2f} GB on {env}), "
+                      f"more than 90% of the {available / 1e9:.1f} GB available; {hint}")
+
+
+def _without_hydra(cfg: DictConfig) -> DictConfig:
+    """A job's config as its task function sees it (what ensemble.group_key groups by)."""
+    plain = OmegaConf.to_container(cfg, resolve=False)
+    plain.pop("hydra", None)
+    return OmegaConf.create(plain)
+
+
+PROCESS_BYTES = 500 * 2**20  # a group's process: torch, the simulator, networks and Adam state (measured about 0.4 GB)
+
+
+def _env_dims(env_cfg: DictConfig) -> tuple[int, int] | None:
+    try:
+        from klperbench.envs import make_env
+
+        env = make_env(env_cfg, seed=0)
+        dims = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+        env.close()
+        return dims
+    except Exception:
+        return None
+
+
+def _check_sweep_job(hydra, master: DictConfig, job: list[str], checked: dict) -> DictConfig:
     seeds = [o.partition("=")[2] for o in job if o.lstrip("+~").startswith("seed=")]
     if seeds and seeds[-1].lstrip("-").isdigit() and int(seeds[-1]) < 0:
         raise ConfigError(f"seed must be >= 0, got {seeds[-1]}")
     key = tuple(o for o in job if not o.lstrip("+~").startswith("seed="))
     if key in checked:
-        return
+        return checked[key]
     try:
         cfg = hydra.config_loader.load_sweep_config(master, list(job))
     except Exception as e:
         raise ConfigError(hydra_message(e, hydra, job)) from None
     check_job(cfg)
-    checked.add(key)
+    checked[key] = cfg
+    return cfg
 
 
 def _compose(hydra, overrides: list[str], mode, validate_sweeps: bool = True) -> DictConfig:

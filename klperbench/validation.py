@@ -45,6 +45,17 @@ def cpu_has_bf16() -> bool:
     return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
+def available_memory() -> int | None:
+    """Bytes of memory available to new processes (MemAvailable in /proc/meminfo), None if unknown."""
+    try:
+        for line in open("/proc/meminfo"):
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
 def check_precision(precision: str, device: torch.device) -> None:
     """precision=fp32|bf16; bf16 refused on a CPU without bf16 instructions (it would emulate bf16 and
     run several times slower than fp32, not faster)."""

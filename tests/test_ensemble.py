@@ -180,7 +180,7 @@ def test_a_member_whose_strategy_raises_leaves_and_the_others_finish(compose, tm
 
 
 def test_grouping_by_task_and_agent_config(compose):
-    from klperbench.ensemble import groups
+    from klperbench.grouping import groups
 
     jobs = [(compose(["env=pendulum", f"buffer={b}", f"seed={s}"]), f"{b}{s}") for b in ("klper", "per") for s in range(3)]
     jobs += [(compose(["env=hopper", "seed=0"]), "hopper"), (compose(["env=pendulum", "agent=ddpg", "seed=0"]), "ddpg"),
@@ -198,12 +198,12 @@ def test_grouping_by_task_and_agent_config(compose):
 
 
 def test_processes_at_once_follow_the_cores_and_threads(compose, monkeypatch):
-    from klperbench import ensemble
+    from klperbench import grouping
 
-    monkeypatch.setattr(ensemble.os, "cpu_count", lambda: 8)
-    assert ensemble.processes_at_once(None, compose([])) == 8
-    assert ensemble.processes_at_once(None, compose(["threads=2"])) == 4
-    assert ensemble.processes_at_once(3, compose([])) == 3
+    monkeypatch.setattr(grouping.os, "cpu_count", lambda: 8)
+    assert grouping.processes_at_once(None, compose([])) == 8
+    assert grouping.processes_at_once(None, compose(["threads=2"])) == 4
+    assert grouping.processes_at_once(3, compose([])) == 3
 
 
 def test_precision_bf16_refused_without_bf16_instructions(monkeypatch):
@@ -378,3 +378,25 @@ def test_bad_cluster_options_are_refused_before_anything_is_written(tmp_path, ba
     p = klperbench_cli(["-m", *TINY, "buffer=uniform,per", "hydra/launcher=ensemble", *cluster, bad, f"hydra.sweep.dir={sweep}"], tmp_path)
     assert p.returncode == 2 and message in p.stderr, p.stderr[-3000:]
     assert p.stderr.startswith("klperbench: error:") and not sweep.exists()
+
+
+def test_groups_that_would_not_fit_in_memory_are_refused_with_the_size_that_fits(compose, monkeypatch):
+    from klperbench import preflight
+    from klperbench.errors import ConfigError
+    from klperbench.grouping import replay_bytes
+    from klperbench.replay.storage import Storage
+
+    storage = Storage(1000, 4, 1)  # InvertedPendulum-v5's sizes: what replay_bytes counts is what Storage holds
+    assert replay_bytes(compose(["buffer.capacity=1000", "train.total_steps=5000"]), 4, 1) == sum(
+        t.numel() * t.element_size() for t in storage._host.values())
+    assert replay_bytes(compose(["buffer.capacity=1000", "train.total_steps=400"]), 4, 1) == 400 * 4 * (2 * 4 + 1 + 2)
+
+    monkeypatch.setattr(preflight, "available_memory", lambda: 4 * 10**9)
+    argv = ["-m", "hydra/launcher=ensemble", "env=inverted_pendulum", "buffer=uniform,per", "seed=0,1,2,3",
+            "train.total_steps=10000000", "buffer.capacity=10000000", "hydra.launcher.groups_at_once=1"]
+    # 8 runs x 1e7 rows x 44 bytes = 3.52 GB + one process (0.5 GB) > 90% of 4 GB; (3.6 - 0.52) / 0.44 -> 6 runs fit
+    with pytest.raises(ConfigError, match=r"about 4\.0 GB .* the largest 8 runs x 0\.44 GB on inverted_pendulum.*"
+                                          r"4\.0 GB available; set hydra\.launcher\.max_members=6$"):
+        preflight.check_command(argv)
+    assert preflight.check_command([*argv, "hydra.launcher.max_members=6"]) == 8
+    assert preflight.check_command([*argv, "hydra.launcher.cluster=local"]) == 8  # a cluster's nodes are not this machine
