@@ -1,13 +1,17 @@
-"""Parity of klperbench's TD3 (uniform replay) with stable-baselines3's TD3 under the same settings.
+"""Parity of klperbench's TD3 or DDPG (uniform replay) with stable-baselines3's under the same settings.
 
     pip install -e '.[bench]'
-    python benchmarks/parity_sb3.py                              # HalfCheetah-v5, 5 seeds x 100k steps each
+    python benchmarks/parity_sb3.py                              # TD3, HalfCheetah-v5, 5 seeds x 100k steps each
+    python benchmarks/parity_sb3.py --agent ddpg --steps 50000 --start 10000 --seeds 3   # DDPG at a shorter budget
     python benchmarks/parity_sb3.py --steps 3000 --start 1000 --seeds 2 --eval-every 1000   # a smoke run
 
 Both sides use the KLPER paper's TD3 settings: 256-256 networks, Adam lr 1e-3, batch 256, `--start`
 uniform-random steps (25k), exploration noise N(0, (0.1 scale)^2), target smoothing 0.2 / clip 0.5,
 policy delay 2, tau 0.005, gamma 0.99, a 1M replay buffer, one update per step, and bootstrapping
 through time-limit truncation (SB3: handle_timeout_termination=True; klperbench: terminated only).
+`--agent ddpg`: the KLPER paper's DDPG on both sides: 400-300 networks, Adam actor 1e-4 / critic
+3e-4 (SB3 has one learning rate for both: its schedule is switched off and each optimizer set), batch
+64, tau 0.005, no target smoothing, the actor every update, one critic, no weight decay.
 The evaluation protocol is klperbench's for both: the deterministic actor every `--eval-every` steps
 (and at step 0) over `--eval-episodes` episodes of a separate env reset with seeds eval_seed + i.
 
@@ -34,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def klperbench_runs(args, out: Path) -> list[float]:
     sweep = out / "klperbench"
-    cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", "agent=td3", "buffer=uniform",
+    cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", f"agent={args.agent}", "buffer=uniform",
            f"seed=0-{args.seeds - 1}", f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
            f"train.eval_every={args.eval_every}", f"train.eval_episodes={args.eval_episodes}", "log.progress=lines",
            "hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}", f"hydra.sweep.dir={sweep}"]
@@ -43,10 +47,10 @@ def klperbench_runs(args, out: Path) -> list[float]:
 
 
 def sb3_run(args, seed: int, out: Path) -> float:
-    """One SB3 TD3 run, written as a klperbench-shaped run directory; returns its final return."""
+    """One SB3 TD3 or DDPG run, written as a klperbench-shaped run directory; returns its final return."""
     import torch
     from omegaconf import OmegaConf
-    from stable_baselines3 import TD3
+    from stable_baselines3 import DDPG, TD3
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import NormalActionNoise
 
@@ -57,20 +61,30 @@ def sb3_run(args, seed: int, out: Path) -> float:
     from klperbench.member import derived_seeds
 
     torch.set_num_threads(1)
-    cfg = compose([f"env={args.env}", "buffer=uniform", f"seed={seed}", "agent.name=sb3_td3",
+    name = f"sb3_{args.agent}"
+    cfg = compose([f"env={args.env}", f"agent={args.agent}", "buffer=uniform", f"seed={seed}", f"agent.name={name}",
                    f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
                    f"train.eval_every={args.eval_every}", f"train.eval_episodes={args.eval_episodes}"])
-    run_dir = out / "sb3" / f"{seed}_sb3_td3_uniform_{args.env}_seed{seed}"
+    run_dir = out / "sb3" / f"{seed}_{name}_uniform_{args.env}_seed{seed}"
     (run_dir / ".hydra").mkdir(parents=True, exist_ok=True)
     (run_dir / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
     s_env = derived_seeds(seed, 5)[0]
     env, eval_env = make_env(cfg.env, seed=s_env % 2**31), make_env(cfg.env, seed=(s_env + 1) % 2**31)
     eval_seed = (s_env + 1) % 2**31
     scale = (env.action_space.high - env.action_space.low) / 2
-    model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=args.start, batch_size=256,
-                tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_delay=2, target_policy_noise=0.2,
-                target_noise_clip=0.5, action_noise=NormalActionNoise(np.zeros_like(scale), 0.1 * scale),
-                policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
+    noise = NormalActionNoise(np.zeros_like(scale), 0.1 * scale)
+    if args.agent == "td3":
+        model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=args.start, batch_size=256,
+                    tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_delay=2, target_policy_noise=0.2,
+                    target_noise_clip=0.5, action_noise=noise, policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
+    else:
+        model = DDPG("MlpPolicy", env, learning_rate=1e-4, buffer_size=1_000_000, learning_starts=args.start, batch_size=64,
+                     tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
+                     policy_kwargs={"net_arch": [400, 300]}, seed=seed, device="cpu", verbose=0)
+        for optimizer, lr in ((model.actor.optimizer, 1e-4), (model.critic.optimizer, 3e-4)):
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+        model._update_learning_rate = lambda optimizers: None  # keep the two rates (SB3 would set both to one)
     table = EvalTable(run_dir / "eval.csv")
 
     class Actor:  # klperbench's evaluate() calls agent.act(obs tensor) -> action tensor
@@ -91,6 +105,9 @@ def sb3_run(args, seed: int, out: Path) -> float:
 
     evaluate_at(0)
     model.learn(total_timesteps=args.steps, callback=Every())
+    if args.agent == "ddpg":  # the two learning rates held through training
+        assert {g["lr"] for g in model.actor.optimizer.param_groups} == {1e-4}, model.actor.optimizer
+        assert {g["lr"] for g in model.critic.optimizer.param_groups} == {3e-4}, model.critic.optimizer
     final = list(np.genfromtxt(run_dir / "eval.csv", delimiter=",", names=True)["return_mean"])[-1]
     (run_dir / "status.json").write_text(json.dumps({"status": "finished", "final_eval_return": float(final)}))
     return float(final)
@@ -99,6 +116,7 @@ def sb3_run(args, seed: int, out: Path) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="halfcheetah", help="a klperbench env config name (default halfcheetah)")
+    p.add_argument("--agent", choices=("td3", "ddpg"), default="td3")
     p.add_argument("--steps", type=int, default=100_000)
     p.add_argument("--start", type=int, default=25_000)
     p.add_argument("--seeds", type=int, default=5)
@@ -112,7 +130,7 @@ def main() -> None:
 
     from klperbench.report import stats
 
-    print(f"CPU: {cpu_model()}; {args.env}, {args.seeds} seeds x {args.steps} steps, {args.jobs} runs at once", flush=True)
+    print(f"CPU: {cpu_model()}; {args.agent}, {args.env}, {args.seeds} seeds x {args.steps} steps, {args.jobs} runs at once", flush=True)
     ours = klperbench_runs(args, args.out)
     with ProcessPoolExecutor(args.jobs) as pool:
         theirs = list(pool.map(sb3_run, [args] * args.seeds, range(args.seeds), [args.out] * args.seeds))
@@ -121,7 +139,8 @@ def main() -> None:
     nx, ny = (x - lo) / (hi - lo), (y - lo) / (hi - lo)  # for the IQM intervals on a common scale
     print("| implementation | seeds | final return mean | std (ddof=1) | IQM [95% CI] |")
     print("|---|---|---|---|---|")
-    for name, raw, norm in (("klperbench TD3", x, nx), ("stable-baselines3 TD3", y, ny)):
+    agent = args.agent.upper()
+    for name, raw, norm in ((f"klperbench {agent}", x, nx), (f"stable-baselines3 {agent}", y, ny)):
         iqm, ci_lo, ci_hi = stats.iqm_with_ci(norm, reps=5000)
         back = lambda v: lo + v * (hi - lo)  # noqa: E731
         print(f"| {name} | {raw.size} | {raw.mean():.1f} | {raw.std(ddof=1):.1f} | {back(iqm):.1f} [{back(ci_lo):.1f}, {back(ci_hi):.1f}] |")
