@@ -125,6 +125,8 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=2, help="runs at once (one torch thread each)")
     p.add_argument("--out", type=Path, default=ROOT / "outputs" / "parity_sb3")
     args = p.parse_args()
+    if args.seeds < 2:
+        p.error("--seeds must be >= 2 (the intervals and P(klperbench > SB3) need two runs a side)")
 
     from machine import cpu_model
 
