@@ -145,38 +145,43 @@ def test_a_diverging_member_leaves_and_the_others_finish(compose, tmp_path):
     assert [e["return_mean"] for e in results[2].evaluations] == [e["return_mean"] for e in solo.evaluations]  # unaffected
 
 
-@pytest.mark.parametrize("where", ["sample", "choose", "update", "indices"])
-def test_a_member_whose_strategy_raises_leaves_and_the_others_finish(compose, tmp_path, where):
-    """A strategy that raises (in sample, in KLPER's choose, in its feedback) or hands back an index
-    its storage does not have fails its member alone, with its error in status.json at that step;
-    the other members finish and equal their solo runs (float64)."""
+def test_a_member_whose_strategy_raises_leaves_and_the_others_finish(compose, tmp_path):
+    """Strategies that raise (in sample, in KLPER's choose, in their feedback) or hand back an index
+    their storage does not have fail their members alone, each with its error in status.json at
+    that step; the clean member finishes and equals its solo run (float64)."""
     from klperbench.train import Trainer
 
-    buffer = "klper" if where == "choose" else "uniform"
-    jobs = [(compose([*TINY, f"seed={s}", f"buffer={buffer}", "precision=fp64"]), tmp_path / f"m{s}") for s in range(3)]
+    broken_in = [None, "sample", "indices", "choose", "update"]  # member k's fault (None: clean)
+    buffers = ["klper" if where == "choose" else "uniform" for where in broken_in]
+    jobs = [(compose([*TINY, f"seed={k}", f"buffer={b}", "precision=fp64"]), tmp_path / f"m{k}") for k, b in enumerate(buffers)]
     trainer = Trainer.group(jobs)
-    bad = trainer.runs[1].member.strategy
-    plain = getattr(bad, "sample" if where == "indices" else where)
 
-    def broken(*args):
-        step = args[-1].step if where != "update" else trainer.step
-        if step >= 400:
+    def breaking(where, plain):
+        def broken(*args):
+            step = trainer.step if where == "update" else args[-1].step
+            if step < 400:
+                return plain(*args)
             if where == "indices":
                 b = plain(*args)
                 b.indices = b.indices + 10**6
                 return b
             raise RuntimeError(f"plugin bug in {where}")
-        return plain(*args)
+        return broken
 
-    setattr(bad, "sample" if where == "indices" else where, broken)
+    for k, where in enumerate(broken_in):
+        if where is not None:
+            name = "sample" if where == "indices" else where
+            strategy = trainer.runs[k].member.strategy
+            setattr(strategy, name, breaking(where, getattr(strategy, name)))
     results = trainer.run_all()
-    assert results[0].error is None and results[2].error is None and results[1].error is not None
     statuses = [json.loads((d / "status.json").read_text()) for _, d in jobs]
-    assert [s["status"] for s in statuses] == ["finished", "failed", "finished"]
-    assert statuses[1]["env_step"] == 400
-    assert ("IndexError" if where == "indices" else f"RuntimeError: plugin bug in {where}") in statuses[1]["error"]
-    solo = Trainer(compose([*TINY, "seed=2", f"buffer={buffer}", "precision=fp64"]), tmp_path / "solo2").run()
-    assert [e["return_mean"] for e in results[2].evaluations] == [e["return_mean"] for e in solo.evaluations]  # unaffected
+    assert [s["status"] for s in statuses] == ["finished", "failed", "failed", "failed", "failed"]
+    assert results[0].error is None and all(r.error is not None for r in results[1:])
+    for where, status in zip(broken_in[1:], statuses[1:]):
+        assert status["env_step"] == 400
+        assert ("IndexError" if where == "indices" else f"RuntimeError: plugin bug in {where}") in status["error"], status
+    solo = Trainer(compose([*TINY, "seed=0", "buffer=uniform", "precision=fp64"]), tmp_path / "solo0").run()
+    assert [e["return_mean"] for e in results[0].evaluations] == [e["return_mean"] for e in solo.evaluations]  # unaffected
 
 
 def test_grouping_by_task_and_agent_config(compose):
