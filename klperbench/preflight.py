@@ -13,6 +13,7 @@ same one-line form.
 from __future__ import annotations
 
 import difflib
+import logging
 import re
 import tempfile
 from pathlib import Path
@@ -154,6 +155,10 @@ PROCESS_BYTES = 500 * 2**20  # a group's process: torch, the simulator, networks
 
 
 def _env_dims(env_cfg: DictConfig) -> tuple[int, int] | None:
+    """(obs, action) sizes of a task, made once here; None if it cannot be made (said when it runs).
+    The simulator's own warnings stay quiet: the runs log them."""
+    quiet = logging.getLogger("klperbench.mujoco")
+    was, quiet.disabled = quiet.disabled, True
     try:
         from klperbench.envs import make_env
 
@@ -163,6 +168,8 @@ def _env_dims(env_cfg: DictConfig) -> tuple[int, int] | None:
         return dims
     except Exception:
         return None
+    finally:
+        quiet.disabled = was
 
 
 def _check_sweep_job(hydra, master: DictConfig, job: list[str], checked: dict) -> DictConfig:
