@@ -24,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from klperbench.files import write_text_atomic
 from klperbench.grouping import groups, processes_at_once
-from klperbench.groups import run_here, run_on_cluster
+from klperbench.groups import run_here, run_on_cluster, run_on_ray
 from klperbench.rundir import read_status
 from klperbench.sweep import JOB_CONFIG
 
@@ -61,8 +61,11 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
              len(jobs), len(planned), "s" * (len(planned) != 1), f"one {cluster} job each" if cluster else f"{at_once} at a time",
              "; ".join(f"{len(g)} x {g[0][0].agent.name} on {g[0][0].env.name}" for g in planned))
     dirs = [[run_dir for _, run_dir in g] for g in planned]
-    if cluster:
-        run_on_cluster(dirs, launcher.options, Path(str(config.hydra.sweep.dir)) / ".submitit", int(jobs[0][0].threads or 1))
+    threads = int(jobs[0][0].threads or 1)
+    if cluster == "ray":
+        run_on_ray(dirs, launcher.options, threads)
+    elif cluster:
+        run_on_cluster(dirs, launcher.options, Path(str(config.hydra.sweep.dir)) / ".submitit", threads)
     else:
         run_here(dirs, at_once)
     for ret, (_, run_dir) in zip(returns, jobs):

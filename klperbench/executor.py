@@ -1,12 +1,13 @@
-"""submitit's executor for the ensemble launcher's `hydra.launcher.cluster` (groups.py), built from
-the launcher's options; the preflight builds one too, so bad options are refused before any job
-directory is written."""
+"""The ensemble launcher's `hydra.launcher.cluster` (groups.py): submitit's executor for slurm and
+local, built from the launcher's options, or Ray's init arguments for ray. The preflight builds the
+same, so bad options are refused before any job directory is written."""
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
-CLUSTERS = ("local", "slurm")
+CLUSTERS = ("local", "slurm", "ray")
 
 
 def executor_parameters(options, threads: int) -> tuple[dict, dict]:
@@ -24,6 +25,8 @@ def executor(options, folder: Path, threads: int):
     """The submitit executor of `options.cluster`; ValueError naming the problem for bad options."""
     if options.cluster not in CLUSTERS:
         raise ValueError(f"hydra.launcher.cluster must be one of {', '.join(CLUSTERS)} or null (the groups train here), got {options.cluster!r}")
+    if options.cluster == "ray":
+        return ray_init_arguments(options)
     try:
         import submitit
     except ImportError:
@@ -41,3 +44,11 @@ def executor(options, folder: Path, threads: int):
         said = "; ".join(line.strip() for line in str(e).splitlines() if line.strip() and not line.startswith("As a reminder"))
         raise ValueError(f"hydra.launcher: submitit refused a parameter: {said}") from None
     return ex
+
+
+def ray_init_arguments(options) -> dict:
+    """ray.init's keyword arguments (hydra.launcher.ray: address=auto for a running cluster, or a local
+    instance's num_cpus, ...); ValueError if Ray is not installed."""
+    if importlib.util.find_spec("ray") is None:
+        raise ValueError("hydra.launcher.cluster=ray needs klperbench's optional extra 'ray': pip install 'klperbench[ray]'")
+    return dict(options.ray or {})

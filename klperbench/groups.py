@@ -1,6 +1,7 @@
 """Where an ensemble launcher's groups train: child processes on this machine, or one cluster job
-per group through submitit (`hydra.launcher.cluster=slurm`: one SLURM array task per group; `local`:
-submitit's local executor, the same path on one machine, which the tests run).
+per group: through submitit (`hydra.launcher.cluster=slurm`: one SLURM array task per group; `local`:
+submitit's local executor, the same path on one machine, which the tests run), or one Ray task per
+group (`cluster=ray`, on a running Ray cluster or a local instance).
 
     here:     python -m klperbench.job DIR_1 ... DIR_K       groups_at_once children at a time
     cluster:  executor.batch(): GroupJob([DIR_1 ... DIR_K]) per group (an array of len(groups) tasks)
@@ -22,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from klperbench.executor import executor
+from klperbench.executor import executor, ray_init_arguments
 from klperbench.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
 from klperbench.rundir import read_status, write_status
 from klperbench.sweep import _submitit_requeue_handler, _wait_forwarding_signals, record_killed, resume_point
@@ -124,3 +125,28 @@ def run_on_cluster(planned: list[list[Path]], options, folder: Path, threads: in
                 write_status(run_dir, status="failed", error=f"its group's cluster job {job.job_id} failed ({reason}); {resume_point(run_dir)}")
             log.error("the cluster job %s of a group of %d runs failed: %s", job.job_id, len(dirs), reason)
 
+
+
+def train_group(dirs: list[str]) -> int:
+    """A group trained where this function runs (a Ray task): its child, signals passed on."""
+    return GroupJob([Path(d) for d in dirs])()
+
+
+def run_on_ray(planned: list[list[Path]], options, threads: int) -> None:
+    """One Ray task per group (each takes `threads` CPUs), then wait for all of them. A task that dies
+    (its worker or node lost) leaves its unfinished members failed, resumable."""
+    import ray
+
+    if not ray.is_initialized():
+        ray.init(**ray_init_arguments(options))
+    task = ray.remote(num_cpus=threads, max_retries=0)(train_group)
+    refs = [task.remote([str(d) for d in dirs]) for dirs in planned]
+    log.info("ensemble launcher: %d group%s submitted as Ray tasks", len(refs), "s" * (len(refs) != 1))
+    for ref, dirs in zip(refs, planned):
+        try:
+            ray.get(ref)
+        except Exception as e:  # ray.exceptions.WorkerCrashedError, TaskError, ...
+            reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            for run_dir in unfinished(dirs):
+                write_status(run_dir, status="failed", error=f"its group's Ray task failed ({reason}); {resume_point(run_dir)}")
+            log.error("the Ray task of a group of %d runs failed: %s", len(dirs), reason)

@@ -96,7 +96,12 @@ def check_launcher(launcher: DictConfig) -> None:
         if value is not None and (not isinstance(value, int) or value < 1):
             raise ConfigError(f"hydra.launcher.{key} must be an integer >= 1 or null (automatic), got {value!r} "
                               "(max_members: runs trained together in one process; groups_at_once: such processes at a time)")
-    if launcher.get("cluster") is not None:
+    if launcher.get("cluster") == "ray":
+        try:
+            executor(launcher, Path("."), 1)  # Ray installed; its init arguments are Ray's to check
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+    elif launcher.get("cluster") is not None:
         for key, least in (("timeout_min", 1), ("array_parallelism", 1), ("signal_delay_s", 0), ("max_num_timeout", 0)):
             if not isinstance(launcher.get(key), int) or launcher.get(key) < least:
                 raise ConfigError(f"hydra.launcher.{key} must be an integer >= {least}, got {launcher.get(key)!r}")

@@ -367,8 +367,30 @@ def test_cluster_groups_run_as_submitit_jobs_and_a_requeued_group_resumes_exactl
         assert (d / "eval.csv").read_text() == (here / d.name / "eval.csv").read_text()
 
 
+def test_cluster_ray_trains_each_group_as_one_ray_task(tmp_path):
+    """hydra.launcher.cluster=ray on a local Ray instance: two tasks are two groups, two Ray tasks,
+    and each member's evaluations equal those of the same groups trained here."""
+    pytest.importorskip("ray")
+    args = ["-m", *TINY, "threads=1", "env=inverted_pendulum,pendulum", "buffer=uniform,per", "seed=0", "hydra/launcher=ensemble",
+            "hydra.launcher.max_members=2"]
+    here = tmp_path / "here"
+    assert klperbench_cli([*args, f"hydra.sweep.dir={here}"], tmp_path).returncode == 0
+    sweep = tmp_path / "ray"
+    ray = ["hydra.launcher.cluster=ray", "+hydra.launcher.ray.num_cpus=2", "+hydra.launcher.ray.include_dashboard=false",
+           "+hydra.launcher.ray._node_ip_address=127.0.0.1"]
+    p = klperbench_cli([*args, *ray, f"hydra.sweep.dir={sweep}"], tmp_path, env={"RAY_AUTH_MODE": "disabled", "RAY_USAGE_STATS_ENABLED": "0"})
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "4 jobs in 2 groups of one task and agent config, one ray job each" in p.stdout + p.stderr
+    assert "2 groups submitted as Ray tasks" in p.stdout + p.stderr
+    runs = sorted(d.name for d in sweep.iterdir() if d.is_dir() and not d.name.startswith("."))
+    assert len(runs) == 4
+    for name in runs:
+        assert json.loads((sweep / name / "status.json").read_text())["members_together"] == 2
+        assert (sweep / name / "eval.csv").read_text() == (here / name / "eval.csv").read_text()
+
+
 @pytest.mark.parametrize("bad, message", [
-    ("hydra.launcher.cluster=kubernetes", "hydra.launcher.cluster must be one of local, slurm or null (the groups train here), got 'kubernetes'"),
+    ("hydra.launcher.cluster=kubernetes", "hydra.launcher.cluster must be one of local, slurm, ray or null (the groups train here), got 'kubernetes'"),
     ("hydra.launcher.timeout_min=0", "hydra.launcher.timeout_min must be an integer >= 1, got 0"),
     ("+hydra.launcher.submitit.slurm_partitoin=cpu", "Unknown argument 'partitoin' for executor 'slurm' in parameter 'slurm_partitoin'"),
     ("hydra.launcher.submitit.slurm_qos=low", "could not override hydra.launcher.submitit.slurm_qos: Key 'slurm_qos' is not in struct; "

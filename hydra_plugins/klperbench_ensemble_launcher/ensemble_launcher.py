@@ -22,7 +22,8 @@ class EnsembleLauncherConf:
     # Group processes at the same time on this machine; null: one per `threads` cores (CPU), one on a GPU.
     groups_at_once: Optional[int] = None
     # null: the groups train here. slurm: one SLURM array task per group, through submitit (extra
-    # 'slurm'); local: submitit's local executor (the same path on this machine). Options below as in
+    # 'slurm'); local: submitit's local executor (the same path on this machine); ray: one Ray task
+    # per group (extra 'ray'). Options below as in
     # conf/hydra/launcher/slurm.yaml; any other submitit parameter by its AutoExecutor name in `submitit`
     # with a leading '+' (e.g. +hydra.launcher.submitit.slurm_account=abc).
     cluster: Optional[str] = None
@@ -35,6 +36,9 @@ class EnsembleLauncherConf:
     gpus_per_node: Optional[int] = None
     array_parallelism: int = 90
     submitit: Dict[str, Any] = field(default_factory=dict)
+    # cluster=ray: ray.init's arguments, with a leading '+' (+hydra.launcher.ray.address=auto for a
+    # running cluster; empty: a local instance). Each group is one Ray task of `threads` CPUs.
+    ray: Dict[str, Any] = field(default_factory=dict)
 
 
 ConfigStore.instance().store(group="hydra/launcher", name="ensemble", node=EnsembleLauncherConf, provider="klperbench")
