@@ -85,8 +85,8 @@ def unfinished(dirs: list[Path]) -> list[Path]:
 
 
 class GroupJob:
-    """One group as the callable of a submitit job: pickled, run in the cluster task, and requeued as
-    itself after a preemption or time-limit signal (submitit calls `checkpoint`)."""
+    """One group as the callable of a cluster task (a submitit job, a Ray task): pickled, run there,
+    and under submitit requeued as itself after a preemption or time-limit signal (`checkpoint`)."""
 
     def __init__(self, dirs: list[Path]):
         self.dirs = [str(d) for d in dirs]
@@ -120,11 +120,16 @@ def run_on_cluster(planned: list[list[Path]], options, folder: Path, threads: in
         try:
             job.result()
         except Exception as e:  # submitit's FailedJobError / UncompletedJobError: the task itself failed
-            reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            for run_dir in unfinished(dirs):
-                write_status(run_dir, status="failed", error=f"its group's cluster job {job.job_id} failed ({reason}); {resume_point(run_dir)}")
-            log.error("the cluster job %s of a group of %d runs failed: %s", job.job_id, len(dirs), reason)
+            task_failed(dirs, f"cluster job {job.job_id}", e)
 
+
+def task_failed(dirs: list[Path], task: str, e: Exception) -> None:
+    """A group's cluster task died without its members saying so: each unfinished member failed,
+    with where it resumes from."""
+    reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+    for run_dir in unfinished(dirs):
+        write_status(run_dir, status="failed", error=f"its group's {task} failed ({reason}); {resume_point(run_dir)}")
+    log.error("the %s of a group of %d runs failed: %s", task, len(dirs), reason)
 
 
 def train_group(dirs: list[str]) -> int:
@@ -146,7 +151,4 @@ def run_on_ray(planned: list[list[Path]], options, threads: int) -> None:
         try:
             ray.get(ref)
         except Exception as e:  # ray.exceptions.WorkerCrashedError, TaskError, ...
-            reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            for run_dir in unfinished(dirs):
-                write_status(run_dir, status="failed", error=f"its group's Ray task failed ({reason}); {resume_point(run_dir)}")
-            log.error("the Ray task of a group of %d runs failed: %s", len(dirs), reason)
+            task_failed(dirs, "Ray task", e)

@@ -1,6 +1,5 @@
 """Sum tree, PER sampling distribution, importance weights and beta schedule against their formulas."""
 
-import math
 
 import numpy as np
 import pytest

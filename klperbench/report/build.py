@@ -377,7 +377,7 @@ def _write_index(report: Report, out: Path) -> None:
         md += ["", f"### The Rerun viewer on {report.screenshot[1]}", "", "![viewer](viewer.png)"]
     md += ["", "## Open in the Rerun viewer", "", "```sh"] + [f"# {lab}\n{cmd}" for lab, cmd in commands] + ["```", ""]
     (out / "index.md").write_text("\n".join(md))
-    body = [f"<h1>klperbench report</h1>"]
+    body = ["<h1>klperbench report</h1>"]
     if report.notes:
         body += ["<h2>Completeness</h2><ul>"] + [f"<li>{html.escape(n)}</li>" for n in report.notes] + ["</ul>"]
     body += ["<h2>Results per task</h2>", _md_table_html(out / "results.md"), "<h2>Aggregate</h2>",
