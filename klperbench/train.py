@@ -74,6 +74,8 @@ class Trainer:
         for r in runs:
             r.build()
         self.device, self.precision = runs[0].device, first.precision
+        if self.precision == "bf16":
+            log.warning("precision=bf16: learning parity with fp32 is not established yet (README, Speed); compare before relying on it")
         self.step = 0
 
     # the (first) run's parts, for scripts and tests

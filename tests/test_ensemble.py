@@ -81,6 +81,32 @@ def test_fp32_members_differ_from_solo_by_rounding_only():
             assert torch.allclose(p, q, rtol=0, atol=1e-5)
 
 
+def test_bf16_keeps_the_last_layer_in_full_precision():
+    """Under bf16 autocast the hidden layers run in bf16 and the last Linear in float32: Q values are
+    not rounded to bf16's 8 significant bits (which drowned Hopper's per-step reward and collapsed TD3
+    there). The output equals a float32 last layer over the bf16 hidden activations, computed here
+    independently with torch.nn.functional."""
+    from torch.nn import functional as F
+
+    from klperbench.agents.stack import Stack
+
+    agents = [make(TD3, TD3Config(hidden=[32, 32]), s, torch.float32) for s in range(2)]
+    st = Stack(agents, {"critic": (["critic1", "critic2"], 1e-3, 0.0)}, precision="bf16")
+    obs, act = torch.randn(2, 64, OBS) * 5, torch.rand(2, 64, ACT) * 2 - 1
+    with st.autocast():
+        q = st.net("critic1")(obs, act)
+    assert q.dtype == torch.float32
+    assert (q.to(torch.bfloat16).float() != q).float().mean() > 0.9  # not bf16 values
+    for k, agent in enumerate(agents):
+        (w1, b1), (w2, b2), (w3, b3) = [(m.weight, m.bias) for m in agent.critic1.net if isinstance(m, torch.nn.Linear)]
+        bf = lambda t: t.to(torch.bfloat16)  # noqa: E731
+        x = torch.cat([obs[k], act[k]], -1)
+        h = torch.relu(F.linear(bf(x), bf(w1), bf(b1)))
+        h = torch.relu(F.linear(h, bf(w2), bf(b2)))
+        expected = F.linear(h.float(), w3, b3).squeeze(-1)
+        torch.testing.assert_close(q[k], expected, rtol=1e-5, atol=1e-5)
+
+
 def test_member_modules_share_memory_with_the_stack_and_load_into_it():
     members = [make(TD3, TD3Config(hidden=[8]), s, torch.float32) for s in range(2)]
     stack = TD3.stack_members(members)

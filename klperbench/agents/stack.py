@@ -28,12 +28,21 @@ PRECISIONS = ("fp32", "bf16", "fp64")
 
 def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
     """The Linear/ReLU/Tanh layers of an nn.Sequential, with weights (K, out, in) and biases (K, out):
-    x (K, n, in) -> (K, n, out); member k's slice is member k's network (x_k W_k^T + b_k per layer)."""
-    i = 0
+    x (K, n, in) -> (K, n, out); member k's slice is member k's network (x_k W_k^T + b_k per layer).
+
+    Under bf16 autocast (precision=bf16) the last Linear runs in the weights' precision: a Q value
+    rounded to bf16 (8 significant bits: a spacing of 1 at Q = 150) drowns the per-step reward that
+    TD learning regresses on, and TD3 on Hopper-v5 then collapses to a saturated policy at once
+    (README, "Speed"); the hidden layers, where the matmul time is, stay in bf16."""
+    i, last = 0, 2 * sum(kind is nn.Linear for kind in kinds) - 2
     for kind in kinds:
         if kind is nn.Linear:
             weight, bias = params[i], params[i + 1]
-            x = torch.baddbmm(bias.unsqueeze(-2), x, weight.transpose(-1, -2))
+            if i == last and x.dtype != weight.dtype:
+                with torch.autocast(device_type=x.device.type, enabled=False):
+                    x = torch.baddbmm(bias.unsqueeze(-2), x.to(weight.dtype), weight.transpose(-1, -2))
+            else:
+                x = torch.baddbmm(bias.unsqueeze(-2), x, weight.transpose(-1, -2))
             i += 2
         elif kind is nn.ReLU:
             x = torch.relu(x)
