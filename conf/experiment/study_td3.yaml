@@ -1,9 +1,10 @@
 # @package _global_
 # The first study (docs/study_td3/): TD3 on HalfCheetah-v5 and Hopper-v5, the five strategies (KLPER,
 # its two controls, PER, uniform) x 3 seeds, 100k steps per run (25k random first, the paper's
-# hyperparameters), evaluation every 5,000 steps over 5 episodes. As run for docs/study_td3:
+# hyperparameters), evaluation every 5,000 steps over 5 episodes. docs/study_td3 ran it as
 #   klperbench -m experiment=study_td3 hydra/launcher=ensemble hydra.launcher.max_members=15 precision=bf16
-# (30 runs as 2 ensembles of 15; about 2.5 hours on two cores with bf16, AMX Intel).
+# (2 ensembles of 15, about 2 hours each on one core of an AMX Intel); its Hopper half is to be rerun
+# in fp32 (bf16 as it was then collapsed TD3 on Hopper: docs/study_td3/README.md).
 defaults:
   - override /agent: td3
 train:

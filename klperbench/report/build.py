@@ -216,7 +216,7 @@ def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) 
     choice = {label: choice_ratio(d["klper/offpolicy/selected"], d["klper/offpolicy/median"]) for label, d in diagnostics.items()}
     if any(choice.values()):  # KLPER-family lines: was the trained candidate more or less off-policy than a typical one?
         fig = plots.curve_figure(task, choice, "off-policy measure: chosen / median candidate",
-                                 f"{task}: the trained candidate against the median of the N (below 1: less off-policy)")
+                                 f"{task}: chosen candidate / median of the N (below 1: less off-policy)")
         fig.axes[0].axhline(1.0, color="grey", linewidth=0.8, linestyle="--")
         report.figures += plots.save(fig, tmp, f"klper_choice_{_slug(task)}")
     for param in ("buffer.n_candidates", "buffer.sigma"):
