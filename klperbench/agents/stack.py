@@ -34,7 +34,7 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor) 
     rounded to bf16 (8 significant bits: a spacing of 1 at Q = 150) drowns the per-step reward that
     TD learning regresses on, and TD3 on Hopper-v5 then collapses to a saturated policy at once
     (README, "Speed"); the hidden layers, where the matmul time is, stay in bf16."""
-    i, last = 0, 2 * sum(kind is nn.Linear for kind in kinds) - 2
+    i, last = 0, len(params) - 2  # params are the Linears' (weight, bias) pairs: the last one's weight
     for kind in kinds:
         if kind is nn.Linear:
             weight, bias = params[i], params[i + 1]
