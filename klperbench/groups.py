@@ -11,11 +11,15 @@ group (`cluster=ray`, on a running Ray cluster or a local instance).
               (GroupJob.checkpoint), and the requeued task resumes every member from its checkpoint.
 
 A group's process that is killed (SIGKILL, the OOM killer, a lost node) leaves each unfinished member
-failed with its newest checkpoint named, so `klperbench resume=<sweep dir>` resumes every member.
+failed with its newest checkpoint named, so `klperbench resume=<sweep dir>` resumes every member. On a
+cluster the group's child dies with its task (never an orphan still training into the run directories),
+and Ray runs a task whose worker or node was lost again, up to `max_num_timeout` times: the new task
+resumes every member from its newest checkpoint.
 """
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import signal
 import subprocess
@@ -84,6 +88,16 @@ def unfinished(dirs: list[Path]) -> list[Path]:
     return [d for d in dirs if (read_status(d) or {}).get("status") not in ("finished", "failed")]
 
 
+def die_with_parent() -> None:
+    """In a cluster task's child (preexec_fn): SIGKILL when the task's process dies (Linux
+    PR_SET_PDEATHSIG), so a lost task leaves no child training on into the run directories that its
+    retry resumes (the retry's RunLock would otherwise find them busy)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # not Linux: the child outlives a killed task, as any process would
+        pass
+
+
 class GroupJob:
     """One group as the callable of a cluster task (a submitit job, a Ray task): pickled, run there,
     and under submitit requeued as itself after a preemption or time-limit signal (`checkpoint`)."""
@@ -92,7 +106,7 @@ class GroupJob:
         self.dirs = [str(d) for d in dirs]
 
     def __call__(self) -> int:
-        child = subprocess.Popen(child_command(self.dirs))
+        child = subprocess.Popen(child_command(self.dirs), preexec_fn=die_with_parent)
         rc, received, previous = _wait_forwarding_signals(child)
         if rc == EXIT_REQUEUE and received:
             usr_sig, requeue = _submitit_requeue_handler(previous)
@@ -138,13 +152,14 @@ def train_group(dirs: list[str]) -> int:
 
 
 def run_on_ray(planned: list[list[Path]], options, threads: int) -> None:
-    """One Ray task per group (each takes `threads` CPUs), then wait for all of them. A task that dies
-    (its worker or node lost) leaves its unfinished members failed, resumable."""
+    """One Ray task per group (each takes `threads` CPUs), then wait for all of them. A task whose worker
+    or node is lost runs again (Ray's max_retries = max_num_timeout), resuming its members; one that
+    still fails leaves its unfinished members failed, resumable."""
     import ray
 
     if not ray.is_initialized():
         ray.init(**ray_init_arguments(options))
-    task = ray.remote(num_cpus=threads, max_retries=0)(train_group)
+    task = ray.remote(num_cpus=threads, max_retries=int(options.max_num_timeout))(train_group)
     refs = [task.remote([str(d) for d in dirs]) for dirs in planned]
     log.info("ensemble launcher: %d group%s submitted as Ray tasks", len(refs), "s" * (len(refs) != 1))
     for ref, dirs in zip(refs, planned):

@@ -393,25 +393,54 @@ def test_cluster_groups_run_as_submitit_jobs_and_a_requeued_group_resumes_exactl
         assert (d / "eval.csv").read_text() == (here / d.name / "eval.csv").read_text()
 
 
-def test_cluster_ray_trains_each_group_as_one_ray_task(tmp_path):
-    """hydra.launcher.cluster=ray on a local Ray instance: two tasks are two groups, two Ray tasks,
-    and each member's evaluations equal those of the same groups trained here."""
+def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp_path):
+    """hydra.launcher.cluster=ray on a local Ray instance: two tasks are two groups, two Ray tasks. One
+    task's worker is SIGKILLed after its members' first checkpoint: its child dies with it, Ray runs the
+    task again, both its members resume from the checkpoint, and every member's evaluations equal
+    those of the same groups trained here."""
     pytest.importorskip("ray")
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
     args = ["-m", *TINY, "threads=1", "env=inverted_pendulum,pendulum", "buffer=uniform,per", "seed=0", "hydra/launcher=ensemble",
-            "hydra.launcher.max_members=2"]
+            "hydra.launcher.max_members=2", "train.total_steps=3000", "train.checkpoint_every=1000"]
     here = tmp_path / "here"
     assert klperbench_cli([*args, f"hydra.sweep.dir={here}"], tmp_path).returncode == 0
     sweep = tmp_path / "ray"
     ray = ["hydra.launcher.cluster=ray", "+hydra.launcher.ray.num_cpus=2", "+hydra.launcher.ray.include_dashboard=false",
            "+hydra.launcher.ray._node_ip_address=127.0.0.1"]
-    p = klperbench_cli([*args, *ray, f"hydra.sweep.dir={sweep}"], tmp_path, env={"RAY_AUTH_MODE": "disabled", "RAY_USAGE_STATS_ENABLED": "0"})
-    assert p.returncode == 0, p.stderr[-3000:]
-    assert "4 jobs in 2 groups of one task and agent config, one ray job each" in p.stdout + p.stderr
-    assert "2 groups submitted as Ray tasks" in p.stdout + p.stderr
+    env = {**{k: v for k, v in os.environ.items() if k not in ("KLPERBENCH_FAULT", "HYDRA_FULL_ERROR")},
+           "RAY_AUTH_MODE": "disabled", "RAY_USAGE_STATS_ENABLED": "0"}
+    cmd = [str(Path(sys.executable).with_name("klperbench")), *args, *ray, f"hydra.sweep.dir={sweep}"]
+    driver = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    is_pendulum = lambda name: "_pendulum_" in name and "inverted" not in name  # noqa: E731
+    killed, deadline = None, time.time() + 240
+    while killed is None and time.time() < deadline and driver.poll() is None:
+        tables = sweep.glob("*/status.json") if sweep.exists() else []
+        pendulum = [json.loads(t.read_text()) for t in tables if is_pendulum(t.parent.name)]
+        if len(pendulum) == 2 and all(s.get("status") == "running" and s.get("env_step", 0) >= 1200 for s in pendulum):
+            workers = subprocess.run(["pgrep", "-f", "ray::train_group"], capture_output=True, text=True).stdout.split()
+            for pid in map(int, workers):  # the pendulum group's worker: the parent of the child training it
+                children = subprocess.run(["pgrep", "-a", "-P", str(pid)], capture_output=True, text=True).stdout
+                if "klperbench.job" in children and "inverted" not in children:
+                    os.kill(pid, signal.SIGKILL)
+                    killed = pid
+        time.sleep(0.05)
+    assert killed is not None, "the pendulum group's Ray task was not found training"
+    out, err = driver.communicate(timeout=400)
+    assert driver.returncode == 0, err[-3000:]
+    assert "4 jobs in 2 groups of one task and agent config, one ray job each" in out + err
+    assert "2 groups submitted as Ray tasks" in out + err
     runs = sorted(d.name for d in sweep.iterdir() if d.is_dir() and not d.name.startswith("."))
     assert len(runs) == 4
     for name in runs:
-        assert json.loads((sweep / name / "status.json").read_text())["members_together"] == 2
+        status = json.loads((sweep / name / "status.json").read_text())
+        assert status["status"] == "finished" and status["members_together"] == 2
+        assert (status["resumed_from"] in (1000, 2000)) if is_pendulum(name) else status["resumed_from"] is None, (name, status)
         assert (sweep / name / "eval.csv").read_text() == (here / name / "eval.csv").read_text()
 
 

@@ -30,7 +30,7 @@ class EnsembleLauncherConf:
     partition: Optional[str] = None
     timeout_min: int = 240  # per task; a group that needs longer checkpoints and is requeued
     signal_delay_s: int = 120  # SLURM's USR2 this long before the time limit: every member checkpoints
-    max_num_timeout: int = 20  # requeues after a time limit (preemptions do not count)
+    max_num_timeout: int = 20  # requeues after a time limit (preemptions do not count); under cluster=ray: retries of a lost task
     cpus_per_task: Optional[int] = None  # null: the runs' `threads`
     mem_gb: Optional[float] = None  # null: the partition's default (a member holds its replay memory)
     gpus_per_node: Optional[int] = None
