@@ -178,3 +178,17 @@ def test_multirun_across_families(tmp_path):
             assert "train/episode_success" in rec.scalars
         else:
             assert "eval/success_rate" not in rec.scalars and table[0]["success_rate"] is None
+
+
+@pytest.mark.parametrize("name", ["point-maze", "ant-maze"])
+def test_a_maze_leaves_no_model_file_in_the_temp_dir(compose, name, tmp_path, monkeypatch):
+    """gymnasium-robotics writes each maze's generated model to the temp dir and never deletes it;
+    make_env deletes it once MuJoCo has read it, and the env still resets and steps."""
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    env = make_env(env_cfg(compose, name), seed=0)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    env.reset(seed=1)
+    _, reward, *_ = env.step(env.action_space.sample())
+    assert np.isfinite(reward)

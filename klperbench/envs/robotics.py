@@ -12,10 +12,16 @@ siblings) test `model.jnt_type[j] in (mjJNT_HINGE, mjJNT_SLIDE)`; since mujoco 3
 `__eq__` with a numpy.int32 is False (while `numpy.int32(2) == mjJNT_SLIDE` is True), so Fetch's
 reset fails an assertion. `patch_joint_type_comparison()` gives that module a view of `mujoco` whose
 `mjtJoint` members are plain ints, for which both comparison orders hold; nothing else changes.
+
+The mazes (gymnasium-robotics 1.4.2) write their generated model to `<tempdir>/ant_maze<time>.xml` (or
+point_maze) and never delete it: one file per environment made, hundreds in a sweep. MuJoCo reads the
+file once, while the environment is made, so `remove_maze_xml` deletes it right after.
 """
 
 from __future__ import annotations
 
+import os
+import tempfile
 import types
 
 import gymnasium as gym
@@ -85,6 +91,16 @@ class SuccessInfo(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+def remove_maze_xml(env: gym.Env) -> None:
+    """Delete the model file a maze wrote to the temporary directory (read already: see above)."""
+    path = getattr(env.unwrapped, "tmp_xml_file_path", None)
+    if path and os.path.dirname(os.path.abspath(path)) == os.path.abspath(tempfile.gettempdir()):
+        try:
+            os.remove(path)
+        except FileNotFoundError:
+            pass
+
+
 def make_robotics(cfg, kwargs: dict) -> gym.Env:
     import gymnasium_robotics
 
@@ -100,6 +116,7 @@ def make_robotics(cfg, kwargs: dict) -> gym.Env:
         env = gym.make(cfg.id, **kwargs)
     except TypeError as e:
         raise ConfigError(f"env.id={cfg.id!r} rejected env.kwargs={kwargs}: {e}") from None
+    remove_maze_xml(env)
     env = SuccessInfo(env)
     if isinstance(env.observation_space, gym.spaces.Dict):
         return FlattenGoal(env, list(cfg.obs_keys))
