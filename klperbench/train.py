@@ -75,7 +75,8 @@ class Trainer:
             r.build()
         self.device, self.precision = runs[0].device, first.precision
         if self.precision == "bf16":
-            log.warning("precision=bf16: learning parity with fp32 is not established yet (README, Speed); compare before relying on it")
+            log.info("precision=bf16: learning parity with fp32 is shown for TD3 + uniform replay on HalfCheetah-v5 and Hopper-v5 "
+                     "(100k steps, 3 seeds; README, Ensembles); other agents, strategies and budgets are not compared yet")
         self.step = 0
 
     # the (first) run's parts, for scripts and tests
