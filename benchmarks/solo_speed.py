@@ -5,7 +5,8 @@
 
 Arms, each a whole run in this process, alternated over `--repeats` rounds, the median reported:
     minimal      a hand-written TD3 loop on klperbench's Storage: the same networks, fused Adam and
-                 equations, no logging, no diagnostics, no evaluation (the lower bound on overhead)
+                 equations, no logging, no diagnostics, no evaluation (the lower bound on overhead),
+                 with subnormals flushed as klperbench does, and once more with them kept
     klperbench   klperbench's Trainer with uniform, PER and KLPER (N=8) replay
     sb3          stable-baselines3's TD3 with the same hyperparameters
 The figure is training-phase env steps per second: `--steps` steps after `--start` random ones,
@@ -120,6 +121,12 @@ def sb3(env_id: str, steps: int, start: int, seed: int) -> float:
     return (steps - 1) / (marks[start + steps] - marks[start + 1])
 
 
+def flushing(on: bool, arm):
+    """arm() with subnormal floats flushed to zero (on) or kept, on this thread (1 thread by default)."""
+    torch.set_flush_denormal(on)
+    return arm()
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="hopper", help="klperbench env config name (default hopper = Hopper-v5)")
@@ -135,13 +142,17 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     env_id = compose([f"env={args.env}"]).env.id
-    arms = {"minimal TD3 loop": lambda s: minimal(env_id, args.steps, args.start, s)}
+    # klperbench flushes subnormal floats to zero (train.py); the minimal loop runs so too, so that the
+    # ratio measures the loop's overhead, and once more as a plain script runs (subnormals kept) to show
+    # what the flush is worth. SB3 runs as it ships (subnormals kept).
+    arms = {"minimal TD3 loop": lambda s: flushing(True, lambda: minimal(env_id, args.steps, args.start, s)),
+            "minimal TD3 loop, subnormals kept": lambda s: flushing(False, lambda: minimal(env_id, args.steps, args.start, s))}
     for strategy in ("uniform", "per", "klper"):
         arms[f"klperbench {strategy}"] = lambda s, strategy=strategy: klperbench_run(args.env, strategy, args.steps, args.start, s)
     try:
         import stable_baselines3  # noqa: F401
 
-        arms["stable-baselines3 TD3"] = lambda s: sb3(env_id, args.steps, args.start, s)
+        arms["stable-baselines3 TD3"] = lambda s: flushing(False, lambda: sb3(env_id, args.steps, args.start, s))
     except ImportError:
         print("stable-baselines3 not installed (pip install -e '.[bench]'): its arm is skipped")
     print(f"CPU: {cpu_model()}; {env_id}, {args.start} random + {args.steps} training steps, {args.threads} thread(s), "

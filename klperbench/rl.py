@@ -6,7 +6,8 @@ update of every member. A solo run is a group of one; an ensemble of K steps its
     s'_k, r_k, terminated_k, truncated_k = env_k.step(a_k)
     storage_k <- (s_k, a_k, r_k, s'_k, terminated_k)  bootstraps through truncated  store
     B_k = strategy_k.sample(b, ctx_k)              KLPER: one batched scoring pass  sample
-    kappa(B_k), its terms, off-policy measure      the pre-update actors, batched   diagnose
+    A_dot_k = pi_k(S_k) - A_k for kappa(B_k) etc.  the pre-update actors, computed   diagnose
+                                                   over many updates at each flush
     td_error = update of the K members             one stacked TD3 / DDPG step   update
     strategy_k.update(B_k.indices, td_error_k)     e.g. PER's priorities         feed back
 
@@ -37,6 +38,7 @@ class StepResult:
     ended: dict = field(default_factory=dict)
     values: dict = field(default_factory=dict)
     batch: object | None = None
+    diagnosis: tuple | None = None  # the inputs of the trained batch's KL diagnostic (`diagnose`)
     error: str | None = None
     failure: BaseException | None = None
 
@@ -71,28 +73,27 @@ def store(m: Member, step: int, action: np.ndarray) -> dict:
     return ended
 
 
-def diagnose(batches: list, data: list, policy_actions: list, diag_var: torch.Tensor, exploration_std: torch.Tensor) -> list[dict]:
-    """The KL diagnostic of each member's trained batch, with A_dot = pi(S) - A (Eq. 10) under the
-    pre-update actor: the strategy's own A_dot where it has one (KLPER, every update), else from
-    pi(S) of the update's actor step (every policy_delay-th TD3 update, every DDPG update), so no
-    extra actor pass is made. A member with neither this update gets no diagnostic values (its
-    curves have a point every policy_delay updates). Members diagnosed together in one batched call."""
-    a_dot = {}
-    for k, (b, d, pi) in enumerate(zip(batches, data, policy_actions)):
-        if b.a_dot is not None:
-            a_dot[k] = b.a_dot
-        elif pi is not None:
-            a_dot[k] = pi - d.action
-    out = [{} for _ in batches]
-    if not a_dot:
-        return out
-    ks = list(a_dot)
-    own = [batches[k].kl for k in ks]
-    kl = None if any(x is None for x in own) else torch.stack(own)
-    values = trained_batch_diagnostics(torch.stack([a_dot[k] for k in ks]), diag_var, exploration_std, kl)
-    for i, k in enumerate(ks):
-        out[k] = {name: v[i] for name, v in values.items()}
+def diagnose(batches: list, data: list, policy_actions: list) -> list[tuple | None]:
+    """The inputs of the KL diagnostic of each member's trained batch: A_dot = pi(S) - A (Eq. 10) under
+    the pre-update actor, and the strategy's own kappa of it or None. A_dot is the strategy's own where
+    it has one (KLPER, every update), else from pi(S) of the update's actor step (every policy_delay-th
+    TD3 update, every DDPG update), so no extra actor pass is made; a member with neither gets None
+    (its curves have a point every policy_delay updates). The values themselves are computed at the
+    run's next flush, over many updates at once (`diagnostics_of`)."""
+    out = []
+    for b, d, pi in zip(batches, data, policy_actions):
+        a_dot = b.a_dot if b.a_dot is not None else (None if pi is None else pi - d.action)
+        out.append(None if a_dot is None else (a_dot, b.kl))
     return out
+
+
+def diagnostics_of(inputs: list[tuple], ref_var: torch.Tensor, exploration_std: torch.Tensor) -> dict[str, torch.Tensor]:
+    """kappa, its mean and spread terms and the off-policy measure (kl.trained_batch_diagnostics) of
+    n updates' `diagnose` inputs at once: {name: (n,)}. A strategy's own kappa is used where every
+    update has one; otherwise kappa is computed from A_dot for all n."""
+    kls = [kl for _, kl in inputs]
+    kl = torch.stack(kls) if all(x is not None for x in kls) else None
+    return trained_batch_diagnostics(torch.stack([a for a, _ in inputs]), ref_var, exploration_std, kl)
 
 
 def update(g: Group, batches: list, data: list):
@@ -172,13 +173,11 @@ def learn(g: Group, step: int) -> dict[Member, StepResult]:
     result = update(g, batches, data)
     if before is None:
         before = [None] * len(members) if result.policy_actions is None else list(result.policy_actions)
-    lead = members[0]  # a group shares the agent config and the task: one reference, one exploration std
-    diagnostics = diagnose(batches, data, before, lead.diag_var, lead.agent.exploration_std)
+    diagnoses = diagnose(batches, data, before)
     for k, (m, batch) in enumerate(zip(members, batches)):
         values = {name: v[k] for name, v in result.metrics.items()}
-        values.update(diagnostics[k])
         values.update({name: v for name, v in batch.info.items() if v.ndim == 0})
-        out[m] = StepResult(values=values, batch=batch)
+        out[m] = StepResult(values=values, batch=batch, diagnosis=diagnoses[k])
         attempt(failures, m, lambda m=m, batch=batch, k=k: m.strategy.update(batch.indices, result.td_error[k]))
     for m, e in failures.items():
         if m in g.members:  # its feedback failed: it updated this step, and leaves now
@@ -204,5 +203,5 @@ def rl_step(g: Group, step: int) -> dict[Member, StepResult]:
     if not g.members or step < g.members[0].run.train.start_steps or len(g.members[0].storage) < 2:
         return results
     for m, learned in learn(g, step).items():
-        results[m] = StepResult(results[m].ended, learned.values, learned.batch, failure=learned.failure)
+        results[m] = StepResult(results[m].ended, learned.values, learned.batch, learned.diagnosis, failure=learned.failure)
     return results

@@ -25,6 +25,7 @@ import logging
 import shutil
 import time
 from contextlib import ExitStack
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +42,7 @@ from klperbench.logging.rerun_sink import RerunSink, default_blueprint, recordin
 from klperbench.logging.table import EvalTable, read_eval_table
 from klperbench.member import Group
 from klperbench.preemption import Preempted, StopRequest
-from klperbench.rl import rl_step
+from klperbench.rl import diagnostics_of, rl_step
 from klperbench.run_state import Outputs, Run
 from klperbench.rundir import CONFIG, EVAL_TABLE, RECORDING, RunLock, RunResult, finished_status, last_eval, write_status
 
@@ -68,6 +69,11 @@ class Trainer:
     def _build(self, runs: list[Run]) -> None:
         self.runs = runs
         first = runs[0].run_cfg
+        # Subnormal floats (below 1.2e-38: Adam's second moments of tiny gradients, small activations)
+        # take a slow microcode path on x86 CPUs: with them, a solo TD3 update on Hopper-v5 took 7.1 ms
+        # instead of 5.3 ms (README, "Speed"). Flushing them to zero, as TensorFlow and XLA do on CPUs
+        # by default, changes no value that matters; set before the thread pool starts, which inherits it.
+        torch.set_flush_denormal(True)
         if first.threads is not None:
             torch.set_num_threads(first.threads)
         torch.use_deterministic_algorithms(first.deterministic, warn_only=True)
@@ -167,7 +173,8 @@ class Trainer:
             pending = state["metrics"]
             log.info("%s: resuming from the checkpoint at env step %d (%s)", r.label, first_step, info["file"])
         run = r.run_cfg
-        metrics = MetricBuffer(sink, run.log.histogram_every, run.log.histogram_bins)
+        metrics = MetricBuffer(sink, run.log.histogram_every, run.log.histogram_bins,
+                               batched=partial(diagnostics_of, ref_var=m.diag_var, exploration_std=m.agent.exploration_std))
         if pending is not None:
             metrics.restore_pending(pending, r.device)
         mode = "lines" if len(self.runs) > 1 and run.log.progress in ("auto", "bar") else run.log.progress  # one bar per run is unreadable
@@ -269,7 +276,7 @@ class Trainer:
 
     def _after_step(self, r: Run, done: int, res) -> None:
         """A run's bookkeeping after env step `done`: metrics, evaluation and flush when due."""
-        self._record(r.out, done, res.ended, res.values, res.batch)
+        self._record(r.out, done, res)
         train = r.run_cfg.train
         if done % train.eval_every == 0 or done == train.total_steps:
             self._evaluate(r, done)
@@ -278,12 +285,14 @@ class Trainer:
 
     # -- the pieces around the step -------------------------------------------------------------------
     @staticmethod
-    def _record(out: Outputs, step: int, ended: dict, values: dict, batch) -> None:
-        if ended:
-            out.metrics.record(step, ended)
-        if values:
-            out.metrics.record(step, values)
-        candidates = batch.info.get("klper/candidate_kl") if batch is not None else None
+    def _record(out: Outputs, step: int, res) -> None:
+        if res.ended:
+            out.metrics.record(step, res.ended)
+        if res.values:
+            out.metrics.record(step, res.values)
+        if res.diagnosis is not None:
+            out.metrics.record_batched(step, *res.diagnosis)
+        candidates = res.batch.info.get("klper/candidate_kl") if res.batch is not None else None
         if candidates is not None:
             out.metrics.record_candidates(step, candidates)
 

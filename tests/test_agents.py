@@ -7,6 +7,7 @@ import torch
 from omegaconf import OmegaConf
 
 from klperbench.agents.base import ActionSpec, soft_update, td_target
+from klperbench.agents.stack import member_slice
 from klperbench.agents.ddpg import DDPG, DDPGConfig
 from klperbench.agents.td3 import TD3, TD3Config
 from klperbench.replay.storage import Transitions
@@ -103,9 +104,9 @@ def test_actor_step_follows_dq_da_and_leaves_the_critic_gradient_alone(cls, conf
     grads = torch.autograd.grad(critic_loss, [p for c in ref_critics for p in c.parameters()])
     actor_before = [p.clone() for p in agent.actor.parameters()]
     agent.update(bt, None)
-    stacked = [p for n in names for p in agent.stack.params(n)]
-    for g, p in zip(grads, stacked):
-        torch.testing.assert_close(p.grad[0], g)
+    stacked = [(p, t) for n in names for p, t in zip(agent.stack.params(n), agent.stack.net(n).transposed)]
+    for g, (p, transposed) in zip(grads, stacked):
+        torch.testing.assert_close(member_slice(p.grad, 0, transposed), g)
     critic = copy.deepcopy(agent.modules_to_save[critic_name])  # the updated critic the actor step used
     actor = copy.deepcopy(ref.actor)
     actor_loss = -critic(bt.obs, actor(bt.obs)).mean()

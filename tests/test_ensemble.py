@@ -112,10 +112,11 @@ def test_member_modules_share_memory_with_the_stack_and_load_into_it():
     stack = TD3.stack_members(members)
     saved = members[1].state_dict()
     TD3.update_stack(stack, stack_transitions([batch(0), batch(1)]), None)
-    w = stack.params("critic1")[0]
-    assert torch.equal(members[1].critic1.net[0].weight, w[1])  # the update is visible in the member's module
+    w = stack.params("critic1")[0]  # W^T, (K, in, out)
+    assert stack.net("critic1").transposed[0] and w.shape[1:] == members[1].critic1.net[0].weight.shape[::-1]
+    assert torch.equal(members[1].critic1.net[0].weight, w[1].t())  # the update is visible in the member's module
     members[1].load_state_dict(saved)  # and loading a member writes its slice of the stack
-    assert torch.equal(w[1], saved["modules"]["critic1"]["net.0.weight"])
+    assert torch.equal(w[1].t(), saved["modules"]["critic1"]["net.0.weight"])
     assert saved["modules"]["critic1"]["net.0.weight"].untyped_storage().nbytes() == w[1].numel() * 4  # a copy, not the stack
 
 

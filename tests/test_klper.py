@@ -10,6 +10,7 @@ from klperbench.replay.base import SampleContext
 from klperbench.replay.klper import KLPER, KLPERConfig, KLPERMax, KLPERRandom, KLPERTrueNoise, select_candidate
 from klperbench.replay.storage import Storage
 from klperbench.replay.uniform import Uniform
+from klperbench.rl import diagnostics_of
 
 OBS_DIM, ACT_DIM = 4, 2
 
@@ -101,7 +102,9 @@ def test_true_noise_reference_is_the_exploration_variance():
     a = storage.field("action")[batch.indices].numpy().astype(np.float64)
     # its own scores use diag(0.01, 0.09); the logged trained-batch KL uses the diagnostic 0.2 I
     assert batch.info["klper/selected_kl"].item() == pytest.approx(numpy_kl(-a, np.array([0.01, 0.09])), rel=1e-4)
-    assert batch.kl.item() == pytest.approx(numpy_kl(-a, np.full(ACT_DIM, 0.2)), rel=1e-4)
+    assert batch.kl is None  # not the diagnostic's reference: the loop computes that kappa from A_dot
+    kl = diagnostics_of([(batch.a_dot, batch.kl)], c.diagnostic_var, c.exploration_std)["kl/trained_batch"]
+    assert kl.item() == pytest.approx(numpy_kl(-a, np.full(ACT_DIM, 0.2)), rel=1e-4)
 
 
 def test_klper_prefers_on_policy_batches_over_uniform():
@@ -168,8 +171,10 @@ def test_normalized_action_units_score_a_dot_over_the_action_scale():
     b = raw.sample(32, c)
     np.testing.assert_allclose(a.info["klper/candidate_kl"].numpy(), b.info["klper/candidate_kl"].numpy(), rtol=1e-6)
     assert torch.equal(a.indices, b.indices)
-    # the diagnostic stays in raw units against log.kl_sigma
-    assert a.kl.item() == pytest.approx(numpy_kl(a.a_dot.double().numpy(), np.full(ACT_DIM, 0.2)), rel=1e-6)
+    # the diagnostic stays in raw units against log.kl_sigma: this score is not one, so the loop computes it
+    assert a.kl is None
+    kl = diagnostics_of([(a.a_dot, a.kl)], c.diagnostic_var, c.exploration_std)["kl/trained_batch"]
+    assert kl.item() == pytest.approx(numpy_kl(a.a_dot.double().numpy(), np.full(ACT_DIM, 0.2)), rel=1e-6)
 
 
 def test_bad_action_units():

@@ -274,7 +274,7 @@ class DeterministicActorCritic(Agent):
     @torch.no_grad()
     def explore_stack(cls, st, obs: torch.Tensor) -> torch.Tensor:
         """`explore` for K stacked members: obs (K, m) -> (K, l), each with its own noise draw."""
-        a = cls.act_stack(st, obs.unsqueeze(1)).squeeze(1)
+        a = st.net("actor")(obs.unsqueeze(1)).squeeze(1)
         spec = st.lead.spec
         return torch.clamp(a + st.noise(a.shape, st.lead.exploration_std), spec.low, spec.high)
 

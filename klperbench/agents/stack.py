@@ -1,5 +1,5 @@
 """K actor-critics of the same shapes trained as one: every parameter of every member's modules is a
-view of one stacked (K, ...) tensor, so one batched matmul evaluates the K networks and one Adam step
+view of one stacked (K, ...) tensor (a weight's of W^T stacked, `stack_parameter`), so one batched matmul evaluates the K networks and one Adam step
 updates the K members. Adam is elementwise, so one Adam over stacked tensors is K Adams with the same
 hyperparameters; a solo run is a stack of one (K = 1), through the same code.
 
@@ -27,22 +27,23 @@ PRECISIONS = ("fp32", "bf16", "fp64")
 
 
 def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
-    """The Linear/ReLU/Tanh layers of an nn.Sequential, with weights (K, out, in) and biases (K, out):
-    x (K, n, in) -> (K, n, out); member k's slice is member k's network (x_k W_k^T + b_k per layer).
+    """The Linear/ReLU/Tanh layers of an nn.Sequential, with weights stored as W^T (K, in, out) and
+    biases (K, out): x (K, n, in) -> (K, n, out); member k's slice is member k's network
+    (x_k W_k^T + b_k per layer).
 
     Under bf16 autocast (precision=bf16) the last Linear runs in the weights' precision: a Q value
     rounded to bf16 (8 significant bits: a spacing of 1 at Q = 150) drowns the per-step reward that
     TD learning regresses on, and TD3 on Hopper-v5 then collapses to a saturated policy at once
-    (README, "Speed"); the hidden layers, where the matmul time is, stay in bf16."""
+    (README, "Ensembles"); the hidden layers, where the matmul time is, stay in bf16."""
     i, last = 0, len(params) - 2  # params are the Linears' (weight, bias) pairs: the last one's weight
     for kind in kinds:
         if kind is nn.Linear:
             weight, bias = params[i], params[i + 1]
             if i == last and x.dtype != weight.dtype:
                 with torch.autocast(device_type=x.device.type, enabled=False):
-                    x = torch.baddbmm(bias.unsqueeze(-2), x.to(weight.dtype), weight.transpose(-1, -2))
+                    x = torch.baddbmm(bias.unsqueeze(-2), x.to(weight.dtype), weight)
             else:
-                x = torch.baddbmm(bias.unsqueeze(-2), x, weight.transpose(-1, -2))
+                x = torch.baddbmm(bias.unsqueeze(-2), x, weight)
             i += 2
         elif kind is nn.ReLU:
             x = torch.relu(x)
@@ -51,6 +52,23 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor) 
         else:
             raise TypeError(f"stacked_mlp has no batched form of layer {kind.__name__}")
     return x
+
+
+def stack_parameter(per_member: list[torch.Tensor]) -> tuple[torch.Tensor, bool]:
+    """The members' tensors stacked on a new leading axis as a leaf that requires grad, and whether
+    it holds them transposed: a weight W (out, in) is stacked as W^T, (K, in, out) contiguous.
+    `stacked_mlp` multiplies by W^T, so the bf16 cast of W^T is a plain copy, and the gradient that
+    the matmul's backward produces for it is contiguous and becomes .grad as it is (stacking W, its
+    transpose would be copied on every update: a transposing copy several times slower than a
+    bf16 matmul of the same size). Member k's W is the view stacked[k].t()."""
+    if per_member[0].dim() != 2:
+        return torch.stack(per_member).requires_grad_(True), False
+    return torch.stack([p.t() for p in per_member]).requires_grad_(True), True
+
+
+def member_slice(stacked: torch.Tensor, k: int, transposed: bool) -> torch.Tensor:
+    """Member k's tensor (a view) in its own layout, from a stacked parameter or its Adam state."""
+    return stacked[k].t() if transposed else stacked[k]
 
 
 def adam(params, lr: float, device: torch.device, weight_decay: float = 0.0) -> torch.optim.Adam:
@@ -70,11 +88,13 @@ class StackedModule:
         self.template = modules[0]
         self.kinds = [type(layer) for layer in self.template.net]
         self.params: list[torch.Tensor] = []
+        self.transposed: list[bool] = []  # per parameter: stacked as W^T (stack_parameter)
         for per_member in zip(*(list(m.parameters()) for m in modules)):
-            stacked = torch.stack([p.detach() for p in per_member]).requires_grad_(True)
+            stacked, transposed = stack_parameter([p.detach() for p in per_member])
             for k, p in enumerate(per_member):
-                p.data = stacked.data[k]  # the member's parameter now lives in the stack
+                p.data = member_slice(stacked.data, k, transposed)  # the member's parameter now lives in the stack
             self.params.append(stacked)
+            self.transposed.append(transposed)
         self.buffers = {name: torch.stack([dict(m.named_buffers())[name] for m in modules]).unsqueeze(-2)
                         for name, _ in self.template.named_buffers()}  # (K, 1, ...): broadcast over the batch
 
@@ -118,6 +138,7 @@ class Stack:
         self.precision = precision
         self.modules = {name: StackedModule([a.modules_to_save[name] for a in agents]) for name in self.lead.modules_to_save}
         self.optimizer_modules = {name: modules for name, (modules, _, _) in optimizers.items()}
+        self.transposed = {name: [t for m in modules for t in self.modules[m].transposed] for name, (modules, _, _) in optimizers.items()}
         self.optimizers = {
             name: adam([p for m in modules for p in self.modules[m].params], lr, self.device, weight_decay=wd)
             for name, (modules, lr, wd) in optimizers.items()
@@ -146,7 +167,7 @@ class Stack:
         """Gaussian noise of shape (K, ...): member k's slice drawn from member k's generator, exactly
         the draw its solo run makes (torch.randn(shape[1:]))."""
         draws = [torch.randn(shape[1:], generator=a.generator, device=self.device) for a in self.agents]
-        return torch.stack(draws) * std
+        return (draws[0].unsqueeze(0) if self.k == 1 else torch.stack(draws)) * std
 
     def step_done(self) -> None:
         self.total_updates += 1
@@ -155,8 +176,9 @@ class Stack:
 
     # -- one member's optimizer state, in a per-member Adam's layout -----------------------------------
     def optimizer_state(self, agent, name: str) -> dict:
-        k, full = agent.stack_index, self.optimizers[name].state_dict()
-        state = {i: {key: (v[k].clone() if v.dim() > 0 else v.clone()) for key, v in s.items()} for i, s in full["state"].items()}
+        k, full, transposed = agent.stack_index, self.optimizers[name].state_dict(), self.transposed[name]
+        state = {i: {key: (member_slice(v, k, transposed[i]).clone(memory_format=torch.contiguous_format) if v.dim() > 0 else v.clone()) for key, v in s.items()}
+                 for i, s in full["state"].items()}
         return {"state": state, "param_groups": copy.deepcopy(full["param_groups"])}
 
     def load_optimizer_state(self, agent, name: str, member_state: dict) -> None:
@@ -173,7 +195,7 @@ class Stack:
                 else:
                     if key not in slot:
                         slot[key] = torch.zeros_like(p)
-                    slot[key][k].copy_(v)
+                    member_slice(slot[key], k, self.transposed[name][int(i)]).copy_(v)
         for group, saved_group in zip(opt.param_groups, member_state["param_groups"]):
             for key, value in saved_group.items():
                 if key != "params":

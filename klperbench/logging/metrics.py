@@ -7,6 +7,8 @@ logged before the first bad step are still written, and DivergenceError names th
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import torch
 
@@ -15,11 +17,21 @@ from klperbench.logging.rerun_sink import QUANTILES, RerunSink
 
 
 class MetricBuffer:
-    def __init__(self, sink: RerunSink, histogram_every: int, histogram_bins: int):
+    """`record` keeps per-step values; `record_batched` keeps the inputs of values that `batched`
+    computes later for many steps in one call (list of input tuples -> {name: (n,) tensor}): at the
+    next flush, or once `batch_limit` steps wait. After a heavy update the CPU runs each small tensor op
+    several times slower than alone (cold caches), so a statistic of a few dozen small ops per update
+    costs far less computed once over a few hundred updates."""
+
+    def __init__(self, sink: RerunSink, histogram_every: int, histogram_bins: int,
+                 batched: Callable[[list[tuple]], dict] | None = None, batch_limit: int = 256):
         self.sink = sink
         self.histogram_every = histogram_every
         self.histogram_bins = histogram_bins
+        self.batched, self.batch_limit = batched, batch_limit
         self._series: dict[str, tuple[list[int], list]] = {}
+        self._waiting: tuple[list[int], list[tuple]] = ([], [])  # record_batched's steps and inputs
+        self._computed: dict[str, tuple[list[int], list[torch.Tensor]]] = {}  # batched's (n,) outputs
         self._candidates: list[torch.Tensor] = []  # KLPER candidate scores since the last histogram
         self._candidate_steps: list[int] = []
         self._histograms: list[tuple[int, torch.Tensor]] = []  # (step, pooled scores) ready to write
@@ -30,6 +42,23 @@ class MetricBuffer:
             steps, vals = self._series.setdefault(name, ([], []))
             steps.append(step)
             vals.append(value)
+
+    def record_batched(self, step: int, *inputs) -> None:
+        """Inputs at `step` of the values `batched` computes (see the class doc)."""
+        self._waiting[0].append(step)
+        self._waiting[1].append(inputs)
+        if len(self._waiting[0]) >= self.batch_limit:
+            self._compute_batched()
+
+    def _compute_batched(self) -> None:
+        steps, inputs = self._waiting
+        if not steps:
+            return
+        self._waiting = ([], [])
+        for name, values in self.batched(inputs).items():
+            at, vals = self._computed.setdefault(name, ([], []))
+            at.extend(steps)
+            vals.append(values)
 
     def record_candidates(self, step: int, scores: torch.Tensor) -> None:
         self._candidates.append(scores)
@@ -48,7 +77,10 @@ class MetricBuffer:
 
     def flush(self) -> None:
         """Write everything buffered; raise DivergenceError after writing the finite prefix."""
-        arrays = {}
+        self._compute_batched()
+        arrays = {name: (np.asarray(steps, dtype=np.int64), torch.cat(vals).double().cpu().numpy())
+                  for name, (steps, vals) in self._computed.items() if steps}
+        self._computed = {}
         for name, (steps, vals) in self._series.items():
             if not steps:
                 continue

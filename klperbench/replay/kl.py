@@ -70,10 +70,16 @@ def floored_logdet(cov: torch.Tensor, sync_free: bool = False) -> torch.Tensor:
     return 2 * torch.diagonal(factor, dim1=-2, dim2=-1).log().sum(-1)
 
 
+def moments(a_dot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eqs. 11 and 12 in float64: (mu (N, l), Sigma (N, l, l)) of A_dot (N, b, l)."""
+    a64 = a_dot.double()
+    mu = batch_mean(a64)
+    return mu, batch_covariance(a64, mu)
+
+
 def kl_score(a_dot: torch.Tensor, ref_var: torch.Tensor) -> torch.Tensor:
     """kappa for each candidate batch: Eqs. 11, 12 and 14 chained. (N, b, l) -> (N,) in float64."""
-    mu = batch_mean(a_dot)
-    return gaussian_kl_to_diagonal(mu, batch_covariance(a_dot, mu), ref_var)
+    return gaussian_kl_to_diagonal(*moments(a_dot), ref_var)
 
 
 def mean_term(a_dot: torch.Tensor, ref_var: torch.Tensor) -> torch.Tensor:
@@ -96,11 +102,19 @@ def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, explor
     """The diagnostics of the batches an update trains on, for K members at once: A_dot (K, b, l) =
     policy(S) - A (Eq. 10) with the actor before the update, as KLPER scores its candidates. kappa
     under N(0, diag(ref_var)) (the paper's Figs. 2 and 4), its mean and spread terms, and the
-    off-policy measure, each of shape (K,). `kl`, if given (a strategy's own score), is used as kappa."""
-    kl = kl_score(a_dot, ref_var) if kl is None else kl
-    mean = mean_term(a_dot, ref_var)
+    off-policy measure, each of shape (K,). `kl`, if given (a strategy's own score), is used as kappa.
+
+    The loop calls this every update, so all four come from A_dot's moments, computed once: the mean
+    term is mu^T V^-1 mu / 2, and the off-policy measure's mean of A_dot_ij^2 over the batch is
+    ((b-1)/b) Sigma_jj + mu_j^2 (tests/test_structure.py checks them against the functions above)."""
+    mu, cov = moments(a_dot)
+    var, b = ref_var.double(), a_dot.shape[-2]
+    kl = gaussian_kl_to_diagonal(mu, cov, var) if kl is None else kl
+    mean = 0.5 * (mu * mu / var).sum(-1)
+    second_moment = torch.diagonal(cov, dim1=-2, dim2=-1) * ((b - 1) / b) + mu * mu
+    offpolicy = (second_moment / exploration_std.double() ** 2).mean(-1)
     return {"kl/trained_batch": kl, "kl/trained_batch_mean_term": mean, "kl/trained_batch_spread_term": kl - mean,
-            "offpolicy/trained_batch": offpolicy_measure(a_dot, exploration_std)}
+            "offpolicy/trained_batch": offpolicy}
 
 
 def isotropic_variance(sigma: float, action_dim: int, device: torch.device | str = "cpu") -> torch.Tensor:

@@ -164,10 +164,8 @@ class KLPER(Strategy):
         scores = kl_score(a_dot if unit is None else a_dot / unit, ref_var)  # Eq. 14 for all N candidates, (N,)
         chosen = select_candidate(scores, self.selection, self.generator)
         indices = idx.view(n, b)[chosen]
-        if unit is None and torch.equal(ref_var, ctx.diagnostic_var):  # the diagnostic is in raw units
-            trained_kl = scores[chosen]
-        else:
-            trained_kl = kl_score(a_dot[chosen].unsqueeze(0), ctx.diagnostic_var)[0]
+        # kappa under the diagnostic's reference, in raw units: this score where it is one, else the loop's
+        trained_kl = scores[chosen] if unit is None and torch.equal(ref_var, ctx.diagnostic_var) else None
         data = self.storage.get(indices, obs=states.view(n, b, -1)[chosen], action=stored_actions.view(n, b, -1)[chosen])
         offpolicy = offpolicy_measure(a_dot, ctx.exploration_std)  # (N,): was the chosen one more off-policy?
         return Batch(

@@ -31,7 +31,9 @@ _FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
 
 
 def stack_transitions(batches: list[Transitions]) -> Transitions:
-    """K batches of the same size as one with a leading member axis: fields (K, b, ...)."""
+    """K batches of the same size as one with a leading member axis: fields (K, b, ...) (views for K = 1)."""
+    if len(batches) == 1:
+        return Transitions(*(getattr(batches[0], f).unsqueeze(0) for f in _FIELDS))
     return Transitions(*(torch.stack([getattr(b, f) for b in batches]) for f in _FIELDS))
 
 
