@@ -87,3 +87,22 @@ def test_default_experiment_is_td3_klper_on_hopper(compose):
     assert (cfg.agent.name, cfg.buffer.name, cfg.env.id, cfg.train.total_steps, cfg.seed, cfg.device) == (
         "td3", "klper", "Hopper-v5", 1_000_000, 0, "cpu")
     assert (cfg.train.eval_every, cfg.train.eval_episodes, cfg.buffer.capacity) == (5000, 5, 1_000_000)
+
+
+def test_a_trainer_flushes_subnormal_floats(tmp_path):
+    """Subnormals (below 1.2e-38) are flushed to zero once a Trainer is built (train.py: they made the
+    update about 25% slower); a fresh process keeps them until then."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, torch\n"
+        "from klperbench.compose import compose\n"
+        "from klperbench.train import Trainer\n"
+        "before = (torch.tensor([1e-30]) * 1e-10).item()\n"
+        "Trainer(compose(sys.argv[2:]), sys.argv[1])\n"
+        "print(before, (torch.tensor([1e-30]) * 1e-10).item())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "run"), *BUDGET], capture_output=True, text=True, check=True)
+    before, after = (float(x) for x in out.stdout.split())
+    assert before == pytest.approx(1e-40, rel=1e-2) and after == 0.0
