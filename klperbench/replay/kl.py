@@ -104,8 +104,9 @@ def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, explor
     under N(0, diag(ref_var)) (the paper's Figs. 2 and 4), its mean and spread terms, and the
     off-policy measure, each of shape (K,). `kl`, if given (a strategy's own score), is used as kappa.
 
-    The loop calls this every update, so all four come from A_dot's moments, computed once: the mean
-    term is mu^T V^-1 mu / 2, and the off-policy measure's mean of A_dot_ij^2 over the batch is
+    The loop calls this at each flush, for all updates since the last at once (rl.diagnostics_of).
+    All four come from A_dot's float64 moments, computed once (`moments`, as for KLPER's scores): the
+    mean term is mu^T V^-1 mu / 2, and the off-policy measure's mean of A_dot_ij^2 over the batch is
     ((b-1)/b) Sigma_jj + mu_j^2 (tests/test_structure.py checks them against the functions above)."""
     mu, cov = moments(a_dot)
     var, b = ref_var.double(), a_dot.shape[-2]
