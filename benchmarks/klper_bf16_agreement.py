@@ -3,7 +3,8 @@
     python benchmarks/klper_bf16_agreement.py [--env hopper] [--steps 5000] [--start 1000] [--seeds 2]
 
 A TD3 + KLPER run trains as usual (fp32 scoring decides what it trains on); at every update the N
-candidates are scored a second time from actions computed under bf16 autocast, and the two choices
+candidates are scored a second time from actions computed as the loop's scoring pass computes them
+under precision=bf16 (`act_stack` under bf16 autocast: the whole actor in bf16), and the two choices
 (argmin kappa) are compared. Prints the agreement (fraction of updates with the same choice) and the
 median relative difference of the scores. KLPER's scoring pass may run in bf16 only if the agreement
 is at least 0.99 (issue 11); below that, precision=bf16 leaves the scoring pass in fp32.
@@ -21,6 +22,7 @@ import torch
 
 
 def measure(env: str, steps: int, start: int, seed: int) -> tuple[int, int, list[float]]:
+    from klperbench.agents.base import full
     from klperbench.compose import compose
     from klperbench.replay import klper as klper_module
     from klperbench.replay.kl import kl_score
@@ -31,8 +33,9 @@ def measure(env: str, steps: int, start: int, seed: int) -> tuple[int, int, list
 
     def choose(self, proposal, actions, ctx):
         nonlocal same, total
+        agent = ctx.policy.__self__  # the run's agent (ctx.policy is its bound `act`)
         with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
-            low = ctx.policy(proposal.states).float()
+            low = full(type(agent).act_stack(agent.stack, proposal.states.unsqueeze(0))[0])
         p = proposal.payload
         ref = self.reference_variance(ctx)
         s32 = kl_score((actions - p["stored_actions"]).view(p["n"], p["b"], -1), ref)

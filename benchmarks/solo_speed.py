@@ -1,17 +1,19 @@
 """One agent at the limit: klperbench's solo TD3 against a minimal TD3 loop and stable-baselines3.
 
     pip install -e '.[bench]'        # stable-baselines3, for its arm (skipped if absent)
-    python benchmarks/solo_speed.py [--env Hopper-v5] [--steps 3000] [--start 1000] [--repeats 3] [--threads 1]
+    python benchmarks/solo_speed.py [--env Hopper-v5] [--steps 3000] [--start 1000] [--repeats 3] [--threads 1] [--no-bf16]
 
 Arms, each a whole run in this process, alternated over `--repeats` rounds, the median reported:
     minimal      a hand-written TD3 loop on klperbench's Storage: the same networks, fused Adam and
                  equations, no logging, no diagnostics, no evaluation (the lower bound on overhead),
                  with subnormals flushed as klperbench does, and once more with them kept
-    klperbench   klperbench's Trainer with uniform, PER and KLPER (N=8) replay
+    klperbench   klperbench's Trainer with uniform, PER and KLPER (N=8) replay, in fp32, and again
+                 with precision=bf16 where the CPU has bf16 instructions (KLPER's scoring pass in bf16)
     sb3          stable-baselines3's TD3 with the same hyperparameters
 The figure is training-phase env steps per second: `--steps` steps after `--start` random ones,
 timed from the first update to the last (klperbench: its recorded perf/steps_per_second over the
-flushes inside the training phase). Ratios are printed against the minimal loop and against SB3.
+flushes inside the training phase). Ratios are printed against the minimal loop and against SB3
+(both fp32), and KLPER/uniform and PER/uniform within each precision.
 """
 
 from __future__ import annotations
@@ -83,14 +85,15 @@ def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: int) -> float:
+def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: int, precision: str = "fp32") -> float:
     from klperbench.compose import compose
+    from klperbench.validation import cpu_has_bf16
     from klperbench.logging.read import read_recording
     from klperbench.train import Trainer
 
     overrides = [f"env={env_name}", f"buffer={strategy}", f"train.total_steps={start + steps}", f"train.start_steps={start}",
                  f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
-                 f"seed={seed}"]
+                 f"seed={seed}", f"precision={precision}"]
     with tempfile.TemporaryDirectory() as d:
         result = Trainer(compose(overrides), d).run()
         at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
@@ -121,6 +124,10 @@ def sb3(env_id: str, steps: int, start: int, seed: int) -> float:
     return (steps - 1) / (marks[start + steps] - marks[start + 1])
 
 
+def arm_name(strategy: str, precision: str) -> str:
+    return f"klperbench {strategy}" + ("" if precision == "fp32" else f", precision={precision}")
+
+
 def flushing(on: bool, arm):
     """arm() with subnormal floats flushed to zero (on) or kept, on this thread (1 thread by default)."""
     torch.set_flush_denormal(on)
@@ -134,11 +141,13 @@ def main() -> None:
     p.add_argument("--start", type=int, default=1000)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--no-bf16", action="store_true", help="skip the precision=bf16 arms")
     args = p.parse_args()
     sys.path.insert(0, str(Path(__file__).parent))
     from machine import cpu_model
 
     from klperbench.compose import compose
+    from klperbench.validation import cpu_has_bf16
 
     torch.set_num_threads(args.threads)
     env_id = compose([f"env={args.env}"]).env.id
@@ -147,8 +156,11 @@ def main() -> None:
     # what the flush is worth. SB3 runs as it ships (subnormals kept).
     arms = {"minimal TD3 loop": lambda s: flushing(True, lambda: minimal(env_id, args.steps, args.start, s)),
             "minimal TD3 loop, subnormals kept": lambda s: flushing(False, lambda: minimal(env_id, args.steps, args.start, s))}
-    for strategy in ("uniform", "per", "klper"):
-        arms[f"klperbench {strategy}"] = lambda s, strategy=strategy: klperbench_run(args.env, strategy, args.steps, args.start, s)
+    precisions = ["fp32"] + (["bf16"] if cpu_has_bf16() and not args.no_bf16 else [])
+    for precision in precisions:
+        for strategy in ("uniform", "per", "klper"):
+            arms[arm_name(strategy, precision)] = lambda s, strategy=strategy, precision=precision: klperbench_run(
+                args.env, strategy, args.steps, args.start, s, precision)
     try:
         import stable_baselines3  # noqa: F401
 
@@ -169,8 +181,12 @@ def main() -> None:
     for name, value in median.items():
         vs_sb3 = f"{value / ref:.2f}x" if ref else "n/a"
         print(f"| {name} | {value:.1f} | {', '.join(f'{v:.0f}' for v in figures[name])} | {value / floor:.2f}x | {vs_sb3} |")
-    u = median["klperbench uniform"]
-    print(f"KLPER/uniform {median['klperbench klper'] / u:.2f}, PER/uniform {median['klperbench per'] / u:.2f}")
+    for precision in precisions:
+        u = median[arm_name("uniform", precision)]
+        print(f"{precision}: KLPER/uniform {median[arm_name('klper', precision)] / u:.2f}, "
+              f"PER/uniform {median[arm_name('per', precision)] / u:.2f}")
+    if len(precisions) == 1:
+        print("bf16: not measured (this CPU has no bf16 instructions, or --no-bf16)")
 
 
 if __name__ == "__main__":

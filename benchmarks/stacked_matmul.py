@@ -1,6 +1,7 @@
 """What stacking K members buys at the matmul level: one TD3 critic's forward and backward (Hopper
-sizes: 14 -> 256 -> 256 -> 1, batch 256) per member, stacked K at a time with torch.baddbmm (what
-klperbench's ensembles run) against one member alone (what each process of a joblib sweep runs).
+sizes: 14 -> 256 -> 256 -> 1, batch 256) per member, stacked K at a time through klperbench's own
+`stacked_mlp` (what its ensembles run: weights stored as W^T, the last layer in fp32 under bf16) against
+one member alone through the same function (what each process of a joblib sweep runs).
 
     python benchmarks/stacked_matmul.py [--threads 1] [--ks 1,4,8,15] [--repeats 3]
 
@@ -18,19 +19,25 @@ from contextlib import nullcontext
 from pathlib import Path
 
 import torch
+from torch import nn
+
+from klperbench.agents.stack import stacked_mlp
 
 
-def layers(k: int, dims: list[int]) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    return [(torch.randn(k, o, i, requires_grad=True), torch.randn(k, o, requires_grad=True)) for i, o in zip(dims, dims[1:])]
+KINDS = [nn.Linear, nn.ReLU, nn.Linear, nn.ReLU, nn.Linear]
+
+
+def layers(k: int, dims: list[int]) -> list[torch.Tensor]:
+    """Stacked parameters as the ensembles hold them (agents/stack.py): W^T (k, in, out), bias (k, out)."""
+    params = []
+    for i, o in zip(dims, dims[1:]):
+        params += [torch.randn(k, i, o, requires_grad=True), torch.randn(k, o, requires_grad=True)]
+    return params
 
 
 def step(params, x: torch.Tensor, bf16: bool) -> None:
     with torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else nullcontext():
-        h = x
-        for i, (w, b) in enumerate(params):
-            h = torch.baddbmm(b.unsqueeze(-2), h, w.transpose(-1, -2))
-            if i < len(params) - 1:
-                h = torch.relu(h)
+        h = stacked_mlp(KINDS, params, x)
     h.float().sum().backward()
 
 

@@ -107,6 +107,31 @@ def test_bf16_keeps_the_last_layer_in_full_precision():
         torch.testing.assert_close(q[k], expected, rtol=1e-5, atol=1e-5)
 
 
+def test_the_scoring_pass_runs_the_whole_actor_in_bf16():
+    """KLPER's scoring pass (act_stack) only ranks candidates: under bf16 autocast the actor's last
+    Linear runs in bf16 too, as the actor module does under autocast (what
+    benchmarks/klper_bf16_agreement.py measured against fp32 scoring); training passes keep it in
+    float32 (the test above). In fp32 the pass is the member's own `act`."""
+    from klperbench.agents.stack import Stack
+
+    agents = [make(TD3, TD3Config(hidden=[32, 32]), s, torch.float32) for s in range(3)]
+    obs = torch.randn(3, 64, OBS) * 3
+    fp32 = TD3.act_stack(TD3.stack_members(agents), obs)
+    for k, agent in enumerate(agents):
+        torch.testing.assert_close(fp32[k], agent.act(obs[k]), rtol=1e-6, atol=1e-6)
+    st = Stack(agents, {"actor": (["actor"], 1e-3, 0.0)}, precision="bf16")
+    with st.autocast():
+        every = TD3.act_stack(st, obs)
+        some = TD3.act_stack(st, obs[[2, 0]], torch.tensor([2, 0]))
+        trained = st.net("actor")(obs)
+        alone = [agent.actor(obs[k]) for k, agent in enumerate(agents)]
+    bf16_values = lambda t: (t.to(torch.bfloat16).float() == t).float().mean()  # noqa: E731  (scale 1, center 0)
+    assert bf16_values(every) == 1.0 and bf16_values(trained) < 0.1
+    for k in range(3):
+        torch.testing.assert_close(every[k], alone[k], rtol=2e-2, atol=2e-2)  # bf16 rounding: 8 bits
+    torch.testing.assert_close(some, every[[2, 0]], rtol=0, atol=0)
+
+
 def test_member_modules_share_memory_with_the_stack_and_load_into_it():
     members = [make(TD3, TD3Config(hidden=[8]), s, torch.float32) for s in range(2)]
     stack = TD3.stack_members(members)

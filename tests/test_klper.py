@@ -64,6 +64,18 @@ def test_uses_the_current_actor_on_stored_states():
     assert batch.kl.item() == pytest.approx(expected, rel=1e-4)
 
 
+def test_the_kept_a_dot_is_the_chosen_candidates_alone():
+    """The loop keeps each update's A_dot until the next flush (up to 256 updates): it must hold the
+    trained batch's b x l values, not the N x b x l of all candidates under a view."""
+    storage = make_storage()
+    policy = lambda s: s[:, :ACT_DIM] * 0.5  # noqa: E731
+    batch = KLPER(cfg(8), storage, torch.Generator().manual_seed(3), seed=0).sample(16, ctx(policy))
+    s, a = storage.field("obs")[batch.indices], storage.field("action")[batch.indices]
+    torch.testing.assert_close(batch.a_dot, policy(s) - a, rtol=0, atol=0)
+    assert batch.a_dot._base is None
+    assert batch.a_dot.untyped_storage().nbytes() == 16 * ACT_DIM * batch.a_dot.element_size()
+
+
 def test_select_candidate_rules_on_constructed_scores():
     scores = torch.tensor([3.0, 0.5, 9.0, 1.0])
     g = torch.Generator().manual_seed(0)

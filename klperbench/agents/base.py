@@ -266,9 +266,11 @@ class DeterministicActorCritic(Agent):
     @torch.no_grad()
     def act_stack(st, obs: torch.Tensor, members: torch.Tensor | None = None) -> torch.Tensor:
         """`act` for K stacked members: obs (K, n, m) -> (K, n, l), member k's actor on its slice;
-        for the listed `members` only, obs (len(members), n, m)."""
+        for the listed `members` only, obs (len(members), n, m). Its callers rank candidates with it
+        (rl.policy_actions: KLPER's scoring pass), so under bf16 autocast the whole actor runs in bf16
+        (`StackedModule.ranking`); in fp32 and fp64 it is `act` exactly."""
         actor = st.net("actor") if members is None else st.net("actor").subset(members)
-        return actor(obs)
+        return actor.ranking()(obs)
 
     @classmethod
     @torch.no_grad()

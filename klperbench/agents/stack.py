@@ -26,7 +26,7 @@ from torch import nn
 PRECISIONS = ("fp32", "bf16", "fp64")
 
 
-def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, fp32_head: bool = True) -> torch.Tensor:
     """The Linear/ReLU/Tanh layers of an nn.Sequential, with weights stored as W^T (K, in, out) and
     biases (K, out): x (K, n, in) -> (K, n, out); member k's slice is member k's network
     (x_k W_k^T + b_k per layer).
@@ -34,12 +34,14 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor) 
     Under bf16 autocast (precision=bf16) the last Linear runs in the weights' precision: a Q value
     rounded to bf16 (8 significant bits: a spacing of 1 at Q = 150) drowns the per-step reward that
     TD learning regresses on, and TD3 on Hopper-v5 then collapses to a saturated policy at once
-    (README, "Ensembles"); the hidden layers, where the matmul time is, stay in bf16."""
+    (README, "Ensembles"); the hidden layers, where the matmul time is, stay in bf16. `fp32_head=False`
+    leaves the last Linear to autocast too (bf16 output), for passes that only rank candidates
+    (`StackedModule.ranking`)."""
     i, last = 0, len(params) - 2  # params are the Linears' (weight, bias) pairs: the last one's weight
     for kind in kinds:
         if kind is nn.Linear:
             weight, bias = params[i], params[i + 1]
-            if i == last and x.dtype != weight.dtype:
+            if i == last and fp32_head and x.dtype != weight.dtype:
                 with torch.autocast(device_type=x.device.type, enabled=False):
                     x = torch.baddbmm(bias.unsqueeze(-2), x.to(weight.dtype), weight)
             else:
@@ -117,8 +119,18 @@ class StackedModule:
         view.params = [p.detach() for p in self.params]
         return view
 
+    def ranking(self) -> "StackedModule":
+        """The same networks with the last Linear under autocast too (bf16 output under precision=bf16):
+        for KLPER's scoring pass, whose candidates' ranking under a whole-bf16 actor agrees with fp32
+        in 99.8% of updates (benchmarks/klper_bf16_agreement.py, README "Speed"). No training pass uses it."""
+        view = copy.copy(self)
+        view.fp32_head = False
+        return view
+
+    fp32_head = True  # the last Linear in the weights' precision under autocast (stacked_mlp)
+
     def mlp(self, x: torch.Tensor) -> torch.Tensor:
-        return stacked_mlp(self.kinds, self.params, x)
+        return stacked_mlp(self.kinds, self.params, x, self.fp32_head)
 
 
 class Stack:

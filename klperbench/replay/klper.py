@@ -174,7 +174,7 @@ class KLPER(Strategy):
                   "klper/offpolicy/selected": offpolicy[chosen], "klper/offpolicy/median": offpolicy.median()},
             kl=trained_kl,
             data=data,
-            a_dot=a_dot[chosen],
+            a_dot=a_dot[chosen].clone(),  # a copy: the loop keeps it until a flush, not the N candidates under it
         )
 
 
