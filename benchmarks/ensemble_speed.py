@@ -12,8 +12,10 @@ back to back on this machine:
     ... and the ensemble arms again with precision=bf16 where the CPU has bf16 instructions.
 
 The figure is aggregate env steps per second over the command's wall time (start-up, the random
-phase, evaluations and writing included): jobs x (start + steps) / seconds. Ratios are against the
-joblib arm of the same run. The CPU model is printed first.
+phase, evaluations and writing included): jobs x (start + steps) / seconds. The joblib arm runs first
+and again last, and ratios are against the mean of the two: on a shared machine whose speed drifts
+over the 20 minutes of a run, a baseline measured once at one end tilts every ratio (the two joblib
+figures are printed, so the drift is visible). The CPU model is printed first.
 """
 
 from __future__ import annotations
@@ -68,14 +70,18 @@ def main() -> None:
         (f"ensemble, 1 group of {jobs}, {cores} threads", ["hydra/launcher=ensemble", f"hydra.launcher.max_members={jobs}"], [f"threads={cores}"]),
     ]
     precisions = ["fp32"] + (["bf16"] if cpu_has_bf16() and not args.no_bf16 else [])
-    baseline = None
-    print("| arm | precision | aggregate env steps/s | vs joblib fp32 |")
-    print("|---|---|---|---|")
-    for name, launcher, extra in arms:
+    figures = []
+    for name, launcher, extra in [*arms, arms[0]]:
         for precision in precisions if name.startswith("ensemble") else ["fp32"]:
-            sps = sweep(args, launcher, [*extra, f"precision={precision}"])
-            baseline = baseline or sps
-            print(f"| {name} | {precision} | {sps:.1f} | {sps / baseline:.2f}x |", flush=True)
+            figures.append((name, precision, sweep(args, launcher, [*extra, f"precision={precision}"])))
+            print(f"  {name}, {precision}: {figures[-1][2]:.1f} steps/s", flush=True)
+    before, after = figures[0][2], figures[-1][2]
+    baseline = (before + after) / 2
+    print(f"joblib baseline: {before:.1f} first, {after:.1f} last, mean {baseline:.1f}")
+    print("| arm | precision | aggregate env steps/s | vs joblib fp32 (mean of first and last) |")
+    print("|---|---|---|---|")
+    for name, precision, sps in figures:
+        print(f"| {name} | {precision} | {sps:.1f} | {sps / baseline:.2f}x |", flush=True)
     if len(precisions) == 1:
         print("bf16: not measured (this CPU has no bf16 instructions, or --no-bf16)")
 
