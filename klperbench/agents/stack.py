@@ -91,6 +91,7 @@ class StackedModule:
         self.kinds = [type(layer) for layer in self.template.net]
         self.params: list[torch.Tensor] = []
         self.transposed: list[bool] = []  # per parameter: stacked as W^T (stack_parameter)
+        self.fp32_head = True  # the last Linear in the weights' precision under autocast (stacked_mlp)
         for per_member in zip(*(list(m.parameters()) for m in modules)):
             stacked, transposed = stack_parameter([p.detach() for p in per_member])
             for k, p in enumerate(per_member):
@@ -126,8 +127,6 @@ class StackedModule:
         view = copy.copy(self)
         view.fp32_head = False
         return view
-
-    fp32_head = True  # the last Linear in the weights' precision under autocast (stacked_mlp)
 
     def mlp(self, x: torch.Tensor) -> torch.Tensor:
         return stacked_mlp(self.kinds, self.params, x, self.fp32_head)
