@@ -87,7 +87,6 @@ def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
 
 def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: int, precision: str = "fp32") -> float:
     from klperbench.compose import compose
-    from klperbench.validation import cpu_has_bf16
     from klperbench.logging.read import read_recording
     from klperbench.train import Trainer
 
