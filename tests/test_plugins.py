@@ -8,6 +8,10 @@ import pytest
 
 from conftest import ROOT, TINY, klperbench_cli
 
+# one pytest-xdist worker for the module: the example plugin is built once (module fixture), in its
+# source tree, which two concurrent pip builds would share
+pytestmark = pytest.mark.xdist_group("example_plugin")
+
 
 @pytest.fixture(scope="module")
 def plugin_site(tmp_path_factory):

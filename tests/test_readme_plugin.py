@@ -13,6 +13,9 @@ import pytest
 
 from conftest import ROOT, TINY, klperbench_cli
 
+# one pytest-xdist worker for the module, so the plugin is installed once (module fixture)
+pytestmark = pytest.mark.xdist_group("readme_plugin")
+
 BLOCK = re.compile(r"```(?:toml|python)\n# my-replay/(\S+)\n(.*?)```", re.S)
 
 

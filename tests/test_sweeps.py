@@ -69,6 +69,8 @@ def basic_sweep(tmp_path_factory):
     return tables
 
 
+# one pytest-xdist worker for the local Ray instances (and basic_sweep computed once)
+@pytest.mark.xdist_group("ray")
 @pytest.mark.parametrize(
     "launcher",
     [
