@@ -4,10 +4,11 @@
 
 A TD3 + KLPER run trains as usual (fp32 scoring decides what it trains on); at every update the N
 candidates are scored a second time from actions computed as the loop's scoring pass computes them
-under precision=bf16 (`act_stack` under bf16 autocast: the whole actor in bf16), and the two choices
+under precision=bf16 or scoring_precision=bf16 (`act_stack` under bf16 autocast: the whole actor in
+bf16, each Linear fused with its activation on a CPU: `fused_ranking_mlp`), and the two choices
 (argmin kappa) are compared. Prints the agreement (fraction of updates with the same choice) and the
 median relative difference of the scores. KLPER's scoring pass may run in bf16 only if the agreement
-is at least 0.99 (issue 11); below that, precision=bf16 leaves the scoring pass in fp32.
+is at least 0.99 (issue 11).
 """
 
 from __future__ import annotations

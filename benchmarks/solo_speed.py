@@ -8,12 +8,14 @@ Arms, each a whole run in this process, alternated over `--repeats` rounds, the 
                  equations, no logging, no diagnostics, no evaluation (the lower bound on overhead),
                  with subnormals flushed as klperbench does, and once more with them kept
     klperbench   klperbench's Trainer with uniform, PER and KLPER (N=8) replay, in fp32, and again
-                 with precision=bf16 where the CPU has bf16 instructions (KLPER's scoring pass in bf16)
+                 with precision=bf16 where the CPU has bf16 instructions (KLPER's scoring pass in bf16);
+                 there, KLPER once more in fp32 with scoring_precision=bf16 (only its scoring pass in bf16)
     sb3          stable-baselines3's TD3 with the same hyperparameters
 The figure is training-phase env steps per second: `--steps` steps after `--start` random ones,
 timed from the first update to the last (klperbench: its recorded perf/steps_per_second over the
 flushes inside the training phase). Ratios are printed against the minimal loop and against SB3
-(both fp32), and KLPER/uniform and PER/uniform within each precision.
+(both fp32), and KLPER/uniform and PER/uniform within each precision (KLPER with bf16 scoring
+against fp32 uniform).
 """
 
 from __future__ import annotations
@@ -85,14 +87,15 @@ def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: int, precision: str = "fp32") -> float:
+def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: int, precision: str = "fp32",
+                   extra: tuple = ()) -> float:
     from klperbench.compose import compose
     from klperbench.logging.read import read_recording
     from klperbench.train import Trainer
 
     overrides = [f"env={env_name}", f"buffer={strategy}", f"train.total_steps={start + steps}", f"train.start_steps={start}",
                  f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
-                 f"seed={seed}", f"precision={precision}"]
+                 f"seed={seed}", f"precision={precision}", *extra]
     with tempfile.TemporaryDirectory() as d:
         result = Trainer(compose(overrides), d).run()
         at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
@@ -160,6 +163,9 @@ def main() -> None:
         for strategy in ("uniform", "per", "klper"):
             arms[arm_name(strategy, precision)] = lambda s, strategy=strategy, precision=precision: klperbench_run(
                 args.env, strategy, args.steps, args.start, s, precision)
+    scored = "klperbench klper, scoring_precision=bf16"
+    if "bf16" in precisions:
+        arms[scored] = lambda s: klperbench_run(args.env, "klper", args.steps, args.start, s, "fp32", ("scoring_precision=bf16",))
     try:
         import stable_baselines3  # noqa: F401
 
@@ -184,6 +190,8 @@ def main() -> None:
         u = median[arm_name("uniform", precision)]
         print(f"{precision}: KLPER/uniform {median[arm_name('klper', precision)] / u:.2f}, "
               f"PER/uniform {median[arm_name('per', precision)] / u:.2f}")
+    if scored in median:
+        print(f"fp32, scoring_precision=bf16: KLPER/uniform {median[scored] / median[arm_name('uniform', 'fp32')]:.2f}")
     if len(precisions) == 1:
         print("bf16: not measured (this CPU has no bf16 instructions, or --no-bf16)")
 

@@ -154,7 +154,7 @@ def config_differences(saved_yaml: str, current_yaml: str) -> list[str]:
         if key in RESUMABLE_DIFFERENCES:
             continue
         a, b = saved.get(key, "<absent>"), current.get(key, "<absent>")
-        if a != b:
+        if a != b and not (a == "<absent>" and b is None):  # a key added since, left unset: the run it was
             out.append(f"{key}: {a!r} in the checkpoint, {b!r} now")
     return out
 

@@ -2,7 +2,7 @@
 of the configuration layers: it imports no klperbench module above the components (envs, replay).
 
 Public keys: train.total_steps, train.start_steps, train.eval_every, train.eval_episodes,
-agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma, seed, device, threads, precision.
+agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma, seed, device, threads, precision, scoring_precision.
 """
 
 from __future__ import annotations
@@ -59,6 +59,11 @@ class RunConfig:
     # stay fp32/float64). Off by default until learning parity is shown (README, "Speed"). fp64: every
     # network in float64, the verification mode (an ensemble member equals its solo run).
     precision: str = "fp32"
+    # The precision of the policy passes that only rank candidates (KLPER's scoring pass over its N*b
+    # states; a strategy's SampleContext.policy): null = `precision`. bf16 under precision=fp32 picks
+    # the candidate fp32 scoring picks in 99.8% of updates at about a third of the pass's cost, while
+    # every pass that trains stays fp32 (README, "Speed"); needs bf16 instructions, as precision=bf16.
+    scoring_precision: Optional[str] = None
     deterministic: bool = True  # torch.use_deterministic_algorithms (same seed, same run)
     # A run directory (or a sweep directory) to continue: its own overrides are used, see cli.py
     resume: Optional[str] = None
@@ -67,6 +72,11 @@ class RunConfig:
     env: EnvConfig = MISSING
     train: TrainConfig = field(default_factory=TrainConfig)
     log: LogConfig = field(default_factory=LogConfig)
+
+
+def scoring_precision(run: Any) -> str:
+    """The precision candidates are ranked in: `scoring_precision`, or the run's `precision` where unset."""
+    return run.scoring_precision or run.precision
 
 
 def _first_set(*values):

@@ -32,6 +32,7 @@ Public keys: seed, device (cpu|cuda|auto), threads (torch threads, default 1: a 
   agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma,
   train.checkpoint_every (steps, 0: off), train.checkpoint_every_minutes, train.checkpoint_keep, resume,
   precision (fp32 default; bf16: autocast forward passes, needs bf16 CPU instructions or a GPU; fp64: verification),
+  scoring_precision (unset: as precision; bf16: KLPER's scoring pass alone in bf16, training stays fp32),
   hydra.launcher.max_members and hydra.launcher.groups_at_once (under hydra/launcher=ensemble).
 Ctrl-C makes a run checkpoint and stop (a second Ctrl-C stops at once); run the same command again to
 continue. SIGTERM, SIGUSR1 or SIGUSR2 make it checkpoint and exit with status 75 (requeue me).

@@ -14,8 +14,9 @@ import numpy as np
 import torch
 
 from klperbench import checkpoint
-from klperbench.agents.base import ActionSpec
-from klperbench.config import RunConfig
+from klperbench.agents.base import ActionSpec, full
+from klperbench.agents.stack import autocast
+from klperbench.config import RunConfig, scoring_precision
 from klperbench.envs import make_env, random_state, set_random_state
 from klperbench.replay.base import SampleContext
 from klperbench.replay.kl import isotropic_variance
@@ -81,9 +82,23 @@ class Member:
         self.eval_env.close()
 
     def context(self, step: int) -> SampleContext:
-        """What the strategy may know at env step `step` (replay/base.py)."""
-        return SampleContext(self.agent.act, self.agent.exploration_std, self.diag_var, step, self.run.train.total_steps,
+        """What the strategy may know at env step `step` (replay/base.py); its policy runs in the run's
+        scoring precision (bf16 autocast where that is bf16: `scoring_policy`)."""
+        return SampleContext(self.policy, self.agent.exploration_std, self.diag_var, step, self.run.train.total_steps,
                              self.action_scale)
+
+    @property
+    def policy(self):
+        """The agent's `act` for strategies: itself in fp32 and fp64, under bf16 autocast (its
+        output made float32) where the run's scoring precision is bf16."""
+        if scoring_precision(self.run) != "bf16":
+            return self.agent.act
+
+        def act_bf16(obs: torch.Tensor) -> torch.Tensor:
+            with autocast("bf16", self.device):
+                return full(self.agent.act(obs))
+
+        return act_bf16
 
     # -- checkpoint state -------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -153,8 +168,9 @@ class Group:
     batched actor pass acts for all K, one stacked update trains all K (agents/stack.py). Members
     of a non-stackable agent are acted and updated one after the other."""
 
-    def __init__(self, members: list[Member], precision: str = "fp32"):
+    def __init__(self, members: list[Member], precision: str = "fp32", scoring: str | None = None):
         self.members, self.precision = list(members), precision
+        self.scoring = scoring or precision  # the precision of the passes that rank candidates (rl.policy_actions)
         self.device = members[0].device
         self.stack = None
         self._restack()

@@ -225,7 +225,7 @@ def check_job(cfg: DictConfig) -> None:
     usable = lambda e: e is not None and e.error is None and e.cls is not None  # noqa: E731
     check_schema(cfg, agent.cls.Config if usable(agent) else None, strategy.cls.Config if usable(strategy) else None)
     check_numbers(cfg)
-    check_precision(str(cfg.precision), resolve_device(str(cfg.device)))
+    check_precision(str(cfg.precision), resolve_device(str(cfg.device)), cfg.get("scoring_precision"))
     if usable(agent):
         agent.cls.check_config(OmegaConf.to_object(cfg.agent))  # typed, as the run will hand it over
     if usable(strategy):

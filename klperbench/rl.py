@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from klperbench.agents.base import UpdateResult, full
+from klperbench.agents.stack import autocast
 from klperbench.member import Group, Member
 from klperbench.replay.kl import trained_batch_diagnostics
 from klperbench.replay.storage import stack_transitions
@@ -140,14 +141,15 @@ def attempt(failures: dict, m: Member, work):
 
 
 def policy_actions(g: Group, states: dict[int, torch.Tensor]) -> dict[int, torch.Tensor]:
-    """pi_k(states_k) for the listed members, one batched actor pass per distinct shape of states
-    (under precision=bf16 in bf16: KLPER picks the fp32 choice in >= 99% of updates, README "Speed")."""
+    """pi_k(states_k) for the listed members, one batched actor pass per distinct shape of states, in
+    the group's scoring precision (bf16 where precision or scoring_precision is bf16: KLPER then picks
+    the fp32 choice in >= 99% of updates, README "Speed")."""
     out, by_shape = {}, {}
     for k, s in states.items():
         by_shape.setdefault(tuple(s.shape), []).append(k)
     for ks in by_shape.values():
         members = None if len(ks) == len(g.members) else torch.tensor(ks, device=g.device)
-        with g.stack.autocast():
+        with autocast(g.scoring, g.device):
             actions = type(g.stack.lead).act_stack(g.stack, torch.stack([states[k] for k in ks]), members)
         out.update(zip(ks, full(actions)))
     return out

@@ -54,7 +54,7 @@ class Run:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         check_numbers(cfg)
         self.device = resolve_device(cfg.device)
-        check_precision(cfg.precision, self.device)
+        check_precision(cfg.precision, self.device, cfg.get("scoring_precision"))
         agent_cls = registry.get("agents", cfg.agent.name)
         strategy_cls = registry.get("strategies", cfg.buffer.name)
         self.run_cfg = run = typed_run(cfg, agent_cls.Config, strategy_cls.Config)  # RunConfig, TD3Config, KLPERConfig, ...

@@ -83,6 +83,9 @@ class Trainer:
         if self.precision == "bf16":
             log.info("precision=bf16: learning parity with fp32 is shown for TD3 + uniform replay on HalfCheetah-v5 and Hopper-v5 "
                      "(100k steps, 3 seeds; README, Ensembles); other agents, strategies and budgets are not compared yet")
+        elif first.scoring_precision == "bf16":
+            log.info("scoring_precision=bf16: candidates are ranked by a bf16 actor (KLPER picks the fp32 choice in 99.8%% "
+                     "of updates, README Speed); every pass that trains stays %s", self.precision)
         self.step = 0
 
     # the (first) run's parts, for scripts and tests
@@ -134,7 +137,7 @@ class Trainer:
         return True
 
     def _train_together(self, runs: list[Run]) -> None:
-        group = Group([r.member for r in runs], self.precision)
+        group = Group([r.member for r in runs], self.precision, runs[0].run_cfg.scoring_precision)
         if len(runs) > 1:
             log.info("training %d runs together (one stack of %s agents): %s", len(runs), runs[0].run_cfg.agent.name,
                      ", ".join(r.run_dir.name for r in runs))

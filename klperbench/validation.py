@@ -34,6 +34,7 @@ def resolve_device(name: str) -> torch.device:
 
 
 PRECISIONS = ("fp32", "bf16", "fp64")  # fp64: verification (ensemble == solo runs)
+SCORING_PRECISIONS = ("fp32", "bf16")  # scoring_precision, where set
 
 
 def cpu_has_bf16() -> bool:
@@ -56,14 +57,23 @@ def available_memory() -> int | None:
     return None
 
 
-def check_precision(precision: str, device: torch.device) -> None:
-    """precision=fp32|bf16; bf16 refused on a CPU without bf16 instructions (it would emulate bf16 and
-    run several times slower than fp32, not faster)."""
+def check_precision(precision: str, device: torch.device, scoring: str | None = None) -> None:
+    """precision=fp32|bf16|fp64 and scoring_precision=null|fp32|bf16; bf16 refused on a CPU without
+    bf16 instructions (it would emulate bf16 and run several times slower than fp32, not faster), and
+    a scoring precision under fp64, the verification mode in which every pass is float64."""
     if precision not in PRECISIONS:
         raise ConfigError(f"precision={precision!r}; choose one of {', '.join(PRECISIONS)}")
-    if precision == "bf16" and device.type == "cpu" and not cpu_has_bf16():
-        raise ConfigError("precision=bf16 needs a CPU with bf16 instructions (avx512_bf16 or AMX), which this one "
-                          "lacks: bf16 would be emulated and slower than fp32; use precision=fp32 (the default)")
+    if scoring is not None and scoring not in SCORING_PRECISIONS:
+        raise ConfigError(f"scoring_precision={scoring!r}; choose one of {', '.join(SCORING_PRECISIONS)} "
+                          "(or leave it unset: the run's precision)")
+    if scoring is not None and precision == "fp64":
+        raise ConfigError(f"scoring_precision={scoring} with precision=fp64: fp64 is the verification mode, every "
+                          "pass in float64; leave scoring_precision unset")
+    for key, value in (("precision", precision), ("scoring_precision", scoring)):
+        if value == "bf16" and device.type == "cpu" and not cpu_has_bf16():
+            raise ConfigError(f"{key}=bf16 needs a CPU with bf16 instructions (avx512_bf16 or AMX), which this one "
+                              f"lacks: bf16 would be emulated and slower than fp32; use {key}=fp32"
+                              + (" (the default)" if key == "precision" else " or leave it unset"))
 
 
 def check_numbers(cfg: Any) -> None:

@@ -193,6 +193,7 @@ PREFLIGHT = [
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),
     (["precision=fp16"], "precision='fp16'; choose one of fp32, bf16, fp64", None),
+    (["scoring_precision=fp64"], "scoring_precision='fp64'; choose one of fp32, bf16 (or leave it unset: the run's precision)", None),
     (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.max_members=0"],
      "hydra.launcher.max_members must be an integer >= 1 or null (automatic), got 0", None),
     (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.groups_at_once=0"],

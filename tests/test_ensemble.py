@@ -132,6 +132,52 @@ def test_the_scoring_pass_runs_the_whole_actor_in_bf16():
     torch.testing.assert_close(some, every[[2, 0]], rtol=0, atol=0)
 
 
+def test_the_fused_scoring_pass_is_the_bf16_ranking_pass():
+    """On a CPU the bf16 ranking pass runs each Linear with its activation fused (fused_ranking_mlp):
+    its hidden layers equal autocast's baddbmm then relu bit for bit, and its outputs differ from
+    the unfused pass by at most one bf16 ulp (a Tanh rounded once, not twice). It is used only
+    without gradients under bf16 autocast, and not for layers it cannot fuse."""
+    from torch import nn
+
+    from klperbench.agents import stack as stack_module
+    from klperbench.agents.stack import fused_layers, fused_ranking_mlp, linear_pointwise, stacked_mlp
+
+    assert fused_layers([nn.Linear, nn.ReLU, nn.Linear, nn.ReLU, nn.Linear, nn.Tanh]) == ["relu", "relu", "tanh"]
+    assert fused_layers([nn.Linear, nn.ReLU, nn.Linear]) == ["relu", "none"]
+    assert fused_layers([nn.Linear, nn.ReLU, nn.ReLU, nn.Linear]) is None and fused_layers([nn.Linear, nn.LayerNorm]) is None
+    if linear_pointwise() is None:
+        pytest.skip("this torch has no oneDNN fused linear")
+    agents = [make(TD3, TD3Config(hidden=[32, 32]), s, torch.float32) for s in range(3)]
+    st = TD3.stack_members(agents)
+    ranking, obs = st.net("actor").ranking(), torch.randn(3, 300, OBS) * 3
+    hidden = [nn.Linear, nn.ReLU, nn.Linear, nn.ReLU]
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        fused_hidden = fused_ranking_mlp(["relu", "relu"], ranking.params[:4], obs)
+        plain_hidden = stacked_mlp(hidden, ranking.params[:4], obs, fp32_head=False)
+        fused = fused_ranking_mlp(ranking.activations, ranking.params, obs)
+        plain = stacked_mlp(ranking.kinds, ranking.params, obs, fp32_head=False)
+        through_the_module = ranking.mlp(obs)
+    assert fused_hidden.dtype == plain_hidden.dtype == torch.bfloat16 and torch.equal(fused_hidden, plain_hidden)
+    assert torch.equal(through_the_module, fused)
+    ulp = 2.0 ** (torch.floor(torch.log2(plain.float().abs().clamp_min(2 ** -20))) - 7)  # bf16: 8 significant bits
+    assert ((fused.float() - plain.float()).abs() <= ulp).all()
+    calls = []
+    real = stack_module.fused_ranking_mlp
+    stack_module.fused_ranking_mlp = lambda *a: calls.append(1) or real(*a)
+    try:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            ranking.mlp(obs)  # gradients on: the unfused pass
+        with torch.no_grad():
+            ranking.mlp(obs)  # no autocast: fp32
+            st.net("actor").mlp(obs)
+        assert calls == []
+        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+            ranking.mlp(obs)
+        assert calls == [1]
+    finally:
+        stack_module.fused_ranking_mlp = real
+
+
 def test_member_modules_share_memory_with_the_stack_and_load_into_it():
     members = [make(TD3, TD3Config(hidden=[8]), s, torch.float32) for s in range(2)]
     stack = TD3.stack_members(members)
@@ -273,6 +319,52 @@ def test_precision_bf16_refused_without_bf16_instructions(monkeypatch):
     validation.check_precision("bf16", torch.device("cuda"))  # GPUs: no CPU check
     with pytest.raises(ConfigError, match="choose one of fp32, bf16, fp64"):
         validation.check_precision("fp16", torch.device("cpu"))
+
+
+def test_scoring_precision_is_checked(monkeypatch):
+    from klperbench import validation
+    from klperbench.errors import ConfigError
+
+    validation.check_precision("fp32", torch.device("cpu"), None)
+    with pytest.raises(ConfigError, match=r"scoring_precision='fp16'; choose one of fp32, bf16 \(or leave it unset"):
+        validation.check_precision("fp32", torch.device("cpu"), "fp16")
+    with pytest.raises(ConfigError, match="scoring_precision=fp32 with precision=fp64: fp64 is the verification mode"):
+        validation.check_precision("fp64", torch.device("cpu"), "fp32")
+    monkeypatch.setattr(validation, "cpu_has_bf16", lambda: False)
+    with pytest.raises(ConfigError, match="scoring_precision=bf16 needs a CPU with bf16 instructions .* leave it unset"):
+        validation.check_precision("fp32", torch.device("cpu"), "bf16")
+    validation.check_precision("fp32", torch.device("cpu"), "fp32")
+
+
+@pytest.mark.parametrize("precision,scoring,ranks_in", [("fp32", None, "fp32"), ("fp32", "bf16", "bf16"),
+                                                        ("bf16", None, "bf16"), ("bf16", "fp32", "fp32")])
+def test_scoring_precision_is_the_precision_candidates_are_ranked_in(compose, tmp_path, precision, scoring, ranks_in):
+    """The loop's scoring pass (rl.policy_actions) and a strategy's ctx.policy run the actor in the
+    scoring precision (scoring_precision, else precision); the update keeps `precision`."""
+    from klperbench import rl
+    from klperbench.agents.base import full
+    from klperbench.member import Group
+    from klperbench.train import Trainer
+
+    args = [*TINY, "buffer=klper", f"precision={precision}"] + ([f"scoring_precision={scoring}"] if scoring else [])
+    run = Trainer(compose(args), tmp_path).runs[0]
+    group = Group([run.member], run.run_cfg.precision, run.run_cfg.scoring_precision)
+    agent = run.member.agent
+    states = torch.randn(256, run.member.obs_dim) * 2
+    with torch.no_grad():
+        ranked = rl.policy_actions(group, {0: states})[0]
+        through_ctx = run.member.context(0).policy(states)
+        exact = agent.act(states)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            bf16 = full(agent.act(states))
+    assert group.stack.precision == precision and ranked.dtype == through_ctx.dtype == torch.float32
+    if ranks_in == "fp32":
+        torch.testing.assert_close(ranked, exact, rtol=1e-6, atol=1e-6)
+        assert torch.equal(through_ctx, exact)
+    else:
+        assert not torch.allclose(ranked, exact, rtol=1e-5, atol=1e-5)  # bf16 rounding shows
+        torch.testing.assert_close(ranked, bf16, rtol=2e-2, atol=3e-2)  # 8 significant bits, action scale 3
+        assert torch.equal(through_ctx, bf16)
 
 
 def test_ensemble_launcher_from_the_command_line(tmp_path):

@@ -56,6 +56,64 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, 
     return x
 
 
+ACTIVATIONS = {nn.ReLU: "relu", nn.Tanh: "tanh"}  # the layers oneDNN fuses into the Linear before them
+
+
+def linear_pointwise():
+    """oneDNN's linear with a fused activation, torch.ops.mkldnn._linear_pointwise (the kernel
+    torch.compile emits for Linear + ReLU on CPUs; no autograd), or None where this torch lacks it."""
+    try:
+        return torch.ops.mkldnn._linear_pointwise if torch.backends.mkldnn.is_available() else None
+    except (AttributeError, RuntimeError):
+        return None
+
+
+def fused_layers(kinds: list[type]) -> list[str] | None:
+    """The activation fused into each Linear of an nn.Sequential's layer kinds ("none" where another
+    Linear or the end follows), or None if it has a layer that cannot be fused."""
+    out = []
+    for i, kind in enumerate(kinds):
+        if kind is nn.Linear:
+            out.append(ACTIVATIONS.get(kinds[i + 1], "none") if i + 1 < len(kinds) else "none")
+        elif kind not in ACTIVATIONS or i == 0 or kinds[i - 1] is not nn.Linear:
+            return None
+    return out
+
+
+def fused_ranking_mlp(activations: list[str], params: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+    """`stacked_mlp` with fp32_head=False under bf16 autocast, without gradients (KLPER's scoring
+    pass on a CPU): per member, each Linear and its activation as one oneDNN call in bf16. A ReLU is
+    applied to the float32 accumulator before its one rounding to bf16, so the values equal autocast's
+    baddbmm then relu exactly; a Tanh is rounded once instead of twice (autocast rounds its input to
+    bf16 first), so actions differ from the unfused pass by at most one bf16 ulp (in 18% of them at
+    a random initialisation). What it saves is the activations' own passes over the (n, 256) hidden
+    states, which cost as much as the bf16 matmul (README, "Speed")."""
+    op, x = linear_pointwise(), x.to(torch.bfloat16)
+    out = []
+    for k in range(x.shape[0]):
+        h = x[k]
+        for j, activation in enumerate(activations):
+            weight, bias = params[2 * j][k].t(), params[2 * j + 1][k]  # W (out, in), a view of the stacked W^T
+            h = op(h, weight.to(torch.bfloat16), bias.to(torch.bfloat16), activation, [], "")
+        out.append(h)
+    return torch.stack(out)
+
+
+def fusable(x: torch.Tensor) -> bool:
+    """Whether a ranking pass on x runs as `fused_ranking_mlp`: a CPU tensor under bf16 autocast,
+    no gradients, and this torch has oneDNN's fused linear."""
+    return (x.device.type == "cpu" and not torch.is_grad_enabled() and torch.is_autocast_enabled("cpu")
+            and torch.get_autocast_dtype("cpu") == torch.bfloat16 and linear_pointwise() is not None)
+
+
+def autocast(precision: str, device: torch.device):
+    """bf16 autocast where `precision` is bf16 (forward passes only: master weights and Adam stay fp32);
+    a no-op context for fp32 and fp64."""
+    if precision == "bf16":
+        return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+    return nullcontext()
+
+
 def stack_parameter(per_member: list[torch.Tensor]) -> tuple[torch.Tensor, bool]:
     """The members' tensors stacked on a new leading axis as a leaf that requires grad, and whether
     it holds them transposed: a weight W (out, in) is stacked as W^T, (K, in, out) contiguous.
@@ -89,6 +147,7 @@ class StackedModule:
     def __init__(self, modules: list[nn.Module]):
         self.template = modules[0]
         self.kinds = [type(layer) for layer in self.template.net]
+        self.activations = fused_layers(self.kinds)  # for fused_ranking_mlp; None: not fusable
         self.params: list[torch.Tensor] = []
         self.transposed: list[bool] = []  # per parameter: stacked as W^T (stack_parameter)
         self.fp32_head = True  # the last Linear in the weights' precision under autocast (stacked_mlp)
@@ -129,6 +188,8 @@ class StackedModule:
         return view
 
     def mlp(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.fp32_head and self.activations is not None and fusable(x):
+            return fused_ranking_mlp(self.activations, self.params, x)
         return stacked_mlp(self.kinds, self.params, x, self.fp32_head)
 
 
@@ -169,10 +230,8 @@ class Stack:
         return self.modules[name].params
 
     def autocast(self):
-        """bf16 autocast for forward passes under precision=bf16 (master weights and Adam stay fp32)."""
-        if self.precision == "bf16":
-            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
-        return nullcontext()
+        """bf16 autocast for the update's forward passes under precision=bf16 (`autocast`)."""
+        return autocast(self.precision, self.device)
 
     def noise(self, shape: tuple[int, ...], std: torch.Tensor) -> torch.Tensor:
         """Gaussian noise of shape (K, ...): member k's slice drawn from member k's generator, exactly
