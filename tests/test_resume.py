@@ -217,6 +217,16 @@ def test_checkpoint_of_another_config_or_version_is_refused(compose, tmp_path):
     assert "strategy code: per from klperbench 0.0.9 in the checkpoint, per from klperbench 0.1.0 now" in message
 
 
+def test_a_key_added_since_the_checkpoint_differs_only_where_it_is_set():
+    """A checkpoint written before a key existed resumes where the key is left unset (null), the
+    run it was; set to a value, it is a difference, as is a key that was removed."""
+    saved = "seed: 0\nprecision: fp32\n"
+    assert checkpoint.config_differences(saved, saved + "scoring_precision: null\n") == []
+    assert checkpoint.config_differences(saved, saved + "scoring_precision: bf16\n") == [
+        "scoring_precision: '<absent>' in the checkpoint, 'bf16' now"]
+    assert checkpoint.config_differences(saved + "old_key: null\n", saved) == ["old_key: None in the checkpoint, '<absent>' now"]
+
+
 def test_corrupt_checkpoints_get_one_clear_message(compose, tmp_path):
     from klperbench.train import Trainer
 
