@@ -83,7 +83,7 @@ class Member:
 
     def context(self, step: int) -> SampleContext:
         """What the strategy may know at env step `step` (replay/base.py); its policy runs in the run's
-        scoring precision (bf16 autocast where that is bf16: `scoring_policy`)."""
+        scoring precision (bf16 autocast where that is bf16: `policy`)."""
         return SampleContext(self.policy, self.agent.exploration_std, self.diag_var, step, self.run.train.total_steps,
                              self.action_scale)
 
