@@ -168,9 +168,9 @@ class Group:
     batched actor pass acts for all K, one stacked update trains all K (agents/stack.py). Members
     of a non-stackable agent are acted and updated one after the other."""
 
-    def __init__(self, members: list[Member], precision: str = "fp32", scoring: str | None = None):
+    def __init__(self, members: list[Member], precision: str = "fp32"):
         self.members, self.precision = list(members), precision
-        self.scoring = scoring or precision  # the precision of the passes that rank candidates (rl.policy_actions)
+        self.scoring = scoring_precision(members[0].run)  # of the passes that rank candidates (rl.policy_actions)
         self.device = members[0].device
         self.stack = None
         self._restack()

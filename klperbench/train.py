@@ -137,7 +137,7 @@ class Trainer:
         return True
 
     def _train_together(self, runs: list[Run]) -> None:
-        group = Group([r.member for r in runs], self.precision, runs[0].run_cfg.scoring_precision)
+        group = Group([r.member for r in runs], self.precision)
         if len(runs) > 1:
             log.info("training %d runs together (one stack of %s agents): %s", len(runs), runs[0].run_cfg.agent.name,
                      ", ".join(r.run_dir.name for r in runs))

@@ -348,7 +348,7 @@ def test_scoring_precision_is_the_precision_candidates_are_ranked_in(compose, tm
 
     args = [*TINY, "buffer=klper", f"precision={precision}"] + ([f"scoring_precision={scoring}"] if scoring else [])
     run = Trainer(compose(args), tmp_path).runs[0]
-    group = Group([run.member], run.run_cfg.precision, run.run_cfg.scoring_precision)
+    group = Group([run.member], run.run_cfg.precision)
     agent = run.member.agent
     states = torch.randn(256, run.member.obs_dim) * 2
     with torch.no_grad():

@@ -18,6 +18,7 @@ depend on which members trained together.
 from __future__ import annotations
 
 import copy
+import functools
 from contextlib import nullcontext
 
 import torch
@@ -59,6 +60,7 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, 
 ACTIVATIONS = {nn.ReLU: "relu", nn.Tanh: "tanh"}  # the layers oneDNN fuses into the Linear before them
 
 
+@functools.cache
 def linear_pointwise():
     """oneDNN's linear with a fused activation, torch.ops.mkldnn._linear_pointwise (the kernel
     torch.compile emits for Linear + ReLU on CPUs; no autograd), or None where this torch lacks it."""
