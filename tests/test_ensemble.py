@@ -178,6 +178,43 @@ def test_the_fused_scoring_pass_is_the_bf16_ranking_pass():
         stack_module.fused_ranking_mlp = real
 
 
+def test_cached_bf16_weights_train_exactly_as_autocast_casts():
+    """Passes without gradients under bf16 (the targets, the scoring pass) take their weights from a
+    cache cast again only when the weights change (StackedModule.bf16_params). Two identical bf16
+    stacks, one with the cache and one casting at every pass as autocast does, give bit-identical
+    parameters after TD3 updates (actor, targets and soft updates included) and identical scoring
+    passes, also over some members and after a member's load_state_dict: a stale cast would differ."""
+    from klperbench.agents import stack as stack_module
+
+    def stacks():
+        agents = [make(TD3, TD3Config(hidden=[32, 32]), s, torch.float32) for s in range(3)]
+        return agents, TD3.stack_members(agents, "bf16")
+
+    (cached_agents, cached), (plain_agents, plain) = stacks(), stacks()
+    obs, some = torch.randn(3, 40, OBS), torch.tensor([2, 0])
+    real = stack_module.StackedModule.pass_params, stack_module.StackedModule.bf16_params
+    uncached = (lambda self, x: self.params, lambda self: self.whole.params)  # autocast casts every pass
+
+    def step(st, agents, k, use_cache):
+        stack_module.StackedModule.pass_params, stack_module.StackedModule.bf16_params = real if use_cache else uncached
+        try:
+            TD3.update_stack(st, stack_transitions([batch(k + 10 * m) for m in range(3)]), None)
+            with st.autocast():
+                out = [TD3.act_stack(st, obs), TD3.act_stack(st, obs[some], some)]
+                if k == 3:  # a load between two passes, with no update between them
+                    agents[1].load_state_dict(agents[2].state_dict())
+                    out.append(TD3.act_stack(st, obs))
+            return out
+        finally:
+            stack_module.StackedModule.pass_params, stack_module.StackedModule.bf16_params = real
+
+    for k in range(6):
+        assert all(torch.equal(a, b) for a, b in zip(step(cached, cached_agents, k, True), step(plain, plain_agents, k, False)))
+    for name in cached.modules:
+        assert all(torch.equal(a, b) for a, b in zip(cached.params(name), plain.params(name))), name
+    assert cached.net("critic1_target").casts["key"] != () and plain.net("critic1_target").casts == {}
+
+
 def test_member_modules_share_memory_with_the_stack_and_load_into_it():
     members = [make(TD3, TD3Config(hidden=[8]), s, torch.float32) for s in range(2)]
     stack = TD3.stack_members(members)

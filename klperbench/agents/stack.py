@@ -82,18 +82,20 @@ def fused_layers(kinds: list[type]) -> list[str] | None:
     return out
 
 
-def fused_ranking_mlp(activations: list[str], params: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+def fused_ranking_mlp(activations: list[str], params: list[torch.Tensor], x: torch.Tensor,
+                      members: list[int] | None = None) -> torch.Tensor:
     """`stacked_mlp` with fp32_head=False under bf16 autocast, without gradients (KLPER's scoring
     pass on a CPU): per member, each Linear and its activation as one oneDNN call in bf16. A ReLU is
     applied to the float32 accumulator before its one rounding to bf16, so the values equal autocast's
     baddbmm then relu exactly; a Tanh is rounded once instead of twice (autocast rounds its input to
     bf16 first), so actions differ from the unfused pass by at most one bf16 ulp (in 18% of them at
     a random initialisation). What it saves is the activations' own passes over the (n, 256) hidden
-    states, which cost as much as the bf16 matmul (README, "Speed")."""
+    states, which cost as much as the bf16 matmul (README, "Speed"). `members`: the stacked members
+    x's slices belong to (default: all, in order), so a pass over some members copies no weights."""
     op, x = linear_pointwise(), x.to(torch.bfloat16)
     out = []
-    for k in range(x.shape[0]):
-        h = x[k]
+    for i, k in enumerate(range(x.shape[0]) if members is None else members):
+        h = x[i]
         for j, activation in enumerate(activations):
             weight, bias = params[2 * j][k].t(), params[2 * j + 1][k]  # W (out, in), a view of the stacked W^T
             h = op(h, weight.to(torch.bfloat16), bias.to(torch.bfloat16), activation, [], "")
@@ -104,8 +106,15 @@ def fused_ranking_mlp(activations: list[str], params: list[torch.Tensor], x: tor
 def fusable(x: torch.Tensor) -> bool:
     """Whether a ranking pass on x runs as `fused_ranking_mlp`: a CPU tensor under bf16 autocast,
     no gradients, and this torch has oneDNN's fused linear."""
-    return (x.device.type == "cpu" and not torch.is_grad_enabled() and torch.is_autocast_enabled("cpu")
-            and torch.get_autocast_dtype("cpu") == torch.bfloat16 and linear_pointwise() is not None)
+    return x.device.type == "cpu" and bf16_without_grad(x) and linear_pointwise() is not None
+
+
+def bf16_without_grad(x: torch.Tensor) -> bool:
+    """Whether a pass on x runs under bf16 autocast with gradients off (the update's targets, KLPER's
+    scoring pass): the passes that can use a module's cached bf16 weights (`StackedModule.bf16_params`)."""
+    kind = x.device.type
+    return (not torch.is_grad_enabled() and torch.is_autocast_enabled(kind)
+            and torch.get_autocast_dtype(kind) == torch.bfloat16)
 
 
 def autocast(precision: str, device: torch.device):
@@ -153,6 +162,11 @@ class StackedModule:
         self.params: list[torch.Tensor] = []
         self.transposed: list[bool] = []  # per parameter: stacked as W^T (stack_parameter)
         self.fp32_head = True  # the last Linear in the weights' precision under autocast (stacked_mlp)
+        self.member_params = [p for m in modules for p in m.parameters()]
+        self.casts: dict = {}  # bf16_params' cache, shared by this module's views
+        self.steps = 0  # optimizer steps taken on these parameters (Stack counts them)
+        self.members: list[int] | None = None  # a subset's members (`subset`)
+        self.whole = self  # the module a view was made from
         for per_member in zip(*(list(m.parameters()) for m in modules)):
             stacked, transposed = stack_parameter([p.detach() for p in per_member])
             for k, p in enumerate(per_member):
@@ -171,6 +185,7 @@ class StackedModule:
         view = copy.copy(self)
         view.params = [p.detach().index_select(0, members) for p in self.params]
         view.buffers = {k: v.index_select(0, members) for k, v in self.buffers.items()}
+        view.members = members.tolist()
         return view
 
     def frozen(self) -> "StackedModule":
@@ -189,10 +204,36 @@ class StackedModule:
         view.fp32_head = False
         return view
 
+    def bf16_params(self) -> list[torch.Tensor]:
+        """The stacked parameters cast to bf16, cast again only when they have changed. Autocast casts a
+        weight at every call outside one autocast region, and a target network's (no gradient) at every
+        call, though the targets and the actor change every policy_delay-th update only: this cache is
+        keyed on the version counters of the stacked tensors (bumped by Adam and the soft update) and of
+        the members' own parameters (bumped by a member's load_state_dict, which writes through them).
+        The fused Adam step bumps no version counter, so the key also holds the optimizer steps taken
+        (`steps`, counted by the Stack's step hooks). The values are autocast's casts exactly (both round
+        to nearest even). Views share the cache."""
+        whole = self.whole
+        key = (whole.steps, *(p._version for p in whole.params), *(p._version for p in whole.member_params))
+        if whole.casts.get("key") != key:
+            whole.casts.update(key=key, params=[p.detach().to(torch.bfloat16) for p in whole.params])
+        return whole.casts["params"]
+
+    def pass_params(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """The parameters a forward pass on x uses: the cached bf16 casts for a bf16 pass without
+        gradients (the last Linear's kept in fp32 where `fp32_head`), else the parameters themselves."""
+        if self.params[0].dtype != torch.float32 or not bf16_without_grad(x):
+            return self.params
+        cast = self.bf16_params()
+        if self.members is not None:
+            index = torch.tensor(self.members, device=x.device)
+            cast = [p.index_select(0, index) for p in cast]
+        return [*cast[:-2], *self.params[-2:]] if self.fp32_head else cast
+
     def mlp(self, x: torch.Tensor) -> torch.Tensor:
         if not self.fp32_head and self.activations is not None and fusable(x):
-            return fused_ranking_mlp(self.activations, self.params, x)
-        return stacked_mlp(self.kinds, self.params, x, self.fp32_head)
+            return fused_ranking_mlp(self.activations, self.bf16_params(), x, self.members)
+        return stacked_mlp(self.kinds, self.pass_params(x), x, self.fp32_head)
 
 
 class Stack:
@@ -217,6 +258,8 @@ class Stack:
             name: adam([p for m in modules for p in self.modules[m].params], lr, self.device, weight_decay=wd)
             for name, (modules, lr, wd) in optimizers.items()
         }
+        for name, (modules, _, _) in optimizers.items():
+            self.optimizers[name].register_step_post_hook(lambda *_, modules=modules: self.count_step(modules))
         self.total_updates = self.lead.total_updates
         for k, agent in enumerate(agents):
             agent.stack, agent.stack_index = self, k
@@ -224,6 +267,11 @@ class Stack:
             for agent, state in zip(agents, states):
                 for name in self.optimizers:
                     self.load_optimizer_state(agent, name, state["optimizers"][name])
+
+    def count_step(self, modules: list[str]) -> None:
+        """An optimizer stepped these modules' parameters: their bf16 casts are out of date."""
+        for name in modules:
+            self.modules[name].steps += 1
 
     def net(self, name: str) -> StackedModule:
         return self.modules[name]
