@@ -39,6 +39,7 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, 
     leaves the last Linear to autocast too (bf16 output), for passes that only rank candidates
     (`StackedModule.ranking`)."""
     i, last = 0, len(params) - 2  # params are the Linears' (weight, bias) pairs: the last one's weight
+    ours = False  # whether x is a matmul's output made here, which an activation may overwrite
     for kind in kinds:
         if kind is nn.Linear:
             weight, bias = params[i], params[i + 1]
@@ -47,11 +48,13 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, 
                     x = torch.baddbmm(bias.unsqueeze(-2), x.to(weight.dtype), weight)
             else:
                 x = torch.baddbmm(bias.unsqueeze(-2), x, weight)
-            i += 2
-        elif kind is nn.ReLU:
-            x = torch.relu(x)
-        elif kind is nn.Tanh:
-            x = torch.tanh(x)
+            i, ours = i + 2, True
+        elif kind in (nn.ReLU, nn.Tanh):
+            # In place on the matmul's output (whose backward does not need it; ReLU's and Tanh's use
+            # their own output): a new (K, n, 256) tensor per activation was a pass over fresh memory,
+            # 3.5x slower than in place at K = 8 (README "Speed").
+            activation = torch.relu if kind is nn.ReLU else torch.tanh
+            x = (torch.relu_ if kind is nn.ReLU else torch.tanh_)(x) if ours else activation(x)
         else:
             raise TypeError(f"stacked_mlp has no batched form of layer {kind.__name__}")
     return x
