@@ -107,6 +107,36 @@ def test_bf16_keeps_the_last_layer_in_full_precision():
         torch.testing.assert_close(q[k], expected, rtol=1e-5, atol=1e-5)
 
 
+def test_stacked_mlp_overwrites_only_the_matmul_outputs_it_made():
+    """stacked_mlp applies each ReLU and Tanh in place on the matmul output before it. Its values and
+    gradients (weights, biases and input) equal member-by-member nn.functional out of place; the
+    caller's input is left as it was when an activation comes first; two activations in a row work
+    (the second may not overwrite the first's output, which the first's backward needs)."""
+    from torch import nn
+    from torch.nn import functional as F
+
+    from klperbench.agents.stack import stacked_mlp
+
+    g = torch.Generator().manual_seed(0)
+    rand = lambda *shape: torch.randn(*shape, generator=g, dtype=torch.float64)  # noqa: E731
+    kinds = [nn.ReLU, nn.Linear, nn.ReLU, nn.Tanh, nn.Linear, nn.Tanh]
+    params = [rand(2, 5, 4), rand(2, 4), rand(2, 4, 3), rand(2, 3)]  # W^T (K, in, out), b (K, out)
+    x = rand(2, 6, 5)
+    before = x.clone()
+    leaves = [t.clone().requires_grad_(True) for t in (*params, x)]
+    out = stacked_mlp(kinds, leaves[:4], leaves[4])
+    out.square().sum().backward()
+    assert torch.equal(x, before) and torch.equal(leaves[4].detach(), before)
+    for k in range(2):
+        mine = [t[k].clone().requires_grad_(True) for t in (*params, x)]
+        w1, b1, w2, b2, xk = mine
+        expected = torch.tanh(F.linear(torch.tanh(torch.relu(F.linear(torch.relu(xk), w1.t(), b1))), w2.t(), b2))
+        expected.square().sum().backward()
+        torch.testing.assert_close(out[k], expected, rtol=1e-12, atol=1e-12)
+        for leaf, m in zip(leaves, mine):
+            torch.testing.assert_close(leaf.grad[k], m.grad, rtol=1e-12, atol=1e-12)
+
+
 def test_the_scoring_pass_runs_the_whole_actor_in_bf16():
     """KLPER's scoring pass (act_stack) only ranks candidates: under bf16 autocast the actor's last
     Linear runs in bf16 too, as the actor module does under autocast (what

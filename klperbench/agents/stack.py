@@ -51,10 +51,14 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, 
             i, ours = i + 2, True
         elif kind in (nn.ReLU, nn.Tanh):
             # In place on the matmul's output (whose backward does not need it; ReLU's and Tanh's use
-            # their own output): a new (K, n, 256) tensor per activation was a pass over fresh memory,
-            # 3.5x slower than in place at K = 8 (README "Speed").
-            activation = torch.relu if kind is nn.ReLU else torch.tanh
-            x = (torch.relu_ if kind is nn.ReLU else torch.tanh_)(x) if ours else activation(x)
+            # their own output, so a second activation in a row may not overwrite it): a new (K, n, 256)
+            # tensor per activation was a pass over fresh memory, 3.5x slower than in place at K = 8
+            # (README "Speed").
+            if ours:
+                x = torch.relu_(x) if kind is nn.ReLU else torch.tanh_(x)
+            else:
+                x = torch.relu(x) if kind is nn.ReLU else torch.tanh(x)
+            ours = False
         else:
             raise TypeError(f"stacked_mlp has no batched form of layer {kind.__name__}")
     return x
