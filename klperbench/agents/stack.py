@@ -188,9 +188,9 @@ class StackedModule:
         return self.template.stacked_forward(self, *(x if x.dtype == dtype else x.to(dtype) for x in inputs))
 
     def subset(self, members: torch.Tensor) -> "StackedModule":
-        """The same module for some members only (a copy of their slices: for forward passes)."""
+        """The same module for some members only, for forward passes: each pass takes their slices of
+        the parameters it uses (`pass_params`), so a bf16 pass copies no fp32 weights."""
         view = copy.copy(self)
-        view.params = [p.detach().index_select(0, members) for p in self.params]
         view.buffers = {k: v.index_select(0, members) for k, v in self.buffers.items()}
         view.members = members.tolist()
         return view
@@ -228,14 +228,16 @@ class StackedModule:
 
     def pass_params(self, x: torch.Tensor) -> list[torch.Tensor]:
         """The parameters a forward pass on x uses: the cached bf16 casts for a bf16 pass without
-        gradients (the last Linear's kept in fp32 where `fp32_head`), else the parameters themselves."""
-        if self.params[0].dtype != torch.float32 or not bf16_without_grad(x):
-            return self.params
-        cast = self.bf16_params()
+        gradients (the last Linear's kept in fp32 where `fp32_head`), else the parameters themselves;
+        a subset's slices of them (copies, without gradients)."""
+        params = self.params
+        if params[0].dtype == torch.float32 and bf16_without_grad(x):
+            cast = self.bf16_params()
+            params = [*cast[:-2], *params[-2:]] if self.fp32_head else cast
         if self.members is not None:
             index = torch.tensor(self.members, device=x.device)
-            cast = [p.index_select(0, index) for p in cast]
-        return [*cast[:-2], *self.params[-2:]] if self.fp32_head else cast
+            params = [p.detach().index_select(0, index) for p in params]
+        return params
 
     def mlp(self, x: torch.Tensor) -> torch.Tensor:
         if not self.fp32_head and self.activations is not None and fusable(x):
