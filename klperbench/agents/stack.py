@@ -215,7 +215,7 @@ class StackedModule:
         """The stacked parameters cast to bf16, cast again only when they have changed. Autocast casts a
         weight at every call outside one autocast region, and a target network's (no gradient) at every
         call, though the targets and the actor change every policy_delay-th update only: this cache is
-        keyed on the version counters of the stacked tensors (bumped by Adam and the soft update) and of
+        keyed on the version counters of the stacked tensors (bumped by the soft update) and of
         the members' own parameters (bumped by a member's load_state_dict, which writes through them).
         The fused Adam step bumps no version counter, so the key also holds the optimizer steps taken
         (`steps`, counted by the Stack's step hooks). The values are autocast's casts exactly (both round
