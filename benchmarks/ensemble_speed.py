@@ -7,9 +7,11 @@ The same jobs (klper, per, uniform x `--seeds` seeds: 15 by default, TD3, `--sta
 back to back on this machine:
 
     joblib       hydra/launcher=joblib n_jobs=<cores>, one torch thread per job (the baseline)
-    ensemble     hydra/launcher=ensemble, the jobs split into <cores> groups run at once, one thread each
+    ensemble     hydra/launcher=ensemble, the jobs dealt to <cores> groups run at once, one thread each
     ensemble-1   hydra/launcher=ensemble, one group of all jobs, <cores> threads
-    ... and the ensemble arms again with precision=bf16 where the CPU has bf16 instructions.
+    ... and the ensemble arms again with precision=bf16 where the CPU has bf16 instructions, and
+    the first ensemble arm once more in fp32 with scoring_precision=bf16 (KLPER's scoring pass alone
+    in bf16).
 
 The figure is aggregate env steps per second over the command's wall time (start-up, the random
 phase, evaluations and writing included): jobs x (start + steps) / seconds. The joblib arm runs first
@@ -69,11 +71,17 @@ def main() -> None:
          ["hydra/launcher=ensemble", f"hydra.launcher.max_members={per_group}", f"hydra.launcher.groups_at_once={cores}"], []),
         (f"ensemble, 1 group of {jobs}, {cores} threads", ["hydra/launcher=ensemble", f"hydra.launcher.max_members={jobs}"], [f"threads={cores}"]),
     ]
-    precisions = ["fp32"] + (["bf16"] if cpu_has_bf16() and not args.no_bf16 else [])
+    bf16 = cpu_has_bf16() and not args.no_bf16
+    precisions = {"fp32": ["precision=fp32"]}
+    if bf16:
+        precisions["fp32, bf16 scoring"] = ["precision=fp32", "scoring_precision=bf16"]  # the default arm only
+        precisions["bf16"] = ["precision=bf16"]
     figures = []
     for name, launcher, extra in [*arms, arms[0]]:
-        for precision in precisions if name.startswith("ensemble") else ["fp32"]:
-            figures.append((name, precision, sweep(args, launcher, [*extra, f"precision={precision}"])))
+        for precision, overrides in precisions.items() if name.startswith("ensemble") else [("fp32", [])]:
+            if "scoring" in precision and name != arms[1][0]:
+                continue
+            figures.append((name, precision, sweep(args, launcher, [*extra, *overrides])))
             print(f"  {name}, {precision}: {figures[-1][2]:.1f} steps/s", flush=True)
     before, after = figures[0][2], figures[-1][2]
     baseline = (before + after) / 2
@@ -82,7 +90,7 @@ def main() -> None:
     print("|---|---|---|---|")
     for name, precision, sps in figures:
         print(f"| {name} | {precision} | {sps:.1f} | {sps / baseline:.2f}x |", flush=True)
-    if len(precisions) == 1:
+    if not bf16:
         print("bf16: not measured (this CPU has no bf16 instructions, or --no-bf16)")
 
 

@@ -4,7 +4,8 @@ as one ensemble in one child process (train.Trainer.group: K runs in lockstep, o
     launcher process: every job's directory and .hydra/ written as Hydra does (run_job)
         jobs grouped: same config but for seed and buffer (the strategy and its parameters), at most
         hydra.launcher.max_members per group (default: a task's jobs split evenly over the processes
-        that run at once); jobs that do not fit together form other groups
+        that run at once), dealt in serpentine order (grouping.deal); jobs that do not fit together
+        form other groups
         per group: python -m klperbench.job DIR_1 ... DIR_K   (hydra.launcher.groups_at_once at a time;
         default one per `threads` cores, one on a GPU), or with hydra.launcher.cluster=slurm one SLURM
         array task per group (groups.py; default max_members: all of a task's jobs in one group)

@@ -20,8 +20,8 @@ def group_key(cfg: DictConfig) -> str:
 
 
 def groups(jobs: list[tuple[DictConfig, Path]], max_members: int | None, at_once: int) -> list[list[tuple[DictConfig, Path]]]:
-    """Jobs split into groups of one key, in job order: at most max_members each, or (None) each
-    key's jobs split evenly over `at_once` groups."""
+    """Jobs split into groups of one key: as few groups as hold at most max_members each, or (None)
+    each key's jobs over `at_once` groups; the jobs dealt to them in serpentine order (`deal`)."""
     if max_members is not None and max_members < 1:
         raise ConfigError(f"hydra.launcher.max_members must be >= 1, got {max_members}")
     by_key: dict[str, list] = {}
@@ -30,8 +30,22 @@ def groups(jobs: list[tuple[DictConfig, Path]], max_members: int | None, at_once
     out = []
     for same in by_key.values():
         size = max_members or -(-len(same) // at_once)
-        out += [same[i:i + size] for i in range(0, len(same), size)]
+        out += deal(same, -(-len(same) // size))
     return out
+
+
+def deal(jobs: list, n: int) -> list[list]:
+    """`jobs` dealt to n groups in serpentine order (0, 1, ..., n-1, n-1, ..., 0, 0, 1, ...), each
+    group in job order; sizes differ by at most one. A multirun lists one strategy's jobs together
+    (`buffer=klper,per,uniform seed=0-4`: five klper jobs, then five per, ...), and a KLPER member
+    costs more per step than a uniform one (its scoring pass). Cut into consecutive chunks, the
+    mission's first group held all five KLPER jobs and set the sweep's wall time while the other
+    process finished early and idled; dealt, each group gets two or three of each strategy's seeds."""
+    dealt: list[list] = [[] for _ in range(n)]
+    for i, job in enumerate(jobs):
+        turn, place = divmod(i, n)
+        dealt[place if turn % 2 == 0 else n - 1 - place].append(job)
+    return dealt
 
 
 def processes_at_once(requested: int | None, cfg: DictConfig) -> int:

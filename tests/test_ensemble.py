@@ -355,12 +355,17 @@ def test_grouping_by_task_and_agent_config(compose):
     jobs = [(compose(["env=pendulum", f"buffer={b}", f"seed={s}"]), f"{b}{s}") for b in ("klper", "per") for s in range(3)]
     jobs += [(compose(["env=hopper", "seed=0"]), "hopper"), (compose(["env=pendulum", "agent=ddpg", "seed=0"]), "ddpg"),
              (compose(["env=pendulum", "agent.actor_lr=3e-4", "seed=0"]), "lr")]
-    planned = groups(jobs, max_members=4, at_once=1)
-    assert [[d for _, d in g] for g in planned] == [["klper0", "klper1", "klper2", "per0"], ["per1", "per2"], ["hopper"], ["ddpg"], ["lr"]]
+    planned = groups(jobs, max_members=4, at_once=1)  # 6 pendulum jobs need 2 groups, dealt 0, 1, 1, 0, 0, 1
+    assert [[d for _, d in g] for g in planned] == [["klper0", "per0", "per1"], ["klper1", "klper2", "per2"], ["hopper"], ["ddpg"], ["lr"]]
     automatic = groups(jobs, max_members=None, at_once=2)  # each task's jobs split evenly over 2 processes
-    assert [[d for _, d in g] for g in automatic] == [["klper0", "klper1", "klper2"], ["per0", "per1", "per2"], ["hopper"], ["ddpg"], ["lr"]]
+    assert [[d for _, d in g] for g in automatic] == [["klper0", "per0", "per1"], ["klper1", "klper2", "per2"], ["hopper"], ["ddpg"], ["lr"]]
+    assert [[d for _, d in g] for g in groups(jobs, max_members=2, at_once=1)][:3] == [["klper0", "per2"], ["klper1", "per1"], ["klper2", "per0"]]
     mission = [(compose(["env=walker2d", f"buffer={b}", f"seed={s}"]), f"{b}{s}") for b in ("klper", "per", "uniform") for s in range(5)]
-    assert [len(g) for g in groups(mission, None, 2)] == [8, 7]
+    planned = [[d for _, d in g] for g in groups(mission, None, 2)]
+    assert [len(g) for g in planned] == [7, 8]
+    assert sorted(d for g in planned for d in g) == sorted(d for _, d in mission)  # every job once
+    for strategy in ("klper", "per", "uniform"):  # each strategy's seeds spread over both groups, not one group's
+        assert sorted(sum(d.startswith(strategy) for d in g) for g in planned) == [2, 3]
     from klperbench.errors import ConfigError
 
     with pytest.raises(ConfigError, match="max_members must be >= 1"):
