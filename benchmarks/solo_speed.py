@@ -88,17 +88,21 @@ def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
 
 
 def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: int, precision: str = "fp32",
-                   extra: tuple = ()) -> float:
+                   extra: tuple = (), threads: int = 1) -> float:
     from klperbench.compose import compose
     from klperbench.logging.read import read_recording
     from klperbench.train import Trainer
 
     overrides = [f"env={env_name}", f"buffer={strategy}", f"train.total_steps={start + steps}", f"train.start_steps={start}",
                  f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
-                 f"seed={seed}", f"precision={precision}", *extra]
-    with tempfile.TemporaryDirectory() as d:
-        result = Trainer(compose(overrides), d).run()
-        at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
+                 f"seed={seed}", f"precision={precision}", f"threads={threads}", *extra]  # the Trainer sets torch's threads
+    deterministic = torch.are_deterministic_algorithms_enabled()
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            result = Trainer(compose(overrides), d).run()
+            at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
+    finally:  # the Trainer turns torch's deterministic mode on (`deterministic`); the arms after it run as they ship
+        torch.use_deterministic_algorithms(deterministic)
     return float(np.median(sps[(at > start + 500) & (at < start + steps)]))
 
 
@@ -162,10 +166,11 @@ def main() -> None:
     for precision in precisions:
         for strategy in ("uniform", "per", "klper"):
             arms[arm_name(strategy, precision)] = lambda s, strategy=strategy, precision=precision: klperbench_run(
-                args.env, strategy, args.steps, args.start, s, precision)
+                args.env, strategy, args.steps, args.start, s, precision, threads=args.threads)
     scored = "klperbench klper, scoring_precision=bf16"
     if "bf16" in precisions:
-        arms[scored] = lambda s: klperbench_run(args.env, "klper", args.steps, args.start, s, "fp32", ("scoring_precision=bf16",))
+        arms[scored] = lambda s: klperbench_run(args.env, "klper", args.steps, args.start, s, "fp32", ("scoring_precision=bf16",),
+                                                 threads=args.threads)
     try:
         import stable_baselines3  # noqa: F401
 

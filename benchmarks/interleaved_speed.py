@@ -1,0 +1,165 @@
+"""KLPER/uniform and PER/uniform, measured interleaved: every arm's run trains in this process, in turn.
+
+    python benchmarks/interleaved_speed.py [--env hopper] [--steps 3000] [--start 1000] [--slice 50]
+                                           [--precision fp32] [--arms uniform,per,klper,klper:scoring_precision=bf16]
+
+On a shared machine the speed of whole runs drifts by 10-30% from one run to the next, which hides a
+ratio such as KLPER/uniform between runs made back to back. Here every arm is a whole klperbench run
+(Trainer, its recording, metrics and diagnostics, as a user's run) in its own thread, and the threads
+take turns: arm 1 trains `--slice` env steps, then arm 2 the same steps, and so on, only one of them
+working at any time. Each arm's figure is its training-phase env steps per second summed over its
+slices (the random warm-up, the first 100 training steps and the slice holding the final evaluation
+left out), so drift falls on every arm alike; the spread of the ratio over the rounds of slices is
+printed with it. An arm is `strategy[:override;...]`, e.g. `klper:scoring_precision=bf16`.
+
+One torch thread only: each Python thread gets its own OpenMP team, and with 2 torch threads the
+waiting arms' teams spin on the cores (measured: uniform at 57 steps/s instead of about 140), so
+2-thread figures come from `solo_speed.py --threads 2`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+class Turns:
+    """Arms take turns in a fixed cycle; an arm that finished is skipped."""
+
+    def __init__(self, n: int):
+        self.n, self.turn, self.finished = n, 0, set()
+        self.cv = threading.Condition()
+
+    def wait(self, i: int) -> None:
+        with self.cv:
+            self.cv.wait_for(lambda: self.turn == i)
+
+    def pass_on(self, i: int, finished: bool = False) -> None:
+        with self.cv:
+            if finished:
+                self.finished.add(i)
+            nxt = next((j % self.n for j in range(i + 1, i + 1 + self.n) if j % self.n not in self.finished), None)
+            self.turn = nxt if nxt is not None else -1
+            self.cv.notify_all()
+
+
+class Arm:
+    """One klperbench run in its own thread; `slices` collects (first step, steps, seconds) per turn."""
+
+    def __init__(self, index: int, spec: str, args, turns: Turns, workdir: Path):
+        strategy, _, extra = spec.partition(":")
+        self.index, self.name, self.turns = index, spec, turns
+        self.overrides = [f"env={args.env}", f"buffer={strategy}", f"train.total_steps={args.start + args.steps}",
+                          f"train.start_steps={args.start}", f"train.eval_every={args.start + args.steps}",
+                          "train.eval_episodes=1", "log.progress=none", "seed=0", "threads=1",
+                          f"precision={args.precision}", *[o for o in extra.split(",") if o]]
+        from klperbench.compose import compose
+
+        self.cfg = compose(self.overrides)  # here, in the main thread: Hydra's compose is not thread-safe
+        self.run_dir = workdir / f"arm{index}"
+        self.slices: list[tuple[int, int, float]] = []
+        self.error: BaseException | None = None
+        self.began, self.began_at = 0.0, 0
+
+    def start_turn(self, step: int) -> None:
+        self.turns.wait(self.index)
+        self.began, self.began_at = time.perf_counter(), step
+
+    def end_turn(self, step: int, finished: bool = False) -> None:
+        self.slices.append((self.began_at, step - self.began_at, time.perf_counter() - self.began))
+        self.turns.pass_on(self.index, finished)
+
+    def main(self) -> None:
+        from klperbench.train import Trainer
+
+        try:
+            trainer = Trainer(self.cfg, self.run_dir)  # sets this thread's subnormal flush
+            self.start_turn(0)
+            trainer.run()
+        except BaseException as e:  # reported by main(); the other arms go on
+            self.error = e
+        finally:
+            self.end_turn(self.began_at, finished=True)
+
+
+def step_hook(arms: dict, slice_steps: int, original):
+    """faults.point, which the loop calls after every env step, with each arm's turn handed on there."""
+
+    def point(name: str, step: int) -> None:
+        original(name, step)
+        arm = arms.get(threading.current_thread().name)
+        if arm is not None and name == "step" and step % slice_steps == 0:
+            arm.end_turn(step)
+            arm.start_turn(step)
+
+    return point
+
+
+def rate(slices, lo: int, hi: int) -> tuple[float, dict[int, float]]:
+    """Steps per second over the slices that start at or after `lo` and end before `hi`, and per slice."""
+    kept = {at: (n, s) for at, n, s in slices if at >= lo and at + n < hi and n > 0}
+    total = sum(n for n, _ in kept.values()) / sum(s for _, s in kept.values())
+    return total, {at: n / s for at, (n, s) in kept.items()}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="hopper")
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--start", type=int, default=1000)
+    p.add_argument("--slice", type=int, default=50, help="env steps an arm trains per turn")
+    p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    p.add_argument("--arms", default="uniform,per,klper,klper:scoring_precision=bf16",
+                   help="comma-separated strategy[:override;...] (the first is the baseline); "
+                        "an arm with scoring_precision=bf16 is skipped where the CPU has no bf16")
+    args = p.parse_args()
+    sys.path.insert(0, str(Path(__file__).parent))
+    from machine import cpu_model
+
+    import klperbench.faults as faults
+    from klperbench.validation import cpu_has_bf16
+
+    specs = [s.replace(";", ",") for s in args.arms.split(",") if s]
+    if not cpu_has_bf16():
+        if args.precision == "bf16":
+            sys.exit("--precision bf16: this CPU has no bf16 instructions")
+        specs = [s for s in specs if "bf16" not in s]
+    torch.set_num_threads(1)
+    turns = Turns(len(specs))
+    with tempfile.TemporaryDirectory() as d:
+        arms = [Arm(i, s, args, turns, Path(d)) for i, s in enumerate(specs)]
+        threads = [threading.Thread(target=a.main, name=f"arm{a.index}") for a in arms]
+        faults.point = step_hook({t.name: a for t, a in zip(threads, arms)}, args.slice, faults.point)
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    failed = [a for a in arms if a.error is not None]
+    for a in failed:
+        print(f"arm {a.name}: failed: {a.error!r}")
+    if failed:
+        sys.exit(1)
+    lo, hi = args.start + 100, args.start + args.steps
+    figures = {a.name: rate(a.slices, lo, hi) for a in arms}
+    base_name = arms[0].name
+    base, base_slices = figures[base_name]
+    print(f"CPU: {cpu_model()}; {args.env}, {args.start} random + {args.steps} training steps, precision={args.precision}, "
+          f"1 thread, arms interleaved every {args.slice} env steps")
+    print(f"| arm | training steps/s | vs {base_name} | per-round ratio, 10th-90th percentile |")
+    print("|---|---|---|---|")
+    for name, (value, per_slice) in figures.items():
+        ratios = [per_slice[at] / base_slices[at] for at in per_slice if at in base_slices]
+        lo_q, hi_q = np.percentile(ratios, [10, 90]) if ratios else (float("nan"),) * 2
+        print(f"| {name} | {value:.1f} | {value / base:.3f}x | {lo_q:.2f}-{hi_q:.2f} (median {statistics.median(ratios):.2f}) |")
+
+
+if __name__ == "__main__":
+    main()
