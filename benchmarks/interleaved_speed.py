@@ -80,11 +80,16 @@ class Arm:
     def main(self) -> None:
         from klperbench.train import Trainer
 
+        trainer = None
         try:
             trainer = Trainer(self.cfg, self.run_dir)  # sets this thread's subnormal flush
-            self.start_turn(0)
-            trainer.run()
         except BaseException as e:  # reported by main(); the other arms go on
+            self.error = e
+        self.start_turn(0)  # a failed arm too waits for its turn before it hands it on
+        try:
+            if trainer is not None:
+                trainer.run()
+        except BaseException as e:
             self.error = e
         finally:
             self.end_turn(self.began_at, finished=True)
