@@ -141,6 +141,9 @@ def main() -> None:
     turns = Turns(len(specs))
     with tempfile.TemporaryDirectory() as d:
         arms = [Arm(i, s, args, turns, Path(d)) for i, s in enumerate(specs)]
+        for a in arms:  # an arm listed twice (an A/A check of the method) keeps its own row
+            if specs.count(a.name) > 1:
+                a.name = f"{a.name} #{specs[:a.index + 1].count(a.name)}"
         threads = [threading.Thread(target=a.main, name=f"arm{a.index}") for a in arms]
         faults.point = step_hook({t.name: a for t, a in zip(threads, arms)}, args.slice, faults.point)
         for t in threads:
