@@ -126,6 +126,9 @@ def main() -> None:
                    help="comma-separated strategy[:override;...] (the first is the baseline); "
                         "an arm with scoring_precision=bf16 is skipped where the CPU has no bf16")
     args = p.parse_args()
+    if args.slice < 1 or args.steps < 100 + 2 * args.slice:
+        p.error(f"--slice must be >= 1 and --steps >= 100 + 2 * --slice (the first 100 training steps and the "
+                f"last slice are left out); got --slice {args.slice}, --steps {args.steps}")
     sys.path.insert(0, str(Path(__file__).parent))
     from machine import cpu_model
 
