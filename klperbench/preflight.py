@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import difflib
 import logging
+import os
 import re
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -58,7 +60,8 @@ def _overrides(argv: list[str]) -> tuple[list[str], bool] | None:
 
 
 def check_command(argv: list[str]) -> int:
-    """Compose and check every job `argv` would run; returns the number of jobs. Raises ConfigError."""
+    """Compose and check every job `argv` would run; returns the number of jobs. Raises ConfigError.
+    A sweep that would leave cores idle (`launcher_advice`) gets a note on stderr, and runs."""
     parsed = _overrides(argv)
     if parsed is None:
         return 0
@@ -84,6 +87,9 @@ def check_command(argv: list[str]) -> int:
             except ConfigError as e:
                 raise ConfigError(f"sweep job {number} ({' '.join(_varying(job, jobs))}): {e}") from None
         check_ensemble_memory(master.hydra.launcher, configs)
+        advice = launcher_advice(master.hydra.launcher, configs)
+        if advice is not None:
+            print(f"klperbench: note: {advice}", file=sys.stderr, flush=True)
         return len(jobs)
 
 
@@ -147,6 +153,27 @@ def check_ensemble_memory(launcher: DictConfig, configs: list[DictConfig]) -> No
     raise ConfigError(f"the ensemble's groups would need about {total / 1e9:.1f} GB once their replay memory is full "
                       f"({len(peak)} group(s) at a time, the largest {k} runs x {per / 1e9:.2f} GB on {env}), "
                       f"more than 90% of the {available / 1e9:.1f} GB available; {hint}")
+
+
+BASIC_LAUNCHER = "hydra._internal.core_plugins.basic_launcher.BasicLauncher"  # Hydra's default for -m
+
+
+def launcher_advice(launcher: DictConfig, configs: list[DictConfig]) -> str | None:
+    """What to say when a CPU sweep under Hydra's basic launcher (the default) would leave cores idle:
+    it trains its jobs one after another, each with `threads` torch threads (1 by default), so on a
+    2-core machine the mission sweep's 15 jobs would take one core for the whole sweep. None where
+    nothing idles: one job, one core, or jobs that take every core (threads=null, or >= the cores)."""
+    cores = os.cpu_count() or 1
+    if str(launcher.get("_target_", "")) != BASIC_LAUNCHER or len(configs) < 2 or cores < 2:
+        return None
+    threads = [c.get("threads") for c in configs]
+    if any(t is None or int(t) >= cores for t in threads) or any(resolve_device(str(c.device)).type != "cpu" for c in configs):
+        return None
+    used = max(int(t) for t in threads)
+    return (f"the basic launcher trains these {len(configs)} jobs one after another with {used} torch thread(s) "
+            f"each, so the sweep uses {used} of this machine's {cores} cores. hydra/launcher=ensemble trains them in batched "
+            f"groups on every core (the mission sweep: 1.3x the env steps/s of one job per core, README \"Speed\"); "
+            f"hydra/launcher=joblib hydra.launcher.n_jobs={cores // used} runs {cores // used} jobs at once")
 
 
 def _without_hydra(cfg: DictConfig) -> DictConfig:

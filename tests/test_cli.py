@@ -1,6 +1,7 @@
 """The command line as a user types it, run as a subprocess."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,9 @@ def job_dirs(root: Path) -> list[Path]:
 def test_mission_multirun_three_strategies_two_seeds(tmp_path):
     r = klperbench_cli(["-m", "buffer=klper,per,uniform", "seed=0-1", *TINY], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
+    # the default (basic) launcher trains them one by one on one core: said once, before they start
+    idle = "klperbench: note: the basic launcher trains these 6 jobs one after another with 1 torch thread(s) each"
+    assert r.stderr.count(idle) == (1 if (os.cpu_count() or 1) >= 2 else 0), r.stderr[:2000]
     dirs = job_dirs(tmp_path)
     # the summary: every line's final return over its seeds, and what to run next
     summary = r.stdout[r.stdout.index("klperbench: sweep "):].splitlines()

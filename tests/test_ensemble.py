@@ -673,3 +673,28 @@ def test_groups_that_would_not_fit_in_memory_are_refused_with_the_size_that_fits
         preflight.check_command(argv)
     assert preflight.check_command([*argv, "hydra.launcher.max_members=6"]) == 8
     assert preflight.check_command([*argv, "hydra.launcher.cluster=local"]) == 8  # a cluster's nodes are not this machine
+
+
+@pytest.mark.parametrize("cores,extra,note", [
+    (2, [], "the basic launcher trains these 4 jobs one after another with 1 torch thread(s) each, so the sweep "
+            "uses 1 of this machine's 2 cores. hydra/launcher=ensemble trains them in batched groups on every core"),
+    (4, ["threads=2"], "with 2 torch thread(s) each, so the sweep uses 2 of this machine's 4 cores. "),
+    (4, [], "hydra/launcher=joblib hydra.launcher.n_jobs=4 runs 4 jobs at once"),
+    (1, [], None),  # one core: nothing idles
+    (2, ["threads=2"], None),  # each job takes every core
+    (2, ["threads=null"], None),  # torch's default: one thread per core
+    (2, ["hydra/launcher=ensemble"], None),
+    (2, ["hydra/launcher=joblib"], None),
+    (2, ["buffer=uniform", "seed=0"], None),  # one job
+])
+def test_a_sweep_that_would_leave_cores_idle_gets_a_note_naming_the_launchers_that_use_them(compose, monkeypatch, capsys, cores, extra, note):
+    from klperbench import preflight
+
+    monkeypatch.setattr(preflight.os, "cpu_count", lambda: cores)
+    argv = ["-m", "env=inverted_pendulum", "buffer=uniform,per", "seed=0,1", *extra]
+    assert preflight.check_command(argv) == (1 if "seed=0" in extra else 4)
+    err = capsys.readouterr().err
+    if note is None:
+        assert err == ""
+    else:
+        assert err.startswith("klperbench: note: ") and note in err and err.count("\n") == 1, err
