@@ -2,6 +2,7 @@
 
     python benchmarks/interleaved_speed.py [--env hopper] [--steps 3000] [--start 1000] [--slice 50]
                                            [--precision fp32] [--arms uniform,per,klper,klper:scoring_precision=bf16]
+                                           [--processes [--threads 2]]
 
 On a shared machine the speed of whole runs drifts by 10-30% from one run to the next, which hides a
 ratio such as KLPER/uniform between runs made back to back. Here every arm is a whole klperbench run
@@ -12,14 +13,17 @@ slices (the random warm-up, the first 100 training steps and the slice holding t
 left out), so drift falls on every arm alike; the spread of the ratio over the rounds of slices is
 printed with it. An arm is `strategy[:override;...]`, e.g. `klper:scoring_precision=bf16`.
 
-One torch thread only: each Python thread gets its own OpenMP team, and with 2 torch threads the
-waiting arms' teams spin on the cores (measured: uniform at 57 steps/s instead of about 140), so
-2-thread figures come from `solo_speed.py --threads 2`.
+`--processes` runs every arm in its own process instead, with the same turns passed over pipes: a
+check that sharing one process (its heap, its GIL, one OpenMP team per thread) does not bias the
+figure, and the mode in which `--threads` above 1 is allowed. In threads, 1 torch thread only: each
+Python thread gets its own OpenMP team, and with 2 torch threads the waiting arms' teams spin on the
+cores (measured: uniform at 57 steps/s instead of about 140).
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import statistics
 import sys
 import tempfile
@@ -59,7 +63,7 @@ class Arm:
         self.index, self.name, self.turns = index, spec, turns
         self.overrides = [f"env={args.env}", f"buffer={strategy}", f"train.total_steps={args.start + args.steps}",
                           f"train.start_steps={args.start}", f"train.eval_every={args.start + args.steps}",
-                          "train.eval_episodes=1", "log.progress=none", "seed=0", "threads=1",
+                          "train.eval_episodes=1", "log.progress=none", "seed=0", f"threads={args.threads}",
                           f"precision={args.precision}", *[o for o in extra.split(",") if o]]
         from klperbench.compose import compose
 
@@ -108,6 +112,71 @@ def step_hook(arms: dict, slice_steps: int, original):
     return point
 
 
+def arm_process(overrides: list[str], run_dir: Path, slice_steps: int, threads: int, conn) -> None:
+    """--processes: one arm's run in this child process. Each turn starts when the parent sends on
+    `conn` and ends with ("slice", first step, steps, seconds); the last with ("done", ..., error)."""
+    import klperbench.faults as faults
+    from klperbench.compose import compose
+    from klperbench.train import Trainer
+
+    torch.set_num_threads(threads)
+    began = [0.0, 0]
+
+    def start_turn(step: int) -> None:
+        conn.recv()
+        began[:] = [time.perf_counter(), step]
+
+    def end_turn(kind: str, step: int, *rest) -> None:
+        conn.send((kind, began[1], step - began[1], time.perf_counter() - began[0], *rest))
+
+    original, error, trainer = faults.point, None, None
+
+    def point(name: str, step: int) -> None:
+        original(name, step)
+        if name == "step" and step % slice_steps == 0:
+            end_turn("slice", step)
+            start_turn(step)
+
+    faults.point = point
+    try:
+        trainer = Trainer(compose(overrides), run_dir)
+    except BaseException as e:
+        error = e
+    start_turn(0)  # a failed arm too waits for its turn before it hands it on
+    try:
+        if trainer is not None:
+            trainer.run()
+    except BaseException as e:
+        error = e
+    end_turn("done", began[1], None if error is None else repr(error))
+
+
+def run_in_processes(arms: list[Arm], slice_steps: int, threads: int) -> None:
+    """Every arm in its own process, one working at a time, turns in a fixed cycle (`arm_process`)."""
+    ctx = multiprocessing.get_context("spawn")
+    live = []
+    for a in arms:
+        mine, theirs = ctx.Pipe()
+        proc = ctx.Process(target=arm_process, args=(a.overrides, a.run_dir, slice_steps, threads, theirs), daemon=True)
+        proc.start()
+        live.append((a, mine, proc))
+    while live:
+        for link in list(live):
+            a, conn, proc = link
+            try:
+                conn.send("go")
+                kind, at, steps, seconds, *error = conn.recv()
+            except (EOFError, OSError) as e:  # the process died (a signal, the OOM killer)
+                kind, steps, error = "done", 0, [f"the arm's process ended without its result ({e!r})"]
+            if steps > 0:
+                a.slices.append((at, steps, seconds))
+            if kind == "done":
+                if error and error[0] is not None:
+                    a.error = RuntimeError(error[0])
+                live.remove(link)
+                proc.join()
+
+
 def rate(slices, lo: int, hi: int) -> tuple[float, dict[int, float]]:
     """Steps per second over the slices that start at or after `lo` and end before `hi`, and per slice."""
     kept = {at: (n, s) for at, n, s in slices if at >= lo and at + n < hi and n > 0}
@@ -125,7 +194,12 @@ def main() -> None:
     p.add_argument("--arms", default="uniform,per,klper,klper:scoring_precision=bf16",
                    help="comma-separated strategy[:override;...] (the first is the baseline); "
                         "an arm with scoring_precision=bf16 is skipped where the CPU has no bf16")
+    p.add_argument("--processes", action="store_true", help="every arm in its own process (default: threads)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads per arm (above 1 with --processes only)")
     args = p.parse_args()
+    if args.threads < 1 or (args.threads > 1 and not args.processes):
+        p.error(f"--threads must be >= 1, and above 1 only with --processes (in threads the waiting arms' OpenMP "
+                f"teams spin on the cores); got --threads {args.threads}")
     if args.slice < 1 or args.steps < 100 + 2 * args.slice:
         p.error(f"--slice must be >= 1 and --steps >= 100 + 2 * --slice (the first 100 training steps and the "
                 f"last slice are left out); got --slice {args.slice}, --steps {args.steps}")
@@ -140,19 +214,22 @@ def main() -> None:
         if args.precision == "bf16":
             sys.exit("--precision bf16: this CPU has no bf16 instructions")
         specs = [s for s in specs if "bf16" not in s]
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     turns = Turns(len(specs))
     with tempfile.TemporaryDirectory() as d:
         arms = [Arm(i, s, args, turns, Path(d)) for i, s in enumerate(specs)]
         for a in arms:  # an arm listed twice (an A/A check of the method) keeps its own row
             if specs.count(a.name) > 1:
                 a.name = f"{a.name} #{specs[:a.index + 1].count(a.name)}"
-        threads = [threading.Thread(target=a.main, name=f"arm{a.index}") for a in arms]
-        faults.point = step_hook({t.name: a for t, a in zip(threads, arms)}, args.slice, faults.point)
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
+        if args.processes:
+            run_in_processes(arms, args.slice, args.threads)
+        else:
+            threads = [threading.Thread(target=a.main, name=f"arm{a.index}") for a in arms]
+            faults.point = step_hook({t.name: a for t, a in zip(threads, arms)}, args.slice, faults.point)
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
     failed = [a for a in arms if a.error is not None]
     for a in failed:
         print(f"arm {a.name}: failed: {a.error!r}")
@@ -163,7 +240,8 @@ def main() -> None:
     base_name = arms[0].name
     base, base_slices = figures[base_name]
     print(f"CPU: {cpu_model()}; {args.env}, {args.start} random + {args.steps} training steps, precision={args.precision}, "
-          f"1 thread, arms interleaved every {args.slice} env steps")
+          f"{args.threads} thread(s), arms interleaved every {args.slice} env steps in "
+          f"{'processes' if args.processes else 'threads'}")
     print(f"| arm | training steps/s | vs {base_name} | per-round ratio, 10th-90th percentile |")
     print("|---|---|---|---|")
     for name, (value, per_slice) in figures.items():
