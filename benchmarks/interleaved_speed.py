@@ -114,7 +114,8 @@ def step_hook(arms: dict, slice_steps: int, original):
 
 def arm_process(overrides: list[str], run_dir: Path, slice_steps: int, threads: int, conn) -> None:
     """--processes: one arm's run in this child process. Each turn starts when the parent sends on
-    `conn` and ends with ("slice", first step, steps, seconds); the last with ("done", ..., error)."""
+    `conn` and ends with (kind, first step, steps, seconds, error): kind "slice", or "done" for the
+    last, whose error is the run's exception as text (None for the others and a run that finished)."""
     import klperbench.faults as faults
     from klperbench.compose import compose
     from klperbench.train import Trainer
@@ -126,8 +127,8 @@ def arm_process(overrides: list[str], run_dir: Path, slice_steps: int, threads: 
         conn.recv()
         began[:] = [time.perf_counter(), step]
 
-    def end_turn(kind: str, step: int, *rest) -> None:
-        conn.send((kind, began[1], step - began[1], time.perf_counter() - began[0], *rest))
+    def end_turn(kind: str, step: int, error: str | None = None) -> None:
+        conn.send((kind, began[1], step - began[1], time.perf_counter() - began[0], error))
 
     original, error, trainer = faults.point, None, None
 
@@ -165,14 +166,14 @@ def run_in_processes(arms: list[Arm], slice_steps: int, threads: int) -> None:
             a, conn, proc = link
             try:
                 conn.send("go")
-                kind, at, steps, seconds, *error = conn.recv()
+                kind, at, steps, seconds, error = conn.recv()
             except (EOFError, OSError) as e:  # the process died (a signal, the OOM killer)
-                kind, steps, error = "done", 0, [f"the arm's process ended without its result ({e!r})"]
+                kind, steps, error = "done", 0, f"the arm's process ended without its result ({e!r})"
             if steps > 0:
                 a.slices.append((at, steps, seconds))
             if kind == "done":
-                if error and error[0] is not None:
-                    a.error = RuntimeError(error[0])
+                if error is not None:
+                    a.error = RuntimeError(error)
                 live.remove(link)
                 proc.join()
 
