@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -51,13 +50,15 @@ def final_returns(where: Path, env: str, buffer: str, precision: str) -> dict[in
 
 
 def train(out: Path, args, precision: str) -> Path:
+    from configs import run_cli
+
     sweep = out / precision
     launcher = ["hydra/launcher=ensemble"] if precision == "bf16" else []
     cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", "agent=td3", f"buffer={args.buffer}",
            f"seed=0-{args.seeds - 1}", f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
            "train.eval_every=5000", "train.eval_episodes=5", f"precision={precision}", *launcher, f"hydra.sweep.dir={sweep}"]
     print("$", " ".join(cmd[1:]), flush=True)
-    subprocess.run(cmd, check=True)
+    run_cli(cmd)  # a bad --env or --buffer: the command line's message, and its exit status
     return sweep
 
 

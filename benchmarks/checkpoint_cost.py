@@ -31,17 +31,19 @@ def main() -> None:
     args = p.parse_args()
 
     from klperbench import checkpoint
-    from klperbench.compose import compose
     from klperbench.member import Episode
     from klperbench.train import Trainer
     from klperbench.logging.metrics import MetricBuffer
 
+    from configs import checked_compose
     from machine import cpu_model
 
+    cfgs = {strategy: checked_compose(["env=walker2d", "agent=td3", f"buffer={strategy}", f"buffer.capacity={args.capacity}",
+                                       "log.progress=none"], f"--strategies {strategy}")
+            for strategy in args.strategies.split(",")}  # all checked before any is measured
     print(f"CPU: {cpu_model()}")
     print(f"{'strategy':<9} {'file MB':>8} {'write s':>8} {'load s':>8} {'bare torch.save s':>18}")
-    for strategy in args.strategies.split(","):
-        cfg = compose(["env=walker2d", "agent=td3", f"buffer={strategy}", f"buffer.capacity={args.capacity}", "log.progress=none"])
+    for strategy, cfg in cfgs.items():
         with tempfile.TemporaryDirectory() as tmp:
             trainer = Trainer(cfg, Path(tmp) / "run")
             s = trainer.storage

@@ -65,9 +65,10 @@ class Arm:
                           f"train.start_steps={args.start}", f"train.eval_every={args.start + args.steps}",
                           "train.eval_episodes=1", "log.progress=none", "seed=0", f"threads={args.threads}",
                           f"precision={args.precision}", *[o for o in extra.split(",") if o]]
-        from klperbench.compose import compose
+        from configs import checked_compose
 
-        self.cfg = compose(self.overrides)  # here, in the main thread: Hydra's compose is not thread-safe
+        # here, in the main thread (Hydra's compose is not thread-safe); a bad arm ends the benchmark here
+        self.cfg = checked_compose(self.overrides, f"--arms {spec}")
         self.run_dir = workdir / f"arm{index}"
         self.slices: list[tuple[int, int, float]] = []
         self.error: BaseException | None = None

@@ -31,10 +31,14 @@ def measure(env: str, steps: int, start: int, seed: int) -> tuple[int, int, list
 
     same, total, rel = 0, 0, []
     plain = klper_module.KLPER.choose
+    overrides = [f"env={env}", "buffer=klper", f"train.total_steps={start + steps}", f"train.start_steps={start}",
+                 f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.progress=none", f"seed={seed}"]
+    d = tempfile.TemporaryDirectory()
+    trainer = Trainer(compose(overrides), d.name)
+    agent = trainer.agent  # the run's agent, whose stacked actor the loop's scoring pass runs
 
     def choose(self, proposal, actions, ctx):
         nonlocal same, total
-        agent = ctx.policy.__self__  # the run's agent (ctx.policy is its bound `act`)
         with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
             low = full(type(agent).act_stack(agent.stack, proposal.states.unsqueeze(0))[0])
         p = proposal.payload
@@ -48,10 +52,8 @@ def measure(env: str, steps: int, start: int, seed: int) -> tuple[int, int, list
 
     klper_module.KLPER.choose = choose
     try:
-        overrides = [f"env={env}", "buffer=klper", f"train.total_steps={start + steps}", f"train.start_steps={start}",
-                     f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.progress=none", f"seed={seed}"]
-        with tempfile.TemporaryDirectory() as d:
-            Trainer(compose(overrides), d).run()
+        with d:
+            trainer.run()
     finally:
         klper_module.KLPER.choose = plain
     return same, total, rel
@@ -65,7 +67,10 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=2)
     args = p.parse_args()
     sys.path.insert(0, str(Path(__file__).parent))
+    from configs import checked_compose
     from machine import cpu_model
+
+    checked_compose([f"env={args.env}", "buffer=klper"], "--env")
 
     print(f"CPU: {cpu_model()}; {args.env}, {args.start} random + {args.steps} training steps, {args.seeds} seeds", flush=True)
     same = total = 0

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -37,12 +36,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def klperbench_runs(args, out: Path) -> list[float]:
+    from configs import run_cli
+
     sweep = out / "klperbench"
     cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", f"agent={args.agent}", "buffer=uniform",
            f"seed=0-{args.seeds - 1}", f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
            f"train.eval_every={args.eval_every}", f"train.eval_episodes={args.eval_episodes}", "log.progress=lines",
            "hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}", f"hydra.sweep.dir={sweep}"]
-    subprocess.run(cmd, check=True)
+    run_cli(cmd)  # a bad --env: the command line's message, and its exit status
     return [json.loads((d / "status.json").read_text())["final_eval_return"] for d in sorted(sweep.glob("*_seed*"))]
 
 

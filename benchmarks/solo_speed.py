@@ -152,11 +152,12 @@ def main() -> None:
     sys.path.insert(0, str(Path(__file__).parent))
     from machine import cpu_model
 
-    from klperbench.compose import compose
+    from configs import checked_compose
+
     from klperbench.validation import cpu_has_bf16
 
     torch.set_num_threads(args.threads)
-    env_id = compose([f"env={args.env}"]).env.id
+    env_id = checked_compose([f"env={args.env}"], "--env").env.id
     # klperbench flushes subnormal floats to zero (train.py); the minimal loop runs so too, so that the
     # ratio measures the loop's overhead, and once more as a plain script runs (subnormals kept) to show
     # what the flush is worth. SB3 runs as it ships (subnormals kept).

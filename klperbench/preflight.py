@@ -61,11 +61,14 @@ def _overrides(argv: list[str]) -> tuple[list[str], bool] | None:
 
 def check_command(argv: list[str]) -> int:
     """Compose and check every job `argv` would run; returns the number of jobs. Raises ConfigError.
-    A sweep that would leave cores idle (`launcher_advice`) gets a note on stderr, and runs."""
+    A sweep that would leave cores idle (`launcher_advice`) gets a note on stderr, and runs.
+    Registers the strategies and agents first (idempotent): without them every `buffer=` and `agent=`
+    choice would be reported unknown, with no valid choices."""
     parsed = _overrides(argv)
     if parsed is None:
         return 0
     overrides, multirun = parsed
+    registry.register_configs()
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
     with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):

@@ -1,0 +1,55 @@
+"""The benchmarks' bad input: a wrong name in an option ends the script before it measures anything,
+with one line naming the option, the problem and the valid choices, a non-zero exit, no traceback and
+nothing written. (What the benchmarks measure is in the README and the closing notes, not here.)"""
+
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT
+
+CASES = [  # script and its arguments, the exit status, what the one line starts with and names
+    (["interleaved_speed.py", "--arms", "uniform,klpr", "--steps", "200"], 1,
+     "--arms klpr: unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper,"),
+    (["interleaved_speed.py", "--arms", "uniform,klper:buffer.n_candidates=0", "--steps", "200", "--processes"], 1,
+     "--arms klper:buffer.n_candidates=0: buffer.n_candidates must be >= 1, got 0"),
+    (["solo_speed.py", "--env", "hoper"], 1, "--env: unknown env 'hoper': did you mean env=hopper? valid choices:"),
+    (["checkpoint_cost.py", "--strategies", "uniform,pr"], 1,
+     "--strategies pr: unknown buffer 'pr': did you mean buffer=per? valid choices:"),
+    (["klper_bf16_agreement.py", "--env", "walker"], 1, "--env: unknown env 'walker': did you mean env=walker2d?"),
+    # these run the klperbench command line: its own message, and its exit status
+    (["bf16_parity.py", "--env", "hoper", "--steps", "100", "--start", "50"], 2,
+     "klperbench: error: unknown env 'hoper': did you mean env=hopper?"),
+]
+
+
+@pytest.mark.parametrize("argv, status, message", CASES, ids=[" ".join(c[0][:3]) for c in CASES])
+def test_bad_option_is_one_line_and_a_nonzero_exit(argv, status, message, tmp_path):
+    script, *args = argv
+    if script == "bf16_parity.py":
+        args += ["--out", str(tmp_path / "out")]
+    p = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), *args], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == status, p.stderr
+    assert "Traceback" not in p.stderr, p.stderr
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.startswith(message), p.stderr
+    if "unknown" in last:
+        assert "valid choices: " in last and ("uniform" in last or "hopper" in last)  # they are listed
+    assert "steps/s" not in p.stdout and "agreement" not in p.stdout  # nothing measured
+    assert not (tmp_path / "out").exists() and not list(tmp_path.glob("outputs"))
+
+
+def test_preflight_registers_the_strategies_itself(tmp_path):
+    """check_command in a fresh process, with nothing registered before it: the registry's buffer and
+    agent choices are known (it once said "unknown buffer 'klper': valid choices: " with none)."""
+    code = ("from klperbench.preflight import check_command\n"
+            "from klperbench.errors import ConfigError\n"
+            "print(check_command(['buffer=klper', 'agent=ddpg']))\n"
+            "try:\n    check_command(['buffer=klpr'])\nexcept ConfigError as e:\n    print(e)\n")
+    p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    first, second = p.stdout.strip().splitlines()
+    assert first == "1"
+    assert second.startswith("unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper, klper_max")
