@@ -26,10 +26,10 @@ def checked_compose(overrides: list[str], option: str) -> DictConfig:
     return compose(overrides)
 
 
-def run_cli(cmd: list[str], **kwargs) -> None:
+def run_cli(cmd: list[str]) -> None:
     """A klperbench command line as a subprocess; if it fails (it has said why on stderr), exit with its status."""
     import subprocess
 
-    returncode = subprocess.run(cmd, **kwargs).returncode
+    returncode = subprocess.run(cmd).returncode
     if returncode != 0:
         sys.exit(returncode)

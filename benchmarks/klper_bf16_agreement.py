@@ -33,9 +33,6 @@ def measure(env: str, steps: int, start: int, seed: int) -> tuple[int, int, list
     plain = klper_module.KLPER.choose
     overrides = [f"env={env}", "buffer=klper", f"train.total_steps={start + steps}", f"train.start_steps={start}",
                  f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.progress=none", f"seed={seed}"]
-    d = tempfile.TemporaryDirectory()
-    trainer = Trainer(compose(overrides), d.name)
-    agent = trainer.agent  # the run's agent, whose stacked actor the loop's scoring pass runs
 
     def choose(self, proposal, actions, ctx):
         nonlocal same, total
@@ -52,7 +49,9 @@ def measure(env: str, steps: int, start: int, seed: int) -> tuple[int, int, list
 
     klper_module.KLPER.choose = choose
     try:
-        with d:
+        with tempfile.TemporaryDirectory() as d:
+            trainer = Trainer(compose(overrides), d)
+            agent = trainer.agent  # choose's: the run's agent, whose stacked actor the scoring pass runs
             trainer.run()
     finally:
         klper_module.KLPER.choose = plain
