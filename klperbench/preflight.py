@@ -33,6 +33,7 @@ from klperbench import registry
 from klperbench.errors import ConfigError
 from klperbench.executor import executor
 from klperbench.grouping import groups, processes_at_once, replay_bytes
+from klperbench.rundir import read_status
 from klperbench.validation import available_memory, check_numbers, check_precision, check_schema, resolve_device
 
 # Flags after which Hydra prints or does something other than composing jobs: no preflight.
@@ -90,7 +91,7 @@ def check_command(argv: list[str]) -> int:
             except ConfigError as e:
                 raise ConfigError(f"sweep job {number} ({' '.join(_varying(job, jobs))}): {e}") from None
         check_ensemble_memory(master.hydra.launcher, configs)
-        advice = launcher_advice(master.hydra.launcher, configs)
+        advice = launcher_advice(master.hydra.launcher, configs, finished_runs(master))
         if advice is not None:
             print(f"klperbench: note: {advice}", file=sys.stderr, flush=True)
         return len(jobs)
@@ -161,22 +162,34 @@ def check_ensemble_memory(launcher: DictConfig, configs: list[DictConfig]) -> No
 BASIC_LAUNCHER = "hydra._internal.core_plugins.basic_launcher.BasicLauncher"  # Hydra's default for -m
 
 
-def launcher_advice(launcher: DictConfig, configs: list[DictConfig]) -> str | None:
+def launcher_advice(launcher: DictConfig, configs: list[DictConfig], finished: int = 0) -> str | None:
     """What to say when a CPU sweep under Hydra's basic launcher (the default) would leave cores idle:
     it trains its jobs one after another, each with `threads` torch threads (1 by default), so on a
     2-core machine the mission sweep's 15 jobs would take one core for the whole sweep. None where
-    nothing idles: one job, one core, or jobs that take every core (threads=null, or >= the cores)."""
+    nothing idles: one job left to train (`finished` of them are done and will be skipped: a resumed
+    sweep), one core, or jobs that take every core (threads=null, or >= the cores)."""
     cores = os.cpu_count() or 1
-    if str(launcher.get("_target_", "")) != BASIC_LAUNCHER or len(configs) < 2 or cores < 2:
+    left = len(configs) - finished
+    if str(launcher.get("_target_", "")) != BASIC_LAUNCHER or left < 2 or cores < 2:
         return None
     threads = [c.get("threads") for c in configs]
     if any(t is None or int(t) >= cores for t in threads) or any(resolve_device(str(c.device)).type != "cpu" for c in configs):
         return None
     used = max(int(t) for t in threads)
-    return (f"the basic launcher trains these {len(configs)} jobs one after another with {used} torch thread(s) "
+    done = f" (the other {finished} have finished)" if finished else ""
+    return (f"the basic launcher trains these {left} jobs{done} one after another with {used} torch thread(s) "
             f"each, so the sweep uses {used} of this machine's {cores} cores. hydra/launcher=ensemble trains them in batched "
             f"groups on every core (the mission sweep: 1.3x the env steps/s of one job per core, README \"Speed\"); "
             f"hydra/launcher=joblib hydra.launcher.n_jobs={cores // used} runs {cores // used} jobs at once")
+
+
+def finished_runs(master: DictConfig) -> int:
+    """How many runs in the sweep's directory have finished (`resume=` a sweep, or a sweep run again
+    into its directory): their jobs are reported and skipped, not trained again."""
+    where = OmegaConf.select(master, "hydra.sweep.dir", throw_on_resolution_failure=False)
+    if where is None or not Path(str(where)).is_dir():
+        return 0
+    return sum((read_status(s.parent) or {}).get("status") == "finished" for s in Path(str(where)).glob("*/status.json"))
 
 
 def _without_hydra(cfg: DictConfig) -> DictConfig:

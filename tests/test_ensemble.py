@@ -698,3 +698,27 @@ def test_a_sweep_that_would_leave_cores_idle_gets_a_note_naming_the_launchers_th
         assert err == ""
     else:
         assert err.startswith("klperbench: note: ") and note in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize("finished, note", [
+    (0, "trains these 4 jobs one after another"),
+    (2, "trains these 2 jobs (the other 2 have finished) one after another"),
+    (3, None),  # one job left: nothing idles
+])
+def test_the_idle_core_note_counts_only_the_jobs_left_to_train(compose, monkeypatch, capsys, tmp_path, finished, note):
+    """A sweep resumed (or run again into its directory) skips its finished runs, so the note counts
+    the others. A failed run and a directory without status.json are trained again: they count."""
+    from klperbench import preflight
+
+    monkeypatch.setattr(preflight.os, "cpu_count", lambda: 2)
+    for i, status in enumerate(["finished"] * finished + ["failed"]):
+        (tmp_path / f"{i}_run").mkdir()
+        (tmp_path / f"{i}_run" / "status.json").write_text(json.dumps({"status": status}))
+    (tmp_path / "9_fresh").mkdir()
+    argv = ["-m", "env=inverted_pendulum", "buffer=uniform,per", "seed=0,1", f"hydra.sweep.dir={tmp_path}"]
+    assert preflight.check_command(argv) == 4
+    err = capsys.readouterr().err
+    if note is None:
+        assert err == ""
+    else:
+        assert err.startswith("klperbench: note: the basic launcher " + note), err
