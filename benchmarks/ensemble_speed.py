@@ -42,8 +42,10 @@ def sweep(args, launcher: list[str], extra: list[str]) -> float:
         t = time.perf_counter()
         p = subprocess.run(cmd, capture_output=True, text=True)
         seconds = time.perf_counter() - t
-        if p.returncode != 0:
-            raise SystemExit(f"{' '.join(cmd)} failed ({p.returncode}):\n{p.stderr[-2000:]}")
+        if p.returncode != 0:  # what the command line said, its last line last, and its status
+            print(f"the {' '.join(launcher)} sweep failed ({p.returncode}); klperbench said:", file=sys.stderr)
+            sys.stderr.write(p.stderr[-2000:])
+            sys.exit(p.returncode)
     jobs = 3 * args.seeds
     return jobs * (args.start + args.steps) / seconds
 
@@ -56,8 +58,14 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--no-bf16", action="store_true")
     args = p.parse_args()
+    for name in ("steps", "start", "seeds"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name} must be >= 1, got {getattr(args, name)}")
     sys.path.insert(0, str(Path(__file__).parent))
+    from configs import checked_compose
     from machine import cpu_model
+
+    checked_compose([f"env={args.env}", "agent=td3", "buffer=klper"], "--env")  # before 20 minutes of sweeps
 
     from klperbench.validation import cpu_has_bf16
 

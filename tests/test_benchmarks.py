@@ -17,6 +17,8 @@ CASES = [  # script and its arguments, the exit status, what the one line starts
     (["solo_speed.py", "--env", "hoper"], 1, "--env: unknown env 'hoper': did you mean env=hopper? valid choices:"),
     (["checkpoint_cost.py", "--strategies", "uniform,pr"], 1,
      "--strategies pr: unknown buffer 'pr': did you mean buffer=per? valid choices:"),
+    (["ensemble_speed.py", "--env", "hoper", "--steps", "200"], 1, "--env: unknown env 'hoper': did you mean env=hopper?"),
+    (["ensemble_speed.py", "--seeds", "0"], 2, "ensemble_speed.py: error: --seeds must be >= 1, got 0"),
     (["klper_bf16_agreement.py", "--env", "walker"], 1, "--env: unknown env 'walker': did you mean env=walker2d?"),
     # these run the klperbench command line: its own message, and its exit status
     (["bf16_parity.py", "--env", "hoper", "--steps", "100", "--start", "50"], 2,
