@@ -156,7 +156,7 @@ def test_one_run_report_says_why_there_is_no_aggregate(tmp_path):
     report = build([root], tmp_path / "report", reps=50)
     assert report.aggregate == [] and report.improvement == []
     text = " ".join(report.notes)
-    assert "1 of 1 runs finished, in 1 lines (1 tasks)" in text
+    assert "1 of 1 runs finished, in 1 line (1 task)" in text
     assert "No aggregate score for hopper: all 1 of its final returns equal 48.0, so (x - min) / (max - min) is 0/0" in text
     assert "CAUTION: a line has only 1 finished seed(s)" in text
     assert "CAUTION: evaluations average only 1 episode(s)" in text

@@ -267,8 +267,9 @@ def _ablation(report: Report, task_lines: list[Line], task: str, param: str, out
 
 def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
     bad = [r for r in runs if not r.finished]
-    notes.append(f"{len(runs) - len(bad)} of {len(runs)} runs finished, in {len(lines)} lines "
-                 f"({len({l.task for l in lines})} tasks); {len(bad)} unfinished.")
+    tasks = len({l.task for l in lines})
+    notes.append(f"{len(runs) - len(bad)} of {len(runs)} runs finished, in {len(lines)} line{'s' * (len(lines) != 1)} "
+                 f"({tasks} task{'s' * (tasks != 1)}); {len(bad)} unfinished.")
     for r in bad:
         got = r.evaluations[-1]["env_step"] if r.evaluations else 0
         why = f": {r.error}" if r.error else ""
