@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from klperbench import checkpoint, faults
+from klperbench import checkpoint, faults, validation
 from klperbench.errors import DivergenceError
 from klperbench.evaluation import evaluate
 from klperbench.files import write_text_atomic
@@ -86,6 +86,9 @@ class Trainer:
         elif first.scoring_precision == "bf16":
             log.info("scoring_precision=bf16: candidates are ranked by a bf16 actor (KLPER picks the fp32 choice in 99.8%% "
                      "of updates, README Speed); every pass that trains stays %s", self.precision)
+        slow = validation.bf16_speed_warning(self.precision, first.scoring_precision, self.device)
+        if slow:
+            log.warning(slow)
         self.step = 0
 
     # the (first) run's parts, for scripts and tests

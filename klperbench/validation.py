@@ -5,12 +5,14 @@ preflight (every job of a command, before anything is written) and the run itsel
   that Hydra's own hint suggests would otherwise be stored and silently ignored).
 - `check_numbers`: impossible budgets, sizes and schedules.
 - `resolve_device`: the device name.
+- `check_precision`: precision names and bf16 instructions; `bf16_speed_warning`: bf16 where oneDNN has no AMX.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import os
 import typing
 from typing import Any
 
@@ -37,13 +39,41 @@ PRECISIONS = ("fp32", "bf16", "fp64")  # fp64: verification (ensemble == solo ru
 SCORING_PRECISIONS = ("fp32", "bf16")  # scoring_precision, where set
 
 
+def cpu_flags() -> str:
+    """/proc/cpuinfo (Linux), where the CPU's instruction-set flags are; empty where it cannot be read."""
+    try:
+        return open("/proc/cpuinfo").read()
+    except OSError:
+        return ""
+
+
 def cpu_has_bf16() -> bool:
     """True if the CPU executes bf16 matmuls natively (avx512_bf16 or AMX; /proc/cpuinfo on Linux)."""
-    try:
-        flags = open("/proc/cpuinfo").read()
-    except OSError:
-        return False
+    flags = cpu_flags()
     return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
+def onednn_uses_amx() -> bool:
+    """Whether oneDNN (torch's bf16 matmuls on a CPU) runs on AMX tiles: the CPU has amx_bf16 and
+    ONEDNN_MAX_CPU_ISA (or its old name DNNL_MAX_CPU_ISA), if set, does not cap it below AMX."""
+    cap = (os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA") or "ALL").upper()
+    return "amx_bf16" in cpu_flags() and (cap in ("ALL", "DEFAULT") or "AMX" in cap)
+
+
+def bf16_speed_warning(precision: str, scoring: str | None, device: torch.device) -> str | None:
+    """Why bf16 may cost speed here, where a run asks for it on a CPU whose oneDNN has no AMX; else None.
+
+    Measured on an AMX Xeon with oneDNN capped at avx512_core_bf16 (README, "Speed"): bf16 was slower
+    than fp32, not faster. On AMD Zen 4 (avx512_bf16, no AMX) issue 11 reports bf16 about 2x faster in
+    the update alone, so this is a reason to measure, not an error."""
+    asked = [key for key, value in (("precision", precision), ("scoring_precision", scoring)) if value == "bf16"]
+    if not asked or device.type != "cpu" or onednn_uses_amx():
+        return None
+    return (f"{' and '.join(f'{key}=bf16' for key in asked)} on a CPU without AMX (avx512_bf16 kernels only): on "
+            "an AMX Xeon capped at avx512_core_bf16, bf16 was slower than fp32 (the stacked update 1.5-2.0x per "
+            "member, KLPER's bf16 scoring 0.56x uniform against 0.62x in fp32; README, Speed), while AMD Zen 4 is "
+            "reported about 2x faster; measure this CPU before a sweep: python benchmarks/interleaved_speed.py "
+            "--arms uniform,uniform:precision=bf16,klper,klper:scoring_precision=bf16")
 
 
 def available_memory() -> int | None:

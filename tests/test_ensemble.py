@@ -408,6 +408,55 @@ def test_scoring_precision_is_checked(monkeypatch):
     validation.check_precision("fp32", torch.device("cpu"), "fp32")
 
 
+@pytest.mark.parametrize("flags, cap, warned", [
+    ("avx512f avx512_bf16", None, True),                      # Cooper Lake, Zen 4: no AMX
+    ("avx512f avx512_bf16 amx_tile amx_bf16", None, False),   # Sapphire Rapids and later
+    ("avx512f avx512_bf16 amx_tile amx_bf16", "AVX512_CORE_BF16", True),  # oneDNN capped below AMX
+    ("avx512f avx512_bf16 amx_tile amx_bf16", "avx512_core_amx", False),
+    ("avx512f avx512_bf16 amx_tile amx_bf16", "DEFAULT", False),
+])
+def test_bf16_without_amx_is_warned_about(monkeypatch, flags, cap, warned):
+    """bf16 where oneDNN has no AMX (the CPU lacks it, or ONEDNN_MAX_CPU_ISA caps it): a warning that
+    names what was asked, the measured slowdown and the benchmark to run; nothing for fp32 or a GPU."""
+    from klperbench import validation
+
+    monkeypatch.setattr(validation, "cpu_flags", lambda: f"flags\t\t: fpu sse2 {flags}\n")
+    monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
+    if cap is None:
+        monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+    else:
+        monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", cap)
+    cpu = torch.device("cpu")
+    assert validation.cpu_has_bf16()
+    message = validation.bf16_speed_warning("bf16", None, cpu)
+    assert (message is not None) == warned
+    if warned:
+        assert message.startswith("precision=bf16 on a CPU without AMX") and "benchmarks/interleaved_speed.py" in message
+        assert validation.bf16_speed_warning("fp32", "bf16", cpu).startswith("scoring_precision=bf16 on a CPU without AMX")
+        assert validation.bf16_speed_warning("bf16", "bf16", cpu).startswith("precision=bf16 and scoring_precision=bf16")
+    assert validation.bf16_speed_warning("fp32", None, cpu) is None
+    assert validation.bf16_speed_warning("fp32", "fp32", cpu) is None
+    assert validation.bf16_speed_warning("bf16", "bf16", torch.device("cuda")) is None
+
+
+def test_a_run_logs_the_bf16_warning(compose, tmp_path, monkeypatch, caplog):
+    """The warning reaches the run's log (a warning, once per group), where a user starting a sweep sees it."""
+    import logging
+
+    from klperbench import validation
+    from klperbench.train import Trainer
+
+    if not validation.cpu_has_bf16():
+        pytest.skip("this CPU has no bf16 instructions: scoring_precision=bf16 is refused here")
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX512_CORE_BF16")  # read by the check; oneDNN itself started already
+    jobs = [(compose([*TINY, f"seed={s}", "buffer=klper", "scoring_precision=bf16"]), tmp_path / f"r{s}") for s in range(2)]
+    with caplog.at_level(logging.WARNING, logger="klperbench"):
+        Trainer.group(jobs)
+    warnings = [r for r in caplog.records if "without AMX" in r.getMessage()]
+    assert len(warnings) == 1 and warnings[0].levelno == logging.WARNING
+    assert warnings[0].getMessage().startswith("scoring_precision=bf16 on a CPU without AMX")
+
+
 @pytest.mark.parametrize("precision,scoring,ranks_in", [("fp32", None, "fp32"), ("fp32", "bf16", "bf16"),
                                                         ("bf16", None, "bf16"), ("bf16", "fp32", "fp32")])
 def test_scoring_precision_is_the_precision_candidates_are_ranked_in(compose, tmp_path, precision, scoring, ranks_in):
