@@ -6,7 +6,12 @@ import platform
 
 
 def cpu_model() -> str:
-    """The CPU model from /proc/cpuinfo (speed figures are only comparable on the same one)."""
+    """The CPU model from /proc/cpuinfo and the kernels its bf16 matmuls run on (speed figures are
+    only comparable on the same model; bf16's gain depends on AMX, README "Speed")."""
+    return f"{cpu_name()} (bf16 matmuls: {bf16_kernels()})"
+
+
+def cpu_name() -> str:
     try:
         for line in open("/proc/cpuinfo"):
             if line.startswith("model name"):
@@ -15,3 +20,11 @@ def cpu_model() -> str:
         pass
     return platform.processor() or "unknown CPU"
 
+
+def bf16_kernels() -> str:
+    """AMX, avx512_bf16 without AMX (the CPU lacks it or ONEDNN_MAX_CPU_ISA caps it), or none."""
+    from klperbench.validation import cpu_has_bf16, onednn_uses_amx
+
+    if onednn_uses_amx():
+        return "AMX"
+    return "avx512_bf16, no AMX" if cpu_has_bf16() else "none, no bf16 instructions"

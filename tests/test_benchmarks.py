@@ -55,3 +55,25 @@ def test_preflight_registers_the_strategies_itself(tmp_path):
     first, second = p.stdout.strip().splitlines()
     assert first == "1"
     assert second.startswith("unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper, klper_max")
+
+
+@pytest.mark.parametrize("flags, cap, kernels", [
+    ("avx512_bf16 amx_tile amx_bf16", None, "AMX"),
+    ("avx512_bf16 amx_tile amx_bf16", "AVX512_CORE_BF16", "avx512_bf16, no AMX"),
+    ("avx512_bf16", None, "avx512_bf16, no AMX"),
+    ("avx2 fma", None, "none, no bf16 instructions"),
+])
+def test_the_cpu_line_names_the_bf16_kernels(monkeypatch, flags, cap, kernels):
+    """Every benchmark's CPU line says what bf16 matmuls run on: bf16's gain depends on AMX (README, Speed)."""
+    from klperbench import validation
+
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import machine
+
+    monkeypatch.setattr(validation, "cpu_flags", lambda: f"flags\t\t: fpu sse2 {flags}\n")
+    monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
+    if cap is None:
+        monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+    else:
+        monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", cap)
+    assert machine.cpu_model() == f"{machine.cpu_name()} (bf16 matmuls: {kernels})"
