@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, fake_cpu
 
 CASES = [  # script and its arguments, the exit status, what the one line starts with and names
     (["interleaved_speed.py", "--arms", "uniform,klpr", "--steps", "200"], 1,
@@ -65,15 +65,8 @@ def test_preflight_registers_the_strategies_itself(tmp_path):
 ])
 def test_the_cpu_line_names_the_bf16_kernels(monkeypatch, flags, cap, kernels):
     """Every benchmark's CPU line says what bf16 matmuls run on: bf16's gain depends on AMX (README, Speed)."""
-    from klperbench import validation
-
     monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
     import machine
 
-    monkeypatch.setattr(validation, "cpu_flags", lambda: f"flags\t\t: fpu sse2 {flags}\n")
-    monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
-    if cap is None:
-        monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
-    else:
-        monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", cap)
+    fake_cpu(monkeypatch, flags, cap)
     assert machine.cpu_model() == f"{machine.cpu_name()} (bf16 matmuls: {kernels})"

@@ -10,7 +10,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from conftest import TINY, klperbench_cli
+from conftest import TINY, fake_cpu, klperbench_cli
 from klperbench.agents.base import ActionSpec
 from klperbench.agents.ddpg import DDPG, DDPGConfig
 from klperbench.agents.td3 import TD3, TD3Config
@@ -420,12 +420,7 @@ def test_bf16_without_amx_is_warned_about(monkeypatch, flags, cap, warned):
     names what was asked, the measured slowdown and the benchmark to run; nothing for fp32 or a GPU."""
     from klperbench import validation
 
-    monkeypatch.setattr(validation, "cpu_flags", lambda: f"flags\t\t: fpu sse2 {flags}\n")
-    monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
-    if cap is None:
-        monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
-    else:
-        monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", cap)
+    fake_cpu(monkeypatch, flags, cap)
     cpu = torch.device("cpu")
     assert validation.cpu_has_bf16()
     message = validation.bf16_speed_warning("bf16", None, cpu)
