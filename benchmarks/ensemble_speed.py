@@ -58,9 +58,9 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--no-bf16", action="store_true")
     args = p.parse_args()
-    for name in ("steps", "start", "seeds"):
-        if getattr(args, name) < 1:
-            p.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    for name, least in (("steps", 1), ("start", 0), ("seeds", 1)):  # --start 0: no random phase, as train.start_steps=0
+        if getattr(args, name) < least:
+            p.error(f"--{name} must be >= {least}, got {getattr(args, name)}")
     sys.path.insert(0, str(Path(__file__).parent))
     from configs import checked_compose
     from machine import cpu_model
