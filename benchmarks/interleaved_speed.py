@@ -13,6 +13,11 @@ slices (the random warm-up, the first 100 training steps and the slice holding t
 left out), so drift falls on every arm alike; the spread of the ratio over the rounds of slices is
 printed with it. An arm is `strategy[:override;...]`, e.g. `klper:scoring_precision=bf16`.
 
+The arm `klper_pass_only[:override;...]` is a bound, not a strategy: KLPER's candidates and scoring
+pass as they are, then the first candidate, with no KL scores and no choice (`first_candidate`). Its
+ratio is what KLPER/uniform would be if choosing cost nothing, so it says how much of KLPER's cost
+is the actor pass over its N x b states, which no change to the choosing can remove.
+
 `--processes` runs every arm in its own process instead, with the same turns passed over pipes: a
 check that sharing one process (its heap, its GIL, one OpenMP team per thread) does not bias the
 figure, and the mode in which `--threads` above 1 is allowed. In threads, 1 torch thread only: each
@@ -33,6 +38,42 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+
+PASS_ONLY = "klper_pass_only"  # the bound arm (module doc)
+
+
+def first_candidate(strategy, proposal, actions, ctx):
+    """`choose` of the klper_pass_only arm: candidate 0 of KLPER's N, taken without scoring any.
+    A_dot (Eq. 10) of its b rows goes to the loop as KLPER's does, for the trained-batch diagnostic."""
+    p = proposal.payload
+    b, idx, stored = p["b"], p["idx"], p["stored_actions"]
+    from klperbench.replay.base import Batch
+
+    data = strategy.storage.get(idx[:b], obs=proposal.states[:b], action=stored[:b])
+    return Batch(indices=idx[:b], info={}, kl=None, data=data, a_dot=actions[:b] - stored[:b])
+
+
+def trainer_for(cfg, run_dir: Path, pass_only: bool):
+    """A klperbench Trainer for one arm; for the bound arm, its KLPER strategy chooses `first_candidate`."""
+    from functools import partial
+
+    from klperbench.train import Trainer
+
+    trainer = Trainer(cfg, run_dir)  # sets this thread's subnormal flush
+    if pass_only:
+        trainer.strategy.choose = partial(first_candidate, trainer.strategy)
+    return trainer
+
+
+def arm_overrides(spec: str, args) -> tuple[list[str], bool]:
+    """The klperbench overrides of the arm `strategy[:override,...]`, and whether it is the bound arm."""
+    strategy, _, extra = spec.partition(":")
+    pass_only = strategy == PASS_ONLY
+    return [f"env={args.env}", f"buffer={'klper' if pass_only else strategy}",
+            f"train.total_steps={args.start + args.steps}", f"train.start_steps={args.start}",
+            f"train.eval_every={args.start + args.steps}", "train.eval_episodes=1", "log.progress=none", "seed=0",
+            f"threads={args.threads}", f"precision={args.precision}", *[o for o in extra.split(",") if o]], pass_only
 
 
 class Turns:
@@ -59,12 +100,8 @@ class Arm:
     """One klperbench run in its own thread; `slices` collects (first step, steps, seconds) per turn."""
 
     def __init__(self, index: int, spec: str, args, turns: Turns, workdir: Path):
-        strategy, _, extra = spec.partition(":")
         self.index, self.name, self.turns = index, spec, turns
-        self.overrides = [f"env={args.env}", f"buffer={strategy}", f"train.total_steps={args.start + args.steps}",
-                          f"train.start_steps={args.start}", f"train.eval_every={args.start + args.steps}",
-                          "train.eval_episodes=1", "log.progress=none", "seed=0", f"threads={args.threads}",
-                          f"precision={args.precision}", *[o for o in extra.split(",") if o]]
+        self.overrides, self.pass_only = arm_overrides(spec, args)
         from configs import checked_compose
 
         # here, in the main thread (Hydra's compose is not thread-safe); a bad arm ends the benchmark here
@@ -83,11 +120,9 @@ class Arm:
         self.turns.pass_on(self.index, finished)
 
     def main(self) -> None:
-        from klperbench.train import Trainer
-
         trainer = None
         try:
-            trainer = Trainer(self.cfg, self.run_dir)  # sets this thread's subnormal flush
+            trainer = trainer_for(self.cfg, self.run_dir, self.pass_only)
         except BaseException as e:  # reported by main(); the other arms go on
             self.error = e
         self.start_turn(0)  # a failed arm too waits for its turn before it hands it on
@@ -113,13 +148,12 @@ def step_hook(arms: dict, slice_steps: int, original):
     return point
 
 
-def arm_process(overrides: list[str], run_dir: Path, slice_steps: int, threads: int, conn) -> None:
+def arm_process(overrides: list[str], pass_only: bool, run_dir: Path, slice_steps: int, threads: int, conn) -> None:
     """--processes: one arm's run in this child process. Each turn starts when the parent sends on
     `conn` and ends with (kind, first step, steps, seconds, error): kind "slice", or "done" for the
     last, whose error is the run's exception as text (None for the others and a run that finished)."""
     import klperbench.faults as faults
     from klperbench.compose import compose
-    from klperbench.train import Trainer
 
     torch.set_num_threads(threads)
     began = [0.0, 0]
@@ -141,7 +175,7 @@ def arm_process(overrides: list[str], run_dir: Path, slice_steps: int, threads: 
 
     faults.point = point
     try:
-        trainer = Trainer(compose(overrides), run_dir)
+        trainer = trainer_for(compose(overrides), run_dir, pass_only)
     except BaseException as e:
         error = e
     start_turn(0)  # a failed arm too waits for its turn before it hands it on
@@ -159,7 +193,7 @@ def run_in_processes(arms: list[Arm], slice_steps: int, threads: int) -> None:
     live = []
     for a in arms:
         mine, theirs = ctx.Pipe()
-        proc = ctx.Process(target=arm_process, args=(a.overrides, a.run_dir, slice_steps, threads, theirs), daemon=True)
+        proc = ctx.Process(target=arm_process, args=(a.overrides, a.pass_only, a.run_dir, slice_steps, threads, theirs), daemon=True)
         proc.start()
         live.append((a, mine, proc))
     while live:
@@ -195,6 +229,7 @@ def main() -> None:
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
     p.add_argument("--arms", default="uniform,per,klper,klper:scoring_precision=bf16",
                    help="comma-separated strategy[:override;...] (the first is the baseline); "
+                        f"{PASS_ONLY}[:override;...] is KLPER with its choosing free (a bound); "
                         "an arm with scoring_precision=bf16 is skipped where the CPU has no bf16")
     p.add_argument("--processes", action="store_true", help="every arm in its own process (default: threads)")
     p.add_argument("--threads", type=int, default=1, help="torch threads per arm (above 1 with --processes only)")

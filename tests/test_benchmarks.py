@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 
 from conftest import ROOT, fake_cpu
 
@@ -70,3 +71,33 @@ def test_the_cpu_line_names_the_bf16_kernels(monkeypatch, flags, cap, kernels):
 
     fake_cpu(monkeypatch, flags, cap)
     assert machine.cpu_model() == f"{machine.cpu_name()} (bf16 matmuls: {kernels})"
+
+
+@pytest.mark.parametrize("pass_only", [True, False])
+def test_the_pass_only_arm_trains_on_the_first_candidate_of_klpers_pass(monkeypatch, tmp_path, pass_only):
+    """interleaved_speed's bound arm (klper_pass_only): KLPER's N candidates are drawn and scored by the
+    actor pass as in a klper run, then candidate 0 trains, unscored; a klper arm trains on the argmin."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import argparse
+
+    import interleaved_speed as il
+
+    from klperbench.agents.td3 import TD3
+    from klperbench.compose import compose
+
+    args = argparse.Namespace(env="pendulum", start=64, steps=12, threads=1, precision="fp32")
+    overrides, bound = il.arm_overrides("klper_pass_only:buffer.n_candidates=4" if pass_only else "klper", args)
+    assert bound is pass_only and "buffer=klper" in overrides
+    trainer = il.trainer_for(compose(overrides), tmp_path / "run", bound)
+    strategy, proposals, trained, passes = trainer.strategy, [], [], []
+    propose, feedback, actor = strategy.propose, strategy.update, TD3.act_stack
+    monkeypatch.setattr(strategy, "propose", lambda *a: proposals.append(propose(*a)) or proposals[-1])
+    monkeypatch.setattr(strategy, "update", lambda idx, td: trained.append(idx.clone()) or feedback(idx, td))
+    monkeypatch.setattr(TD3, "act_stack",
+                        staticmethod(lambda st, obs, m=None: passes.append(obs.shape) or actor(st, obs, m)))
+    trainer.run()
+    n = 4 if pass_only else 8
+    assert len(trained) == len(proposals) == len(passes) == 12
+    assert all(shape[-2] == n * 256 for shape in passes)  # the scoring pass over all N x b states
+    first = [torch.equal(t, p.payload["idx"][:256]) for t, p in zip(trained, proposals)]
+    assert all(first) if pass_only else not all(first)
