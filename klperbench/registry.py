@@ -48,6 +48,7 @@ class Entry:
 
 
 _entries: dict[str, dict[str, Entry]] | None = None
+_stored: dict[str, dict[str, Entry]] | None = None  # the entries register_configs last stored
 
 
 def _distribution(ep: EntryPoint) -> str:
@@ -120,17 +121,23 @@ def register_configs() -> None:
 
     A broken entry is stored with the fields common to its kind, so that selecting it (with the usual
     overrides) reaches `get`, whose message names the plugin and why it is broken, instead of
-    Hydra's 'config not found'.
+    Hydra's 'config not found'. Calls after the first store nothing again (the command line's
+    preflight and main both call it) until `discover(refresh=True)` finds the entries anew.
     """
+    global _stored
+    entries = discover()
+    if _stored is entries:
+        return
     store_schemas()
     cs = ConfigStore.instance()
     for kind, (group, option) in GROUPS.items():
         base = StrategyConfig if kind == "strategies" else AgentConfig
-        for name, entry in discover()[kind].items():
+        for name, entry in entries[kind].items():
             if entry.error:
                 cs.store(group=option, name=name, node=base(name=name))
             else:
                 cs.store(group=option, name=name, node=entry.cls.Config(name=name))
+    _stored = entries
 
 
 def broken_entries() -> list[Entry]:

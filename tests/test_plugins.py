@@ -107,3 +107,22 @@ def test_a_broken_plugin_fails_only_its_own_sweep_jobs(broken_site, tmp_path):
     assert json.loads((uniform / "status.json").read_text())["status"] == "finished"
     assert f"{sweep}: 1 of 2 jobs finished, 1 did not:" in r.stderr
     assert f"  {broken.name}: failed: PluginError: buffer 'broken' from broken-plugin 0.3" in r.stderr
+
+
+def test_register_configs_stores_once_per_discovery(monkeypatch):
+    """The command line registers twice (its preflight, then its main): the second call stores nothing,
+    and entries found anew (discover(refresh=True)) are stored again."""
+    from hydra.core.config_store import ConfigStore
+
+    from klperbench import registry
+
+    registry.register_configs()
+    stored = []
+    original = ConfigStore.store
+    monkeypatch.setattr(ConfigStore, "store", lambda self, *a, **k: stored.append(k.get("name")) or original(self, *a, **k))
+    registry.register_configs()
+    assert stored == []
+    registry.discover(refresh=True)
+    registry.register_configs()
+    assert {"klper", "uniform", "td3", "ddpg", "klperbench_run"} <= set(stored)
+    assert "select" in ConfigStore.instance().repo["buffer"]["klper.yaml"].node  # a KLPER config
