@@ -2,7 +2,7 @@
 
     python benchmarks/interleaved_speed.py [--env hopper] [--steps 3000] [--start 1000] [--slice 50]
                                            [--precision fp32] [--arms uniform,per,klper,klper:scoring_precision=bf16]
-                                           [--processes [--threads 2]]
+                                           [--members 1] [--processes [--threads 2]]
 
 On a shared machine the speed of whole runs drifts by 10-30% from one run to the next, which hides a
 ratio such as KLPER/uniform between runs made back to back. Here every arm is a whole klperbench run
@@ -17,6 +17,10 @@ The arm `klper_pass_only[:override;...]` is a bound, not a strategy: KLPER's can
 pass as they are, then the first candidate, with no KL scores and no choice (`first_candidate`). Its
 ratio is what KLPER/uniform would be if choosing cost nothing, so it says how much of KLPER's cost
 is the actor pass over its N x b states, which no change to the choosing can remove.
+
+`--members K` makes every arm an ensemble of K members (seeds 0..K-1, one group, as the ensemble
+launcher trains a sweep's jobs): the ratio is then what a strategy costs as a member of a group, where
+the update is batched over the members and each KLPER member still scores its own candidates.
 
 `--processes` runs every arm in its own process instead, with the same turns passed over pipes: a
 check that sharing one process (its heap, its GIL, one OpenMP team per thread) does not bias the
@@ -54,26 +58,38 @@ def first_candidate(strategy, proposal, actions, ctx):
     return Batch(indices=idx[:b], info={}, kl=None, data=data, a_dot=actions[:b] - stored[:b])
 
 
-def trainer_for(cfg, run_dir: Path, pass_only: bool):
-    """A klperbench Trainer for one arm; for the bound arm, its KLPER strategy chooses `first_candidate`."""
+def trainer_for(cfgs: list, run_dir: Path, pass_only: bool):
+    """A klperbench Trainer for one arm: one run, or a group of its members (one config each, trained
+    together as the ensemble launcher does); for the bound arm, each KLPER strategy chooses `first_candidate`."""
     from functools import partial
 
     from klperbench.train import Trainer
 
-    trainer = Trainer(cfg, run_dir)  # sets this thread's subnormal flush
+    dirs = [run_dir] if len(cfgs) == 1 else [run_dir / f"member{k}" for k in range(len(cfgs))]
+    trainer = Trainer.group(list(zip(cfgs, dirs)))  # sets this thread's subnormal flush
     if pass_only:
-        trainer.strategy.choose = partial(first_candidate, trainer.strategy)
+        for run in trainer.runs:
+            run.member.strategy.choose = partial(first_candidate, run.member.strategy)
     return trainer
 
 
-def arm_overrides(spec: str, args) -> tuple[list[str], bool]:
-    """The klperbench overrides of the arm `strategy[:override,...]`, and whether it is the bound arm."""
+def train_arm(trainer) -> None:
+    """Train the arm's runs; the first run's error, if one failed, is raised (the arm has failed)."""
+    errors = [r.error for r in trainer.run_all() if r.error is not None]
+    if errors:
+        raise errors[0]
+
+
+def arm_overrides(spec: str, args) -> tuple[list[list[str]], bool]:
+    """The klperbench overrides of each member of the arm `strategy[:override,...]` (`args.members` of
+    them, seeds 0, 1, ...), and whether it is the bound arm."""
     strategy, _, extra = spec.partition(":")
     pass_only = strategy == PASS_ONLY
-    return [f"env={args.env}", f"buffer={'klper' if pass_only else strategy}",
-            f"train.total_steps={args.start + args.steps}", f"train.start_steps={args.start}",
-            f"train.eval_every={args.start + args.steps}", "train.eval_episodes=1", "log.progress=none", "seed=0",
-            f"threads={args.threads}", f"precision={args.precision}", *[o for o in extra.split(",") if o]], pass_only
+    common = [f"env={args.env}", f"buffer={'klper' if pass_only else strategy}",
+              f"train.total_steps={args.start + args.steps}", f"train.start_steps={args.start}",
+              f"train.eval_every={args.start + args.steps}", "train.eval_episodes=1", "log.progress=none",
+              f"threads={args.threads}", f"precision={args.precision}", *[o for o in extra.split(",") if o]]
+    return [[*common, f"seed={k}"] for k in range(args.members)], pass_only
 
 
 class Turns:
@@ -105,7 +121,7 @@ class Arm:
         from configs import checked_compose
 
         # here, in the main thread (Hydra's compose is not thread-safe); a bad arm ends the benchmark here
-        self.cfg = checked_compose(self.overrides, f"--arms {spec}")
+        self.cfgs = [checked_compose(o, f"--arms {spec}") for o in self.overrides]
         self.run_dir = workdir / f"arm{index}"
         self.slices: list[tuple[int, int, float]] = []
         self.error: BaseException | None = None
@@ -122,13 +138,13 @@ class Arm:
     def main(self) -> None:
         trainer = None
         try:
-            trainer = trainer_for(self.cfg, self.run_dir, self.pass_only)
+            trainer = trainer_for(self.cfgs, self.run_dir, self.pass_only)
         except BaseException as e:  # reported by main(); the other arms go on
             self.error = e
         self.start_turn(0)  # a failed arm too waits for its turn before it hands it on
         try:
             if trainer is not None:
-                trainer.run()
+                train_arm(trainer)
         except BaseException as e:
             self.error = e
         finally:
@@ -148,7 +164,7 @@ def step_hook(arms: dict, slice_steps: int, original):
     return point
 
 
-def arm_process(overrides: list[str], pass_only: bool, run_dir: Path, slice_steps: int, threads: int, conn) -> None:
+def arm_process(overrides: list[list[str]], pass_only: bool, run_dir: Path, slice_steps: int, threads: int, conn) -> None:
     """--processes: one arm's run in this child process. Each turn starts when the parent sends on
     `conn` and ends with (kind, first step, steps, seconds, error): kind "slice", or "done" for the
     last, whose error is the run's exception as text (None for the others and a run that finished)."""
@@ -175,13 +191,13 @@ def arm_process(overrides: list[str], pass_only: bool, run_dir: Path, slice_step
 
     faults.point = point
     try:
-        trainer = trainer_for(compose(overrides), run_dir, pass_only)
+        trainer = trainer_for([compose(o) for o in overrides], run_dir, pass_only)
     except BaseException as e:
         error = e
     start_turn(0)  # a failed arm too waits for its turn before it hands it on
     try:
         if trainer is not None:
-            trainer.run()
+            train_arm(trainer)
     except BaseException as e:
         error = e
     end_turn("done", began[1], None if error is None else repr(error))
@@ -231,12 +247,16 @@ def main() -> None:
                    help="comma-separated strategy[:override;...] (the first is the baseline); "
                         f"{PASS_ONLY}[:override;...] is KLPER with its choosing free (a bound); "
                         "an arm with scoring_precision=bf16 is skipped where the CPU has no bf16")
+    p.add_argument("--members", type=int, default=1,
+                   help="every arm an ensemble of this many members (seeds 0, 1, ...; one group)")
     p.add_argument("--processes", action="store_true", help="every arm in its own process (default: threads)")
     p.add_argument("--threads", type=int, default=1, help="torch threads per arm (above 1 with --processes only)")
     args = p.parse_args()
     if args.threads < 1 or (args.threads > 1 and not args.processes):
         p.error(f"--threads must be >= 1, and above 1 only with --processes (in threads the waiting arms' OpenMP "
                 f"teams spin on the cores); got --threads {args.threads}")
+    if args.members < 1:
+        p.error(f"--members must be >= 1 (the members of each arm's group), got {args.members}")
     if args.slice < 1 or args.steps < 100 + 2 * args.slice:
         p.error(f"--slice must be >= 1 and --steps >= 100 + 2 * --slice (the first 100 training steps and the "
                 f"last slice are left out); got --slice {args.slice}, --steps {args.steps}")
@@ -278,13 +298,15 @@ def main() -> None:
     base, base_slices = figures[base_name]
     print(f"CPU: {cpu_model()}; {args.env}, {args.start} random + {args.steps} training steps, precision={args.precision}, "
           f"{args.threads} thread(s), arms interleaved every {args.slice} env steps in "
-          f"{'processes' if args.processes else 'threads'}")
-    print(f"| arm | training steps/s | vs {base_name} | per-round ratio, 10th-90th percentile |")
+          f"{'processes' if args.processes else 'threads'}"
+          + (f"; every arm a group of {args.members} members (seeds 0-{args.members - 1})" if args.members > 1 else ""))
+    unit = "training steps/s" if args.members == 1 else "training env steps/s, all members"
+    print(f"| arm | {unit} | vs {base_name} | per-round ratio, 10th-90th percentile |")
     print("|---|---|---|---|")
     for name, (value, per_slice) in figures.items():
         ratios = [per_slice[at] / base_slices[at] for at in per_slice if at in base_slices]
         lo_q, hi_q = np.percentile(ratios, [10, 90]) if ratios else (float("nan"),) * 2
-        print(f"| {name} | {value:.1f} | {value / base:.3f}x | {lo_q:.2f}-{hi_q:.2f} (median {statistics.median(ratios):.2f}) |")
+        print(f"| {name} | {value * args.members:.1f} | {value / base:.3f}x | {lo_q:.2f}-{hi_q:.2f} (median {statistics.median(ratios):.2f}) |")
 
 
 if __name__ == "__main__":

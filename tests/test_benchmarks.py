@@ -15,6 +15,8 @@ CASES = [  # script and its arguments, the exit status, what the one line starts
      "--arms klpr: unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper,"),
     (["interleaved_speed.py", "--arms", "uniform,klper:buffer.n_candidates=0", "--steps", "200", "--processes"], 1,
      "--arms klper:buffer.n_candidates=0: buffer.n_candidates must be >= 1, got 0"),
+    (["interleaved_speed.py", "--members", "0"], 2,
+     "interleaved_speed.py: error: --members must be >= 1 (the members of each arm's group), got 0"),
     (["solo_speed.py", "--env", "hoper"], 1, "--env: unknown env 'hoper': did you mean env=hopper? valid choices:"),
     (["checkpoint_cost.py", "--strategies", "uniform,pr"], 1,
      "--strategies pr: unknown buffer 'pr': did you mean buffer=per? valid choices:"),
@@ -73,10 +75,11 @@ def test_the_cpu_line_names_the_bf16_kernels(monkeypatch, flags, cap, kernels):
     assert machine.cpu_model() == f"{machine.cpu_name()} (bf16 matmuls: {kernels})"
 
 
-@pytest.mark.parametrize("pass_only", [True, False])
-def test_the_pass_only_arm_trains_on_the_first_candidate_of_klpers_pass(monkeypatch, tmp_path, pass_only):
+@pytest.mark.parametrize("pass_only, members", [(True, 1), (False, 1), (True, 2)])
+def test_the_pass_only_arm_trains_on_the_first_candidate_of_klpers_pass(monkeypatch, tmp_path, pass_only, members):
     """interleaved_speed's bound arm (klper_pass_only): KLPER's N candidates are drawn and scored by the
-    actor pass as in a klper run, then candidate 0 trains, unscored; a klper arm trains on the argmin."""
+    actor pass as in a klper run, then candidate 0 trains, unscored; a klper arm trains on the argmin.
+    With --members 2 the arm is one group of seeds 0 and 1, and every member's KLPER is the bound's."""
     monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
     import argparse
 
@@ -84,20 +87,27 @@ def test_the_pass_only_arm_trains_on_the_first_candidate_of_klpers_pass(monkeypa
 
     from klperbench.agents.td3 import TD3
     from klperbench.compose import compose
+    from klperbench.replay.klper import KLPER
 
-    args = argparse.Namespace(env="pendulum", start=64, steps=12, threads=1, precision="fp32")
+    args = argparse.Namespace(env="pendulum", start=64, steps=12, threads=1, precision="fp32", members=members)
     overrides, bound = il.arm_overrides("klper_pass_only:buffer.n_candidates=4" if pass_only else "klper", args)
-    assert bound is pass_only and "buffer=klper" in overrides
-    trainer = il.trainer_for(compose(overrides), tmp_path / "run", bound)
-    strategy, proposals, trained, passes = trainer.strategy, [], [], []
-    propose, feedback, actor = strategy.propose, strategy.update, TD3.act_stack
-    monkeypatch.setattr(strategy, "propose", lambda *a: proposals.append(propose(*a)) or proposals[-1])
-    monkeypatch.setattr(strategy, "update", lambda idx, td: trained.append(idx.clone()) or feedback(idx, td))
+    assert bound is pass_only and all("buffer=klper" in o for o in overrides)
+    assert [o[-1] for o in overrides] == [f"seed={k}" for k in range(members)]
+    trainer = il.trainer_for([compose(o) for o in overrides], tmp_path / "run", bound)
+    assert [r.member.seed for r in trainer.runs] == list(range(members))
+    proposals, trained, passes = {}, {}, []
+    propose, feedback, actor = KLPER.propose, KLPER.update, TD3.act_stack
+    monkeypatch.setattr(KLPER, "propose", lambda s, *a: proposals.setdefault(id(s), []).append(propose(s, *a))
+                        or proposals[id(s)][-1])
+    monkeypatch.setattr(KLPER, "update", lambda s, idx, td: trained.setdefault(id(s), []).append(idx.clone())
+                        or feedback(s, idx, td))
     monkeypatch.setattr(TD3, "act_stack",
                         staticmethod(lambda st, obs, m=None: passes.append(obs.shape) or actor(st, obs, m)))
-    trainer.run()
+    il.train_arm(trainer)
     n = 4 if pass_only else 8
-    assert len(trained) == len(proposals) == len(passes) == 12
-    assert all(shape[-2] == n * 256 for shape in passes)  # the scoring pass over all N x b states
-    first = [torch.equal(t, p.payload["idx"][:256]) for t, p in zip(trained, proposals)]
-    assert all(first) if pass_only else not all(first)
+    assert len(passes) == 12 and all(shape == (members, n * 256, 3) for shape in passes)  # one pass, all N x b states
+    assert sorted(proposals) == sorted(trained) == sorted(id(r.member.strategy) for r in trainer.runs)
+    for key, drawn in proposals.items():
+        assert len(trained[key]) == len(drawn) == 12
+        first = [torch.equal(t, p.payload["idx"][:256]) for t, p in zip(trained[key], drawn)]
+        assert all(first) if pass_only else not all(first)
