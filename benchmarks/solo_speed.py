@@ -96,13 +96,14 @@ def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: i
     overrides = [f"env={env_name}", f"buffer={strategy}", f"train.total_steps={start + steps}", f"train.start_steps={start}",
                  f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
                  f"seed={seed}", f"precision={precision}", f"threads={threads}", *extra]  # the Trainer sets torch's threads
-    deterministic = torch.are_deterministic_algorithms_enabled()
+    deterministic, fill = torch.are_deterministic_algorithms_enabled(), torch.utils.deterministic.fill_uninitialized_memory
     try:
         with tempfile.TemporaryDirectory() as d:
             result = Trainer(compose(overrides), d).run()
             at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
     finally:  # the Trainer turns torch's deterministic mode on (`deterministic`); the arms after it run as they ship
         torch.use_deterministic_algorithms(deterministic)
+        torch.utils.deterministic.fill_uninitialized_memory = fill
     return float(np.median(sps[(at > start + 500) & (at < start + steps)]))
 
 

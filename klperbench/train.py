@@ -77,6 +77,12 @@ class Trainer:
         if first.threads is not None:
             torch.set_num_threads(first.threads)
         torch.use_deterministic_algorithms(first.deterministic, warn_only=True)
+        # Deterministic mode also fills every tensor from torch.empty with NaN by default, a debugging
+        # aid for code that reads memory before writing it. No pass here does (the exact-resume and
+        # member-equals-solo tests would differ if one did), and the fill is paid on every update: oneDNN's
+        # fused linear allocates its outputs so, and KLPER's scoring pass makes two (N*b, 256) of them
+        # per update (0.12 ms of its 1.2 ms; KLPER/uniform 0.793 -> 0.809, README "Speed").
+        torch.utils.deterministic.fill_uninitialized_memory = False
         for r in runs:
             r.build()
         self.device, self.precision = runs[0].device, first.precision

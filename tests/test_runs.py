@@ -29,6 +29,20 @@ def test_same_seed_same_run(compose, tmp_path, buffer):
     assert not np.array_equal(loss_a, loss_c)
 
 
+def test_deterministic_mode_without_the_nan_fill(compose, tmp_path):
+    """deterministic=true (the default) turns torch's deterministic algorithms on, but not its NaN fill
+    of every torch.empty, which cost KLPER's scoring pass two (N*b, 256) fills per update (train.py)."""
+    import torch
+
+    Trainer(compose([*BUDGET, "buffer=klper"]), tmp_path / "a")
+    assert torch.are_deterministic_algorithms_enabled()
+    assert torch.utils.deterministic.fill_uninitialized_memory is False
+    assert not torch.isnan(torch.empty(4096)).all()  # with the fill, every element of it is NaN
+    Trainer(compose([*BUDGET, "buffer=klper", "deterministic=false"]), tmp_path / "b")
+    assert not torch.are_deterministic_algorithms_enabled()
+    torch.use_deterministic_algorithms(True, warn_only=True)  # as the other tests' Trainers leave it
+
+
 def test_recording_ids_are_deterministic_and_unique(tmp_path):
     a = recording_id(tmp_path / "a", "seed: 0\n")
     assert a == recording_id(tmp_path / "a", "seed: 0\n")
