@@ -81,7 +81,8 @@ class Trainer:
         # aid for code that reads memory before writing it. No pass here does (the exact-resume and
         # member-equals-solo tests would differ if one did), and the fill is paid on every update: oneDNN's
         # fused linear allocates its outputs so, and KLPER's scoring pass makes two (N*b, 256) of them
-        # per update (0.12 ms of its 1.2 ms; KLPER/uniform 0.793 -> 0.809, README "Speed").
+        # per update (0.12 ms of its 1.2 ms: about 0.01 of KLPER/uniform solo, 0.03 in a bf16 group of 8;
+        # README "Speed").
         torch.utils.deterministic.fill_uninitialized_memory = False
         for r in runs:
             r.build()
