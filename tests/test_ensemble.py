@@ -176,7 +176,8 @@ def test_the_fused_scoring_pass_is_the_bf16_ranking_pass():
     assert fused_layers([nn.Linear, nn.ReLU, nn.Linear]) == ["relu", "none"]
     assert fused_layers([nn.Linear, nn.ReLU, nn.ReLU, nn.Linear]) is None and fused_layers([nn.Linear, nn.LayerNorm]) is None
     if linear_pointwise() is None:
-        pytest.skip("this torch has no oneDNN fused linear")
+        pytest.skip("no oneDNN fused bf16 linear here (this torch lacks it, or this CPU's oneDNN has no bf16 "
+                    "kernels: no AVX-512); the unfused fallback is tested below")
     agents = [make(TD3, TD3Config(hidden=[32, 32]), s, torch.float32) for s in range(3)]
     st = TD3.stack_members(agents)
     ranking, obs = st.net("actor").ranking(), torch.randn(3, 300, OBS) * 3
@@ -208,6 +209,25 @@ def test_the_fused_scoring_pass_is_the_bf16_ranking_pass():
         stack_module.fused_ranking_mlp = real
 
 
+def test_without_onednn_bf16_the_ranking_pass_runs_unfused(monkeypatch):
+    """Where oneDNN cannot run bf16 (linear_pointwise() is None: an AVX2-only CPU), the bf16 ranking
+    pass is stacked_mlp under autocast, the last Linear in bf16 too; the same values over some members."""
+    from klperbench.agents import stack as stack_module
+    from klperbench.agents.stack import stacked_mlp
+
+    monkeypatch.setattr(stack_module, "linear_pointwise", lambda: None)
+    monkeypatch.setattr(stack_module, "fused_ranking_mlp", lambda *a: pytest.fail("the fused pass ran"))
+    st = TD3.stack_members([make(TD3, TD3Config(hidden=[32, 32]), s, torch.float32) for s in range(3)])
+    ranking, obs = st.net("actor").ranking(), torch.randn(3, 50, OBS) * 3
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        out = ranking.mlp(obs)
+        expected = stacked_mlp(ranking.kinds, [p.to(torch.bfloat16) for p in ranking.params], obs, fp32_head=False)
+        some = TD3.act_stack(st, obs[[2, 0]], torch.tensor([2, 0]))
+        every = TD3.act_stack(st, obs)
+    assert out.dtype == torch.bfloat16 and torch.equal(out, expected)
+    assert torch.equal(some, every[[2, 0]])
+
+
 def test_cached_bf16_weights_train_exactly_as_autocast_casts():
     """Passes without gradients under bf16 (the targets, the scoring pass) take their weights from a
     cache cast again only when the weights change (StackedModule.bf16_params). Two identical bf16
@@ -223,7 +243,17 @@ def test_cached_bf16_weights_train_exactly_as_autocast_casts():
     (cached_agents, cached), (plain_agents, plain) = stacks(), stacks()
     obs, some = torch.randn(3, 40, OBS), torch.tensor([2, 0])
     real = stack_module.StackedModule.pass_params, stack_module.StackedModule.bf16_params
-    uncached = (lambda self, x: self.params, lambda self: self.whole.params)  # autocast casts every pass
+
+    def cast_every_pass(self, x):
+        """Passes without gradients get the fp32 parameters detached, which autocast casts at every pass.
+        (Not the leaves themselves: autocast keeps its own casts of leaves that require grad until its
+        region ends, so they would go stale at the load below.)"""
+        if not stack_module.bf16_without_grad(x):
+            return real[0](self, x)
+        index = None if self.members is None else torch.tensor(self.members)
+        return [p.detach() if index is None else p.detach().index_select(0, index) for p in self.params]
+
+    uncached = (cast_every_pass, lambda self: self.whole.params)
 
     def step(st, agents, k, use_cache):
         stack_module.StackedModule.pass_params, stack_module.StackedModule.bf16_params = real if use_cache else uncached
@@ -438,12 +468,9 @@ def test_a_run_logs_the_bf16_warning(compose, tmp_path, monkeypatch, caplog):
     """The warning reaches the run's log (a warning, once per group), where a user starting a sweep sees it."""
     import logging
 
-    from klperbench import validation
     from klperbench.train import Trainer
 
-    if not validation.cpu_has_bf16():
-        pytest.skip("this CPU has no bf16 instructions: scoring_precision=bf16 is refused here")
-    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX512_CORE_BF16")  # read by the check; oneDNN itself started already
+    fake_cpu(monkeypatch, "avx512f avx512_bf16", None)  # Zen 4 or Cooper Lake, whatever this CPU is (the check reads the flags)
     jobs = [(compose([*TINY, f"seed={s}", "buffer=klper", "scoring_precision=bf16"]), tmp_path / f"r{s}") for s in range(2)]
     with caplog.at_level(logging.WARNING, logger="klperbench"):
         Trainer.group(jobs)
@@ -454,14 +481,16 @@ def test_a_run_logs_the_bf16_warning(compose, tmp_path, monkeypatch, caplog):
 
 @pytest.mark.parametrize("precision,scoring,ranks_in", [("fp32", None, "fp32"), ("fp32", "bf16", "bf16"),
                                                         ("bf16", None, "bf16"), ("bf16", "fp32", "fp32")])
-def test_scoring_precision_is_the_precision_candidates_are_ranked_in(compose, tmp_path, precision, scoring, ranks_in):
+def test_scoring_precision_is_the_precision_candidates_are_ranked_in(compose, tmp_path, monkeypatch, precision, scoring, ranks_in):
     """The loop's scoring pass (rl.policy_actions) and a strategy's ctx.policy run the actor in the
     scoring precision (scoring_precision, else precision); the update keeps `precision`."""
-    from klperbench import rl
+    from klperbench import rl, validation
     from klperbench.agents.base import full
     from klperbench.member import Group
     from klperbench.train import Trainer
 
+    if not validation.cpu_has_bf16():  # bf16 is refused on this CPU (tested above); what is tested here is the routing
+        fake_cpu(monkeypatch, "avx512f avx512_bf16 amx_tile amx_bf16", None)  # so bf16 runs emulated, and unfused
     args = [*TINY, "buffer=klper", f"precision={precision}"] + ([f"scoring_precision={scoring}"] if scoring else [])
     run = Trainer(compose(args), tmp_path).runs[0]
     group = Group([run.member], run.run_cfg.precision)

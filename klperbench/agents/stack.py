@@ -70,9 +70,13 @@ ACTIVATIONS = {nn.ReLU: "relu", nn.Tanh: "tanh"}  # the layers oneDNN fuses into
 @functools.cache
 def linear_pointwise():
     """oneDNN's linear with a fused activation, torch.ops.mkldnn._linear_pointwise (the kernel
-    torch.compile emits for Linear + ReLU on CPUs; no autograd), or None where this torch lacks it."""
+    torch.compile emits for Linear + ReLU on CPUs; no autograd), or None where this torch lacks it or
+    this CPU's oneDNN has no bf16 kernels: without AVX-512 (an AVX2-only AMD EPYC, measured) it cannot
+    create the bf16 primitive at all, and the ranking pass runs unfused under autocast instead."""
     try:
-        return torch.ops.mkldnn._linear_pointwise if torch.backends.mkldnn.is_available() else None
+        if not (torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()):
+            return None
+        return torch.ops.mkldnn._linear_pointwise
     except (AttributeError, RuntimeError):
         return None
 
