@@ -137,6 +137,58 @@ def test_stacked_mlp_overwrites_only_the_matmul_outputs_it_made():
             torch.testing.assert_close(leaf.grad[k], m.grad, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("k", [1, 3])
+@pytest.mark.parametrize("outputs", [1, 3, 15, 16, 20])
+def test_stacked_linear_is_each_members_linear_in_either_layout(k, outputs):
+    """stacked_linear's forms (the batched matmul on W^T stored or on a stored W's transposed view; a
+    product and sum for one output and several members) give each member's F.linear, values and
+    gradients, in float64 to 1e-12. stack_parameter stores a layer as W below NARROW outputs, else W^T,
+    and the member's own weight is its slice either way."""
+    from torch.nn import functional as F
+
+    from klperbench.agents.stack import NARROW, member_slice, stack_parameter, stacked_linear
+
+    g = torch.Generator().manual_seed(outputs)
+    weights = [torch.randn(outputs, 9, generator=g, dtype=torch.float64) for _ in range(k)]
+    stacked, transposed = stack_parameter(weights)
+    assert transposed == (outputs >= NARROW)
+    assert stacked.is_contiguous() and stacked.shape == ((k, 9, outputs) if transposed else (k, outputs, 9))
+    for m in range(k):
+        assert torch.equal(member_slice(stacked, m, transposed), weights[m])
+    bias = torch.randn(k, outputs, generator=g, dtype=torch.float64, requires_grad=True)
+    x = torch.randn(k, 11, 9, generator=g, dtype=torch.float64, requires_grad=True)
+    out = stacked_linear(x, stacked if transposed else stacked.transpose(1, 2), bias)
+    out.square().sum().backward()
+    for m in range(k):
+        mine = [t.detach()[m].clone().requires_grad_(True) for t in (x, bias)]
+        w = weights[m].clone().requires_grad_(True)
+        expected = F.linear(mine[0], w, mine[1])
+        expected.square().sum().backward()
+        torch.testing.assert_close(out[m], expected, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(x.grad[m], mine[0].grad, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(bias.grad[m], mine[1].grad, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(member_slice(stacked.grad, m, transposed), w.grad, rtol=1e-12, atol=1e-12)
+
+
+def test_an_actors_action_head_is_stored_as_w_and_its_members_share_it():
+    """An actor's narrow head (3 actions) is stacked as W (K, out, in), its hidden layers as W^T; the
+    members' nn.Linear weights are views of the stack (an update is seen in them), and a stacked
+    pass equals each member's own module."""
+    agents = [make(TD3, TD3Config(hidden=[32, 32]), s, torch.float64) for s in range(3)]
+    st = TD3.stack_members(agents)
+    actor = st.net("actor")
+    assert actor.transposed == [True, False, True, False, False, False]
+    head = actor.params[4]
+    assert head.shape == (3, ACT, 32) and head.is_contiguous()
+    assert agents[1].actor.net[4].weight.data_ptr() == head[1].data_ptr()
+    obs = torch.randn(3, 5, OBS, dtype=torch.float64)
+    with torch.no_grad():
+        head.add_(0.5)
+        stacked = actor(obs)
+    for m in range(3):
+        torch.testing.assert_close(stacked[m], agents[m].act(obs[m]), rtol=1e-12, atol=1e-12)
+
+
 def test_the_scoring_pass_runs_the_whole_actor_in_bf16():
     """KLPER's scoring pass (act_stack) only ranks candidates: under bf16 autocast the actor's last
     Linear runs in bf16 too, as the actor module does under autocast (what
@@ -181,12 +233,12 @@ def test_the_fused_scoring_pass_is_the_bf16_ranking_pass():
     agents = [make(TD3, TD3Config(hidden=[32, 32]), s, torch.float32) for s in range(3)]
     st = TD3.stack_members(agents)
     ranking, obs = st.net("actor").ranking(), torch.randn(3, 300, OBS) * 3
-    hidden = [nn.Linear, nn.ReLU, nn.Linear, nn.ReLU]
+    hidden, params = [nn.Linear, nn.ReLU, nn.Linear, nn.ReLU], ranking.oriented(ranking.params)
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
-        fused_hidden = fused_ranking_mlp(["relu", "relu"], ranking.params[:4], obs)
-        plain_hidden = stacked_mlp(hidden, ranking.params[:4], obs, fp32_head=False)
-        fused = fused_ranking_mlp(ranking.activations, ranking.params, obs)
-        plain = stacked_mlp(ranking.kinds, ranking.params, obs, fp32_head=False)
+        fused_hidden = fused_ranking_mlp(["relu", "relu"], params[:4], obs)
+        plain_hidden = stacked_mlp(hidden, params[:4], obs, fp32_head=False)
+        fused = fused_ranking_mlp(ranking.activations, params, obs)
+        plain = stacked_mlp(ranking.kinds, params, obs, fp32_head=False)
         through_the_module = ranking.mlp(obs)
     assert fused_hidden.dtype == plain_hidden.dtype == torch.bfloat16 and torch.equal(fused_hidden, plain_hidden)
     assert torch.equal(through_the_module, fused)
@@ -221,7 +273,7 @@ def test_without_onednn_bf16_the_ranking_pass_runs_unfused(monkeypatch):
     ranking, obs = st.net("actor").ranking(), torch.randn(3, 50, OBS) * 3
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
         out = ranking.mlp(obs)
-        expected = stacked_mlp(ranking.kinds, [p.to(torch.bfloat16) for p in ranking.params], obs, fp32_head=False)
+        expected = stacked_mlp(ranking.kinds, [p.to(torch.bfloat16) for p in ranking.oriented(ranking.params)], obs, fp32_head=False)
         some = TD3.act_stack(st, obs[[2, 0]], torch.tensor([2, 0]))
         every = TD3.act_stack(st, obs)
     assert out.dtype == torch.bfloat16 and torch.equal(out, expected)
@@ -251,7 +303,7 @@ def test_cached_bf16_weights_train_exactly_as_autocast_casts():
         if not stack_module.bf16_without_grad(x):
             return real[0](self, x)
         index = None if self.members is None else torch.tensor(self.members)
-        return [p.detach() if index is None else p.detach().index_select(0, index) for p in self.params]
+        return self.oriented([p.detach() if index is None else p.detach().index_select(0, index) for p in self.params])
 
     uncached = (cast_every_pass, lambda self: self.whole.params)
 
@@ -276,7 +328,7 @@ def test_cached_bf16_weights_train_exactly_as_autocast_casts():
 
 
 def test_member_modules_share_memory_with_the_stack_and_load_into_it():
-    members = [make(TD3, TD3Config(hidden=[8]), s, torch.float32) for s in range(2)]
+    members = [make(TD3, TD3Config(hidden=[32]), s, torch.float32) for s in range(2)]  # 32 wide: stored as W^T
     stack = TD3.stack_members(members)
     saved = members[1].state_dict()
     TD3.update_stack(stack, stack_transitions([batch(0), batch(1)]), None)

@@ -1,5 +1,5 @@
 """K actor-critics of the same shapes trained as one: every parameter of every member's modules is a
-view of one stacked (K, ...) tensor (a weight's of W^T stacked, `stack_parameter`), so one batched matmul evaluates the K networks and one Adam step
+view of one stacked (K, ...) tensor (W^T stacked, or W for a narrow layer: `stack_parameter`), so one batched matmul evaluates the K networks and one Adam step
 updates the K members. Adam is elementwise, so one Adam over stacked tensors is K Adams with the same
 hyperparameters; a solo run is a stack of one (K = 1), through the same code.
 
@@ -28,8 +28,8 @@ PRECISIONS = ("fp32", "bf16", "fp64")
 
 
 def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, fp32_head: bool = True) -> torch.Tensor:
-    """The Linear/ReLU/Tanh layers of an nn.Sequential, with weights stored as W^T (K, in, out) and
-    biases (K, out): x (K, n, in) -> (K, n, out); member k's slice is member k's network
+    """The Linear/ReLU/Tanh layers of an nn.Sequential, with weights as W^T (K, in, out) (a view where
+    W is stored, `StackedModule.oriented`) and biases (K, out): x (K, n, in) -> (K, n, out); member k's slice is member k's network
     (x_k W_k^T + b_k per layer).
 
     Under bf16 autocast (precision=bf16) the last Linear runs in the weights' precision: a Q value
@@ -45,9 +45,9 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, 
             weight, bias = params[i], params[i + 1]
             if i == last and fp32_head and x.dtype != weight.dtype:
                 with torch.autocast(device_type=x.device.type, enabled=False):
-                    x = torch.baddbmm(bias.unsqueeze(-2), x.to(weight.dtype), weight)
+                    x = stacked_linear(x.to(weight.dtype), weight, bias)
             else:
-                x = torch.baddbmm(bias.unsqueeze(-2), x, weight)
+                x = stacked_linear(x, weight, bias)
             i, ours = i + 2, True
         elif kind in (nn.ReLU, nn.Tanh):
             # In place on the matmul's output (whose backward does not need it; ReLU's and Tanh's use
@@ -62,6 +62,18 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, 
         else:
             raise TypeError(f"stacked_mlp has no batched form of layer {kind.__name__}")
     return x
+
+
+def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """x_k W_k^T + b_k for every member k: x (K, n, in), weight W^T (K, in, out) (a view of the
+    stored W where the layer is narrow, `stack_parameter`), bias (K, out) -> (K, n, out).
+
+    A one-output layer (a critic's Q head) of several members is a product and a sum over `in`: the
+    batched matmul with one output column took 5-6x as long, forward and backward (K = 8, 256 states:
+    1.10 against 0.36 ms; AMD EPYC, MKL). One member keeps the matmul (0.10 against 0.13 ms)."""
+    if weight.shape[-1] == 1 and x.shape[0] > 1:
+        return (x * weight.transpose(-1, -2)).sum(-1, keepdim=True) + bias.unsqueeze(-2)
+    return torch.baddbmm(bias.unsqueeze(-2), x, weight)
 
 
 ACTIVATIONS = {nn.ReLU: "relu", nn.Tanh: "tanh"}  # the layers oneDNN fuses into the Linear before them
@@ -108,7 +120,7 @@ def fused_ranking_mlp(activations: list[str], params: list[torch.Tensor], x: tor
     for i, k in enumerate(range(x.shape[0]) if members is None else members):
         h = x[i]
         for j, activation in enumerate(activations):
-            weight, bias = params[2 * j][k].t(), params[2 * j + 1][k]  # W (out, in), a view of the stacked W^T
+            weight, bias = params[2 * j][k].t(), params[2 * j + 1][k]  # W (out, in), from the (K, in, out) view
             h = op(h, weight.to(torch.bfloat16), bias.to(torch.bfloat16), activation, [], "")
         out.append(h)
     return torch.stack(out)
@@ -136,14 +148,25 @@ def autocast(precision: str, device: torch.device):
     return nullcontext()
 
 
+NARROW = 16  # a Linear with fewer outputs than this is stored as W (stack_parameter)
+
+
 def stack_parameter(per_member: list[torch.Tensor]) -> tuple[torch.Tensor, bool]:
     """The members' tensors stacked on a new leading axis as a leaf that requires grad, and whether
     it holds them transposed: a weight W (out, in) is stacked as W^T, (K, in, out) contiguous.
     `stacked_mlp` multiplies by W^T, so the bf16 cast of W^T is a plain copy, and the gradient that
     the matmul's backward produces for it is contiguous and becomes .grad as it is (stacking W, its
     transpose would be copied on every update: a transposing copy several times slower than a
-    bf16 matmul of the same size). Member k's W is the view stacked[k].t()."""
+    bf16 matmul of the same size). Member k's W is the view stacked[k].t().
+
+    A narrow layer (out < NARROW: an actor's action head) is stacked as W, (K, out, in), as nn.Linear
+    stores it, and multiplied through the transposed view (`StackedModule.oriented`): with W^T stored,
+    the batched matmul with 3-8 output columns ran 2.3-3.9x slower forward (2,048 states, 3 outputs:
+    0.73 against 0.19 ms; AMD EPYC, MKL), from 16 outputs up the two layouts are level. Its gradient's
+    transposing copy is as small as the layer."""
     if per_member[0].dim() != 2:
+        return torch.stack(per_member).requires_grad_(True), False
+    if per_member[0].shape[0] < NARROW:
         return torch.stack(per_member).requires_grad_(True), False
     return torch.stack([p.t() for p in per_member]).requires_grad_(True), True
 
@@ -233,7 +256,7 @@ class StackedModule:
     def pass_params(self, x: torch.Tensor) -> list[torch.Tensor]:
         """The parameters a forward pass on x uses: the cached bf16 casts for a bf16 pass without
         gradients (the last Linear's kept in fp32 where `fp32_head`), else the parameters themselves;
-        a subset's slices of them (copies, without gradients)."""
+        a subset's slices of them (copies, without gradients); each weight as W^T (K, in, out) (`oriented`)."""
         params = self.params
         if params[0].dtype == torch.float32 and bf16_without_grad(x):
             cast = self.bf16_params()
@@ -241,11 +264,16 @@ class StackedModule:
         if self.members is not None:
             index = torch.tensor(self.members, device=x.device)
             params = [p.detach().index_select(0, index) for p in params]
-        return params
+        return self.oriented(params)
+
+    def oriented(self, params: list[torch.Tensor]) -> list[torch.Tensor]:
+        """These stacked tensors with every weight as W^T (K, in, out): a narrow layer's stored W
+        (`stack_parameter`) as its transposed view, which the matmul reads in place."""
+        return [p if t or p.dim() != 3 else p.transpose(1, 2) for p, t in zip(params, self.transposed)]
 
     def mlp(self, x: torch.Tensor) -> torch.Tensor:
         if not self.fp32_head and self.activations is not None and fusable(x):
-            return fused_ranking_mlp(self.activations, self.bf16_params(), x, self.members)
+            return fused_ranking_mlp(self.activations, self.oriented(self.bf16_params()), x, self.members)
         return stacked_mlp(self.kinds, self.pass_params(x), x, self.fp32_head)
 
 
