@@ -1,7 +1,8 @@
 """What stacking K members buys at the matmul level: one TD3 critic's forward and backward (Hopper
 sizes: 14 -> 256 -> 256 -> 1, batch 256) per member, stacked K at a time through klperbench's own
-`stacked_mlp` (what its ensembles run: hidden weights stored as W^T, the one-output head a product and sum, the last layer in fp32 under bf16) against
-one member alone through the same function (what each process of a joblib sweep runs).
+`stacked_mlp` (what its ensembles run: hidden weights stored as W^T, the one-output head of several
+members a product and sum, the last layer in fp32 under bf16) against one member alone through the
+same function (what each process of a joblib sweep runs).
 
     python benchmarks/stacked_matmul.py [--threads 1] [--ks 1,4,8,15] [--repeats 3]
 
