@@ -170,6 +170,20 @@ def test_stacked_linear_is_each_members_linear_in_either_layout(k, outputs):
         torch.testing.assert_close(member_slice(stacked.grad, m, transposed), w.grad, rtol=1e-12, atol=1e-12)
 
 
+def test_a_one_output_head_under_autocast_is_autocasts_matmul():
+    """Under bf16 autocast (a ranking pass of a one-action actor, InvertedPendulum's) the head stays
+    autocast's batched matmul, which accumulates in fp32 and rounds once, not a product rounded to bf16
+    term by term and then summed."""
+    from klperbench.agents.stack import stacked_linear
+
+    g = torch.Generator().manual_seed(0)
+    x, weight, bias = (torch.randn(*shape, generator=g).to(torch.bfloat16) for shape in ((3, 64, 256), (3, 256, 1), (3, 1)))
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        out = stacked_linear(x, weight, bias)
+        expected = torch.baddbmm(bias.unsqueeze(-2), x, weight)
+    assert out.dtype == torch.bfloat16 and torch.equal(out, expected)
+
+
 def test_an_actors_action_head_is_stored_as_w_and_its_members_share_it():
     """An actor's narrow head (3 actions) is stacked as W (K, out, in), its hidden layers as W^T; the
     members' nn.Linear weights are views of the stack (an update is seen in them), and a stacked

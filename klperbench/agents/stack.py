@@ -70,8 +70,10 @@ def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) ->
 
     A one-output layer (a critic's Q head) of several members is a product and a sum over `in`: the
     batched matmul with one output column took 5-6x as long, forward and backward (K = 8, 256 states:
-    1.10 against 0.36 ms; AMD EPYC, MKL). One member keeps the matmul (0.10 against 0.13 ms)."""
-    if weight.shape[-1] == 1 and x.shape[0] > 1:
+    1.10 against 0.36 ms; AMD EPYC, MKL). One member keeps the matmul (0.10 against 0.13 ms), and so
+    does a pass under autocast (a one-action actor's bf16 ranking pass), whose matmul accumulates in
+    fp32 where the product would round every term to bf16."""
+    if weight.shape[-1] == 1 and x.shape[0] > 1 and not torch.is_autocast_enabled(x.device.type):
         return (x * weight.transpose(-1, -2)).sum(-1, keepdim=True) + bias.unsqueeze(-2)
     return torch.baddbmm(bias.unsqueeze(-2), x, weight)
 
