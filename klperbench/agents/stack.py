@@ -1,7 +1,8 @@
 """K actor-critics of the same shapes trained as one: every parameter of every member's modules is a
-view of one stacked (K, ...) tensor (W^T stacked, or W for a narrow layer: `stack_parameter`), so one batched matmul evaluates the K networks and one Adam step
-updates the K members. Adam is elementwise, so one Adam over stacked tensors is K Adams with the same
-hyperparameters; a solo run is a stack of one (K = 1), through the same code.
+view of one stacked (K, ...) tensor (W^T stacked, or W for a narrow layer: `stack_parameter`), so
+one batched matmul evaluates the K networks and one Adam step updates the K members. Adam is
+elementwise, so one Adam over stacked tensors is K Adams with the same hyperparameters; a solo run is
+a stack of one (K = 1), through the same code.
 
     stack = Stack(agents, optimizers={"critic": (["critic1", "critic2"], lr, weight_decay), ...})
     stack.net("critic1")(obs, action)    (K, n, m), (K, n, l) -> (K, n)      one torch.baddbmm per layer
@@ -29,8 +30,8 @@ PRECISIONS = ("fp32", "bf16", "fp64")
 
 def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, fp32_head: bool = True) -> torch.Tensor:
     """The Linear/ReLU/Tanh layers of an nn.Sequential, with weights as W^T (K, in, out) (a view where
-    W is stored, `StackedModule.oriented`) and biases (K, out): x (K, n, in) -> (K, n, out); member k's slice is member k's network
-    (x_k W_k^T + b_k per layer).
+    W is stored, `StackedModule.oriented`) and biases (K, out): x (K, n, in) -> (K, n, out); member
+    k's slice is member k's network (x_k W_k^T + b_k per layer).
 
     Under bf16 autocast (precision=bf16) the last Linear runs in the weights' precision: a Q value
     rounded to bf16 (8 significant bits: a spacing of 1 at Q = 150) drowns the per-step reward that
@@ -166,9 +167,7 @@ def stack_parameter(per_member: list[torch.Tensor]) -> tuple[torch.Tensor, bool]
     the batched matmul with 3-8 output columns ran 2.3-3.9x slower forward (2,048 states, 3 outputs:
     0.73 against 0.19 ms; AMD EPYC, MKL), from 16 outputs up the two layouts are level. Its gradient's
     transposing copy is as small as the layer."""
-    if per_member[0].dim() != 2:
-        return torch.stack(per_member).requires_grad_(True), False
-    if per_member[0].shape[0] < NARROW:
+    if per_member[0].dim() != 2 or per_member[0].shape[0] < NARROW:  # a bias, or a narrow layer's W
         return torch.stack(per_member).requires_grad_(True), False
     return torch.stack([p.t() for p in per_member]).requires_grad_(True), True
 
