@@ -12,6 +12,7 @@ same one-line form.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import logging
 import os
@@ -34,7 +35,8 @@ from klperbench.errors import ConfigError
 from klperbench.executor import executor
 from klperbench.grouping import groups, processes_at_once, replay_bytes
 from klperbench.rundir import read_status
-from klperbench.validation import available_memory, check_numbers, check_precision, check_schema, resolve_device
+from klperbench.validation import (available_memory, check_numbers, check_precision, check_schema, near_key,
+                                   resolve_device)
 
 # Flags after which Hydra prints or does something other than composing jobs: no preflight.
 _NOT_A_RUN = {"--help", "-h", "--hydra-help", "--info", "-i", "--shell-completion", "-sc", "--version",
@@ -295,10 +297,9 @@ def hydra_message(e: BaseException, hydra, overrides: list[str]) -> str:
     if m and m.group(1).lstrip("+~").startswith("hydra."):  # Hydra's own config: say its reason, and the '+' form
         cause = str(e.__cause__ or "").splitlines()[0] if e.__cause__ else "no such key"
         return f"could not override {m.group(1)}: {cause}; a key Hydra's config does not have yet is added with a leading '+' (+{m.group(1).lstrip('+~')}.KEY=VALUE)"
-    if m:
-        said = _unknown_key(m.group(1), hydra, overrides)
-        if said:
-            return said
+    said = _unknown_key(m.group(1), hydra, overrides) if m else _path_through_a_value(hydra, overrides)
+    if said:
+        return said
     lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith(_BOILERPLATE)]
     cause = e.__cause__ or e.__context__
     if cause is not None:
@@ -309,29 +310,70 @@ def hydra_message(e: BaseException, hydra, overrides: list[str]) -> str:
     return "; ".join(lines) or type(e).__name__
 
 
+def _path_through_a_value(hydra, overrides: list[str]) -> str | None:
+    """For an error Hydra words in its own terms (seed.x=1, agent.hidden.x=3): the first override whose
+    key goes through a value or a list, said so."""
+    for override in overrides:
+        key = override.partition("=")[0]
+        if "." in key and "/" not in key and not key.lstrip("+~").startswith("hydra."):
+            said = _unknown_key(key, hydra, overrides, missing_too=False)
+            if said:
+                return said
+    return None
+
+
 def _unknown_choice(group: str, name: str, options: list[str]) -> str:
     near = difflib.get_close_matches(name, options, n=1, cutoff=0.5)
     hint = f"did you mean {group}={near[0]}? " if near else ""
     return f"unknown {group} {name!r}: {hint}valid choices: {', '.join(options)}"
 
 
-def _unknown_key(key: str, hydra, overrides: list[str]) -> str | None:
-    """'unknown key K: did you mean ...? <parent> has ...', from the config composed without K."""
+def _unknown_key(key: str, hydra, overrides: list[str], missing_too: bool = True) -> str | None:
+    """What is wrong with the dotted `key` of an override, in the config composed without it: a part of
+    it that does not exist ('unknown key K: did you mean ...? <parent> has ...'; only if `missing_too`),
+    or a part that is a value or a list, not a node with keys. None if the path itself is fine."""
     bare = key.lstrip("+~")
     rest = [o for o in overrides if o.partition("=")[0].lstrip("+~") != bare]
     try:
         cfg = hydra.compose_config("config", rest, run_mode=RunMode.MULTIRUN, from_shell=True)
     except Exception:
         return None
-    with open_dict(cfg):
-        cfg.pop("hydra", None)
-    parent, _, leaf = bare.rpartition(".")
-    node: Any = OmegaConf.select(cfg, parent) if parent else cfg
-    if not isinstance(node, DictConfig):
-        return f"{bare}: {parent} is a value ({node!r}), not a config node with keys"
-    keys = [str(k) for k in node.keys()]
+    tree = OmegaConf.to_container(cfg, resolve=False)
+    tree.pop("hydra", None)
+    node: Any = tree
+    parts = bare.split(".")
+    for depth, part in enumerate(parts):
+        parent = ".".join(parts[:depth])
+        if not isinstance(node, dict):
+            what = "a list" if isinstance(node, list) else "a value"
+            return f"{bare}: {parent} is {what} ({node!r}), not a config node with keys"
+        if part not in node:
+            return _missing_key(bare, parent, node, tree) if missing_too else None
+        node = node[part]
+    return None
+
+
+def _missing_key(key: str, parent: str, node: dict, tree: dict) -> str:
+    """'unknown key K: did you mean ...? <parent> has ...' (K: the whole key; `parent`: its deepest part
+    that exists, `node` that part's keys)."""
+    keys = [str(k) for k in node if k != "defaults"]
     groups = [g for g in ("agent", "buffer", "env", "experiment", "budget", "klper_reference") if not parent]
-    near = difflib.get_close_matches(leaf, keys + groups, n=1, cutoff=0.6)
-    hint = f"did you mean {parent + '.' if parent else ''}{near[0]}? " if near else ""
-    where = parent or "the config"
-    return f"unknown key {bare}: {hint}{where} has {', '.join(keys)}"
+    missing = key[len(parent) + 1:].partition(".")[0] if parent else key.partition(".")[0]
+    first = f"{parent}.{missing}" if parent else missing
+    hint = near_key(first, keys + groups, tree) or (near_key(key, [], tree) if first != key else "")
+    return f"unknown key {key}: {hint or _options_with(first)}{parent or 'the config'} has {', '.join(keys)}"
+
+
+def _options_with(key: str) -> str:
+    """'did you mean buffer=per (it has alpha)? ' for a buffer.K or agent.K that other strategies or
+    agents declare, else ''."""
+    group, _, name = key.partition(".")
+    kind = {"buffer": "strategies", "agent": "agents"}.get(group)
+    if kind is None or not name or "." in name:
+        return ""
+    entries = registry.discover()[kind].items()
+    declares = lambda cls: name in {f.name for f in dataclasses.fields(cls.Config)}  # noqa: E731
+    having = [f"{group}={n}" for n, e in entries if e.cls is not None and declares(e.cls)]
+    if not having:
+        return ""
+    return f"did you mean {' or '.join(having[:3])} ({'it has' if len(having) == 1 else 'they have'} {name})? "

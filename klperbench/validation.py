@@ -17,7 +17,7 @@ import typing
 from typing import Any
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from klperbench.config import RunConfig
 from klperbench.errors import ConfigError
@@ -149,23 +149,67 @@ def _schema_fields(schema: type) -> dict[str, Any]:
     return out
 
 
-def unknown_keys(node: Any, schema: type, path: str) -> list[str]:
-    """Messages for keys of `node` (a DictConfig) that dataclass `schema` does not declare.
+def key_paths(tree: Any, prefix: str = "") -> list[str]:
+    """Every dotted key of a config given as nested dicts (`OmegaConf.to_container`): nodes and leaves."""
+    if not isinstance(tree, dict):
+        return []
+    paths = []
+    for key, value in tree.items():
+        path = f"{prefix}.{key}" if prefix else str(key)
+        paths += [path, *key_paths(value, path)]
+    return paths
+
+
+def near_key(key: str, siblings: list[str], tree: dict | None = None) -> str:
+    """'did you mean X? ' for a dotted `key` that does not exist, or ''. X is, in this order: a close
+    match of its last part among `siblings` (the keys beside it), the siblings with that last part as a
+    word (lr -> actor_lr or critic_lr), a key elsewhere in `tree` with the same last part
+    (train.batch_size -> agent.batch_size), or a close match of the whole dotted path (eval.episodes ->
+    train.eval_episodes)."""
+    parent, _, leaf = key.rpartition(".")
+    prefix = f"{parent}." if parent else ""
+    near = difflib.get_close_matches(leaf, siblings, n=1, cutoff=0.6)
+    near = near or [k for k in siblings if leaf in k.split("_")][:3]
+    near = [prefix + k for k in near]
+    if not near:
+        elsewhere = [p for p in key_paths(tree or {}) if p.rpartition(".")[0] != parent and not _on_one_path(p, key)]
+        same_leaf = [p for p in elsewhere if p.rpartition(".")[2] == leaf]
+        near = same_leaf[:3] or difflib.get_close_matches(key, elsewhere, n=1, cutoff=0.7)
+    return f"did you mean {' or '.join(near)}? " if near else ""
+
+
+def _on_one_path(a: str, b: str) -> bool:
+    """Whether dotted keys a and b are the same key or one lies under the other."""
+    return a == b or a.startswith(b + ".") or b.startswith(a + ".")
+
+
+def unknown_keys(node: Any, schema: type, path: str, tree: dict | None = None) -> list[str]:
+    """Messages for keys of `node` (a DictConfig) that dataclass `schema` does not declare, each with
+    a near match (`near_key`; `tree`: the whole config, to look for the key elsewhere).
 
     Nested dataclass fields are checked recursively; free-form dict fields (env.kwargs) are not.
     """
     fields = _schema_fields(schema)
+    shown = [f for f in fields if f != "defaults"]  # Hydra's defaults list: not a setting
     problems = []
     for key in node.keys():
         key = str(key)
         where = f"{path}.{key}" if path else key
         if key not in fields:
-            near = difflib.get_close_matches(key, list(fields), n=1, cutoff=0.6)
-            hint = f"did you mean {path + '.' if path else ''}{near[0]}? " if near else ""
-            problems.append(f"unknown key {where}: {hint}{path or 'the config'} has {', '.join(fields)}")
+            named = _first_leaf(node[key], where)  # +eval.episodes=2 is named so, not as 'eval'
+            hint = near_key(where, shown, tree) or (near_key(named, [], tree) if named != where else "")
+            problems.append(f"unknown key {named}: {hint}{path or 'the config'} has {', '.join(shown)}")
         elif fields[key] is not None and isinstance(node[key], DictConfig):
-            problems.extend(unknown_keys(node[key], fields[key], where))
+            problems.extend(unknown_keys(node[key], fields[key], where, tree))
     return problems
+
+
+def _first_leaf(value: Any, path: str) -> str:
+    """The dotted path of the first leaf under `value` (a DictConfig or a leaf) at `path`."""
+    while isinstance(value, DictConfig) and len(value) > 0:
+        key = str(next(iter(value.keys())))
+        value, path = value._get_node(key), f"{path}.{key}"
+    return path
 
 
 def check_schema(cfg: Any, agent_config: type | None, strategy_config: type | None) -> None:
@@ -174,11 +218,12 @@ def check_schema(cfg: Any, agent_config: type | None, strategy_config: type | No
     agent_config/strategy_config: the selected plugin's Config dataclass, or None when the plugin is
     broken (its own error is reported when the run starts).
     """
-    problems = unknown_keys(cfg, RunConfig, "")  # agent and buffer are free (Any) here
+    tree = OmegaConf.to_container(cfg, resolve=False)
+    problems = unknown_keys(cfg, RunConfig, "", tree)  # agent and buffer are free (Any) here
     if agent_config is not None:
-        problems += unknown_keys(cfg.agent, agent_config, "agent")
+        problems += unknown_keys(cfg.agent, agent_config, "agent", tree)
     if strategy_config is not None:
-        problems += unknown_keys(cfg.buffer, strategy_config, "buffer")
+        problems += unknown_keys(cfg.buffer, strategy_config, "buffer", tree)
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise ConfigError(problems[0] + more)

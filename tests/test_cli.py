@@ -183,6 +183,18 @@ PREFLIGHT = [
     (["+train.totl_steps=3"], "unknown key train.totl_steps: did you mean train.total_steps?", None),
     (["+agent.gama=0.9"], "unknown key agent.gama: did you mean agent.gamma?", None),
     (["agnt=td3"], "unknown key agnt: did you mean agent?", None),
+    # a key that lives elsewhere, or in another strategy or agent; a path through a value or a list
+    (["eval.episodes=2"], "unknown key eval.episodes: did you mean train.eval_episodes? the config has seed, device,", None),
+    (["+eval.episodes=2"], "unknown key eval.episodes: did you mean train.eval_episodes? the config has seed, device,", None),
+    (["train.batch_size=64"], "unknown key train.batch_size: did you mean agent.batch_size? train has total_steps,", None),
+    (["+train.batch_size=64"], "unknown key train.batch_size: did you mean agent.batch_size? train has total_steps,", None),
+    (["agent.lr=0.1"], "unknown key agent.lr: did you mean agent.actor_lr or agent.critic_lr? agent has name,", None),
+    (["train.seed=3"], "unknown key train.seed: did you mean seed?", None),
+    (["buffer.alpha=0.3"], "unknown key buffer.alpha: did you mean buffer=per (it has alpha)? buffer has name,", None),
+    (["agent.critic_weight_decay=0.1"], "did you mean agent=ddpg (it has critic_weight_decay)?", None),
+    (["+foo=1"], "unknown key foo: the config has seed, device,", None),
+    (["seed.x=1"], "seed.x: seed is a value (0), not a config node with keys", None),
+    (["agent.hidden.x=3"], "agent.hidden.x: agent.hidden is a list ([", None),
     (["train.total_steps=1.5e0"], "train.total_steps=1.5e0: Value '1.5' of type 'float' could not be converted to Integer", None),
     (["train.total_steps=abc"], "train.total_steps=abc: Value 'abc' of type 'str' could not be converted to Integer", None),
     (["buffer=klper,per"], "Ambiguous value for argument 'buffer=klper,per'", "--multirun"),
@@ -295,3 +307,20 @@ def test_progress_bar_on_a_terminal_and_log_lines_otherwise(tmp_path):
     r = klperbench_cli([*[a for a in TINY if not a.startswith("log.progress")]], cwd=tmp_path)
     assert r.returncode == 0
     assert "step 600/600" in r.stdout and "steps/s, last eval return" in r.stdout
+
+
+def test_near_key_prefers_siblings_then_words_then_the_same_name_elsewhere_then_the_whole_path():
+    from klperbench.validation import key_paths, near_key
+
+    tree = {"seed": 0, "agent": {"actor_lr": 1, "critic_lr": 2, "batch_size": 3},
+            "train": {"eval_episodes": 5, "total_steps": 9}, "env": {"kwargs": {}, "name": "x"}, "buffer": {"name": "y"}}
+    assert key_paths(tree) == ["seed", "agent", "agent.actor_lr", "agent.critic_lr", "agent.batch_size", "train",
+                               "train.eval_episodes", "train.total_steps", "env", "env.kwargs", "env.name", "buffer", "buffer.name"]
+    siblings = lambda key: list(tree[key.partition(".")[0]])  # noqa: E731
+    assert near_key("train.totl_steps", siblings("train"), tree) == "did you mean train.total_steps? "  # a close sibling
+    assert near_key("agent.lr", siblings("agent"), tree) == "did you mean agent.actor_lr or agent.critic_lr? "  # a word of one
+    assert near_key("train.batch_size", siblings("train"), tree) == "did you mean agent.batch_size? "  # same name elsewhere
+    assert near_key("train.name", siblings("train"), tree) == "did you mean env.name or buffer.name? "
+    assert near_key("eval.episodes", [], tree) == "did you mean train.eval_episodes? "  # the whole path
+    assert near_key("agent.zzz", siblings("agent"), tree) == ""  # nothing near: no guess
+    assert near_key("agent.xlr", siblings("agent"), tree) == ""  # not its own ancestor (agent: 0.71 alike)
