@@ -23,3 +23,7 @@ class DivergenceError(KlperbenchError):
 
 class CheckpointError(KlperbenchError):
     """A checkpoint that cannot be used: unreadable, corrupt, or from a different run."""
+
+
+class RecordingError(KlperbenchError):
+    """A recording (.rrd) that cannot be read: truncated, corrupt, or holding no recording."""

@@ -3,6 +3,7 @@ line a run prints. Nothing here trains; the training loop (train.py) and the com
 job.py, sweep.py) share it.
 
     <run dir>/  recording.rrd  eval.csv  status.json  config.yaml  checkpoints/  klperbench.log  .hydra/
+                .hydra-accepted/  (.hydra/ as it was for the command that trained here)
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ RECORDING = "recording.rrd"
 EVAL_TABLE = "eval.csv"
 STATUS = "status.json"
 CONFIG = "config.yaml"  # the resolved config, written when a run starts
+HYDRA_FILES, ACCEPTED_HYDRA_FILES = ".hydra", ".hydra-accepted"
 
 
 @dataclass
@@ -109,12 +111,38 @@ class RunLock:
 
 
 
+def keep_hydra_files(run_dir: Path) -> None:
+    """Copy .hydra/ (what Hydra wrote for the command now training here) to .hydra-accepted/.
+
+    Hydra rewrites .hydra/ before a job's own checks run, so a command refused in this directory (a
+    finished run of another config, a checkpoint of another seed, another process training here) would
+    leave .hydra/ describing a run that never happened: the report would group the run by it and
+    `resume=` would replay it. `restore_hydra_files` puts this copy back.
+    """
+    source, kept = Path(run_dir) / HYDRA_FILES, Path(run_dir) / ACCEPTED_HYDRA_FILES
+    kept.mkdir(exist_ok=True)
+    for f in source.glob("*.yaml"):
+        write_text_atomic(kept / f.name, f.read_text())
+
+
+def restore_hydra_files(run_dir: Path) -> None:
+    """.hydra/ as the command that trained here left it (`keep_hydra_files`), where another rewrote it."""
+    kept = Path(run_dir) / ACCEPTED_HYDRA_FILES
+    for f in kept.glob("*.yaml") if kept.is_dir() else []:
+        target = Path(run_dir) / HYDRA_FILES / f.name
+        text = f.read_text()
+        if not target.exists() or target.read_text() != text:
+            write_text_atomic(target, text)
+
+
 def record_failure(run_dir: Path, e: BaseException) -> None:
-    """status.json says failed, with the error, unless the run itself already said so.
+    """status.json says failed, with the error, unless the run itself already said so; .hydra/ is put
+    back as the run that trained here had it (`restore_hydra_files`).
 
     A finished run's status stays (a refused attempt to reuse its directory does not undo it), and
     so does that of a directory another process is training in.
     """
+    restore_hydra_files(run_dir)
     if isinstance(e, RunDirBusy):
         return
     current = (read_status(run_dir) or {}).get("status")

@@ -34,7 +34,7 @@ from klperbench.checkpoint import CheckpointError, manifest
 from klperbench.files import write_text_atomic
 from klperbench.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
 from klperbench.report.collect import find_runs, group
-from klperbench.rundir import STATUS, finished_status, read_status, write_status
+from klperbench.rundir import STATUS, finished_status, read_status, restore_hydra_files, write_status
 
 log = logging.getLogger("klperbench")
 
@@ -66,6 +66,7 @@ def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
     except CheckpointError:
         done = None  # the child says so, as one message, and exits 2
     if done is not None:
+        restore_hydra_files(run_dir)  # .hydra/ as the run that trained here had it, not this visit's
         final = done.get("final_eval_return", float("nan"))
         print(f"klperbench: {run_dir} already finished (final eval return {final:.2f}); not training again", flush=True)
         return final

@@ -33,7 +33,7 @@ import torch
 from omegaconf import DictConfig
 
 from klperbench import checkpoint, faults, validation
-from klperbench.errors import DivergenceError
+from klperbench.errors import DivergenceError, KlperbenchError
 from klperbench.evaluation import evaluate
 from klperbench.files import write_text_atomic
 from klperbench.logging.metrics import MetricBuffer
@@ -44,7 +44,8 @@ from klperbench.member import Group
 from klperbench.preemption import Preempted, StopRequest
 from klperbench.rl import diagnostics_of, rl_step
 from klperbench.run_state import Outputs, Run
-from klperbench.rundir import CONFIG, EVAL_TABLE, RECORDING, RunLock, RunResult, finished_status, last_eval, write_status
+from klperbench.rundir import (CONFIG, EVAL_TABLE, RECORDING, RunLock, RunResult, finished_status, keep_hydra_files,
+                               last_eval, restore_hydra_files, write_status)
 
 log = logging.getLogger("klperbench")
 
@@ -142,7 +143,13 @@ class Trainer:
         if status is None:
             return False
         log.info("%s already finished in %s; not training again", r.label, r.run_dir)
-        r.result = RunResult(r.run_dir, r.run_dir / RECORDING, read_eval_table(r.run_dir / EVAL_TABLE),
+        restore_hydra_files(r.run_dir)  # .hydra/ as the run that trained here had it, not this visit's
+        try:
+            evaluations = read_eval_table(r.run_dir / EVAL_TABLE)
+        except (OSError, ValueError) as e:  # its results are damaged: say so, never report it as finished
+            raise KlperbenchError(f"{r.run_dir} is marked finished but its results cannot be read ({e}); "
+                                  "move the directory away to train the run again") from None
+        r.result = RunResult(r.run_dir, r.run_dir / RECORDING, evaluations,
                              float(status.get("steps_per_second", 0.0)), already_finished=True)
         return True
 
@@ -197,6 +204,7 @@ class Trainer:
         now = time.perf_counter()
         r.out = Outputs(sink, metrics, EvalTable(run_dir / EVAL_TABLE, result.evaluations), progress, result, rec_id,
                         first_step, now, now, now, first_step)
+        keep_hydra_files(run_dir)  # accepted: this command's .hydra/ is the run's, to restore if a later one is refused
         write_status(run_dir, status="running", env_step=first_step, total_steps=run.train.total_steps, resumed_from=result.resumed_from)
 
     def _train_guarded(self, live: list[Run], group: Group) -> None:

@@ -1,6 +1,7 @@
 """The report on synthetic run directories with known numbers, and end to end on a real sweep."""
 
 import csv
+import re
 import json
 import struct
 import xml.etree.ElementTree as ET
@@ -239,3 +240,60 @@ def test_klper_choice_ratio_is_chosen_over_median_on_common_bins():
     np.testing.assert_array_equal(steps, [400.0, 600.0])
     np.testing.assert_allclose(ratio, [3.0 / 6.0, 2.0 / 8.0])
     assert choice_ratio([(np.array([1.0]), np.array([1.0]))], [(np.array([2.0]), np.array([1.0]))]) == []
+
+
+def test_corrupt_files_are_named_and_left_out_never_averaged(sweep, tmp_path):
+    """A truncated eval.csv, a corrupt saved config and a recording that is not one: each named in a
+    note, and the report's numbers are those of the intact runs alone."""
+    truncated = sweep / "0_hopper_uniform_0" / "eval.csv"
+    text = truncated.read_text()
+    truncated.write_text(text[: text.index("\n") + 12])  # the header and part of the first row
+    (sweep / "1_hopper_uniform_1" / ".hydra" / "config.yaml").write_text("seed: [1, 2\n")
+    (sweep / "2_hopper_uniform_2" / "recording.rrd").write_bytes(b"hello, not an rrd")
+    foreign = sweep / "3_hopper_per_0" / "eval.csv"
+    foreign.write_text("step,reward\n1000,3.0\n")
+    report = build([sweep], tmp_path / "report", reps=50)
+    notes = "\n".join(report.notes)
+    assert f"INCOMPLETE: 0_hopper_uniform_0 (unreadable eval.csv, evaluated up to step 0: {truncated}, line 2: 3 cells where the header has 8)" in notes
+    assert f"UNREADABLE: {sweep.resolve() / '1_hopper_uniform_1' / '.hydra' / 'config.yaml'} cannot be read: while parsing a flow sequence" in notes
+    assert f"UNREADABLE: {sweep.resolve() / '2_hopper_uniform_2' / 'recording.rrd'} cannot be read: Not an RRD file" in notes
+    assert f"{foreign} is not an eval.csv: its header ['step', 'reward'] has no env_step or return_mean column" in notes
+    assert report.notes[0] == "15 of 17 runs finished, in 6 lines (2 tasks); 2 unfinished."  # 18 made, 1 unreadable
+    rows = {(r["task"], r["line"]): r for r in read_csv(tmp_path / "report" / "results.csv")}
+    only_seed2 = rows[("hopper", "td3 uniform")]
+    assert only_seed2["seeds"] == "1" and float(only_seed2["final_mean"]) == curve("hopper", "uniform", 2)[-1]
+    assert rows[("hopper", "td3 per")]["seeds"] == "2"
+    assert "2_hopper_uniform_2" not in (tmp_path / "report" / "rerun_commands.sh").read_text()
+    # uniform kept one seed on both tasks: its IQM stands, with no bootstrap interval (scipy refuses one sample)
+    assert "CAUTION: td3 uniform: one run per task in the aggregate, so no bootstrap interval (n/a)" in notes
+    (uniform,) = [a for a in report.aggregate if a["line"] == "td3 uniform"]
+    assert uniform["runs"] == 1 and np.isnan(uniform["ci_low"]) and np.isnan(uniform["ci_high"])
+    assert "| td3 uniform | 1 x 2 | " in (tmp_path / "report" / "aggregate.md").read_text()
+    assert "[n/a]" in (tmp_path / "report" / "aggregate.md").read_text()
+
+
+@pytest.mark.parametrize("content,why", [
+    ("env_step,return_mean\n1000,abc\n", "line 2: could not convert string to float: 'abc'"),
+    ("env_step,return_mean\n1000,\n", "line 2: no return_mean"),
+    ("env_step,return_mean\n1000,1.0,2.0\n", "line 2: 3 cells where the header has 2"),
+    ("env_step,return_mean,return_s", "has return_s, which eval.csv has not"),
+    ("", "its header [] has no env_step or return_mean column"),
+])
+def test_an_eval_table_that_is_not_one_is_refused_naming_the_line(tmp_path, content, why):
+    from klperbench.logging.table import read_eval_table
+
+    path = tmp_path / "eval.csv"
+    path.write_text(content)
+    with pytest.raises(ValueError, match=re.escape(why)):
+        read_eval_table(path)
+
+
+def test_an_eval_table_reads_back_what_was_written(tmp_path):
+    from klperbench.logging.table import read_eval_table
+
+    table = EvalTable(tmp_path / "eval.csv")
+    rows = [{"env_step": 0, "return_mean": 0.1 + 0.2, "return_std": 1e-300, "return_min": -3.5, "return_max": 2.0,
+             "episodes": 5, "length_mean": 1000.0, "success_rate": None}]
+    table.append(rows[0])
+    (tmp_path / "eval.csv").write_text((tmp_path / "eval.csv").read_text() + "\n")  # a blank line is no row
+    assert read_eval_table(tmp_path / "eval.csv") == rows  # floats bit-exact (repr), '' as None

@@ -108,10 +108,28 @@ def test_a_finished_run_is_reported_and_not_run_again(tmp_path, references):
         assert (ref / name).stat().st_mtime_ns == before[name]
     r = klperbench_cli([f"resume={ref}"], cwd=tmp_path)  # the same, by naming the directory
     assert r.returncode == 0 and "already finished" in r.stdout
+    hydra_files = {f.name: f.read_text() for f in (ref / ".hydra").iterdir()}
     r = klperbench_cli([f"resume={ref}", "seed=7"], cwd=tmp_path)
     assert r.returncode == 2
     assert "finished run of a different config" in r.stderr and "seed: 0 in the checkpoint, 7 now" in r.stderr
     assert json.loads((ref / "status.json").read_text())["status"] == "finished"  # the refusal left it alone
+    assert {f.name: f.read_text() for f in (ref / ".hydra").iterdir()} == hydra_files  # .hydra/ too (the report reads it)
+
+
+def test_a_finished_run_with_a_damaged_eval_table_is_refused_not_reported_as_finished(tmp_path, references):
+    import shutil
+
+    run_dir = tmp_path / "copy"
+    shutil.copytree(references("uniform"), run_dir)
+    table = run_dir / "eval.csv"
+    table.write_text(table.read_text()[:-7])  # the last row cut short, as by a full disk
+    damaged = table.read_text()
+    r = klperbench_cli([f"resume={run_dir}"], cwd=tmp_path)
+    assert r.returncode == 2, r.stderr[-2000:]
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith(f"klperbench: error: {run_dir} is marked finished but its results cannot be read ({table}, line ")
+    assert "cells where the header has 8" in line and line.endswith("move the directory away to train the run again")
+    assert table.read_text() == damaged and json.loads((run_dir / "status.json").read_text())["status"] == "finished"
 
 
 def _start(run_dir: Path, cwd: Path) -> subprocess.Popen:
@@ -141,6 +159,11 @@ def test_preemption_signal_checkpoints_and_exits_for_requeue(tmp_path, reference
     assert status["status"] == "preempted" and signal.Signals(sig).name in status["error"]
     assert 300 <= info["env_step"] < 1500 and status["env_step"] == info["env_step"]
     assert f"stopped by {signal.Signals(sig).name} after env step {info['env_step']}" in err
+    hydra_files = {f.name: f.read_text() for f in (run_dir / ".hydra").iterdir()}
+    r = klperbench_cli([f"resume={run_dir}", "seed=7"], cwd=tmp_path)  # refused: its checkpoint is of seed 0
+    assert r.returncode == 2 and "seed: 0 in the checkpoint, 7 now" in r.stderr, r.stderr[-2000:]
+    # Hydra had rewritten .hydra/ for seed 7 before the refusal: put back, so resume= replays seed 0
+    assert {f.name: f.read_text() for f in (run_dir / ".hydra").iterdir()} == hydra_files
     r = klperbench_cli([f"resume={run_dir}"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert f"resumed from env step {info['env_step']}" in r.stdout

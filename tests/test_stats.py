@@ -64,3 +64,13 @@ def test_area_under_curve_and_normalisation():
     assert stats.area_under_curve(np.array([0, 10, 20]), np.array([0.0, 10.0, 10.0])) == 7.5
     assert stats.area_under_curve(np.array([5]), np.array([3.0])) == 3.0
     assert stats.min_max_normalise({"a": np.array([1.0, 5.0, 3.0])}) == {"a": (1.0, 5.0)}
+
+
+def test_one_run_per_task_has_an_estimate_and_no_interval():
+    """scipy's bootstrap refuses a sample of one; every resample of one run is that run: (estimate, nan, nan)."""
+    point, lo, hi = stats.iqm_with_ci(np.array([[0.25, 0.75]]), reps=50)
+    assert point == 0.5 and np.isnan(lo) and np.isnan(hi)
+    p, lo, hi = stats.probability_of_improvement_with_ci(np.array([[3.0, 1.5]]), np.array([[1.0, 1.0], [2.0, 2.0]]), reps=50)
+    assert p == 0.75 and np.isnan(lo) and np.isnan(hi)
+    p, lo, hi = stats.probability_of_improvement_with_ci(np.array([[1.0], [3.0]]), np.array([[2.0]]), reps=50)
+    assert p == 0.5 and np.isnan(lo) and np.isnan(hi)

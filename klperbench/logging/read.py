@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from klperbench.errors import RecordingError
 from klperbench.logging.rerun_sink import TIMELINE
 
 
@@ -20,13 +22,26 @@ class Recording:
 
 
 def read_recording(path: str | Path) -> Recording:
-    """All scalar series and bar charts of a klperbench .rrd, sorted by env_step."""
+    """All scalar series and bar charts of a klperbench .rrd, sorted by env_step. RecordingError if the
+    file is missing, truncated or corrupt, or holds no recording."""
+    try:
+        return _read(path)
+    except RecordingError:
+        raise
+    except (OSError, RuntimeError, ValueError) as e:  # what Rerun's reader raises for a broken file
+        why = (str(e).splitlines() or [type(e).__name__])[0].replace(f"Failed to read RRD file at {path}: ", "")
+        raise RecordingError(f"{path} cannot be read: {why}") from e
+
+
+def _read(path: str | Path) -> Recording:
     from rerun.chunk import RrdReader
 
-    reader = RrdReader(str(path))
+    with warnings.catch_warnings():  # a run that was killed left no footer: Rerun scans the file instead
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        reader = RrdReader(str(path))
     stores = reader.recordings()
     if not stores:
-        raise ValueError(f"{path} holds no recording")
+        raise RecordingError(f"{path} holds no recording")
     store = stores[0]
     rec = Recording(store.application_id, store.recording_id, has_blueprint=bool(reader.blueprints()))
     raw: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}

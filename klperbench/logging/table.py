@@ -42,14 +42,31 @@ def _cell(value) -> str:
     return repr(float(value)) if isinstance(value, float) else str(value)
 
 
+REQUIRED = ("env_step", "return_mean")  # never empty in a table this module wrote
+
+
 def read_eval_table(path: str | Path) -> list[dict]:
-    """The rows of an eval.csv, numbers parsed; '' (not reported) reads as None."""
+    """The rows of an eval.csv, numbers parsed; '' (not reported) reads as None. ValueError naming the
+    file and the line if it is not such a table (no env_step and return_mean columns, a cell that is
+    not a number, a row of the wrong length, a column it never has: a truncated or foreign file)."""
     with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+        lines = list(csv.reader(f))
+    header = lines[0] if lines else []
+    missing, foreign = [c for c in REQUIRED if c not in header], [c for c in header if c not in COLUMNS]
+    if missing or foreign:
+        why = f"no {' or '.join(missing)} column" if missing else f"{', '.join(foreign)}, which eval.csv has not"
+        raise ValueError(f"{path} is not an eval.csv: its header {header} has {why}")
+    return [_parse_row(header, cells, f"{path}, line {n}") for n, cells in enumerate(lines[1:], start=2) if cells]
 
-    def parse(k, v):
-        if v == "":
-            return None
-        return int(v) if k in ("env_step", "episodes") else float(v)
 
-    return [{k: parse(k, v) for k, v in r.items()} for r in rows]
+def _parse_row(header: list[str], cells: list[str], where: str) -> dict:
+    if len(cells) != len(header):
+        raise ValueError(f"{where}: {len(cells)} cells where the header has {len(header)}")
+    row = dict(zip(header, cells))
+    empty = [c for c in REQUIRED if row[c] == ""]
+    if empty:
+        raise ValueError(f"{where}: no {' or '.join(empty)}")
+    try:
+        return {k: None if v == "" else int(v) if k in ("env_step", "episodes") else float(v) for k, v in row.items()}
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None

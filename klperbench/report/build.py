@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from klperbench.report import plots, stats, viewer
+from klperbench.errors import RecordingError
 from klperbench.logging.read import read_recording
 from klperbench.report.collect import Line, Run, find_runs, group, label_of
 
@@ -45,6 +46,11 @@ class Report:
     aggregate: list[dict] = field(default_factory=list)
     improvement: list[dict] = field(default_factory=list)
     screenshot: tuple[Path, str] | None = None  # (png, run name)
+    unreadable_recordings: set[Path] = field(default_factory=set)  # left out of curves, screenshot, commands
+
+    def viewable(self, run: Run) -> bool:
+        """Whether `run` has a recording that the report could read (or has not tried to yet)."""
+        return run.recording.exists() and run.recording not in self.unreadable_recordings
 
 
 def _umask() -> int:
@@ -137,14 +143,20 @@ def score_matrices(lines: list[Line], notes: list[str]) -> tuple[dict[str, np.nd
 DIAGNOSTICS = ("kl/trained_batch", "offpolicy/trained_batch", "klper/offpolicy/selected", "klper/offpolicy/median")
 
 
-def diagnostic_curves(line: Line, edges: np.ndarray) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
+def diagnostic_curves(line: Line, edges: np.ndarray, report: Report) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
     """The per-update diagnostics of each finished run (each recording read once), binned on the
-    evaluation grid."""
+    evaluation grid. A recording that cannot be read is left out, said in the report's notes."""
     curves: dict[str, list] = {name: [] for name in DIAGNOSTICS}
     for r in line.finished:
-        if not r.recording.exists():
+        if not report.viewable(r):
             continue
-        scalars = read_recording(r.recording).scalars
+        try:
+            scalars = read_recording(r.recording).scalars
+        except RecordingError as e:  # its returns (eval.csv) still count; its KL curves cannot be drawn
+            report.unreadable_recordings.add(r.recording)
+            report.notes.append(f"UNREADABLE: {e}; this run's KL and off-policy curves, viewer command and "
+                                "screenshot are left out (its returns are from eval.csv).")
+            continue
         for name in DIAGNOSTICS:
             series = scalars.get(name)
             if series is not None and series[0].size:
@@ -153,15 +165,18 @@ def diagnostic_curves(line: Line, edges: np.ndarray) -> dict[str, list[tuple[np.
 
 
 def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screenshot: bool = False) -> Report:
-    runs = find_runs(paths)
+    unreadable: list[str] = []
+    runs = find_runs(paths, unreadable)
     if not runs:
-        raise FileNotFoundError(f"no run directories (with .hydra/config.yaml) under {', '.join(map(str, paths))}")
+        why = f": {unreadable[0]}" if unreadable else ""
+        raise FileNotFoundError(f"no run directories (with .hydra/config.yaml) that can be read under {', '.join(map(str, paths))}{why}")
     lines = group(runs)
     out.parent.mkdir(parents=True, exist_ok=True)  # -o docs/new/report: made, so the rename below stays on one filesystem
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a report is for colleagues to read
     report = Report(out, lines, reps)
     _notes_on_completeness(runs, lines, report.notes)
+    report.notes[1:1] = [f"UNREADABLE: {said}; that run is in no line." for said in unreadable]  # after the count
 
     report.results = results_rows(lines)
     _aggregate(report, reps, seed)
@@ -184,6 +199,10 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
 def _aggregate(report: Report, reps: int, seed: int) -> None:
     """IQM of every line over the tasks, and P(KLPER line > each baseline line), with intervals."""
     matrices, agg_tasks = score_matrices(report.lines, report.notes)
+    single = [lab for lab, m in matrices.items() if m.shape[0] < 2]
+    if single:
+        report.notes.append(f"CAUTION: {', '.join(single)}: one run per task in the aggregate, so no bootstrap "
+                            "interval (n/a) for its IQM or its P(X > Y).")
     for lab, m in matrices.items():
         point, lo, hi = stats.iqm_with_ci(m, reps=reps, seed=seed)
         report.aggregate.append({"line": lab, "runs": m.shape[0], "tasks": m.shape[1], "iqm": point, "ci_low": lo, "ci_high": hi,
@@ -203,7 +222,7 @@ def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) 
     fig = plots.curve_figure(task, series, "evaluation return", f"{task}: learning curves (mean; shading: half a sample std, ddof=1)")
     report.figures += plots.save(fig, tmp, f"curves_{_slug(task)}")
     edges = np.unique(np.concatenate([[0], *[r.steps for l in task_lines for r in l.finished]]))
-    diagnostics = {l.label: diagnostic_curves(l, edges) for l in task_lines}
+    diagnostics = {l.label: diagnostic_curves(l, edges, report) for l in task_lines}
     kl = {label: d["kl/trained_batch"] for label, d in diagnostics.items()}
     if any(kl.values()):
         fig = plots.curve_figure(task, kl, "KL of the trained batch", f"{task}: KL score of the trained batches (binned per evaluation)")
@@ -239,7 +258,7 @@ def _viewer_screenshot(report: Report, out: Path) -> None:
     if why:
         report.notes.append(f"No viewer screenshot: {why}.")
         return
-    runs = [r for l in report.lines for r in l.finished if r.recording.exists()]
+    runs = [r for l in report.lines for r in l.finished if report.viewable(r)]
     if not runs:
         return
     run = next((r for r in runs if str(r.config.get("buffer.name", "")).startswith("klper")), runs[0])
@@ -318,6 +337,13 @@ def _fmt(x: float, digits: int = 1) -> str:
     return "n/a" if not np.isfinite(x) else f"{x:.{digits}f}"
 
 
+def _interval(row: dict) -> str:
+    """'[low, high]' of a bootstrap interval, '[n/a]' where there is none (one run)."""
+    if np.isnan(row["ci_low"]):
+        return "[n/a]"
+    return f"[{row['ci_low']:.3f}, {row['ci_high']:.3f}]"
+
+
 def _write_tables(report: Report, out: Path) -> None:
     with open(out / "results.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(report.results[0]))
@@ -330,11 +356,11 @@ def _write_tables(report: Report, out: Path) -> None:
     (out / "results.md").write_text("\n".join(md) + "\n")
     agg = ["| line | runs x tasks | IQM [95% CI] | mean |", "|---|---|---|---|"]
     for a in report.aggregate:
-        agg.append(f"| {a['line']} | {a['runs']} x {a['tasks']} | {a['iqm']:.3f} [{a['ci_low']:.3f}, {a['ci_high']:.3f}] | {a['mean']:.3f} |")
+        agg.append(f"| {a['line']} | {a['runs']} x {a['tasks']} | {a['iqm']:.3f} {_interval(a)} | {a['mean']:.3f} |")
     if report.improvement:
         agg += ["", "| X | Y | tasks | P(X > Y) [95% CI] |", "|---|---|---|---|"]
         for p in report.improvement:
-            agg.append(f"| {p['x']} | {p['y']} | {p['tasks']} | {p['p']:.3f} [{p['ci_low']:.3f}, {p['ci_high']:.3f}] |")
+            agg.append(f"| {p['x']} | {p['y']} | {p['tasks']} | {p['p']:.3f} {_interval(p)} |")
     (out / "aggregate.md").write_text("\n".join(agg) + "\n")
     with open(out / "aggregate.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -352,7 +378,7 @@ def _rerun_commands(report: Report) -> list[tuple[str, str]]:
     by_label: dict[str, list[str]] = {}
     for l in report.lines:
         by_label.setdefault(l.label, []).extend(
-            os.path.relpath(r.recording, report.out.resolve()) for r in l.finished if r.recording.exists())
+            os.path.relpath(r.recording, report.out.resolve()) for r in l.finished if report.viewable(r))
     return [(lab, "rerun " + " ".join(shlex.quote(p) for p in paths)) for lab, paths in by_label.items() if paths]
 
 

@@ -9,15 +9,22 @@ change results, IGNORED) define the lines of the report.
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from omegaconf import OmegaConf
+import yaml
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from klperbench.config import register_resolvers
 from klperbench.logging.table import read_eval_table
+
+log = logging.getLogger("klperbench")
+
+UNREADABLE_CONFIG = (OSError, ValueError, yaml.YAMLError, OmegaConfBaseException)  # what a broken config.yaml raises
 
 # Keys that never separate lines: the seed is what a line averages over; the rest do not change
 # results (threads, progress display, logging cadence) or are paths.
@@ -73,6 +80,8 @@ def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
 def load_run(path: Path) -> Run:
     register_resolvers()  # the saved config's interpolations use them
     cfg = OmegaConf.load(path / ".hydra" / "config.yaml")
+    if not isinstance(cfg, DictConfig):
+        raise ValueError(f"it holds a {type(cfg).__name__}, not a mapping of settings")
     try:
         config = flatten(OmegaConf.to_container(cfg, resolve=True))
     except Exception:  # an unresolvable interpolation: keep what resolves
@@ -85,12 +94,18 @@ def load_run(path: Path) -> Run:
             status, error = s.get("status", "no status"), s.get("error")
         except json.JSONDecodeError:
             status, error = "unreadable status", f"{status_file} is not valid JSON"
-    evaluations = read_eval_table(path / "eval.csv") if (path / "eval.csv").exists() else []
+    evaluations = []
+    if (path / "eval.csv").exists():
+        try:
+            evaluations = read_eval_table(path / "eval.csv")
+        except (ValueError, UnicodeDecodeError) as e:  # truncated, corrupt or foreign: not a result
+            status, error = "unreadable eval.csv", str(e)
     return Run(path, config, status, error, evaluations)
 
 
-def find_runs(paths: list[Path]) -> list[Run]:
-    """Every run directory at or below `paths` (sweep directories or run directories)."""
+def find_runs(paths: list[Path], unreadable: list[str] | None = None) -> list[Run]:
+    """Every run directory at or below `paths` (sweep directories or run directories). A run whose saved
+    config cannot be read is left out, said in `unreadable` (and logged)."""
     seen, runs = set(), []
     for p in paths:
         p = Path(p)
@@ -101,7 +116,13 @@ def find_runs(paths: list[Path]) -> list[Run]:
             c = c.resolve()
             if c not in seen:
                 seen.add(c)
-                runs.append(load_run(c))
+                try:
+                    runs.append(load_run(c))
+                except UNREADABLE_CONFIG as e:  # a corrupt .hydra/config.yaml: the run's line is unknown
+                    said = f"{c / '.hydra' / 'config.yaml'} cannot be read: {(str(e).splitlines() or [type(e).__name__])[0]}"
+                    log.warning("left out: %s", said)
+                    if unreadable is not None:
+                        unreadable.append(said)
     return runs
 
 

@@ -50,7 +50,10 @@ def stratified_bootstrap(scores: np.ndarray, statistic, reps: int, seed: int = 0
 
 
 def iqm_with_ci(scores: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
-    """(IQM, 95% low, 95% high) with a stratified bootstrap over runs within tasks."""
+    """(IQM, 95% low, 95% high) with a stratified bootstrap over runs within tasks. With one run per task
+    every resample is that run, so there is no interval: (IQM, nan, nan)."""
+    if np.shape(scores)[0] < 2:
+        return iqm(scores), float("nan"), float("nan")
     columns = tuple(np.asarray(scores, dtype=np.float64).T)
     ci = _bootstrap(columns, lambda *cols: iqm(np.concatenate(cols)), reps, seed).confidence_interval
     return iqm(scores), float(ci.low), float(ci.high)
@@ -68,8 +71,11 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
 
 
 def probability_of_improvement_with_ci(x, y, reps: int = 2000, seed: int = 0) -> tuple[float, float, float]:
-    """P(X > Y) with a 95% interval that resamples the runs of X and of Y independently, per task."""
+    """P(X > Y) with a 95% interval that resamples the runs of X and of Y independently, per task; no
+    interval (nan, nan) where X or Y has one run per task."""
     x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if min(x.shape[0], y.shape[0]) < 2:
+        return probability_of_improvement(x, y), float("nan"), float("nan")
     tasks = x.shape[1]
 
     def statistic(*samples):
