@@ -158,7 +158,12 @@ def run_on_ray(planned: list[list[Path]], options, threads: int) -> None:
     import ray
 
     if not ray.is_initialized():
-        ray.init(**ray_init_arguments(options))
+        try:
+            ray.init(**ray_init_arguments(options))
+        except Exception as e:  # no cluster at that address, a token it wants, a local start that failed
+            for dirs in planned:
+                task_failed(dirs, f"Ray start (ray.init({ray_init_arguments(options)}))", e)
+            return
     task = ray.remote(num_cpus=threads, max_retries=int(options.max_num_timeout))(train_group)
     refs = [task.remote([str(d) for d in dirs]) for dirs in planned]
     log.info("ensemble launcher: %d group%s submitted as Ray tasks", len(refs), "s" * (len(refs) != 1))

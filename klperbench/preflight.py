@@ -83,6 +83,7 @@ def check_command(argv: list[str]) -> int:
         if not multirun:
             check_job(master)
             return 1
+        check_launcher_keys(hydra, overrides, master.hydra.launcher)
         check_launcher(master.hydra.launcher)
         jobs = sweep_jobs(hydra, master)
         checked: dict[tuple[str, ...], DictConfig] = {}  # jobs that differ only in the seed compose alike: check one
@@ -97,6 +98,46 @@ def check_command(argv: list[str]) -> int:
         if advice is not None:
             print(f"klperbench: note: {advice}", file=sys.stderr, flush=True)
         return len(jobs)
+
+
+def check_launcher_keys(hydra, overrides: list[str], launcher: DictConfig) -> None:
+    """A key added to hydra.launcher that its launcher does not declare (+hydra.launcher.max_members=8
+    under the basic launcher: Hydra's own error comes later, as a TypeError) is refused, naming the
+    launcher that has it."""
+    schema = OmegaConf.get_type(launcher)
+    if not dataclasses.is_dataclass(schema):
+        return
+    declared = [f.name for f in dataclasses.fields(schema) if f.name != "_target_"]
+    for key in launcher.keys():
+        if str(key) not in (*declared, "_target_"):
+            raise ConfigError(launcher_key_message(str(key), hydra, overrides, declared))
+
+
+def launcher_key_message(key: str, hydra, overrides: list[str], declared: list[str]) -> str:
+    """'unknown key hydra.launcher.K: did you mean ...? the <name> launcher has ...': another launcher
+    that has K, else a close option of this one, else another launcher's close option."""
+    chosen = [o.partition("=")[2] for o in overrides if o.lstrip("+~").partition("=")[0] == "hydra/launcher"]
+    name = chosen[-1] if chosen else "basic"
+    rest = [o for o in overrides if not o.lstrip("+~").startswith(("hydra/launcher=", f"hydra.launcher.{key}="))]
+    others = {other: _launcher_options(hydra, rest, other) for other in ("ensemble", "joblib") if other != name}
+    near = difflib.get_close_matches(key, declared, n=1, cutoff=0.6)
+    elsewhere = [(o, m[0]) for o, opts in others.items() if (m := difflib.get_close_matches(key, opts, n=1, cutoff=0.6))]
+    exact = [(o, key) for o, opts in others.items() if key in opts]
+    if exact or not near:
+        hint = "".join(f"did you mean hydra/launcher={o} (it has {k})? " for o, k in (exact or elsewhere)[:1])
+    else:
+        hint = f"did you mean hydra.launcher.{near[0]}? "
+    return f"unknown key hydra.launcher.{key}: {hint}the {name} launcher has {', '.join(declared) or 'no options'}"
+
+
+def _launcher_options(hydra, overrides: list[str], launcher: str) -> list[str]:
+    """The option names of hydra/launcher=`launcher` for this command ([] where it does not compose)."""
+    try:
+        cfg = hydra.compose_config("config", [*overrides, f"hydra/launcher={launcher}"], run_mode=RunMode.MULTIRUN,
+                                   from_shell=True)
+    except Exception:  # that launcher is not installed, or the command does not compose with it
+        return []
+    return [str(k) for k in cfg.hydra.launcher.keys() if k != "_target_"]
 
 
 def check_launcher(launcher: DictConfig) -> None:
@@ -294,9 +335,13 @@ def hydra_message(e: BaseException, hydra, overrides: list[str]) -> str:
         return _unknown_choice(group, name, list(e.options or []))
     text = str(e)
     m = _CANNOT_OVERRIDE.search(text)
+    if m and m.group(1).lstrip("+~").startswith("hydra.launcher.") and m.group(1).count(".") == 2:
+        return _unknown_launcher_key(m.group(1).lstrip("+~").rpartition(".")[2], hydra, overrides)
     if m and m.group(1).lstrip("+~").startswith("hydra."):  # Hydra's own config: say its reason, and the '+' form
         cause = str(e.__cause__ or "").splitlines()[0] if e.__cause__ else "no such key"
-        return f"could not override {m.group(1)}: {cause}; a key Hydra's config does not have yet is added with a leading '+' (+{m.group(1).lstrip('+~')}.KEY=VALUE)"
+        bare = m.group(1).lstrip("+~")
+        value = next((o.partition("=")[2] for o in overrides if o.lstrip("+~").partition("=")[0] == bare), "VALUE")
+        return f"could not override {bare}: {cause}; a key Hydra's config does not have yet is added with a leading '+' (+{bare}={value})"
     said = _unknown_key(m.group(1), hydra, overrides) if m else _path_through_a_value(hydra, overrides)
     if said:
         return said
@@ -308,6 +353,16 @@ def hydra_message(e: BaseException, hydra, overrides: list[str]) -> str:
     if merging:  # "Error merging override K=V" + the type error: say it as "K=V: <why>"
         return f"{merging.group(1)}: {'; '.join(lines[1:])}"
     return "; ".join(lines) or type(e).__name__
+
+
+def _unknown_launcher_key(key: str, hydra, overrides: list[str]) -> str:
+    """launcher_key_message for hydra.launcher.K, from the config composed without it."""
+    rest = [o for o in overrides if o.lstrip("+~").partition("=")[0] != f"hydra.launcher.{key}"]
+    try:
+        launcher = hydra.compose_config("config", rest, run_mode=RunMode.MULTIRUN, from_shell=True).hydra.launcher
+    except Exception:
+        return f"unknown key hydra.launcher.{key}"
+    return launcher_key_message(key, hydra, overrides, [str(k) for k in launcher.keys() if k != "_target_"])
 
 
 def _path_through_a_value(hydra, overrides: list[str]) -> str | None:

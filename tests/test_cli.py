@@ -214,6 +214,17 @@ PREFLIGHT = [
      "hydra.launcher.max_members must be an integer >= 1 or null (automatic), got 0", None),
     (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.groups_at_once=0"],
      "hydra.launcher.groups_at_once must be an integer >= 1 or null (automatic), got 0", None),
+    # a launcher option under a launcher that lacks it names the launcher that has it, '+' or not
+    (["-m", "seed=0,1", "hydra.launcher.max_members=8"],
+     "unknown key hydra.launcher.max_members: did you mean hydra/launcher=ensemble (it has max_members)? the basic launcher has no options", None),
+    (["-m", "seed=0,1", "+hydra.launcher.max_members=8"],
+     "unknown key hydra.launcher.max_members: did you mean hydra/launcher=ensemble (it has max_members)? the basic launcher has no options", None),
+    (["-m", "seed=0,1", "hydra/launcher=joblib", "+hydra.launcher.max_members=8"],
+     "did you mean hydra/launcher=ensemble (it has max_members)? the joblib launcher has n_jobs, backend,", None),
+    (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.max_member=8"],
+     "unknown key hydra.launcher.max_member: did you mean hydra.launcher.max_members? the ensemble launcher has max_members, groups_at_once,", None),
+    (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.n_jobs=2"], "did you mean hydra/launcher=joblib (it has n_jobs)?", None),
+    (["hydra.sweep.foo=1"], "could not override hydra.sweep.foo: Key 'foo' not in 'SweepDir'; a key Hydra's config does not have yet is added with a leading '+' (+hydra.sweep.foo=1)", None),
     (["-m", "seed=0,1", "hydra/launcher=ensembel"], "unknown hydra/launcher 'ensembel': did you mean hydra/launcher=ensemble?", None),
     (["-m", "experiment=paper_td3", "train.start_steps=2000000"], "sweep job 0 (buffer=klper seed=0): train.total_steps=600 is not above", None),
 ]

@@ -861,3 +861,36 @@ def test_the_idle_core_note_counts_only_the_jobs_left_to_train(compose, monkeypa
         assert err == ""
     else:
         assert err.startswith("klperbench: note: the basic launcher " + note), err
+
+
+def test_a_ray_that_cannot_start_leaves_every_unfinished_member_failed_and_resumable(tmp_path, monkeypatch):
+    """ray.init failing (no cluster at the address, a token it wants) is not a traceback: each group's
+    unfinished members are failed with the reason and where they resume; a finished one stays."""
+    import importlib.machinery
+    import sys
+    import types
+
+    from omegaconf import OmegaConf
+
+    from klperbench.groups import run_on_ray
+    from klperbench.rundir import read_status, write_status
+
+    def refuse(**kwargs):
+        raise ConnectionError(f"no Ray cluster at {kwargs['address']}")
+
+    fake = types.ModuleType("ray")
+    fake.__spec__ = importlib.machinery.ModuleSpec("ray", None)  # "installed", for the extra's check
+    fake.is_initialized, fake.init = (lambda: False), refuse
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    dirs = [[tmp_path / "a", tmp_path / "b"], [tmp_path / "c"]]
+    for d in sum(dirs, []):
+        d.mkdir()
+    write_status(tmp_path / "b", status="finished")
+    options = OmegaConf.create({"ray": {"address": "10.0.0.1:6379"}, "max_num_timeout": 1})
+    run_on_ray(dirs, options, threads=1)
+    for name in ("a", "c"):
+        status = read_status(tmp_path / name)
+        assert status["status"] == "failed"
+        assert status["error"] == ("its group's Ray start (ray.init({'address': '10.0.0.1:6379'})) failed "
+                                   "(no Ray cluster at 10.0.0.1:6379); it had written no checkpoint")
+    assert read_status(tmp_path / "b") == {"status": "finished"}
