@@ -179,9 +179,11 @@ class KLPER(Strategy):
 
 
 class KLPERTrueNoise(KLPER):
-    """KL to the distribution A_dot truly has when the stored action came from the current policy:
-    N(0, diag(exploration_std^2)) in the agent's action units (std 0.1 of the action scale gives
-    variance 0.01 * scale^2). `buffer.sigma` is unused."""
+    """KLPER with the reference N(0, diag(exploration std^2)) instead of N(0, sigma I).
+
+    That is the distribution A_dot truly has when the stored action came from the current policy, in
+    the agent's action units (std 0.1 of the action scale gives variance 0.01 * scale^2).
+    `buffer.sigma` is unused."""
 
     Config = TrueNoiseConfig
 
