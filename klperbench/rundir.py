@@ -15,9 +15,12 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml
+
 from klperbench import checkpoint
 from klperbench.errors import ConfigError
 from klperbench.files import write_text_atomic
+from klperbench.logging.table import read_eval_table
 
 RECORDING = "recording.rrd"
 EVAL_TABLE = "eval.csv"
@@ -64,6 +67,8 @@ def finished_status(run_dir: Path, config_yaml: str) -> dict | None:
     Raises CheckpointError if the finished run had another config (its files are left as they are).
     """
     status = read_status(run_dir)
+    if status is None and (Path(run_dir) / STATUS).exists():
+        _refuse_if_results_of_a_finished_run(Path(run_dir), config_yaml)
     if status is None or status.get("status") != "finished":
         return None
     saved = Path(run_dir) / CONFIG
@@ -74,6 +79,23 @@ def finished_status(run_dir: Path, config_yaml: str) -> dict | None:
             "Choose a new output directory for this one"
         )
     return status
+
+
+def _refuse_if_results_of_a_finished_run(run_dir: Path, config_yaml: str) -> None:
+    """status.json is unreadable (it is written atomically, so something else damaged it). If eval.csv
+    reaches the run's last step, the run had finished and deleted its checkpoints: training again
+    would start over and overwrite its results, so refuse. Otherwise the run goes on as any run
+    whose status is unknown (from its checkpoint, or from the start)."""
+    try:
+        total = int(yaml.safe_load(config_yaml)["train"]["total_steps"])
+        last = read_eval_table(run_dir / EVAL_TABLE)[-1]["env_step"]
+    except (OSError, ValueError, KeyError, IndexError, TypeError, yaml.YAMLError):
+        return
+    if last >= total and not checkpoint.checkpoint_dir(run_dir).exists():
+        raise checkpoint.CheckpointError(
+            f"{run_dir / STATUS} cannot be read, but {EVAL_TABLE} reaches the run's last step ({last}) and no checkpoint "
+            f"is left: the run had finished, and training again would overwrite its results. Repair {STATUS} "
+            '(e.g. {"status": "finished"}) or move the directory away')
 
 
 class RunDirBusy(ConfigError):
@@ -145,6 +167,8 @@ def record_failure(run_dir: Path, e: BaseException) -> None:
     restore_hydra_files(run_dir)
     if isinstance(e, RunDirBusy):
         return
+    if (Path(run_dir) / STATUS).exists() and read_status(run_dir) is None:
+        return  # damaged before this run could say anything (it writes atomically): left for the user to see
     current = (read_status(run_dir) or {}).get("status")
     if current not in ("failed", "finished"):
         write_status(Path(run_dir), status="failed", error=f"{type(e).__name__}: {e}")

@@ -116,6 +116,24 @@ def test_a_finished_run_is_reported_and_not_run_again(tmp_path, references):
     assert {f.name: f.read_text() for f in (ref / ".hydra").iterdir()} == hydra_files  # .hydra/ too (the report reads it)
 
 
+def test_a_finished_run_whose_status_is_damaged_is_not_trained_over(tmp_path, references):
+    """status.json unreadable, no checkpoint left and eval.csv at the last step: the run had finished.
+    Training again would start over and overwrite its results; refused, every file as it was."""
+    import shutil
+
+    run_dir = tmp_path / "copy"
+    shutil.copytree(references("uniform"), run_dir)
+    (run_dir / "status.json").write_text('{"status": "fini')
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file() and p.name != ".lock"}
+    r = klperbench_cli([f"resume={run_dir}"], cwd=tmp_path)
+    assert r.returncode == 2, r.stderr[-2000:]
+    (line,) = r.stderr.strip().splitlines()
+    assert line == (f"klperbench: error: {run_dir / 'status.json'} cannot be read, but eval.csv reaches the run's last step "
+                    "(1500) and no checkpoint is left: the run had finished, and training again would overwrite its "
+                    'results. Repair status.json (e.g. {"status": "finished"}) or move the directory away')
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file() and p.name != ".lock"} == before
+
+
 def test_a_finished_run_with_a_damaged_eval_table_is_refused_not_reported_as_finished(tmp_path, references):
     import shutil
 
