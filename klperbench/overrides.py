@@ -10,7 +10,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from omegaconf import ListConfig, OmegaConf
 
 from klperbench.errors import KlperbenchError
 
@@ -111,15 +111,28 @@ def expand_resume(argv: list[str]) -> list[str]:
     if not where.is_dir():
         raise KlperbenchError(f"resume={value}: no such directory; name a run directory (with .hydra/) or a sweep directory (with multirun.yaml)")
     if (where / ".hydra" / "overrides.yaml").exists():
-        saved = [str(o) for o in OmegaConf.load(where / ".hydra" / "overrides.yaml")]
+        saved = _saved_overrides(where / ".hydra" / "overrides.yaml", lambda cfg: cfg)
         rest = [a for a in rest if a not in ("-m", "--multirun")]
         return [*saved, *rest, f"hydra.run.dir={where}"]
     if (where / "multirun.yaml").exists():
-        hydra_overrides = OmegaConf.load(where / "multirun.yaml").hydra.overrides
-        task = [str(o) for o in hydra_overrides.task]
-        launcher = [str(o) for o in hydra_overrides.hydra if not str(o).startswith(("hydra.sweep.dir=", "hydra.mode="))]
+        task = _saved_overrides(where / "multirun.yaml", lambda cfg: cfg.hydra.overrides.task)
+        hydra = _saved_overrides(where / "multirun.yaml", lambda cfg: cfg.hydra.overrides.hydra)
+        launcher = [o for o in hydra if not o.startswith(("hydra.sweep.dir=", "hydra.mode="))]
         rest = [a for a in rest if a not in ("-m", "--multirun")]
         return ["-m", *task, *launcher, *rest, f"hydra.sweep.dir={where}"]
     raise KlperbenchError(
         f"resume={value}: {where} is neither a run directory (no .hydra/overrides.yaml) nor a sweep directory (no multirun.yaml)"
     )
+
+
+def _saved_overrides(path: Path, select) -> list[str]:
+    """The list of override strings that `select` picks from the YAML file `path` (what Hydra saved);
+    KlperbenchError naming the file if it is damaged."""
+    try:
+        found = select(OmegaConf.load(path))
+        if not isinstance(found, ListConfig) or not all(isinstance(o, str) for o in found):
+            raise ValueError(f"that is not a list of overrides (KEY=VALUE strings): {found!r}")
+    except Exception as e:  # a YAML error, a missing key, another type: Hydra wrote it, something else changed it
+        why = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise KlperbenchError(f"resume: {path} cannot be read ({why}); the command that made this directory is not known") from None
+    return [str(o) for o in found]

@@ -20,6 +20,7 @@ import torch
 
 from conftest import TINY, klperbench_cli
 from klperbench import checkpoint
+from klperbench.errors import KlperbenchError
 from klperbench.logging.read import read_recording
 from klperbench.logging.rerun_sink import complete_prefix_length, recording_id
 from klperbench.preemption import EXIT_REQUEUE
@@ -370,3 +371,20 @@ def test_bad_resume_arguments(tmp_path, arg, message):
     r = klperbench_cli([arg], cwd=tmp_path)
     assert r.returncode == 2
     assert message in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("file, content, why", [
+    (".hydra/overrides.yaml", "{a: 1}\n", "that is not a list of overrides (KEY=VALUE strings): {'a': 1}"),
+    (".hydra/overrides.yaml", "- seed=0\n- [1, 2]\n", "that is not a list of overrides"),
+    ("multirun.yaml", "hydra: [\n", "while parsing a flow node"),
+    ("multirun.yaml", "hydra:\n  overrides: {}\n", "Missing key task"),
+])
+def test_resume_of_a_directory_whose_saved_command_is_damaged_names_the_file(tmp_path, file, content, why):
+    from klperbench.overrides import expand_resume
+
+    (tmp_path / "d" / ".hydra").mkdir(parents=True)
+    (tmp_path / "d" / file).write_text(content)
+    with pytest.raises(KlperbenchError) as e:
+        expand_resume([f"resume={tmp_path / 'd'}"])
+    assert str(e.value).startswith(f"resume: {tmp_path / 'd' / file} cannot be read (")
+    assert why in str(e.value) and str(e.value).endswith("the command that made this directory is not known")
