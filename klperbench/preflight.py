@@ -82,6 +82,7 @@ def check_command(argv: list[str]) -> int:
         master = _compose(hydra, overrides, RunMode.MULTIRUN if multirun else RunMode.RUN)
         if not multirun:
             check_job(master)
+            _say(thread_advice([master]))
             return 1
         check_launcher_keys(hydra, overrides, master.hydra.launcher)
         check_launcher(master.hydra.launcher)
@@ -94,10 +95,25 @@ def check_command(argv: list[str]) -> int:
             except ConfigError as e:
                 raise ConfigError(f"sweep job {number} ({' '.join(_varying(job, jobs))}): {e}") from None
         check_ensemble_memory(master.hydra.launcher, configs)
-        advice = launcher_advice(master.hydra.launcher, configs, finished_runs(master))
-        if advice is not None:
-            print(f"klperbench: note: {advice}", file=sys.stderr, flush=True)
+        _say(thread_advice(configs) or launcher_advice(master.hydra.launcher, configs, finished_runs(master)))
         return len(jobs)
+
+
+def _say(note: str | None) -> None:
+    if note is not None:
+        print(f"klperbench: note: {note}", file=sys.stderr, flush=True)
+
+
+def thread_advice(configs: list[DictConfig]) -> str | None:
+    """What to say when a job asks for more torch threads than this machine has cores: the threads
+    take turns on the cores and each waits for the slowest (README "Speed": 2 threads on a shared 2-core
+    machine lost several-fold)."""
+    cores = os.cpu_count() or 1
+    asked = max((int(t) for t in (c.get("threads") for c in configs) if t is not None), default=0)
+    if asked <= cores or all(resolve_device(str(c.device)).type != "cpu" for c in configs):
+        return None
+    return (f"threads={asked} is more than this machine's {cores} cores: torch's threads would share cores and wait "
+            f"for each other; threads={cores} (or threads=null: one per core) uses every core once")
 
 
 def check_launcher_keys(hydra, overrides: list[str], launcher: DictConfig) -> None:

@@ -825,6 +825,10 @@ def test_groups_that_would_not_fit_in_memory_are_refused_with_the_size_that_fits
     (2, ["hydra/launcher=ensemble"], None),
     (2, ["hydra/launcher=joblib"], None),
     (2, ["buffer=uniform", "seed=0"], None),  # one job
+    (2, ["threads=4"], "threads=4 is more than this machine's 2 cores: torch's threads would share cores and wait "
+                       "for each other; threads=2 (or threads=null: one per core) uses every core once"),
+    (2, ["buffer=uniform", "seed=0", "threads=3"], "threads=3 is more than this machine's 2 cores"),  # a single run too
+    (8, ["threads=4"], "with 4 torch thread(s) each, so the sweep uses 4 of this machine's 8 cores"),
 ])
 def test_a_sweep_that_would_leave_cores_idle_gets_a_note_naming_the_launchers_that_use_them(compose, monkeypatch, capsys, cores, extra, note):
     from klperbench import preflight
