@@ -142,6 +142,8 @@ def keep_hydra_files(run_dir: Path) -> None:
     `resume=` would replay it. `restore_hydra_files` puts this copy back.
     """
     source, kept = Path(run_dir) / HYDRA_FILES, Path(run_dir) / ACCEPTED_HYDRA_FILES
+    if not source.is_dir():  # a run built by a script (compose() and Trainer), not by Hydra
+        return
     kept.mkdir(exist_ok=True)
     for f in source.glob("*.yaml"):
         write_text_atomic(kept / f.name, f.read_text())
