@@ -13,35 +13,33 @@ same one-line form.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import logging
 import os
-import re
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any
 
 from hydra import initialize_config_module
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper  # the sweep expansion Hydra itself uses
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.errors import MissingConfigException, OverrideParseException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from klperbench import registry
+from klperbench.composition_errors import hydra_message, launcher_key_message
 from klperbench.errors import ConfigError
 from klperbench.executor import executor
 from klperbench.grouping import groups, processes_at_once, replay_bytes
 from klperbench.rundir import read_status
-from klperbench.validation import (available_memory, check_numbers, check_precision, check_schema, near_key,
-                                   resolve_device)
+from klperbench.validation import available_memory, check_numbers, check_precision, check_schema, resolve_device
 
 # Flags after which Hydra prints or does something other than composing jobs: no preflight.
 _NOT_A_RUN = {"--help", "-h", "--hydra-help", "--info", "-i", "--shell-completion", "-sc", "--version",
               "--config-path", "-cp", "--config-name", "-cn", "--config-dir", "-cd", "--experimental-rerun"}
 _TAKES_VALUE = {"--cfg", "-c", "--package", "-p", "--info", "-i"}
+
+
 def _overrides(argv: list[str]) -> tuple[list[str], bool] | None:
     """(the overrides, whether -m was given), or None when the command composes no job."""
     overrides, multirun, skip = [], False, False
@@ -127,33 +125,6 @@ def check_launcher_keys(hydra, overrides: list[str], launcher: DictConfig) -> No
     for key in launcher.keys():
         if str(key) not in (*declared, "_target_"):
             raise ConfigError(launcher_key_message(str(key), hydra, overrides, declared))
-
-
-def launcher_key_message(key: str, hydra, overrides: list[str], declared: list[str]) -> str:
-    """'unknown key hydra.launcher.K: did you mean ...? the <name> launcher has ...': another launcher
-    that has K, else a close option of this one, else another launcher's close option."""
-    chosen = [o.partition("=")[2] for o in overrides if o.lstrip("+~").partition("=")[0] == "hydra/launcher"]
-    name = chosen[-1] if chosen else "basic"
-    rest = [o for o in overrides if not o.lstrip("+~").startswith(("hydra/launcher=", f"hydra.launcher.{key}="))]
-    others = {other: _launcher_options(hydra, rest, other) for other in ("ensemble", "joblib") if other != name}
-    near = difflib.get_close_matches(key, declared, n=1, cutoff=0.6)
-    elsewhere = [(o, m[0]) for o, opts in others.items() if (m := difflib.get_close_matches(key, opts, n=1, cutoff=0.6))]
-    exact = [(o, key) for o, opts in others.items() if key in opts]
-    if exact or not near:
-        hint = "".join(f"did you mean hydra/launcher={o} (it has {k})? " for o, k in (exact or elsewhere)[:1])
-    else:
-        hint = f"did you mean hydra.launcher.{near[0]}? "
-    return f"unknown key hydra.launcher.{key}: {hint}the {name} launcher has {', '.join(declared) or 'no options'}"
-
-
-def _launcher_options(hydra, overrides: list[str], launcher: str) -> list[str]:
-    """The option names of hydra/launcher=`launcher` for this command ([] where it does not compose)."""
-    try:
-        cfg = hydra.compose_config("config", [*overrides, f"hydra/launcher={launcher}"], run_mode=RunMode.MULTIRUN,
-                                   from_shell=True)
-    except Exception:  # that launcher is not installed, or the command does not compose with it
-        return []
-    return [str(k) for k in cfg.hydra.launcher.keys() if k != "_target_"]
 
 
 def check_launcher(launcher: DictConfig) -> None:
@@ -332,119 +303,3 @@ def check_job(cfg: DictConfig) -> None:
         agent.cls.check_config(OmegaConf.to_object(cfg.agent))  # typed, as the run will hand it over
     if usable(strategy):
         strategy.cls.check_config(OmegaConf.to_object(cfg.buffer))
-
-
-# -- Hydra's composition errors, re-said ----------------------------------------------------------------
-
-_CANNOT_OVERRIDE = re.compile(r"Could not (?:override|append to|delete from) '([^']+)'")
-_MERGING = re.compile(r"^Error merging override (\S+)$")
-_BOILERPLATE = ("Set the environment variable HYDRA_FULL_ERROR", "full_key:", "object_type=", "reference_type=",
-                "Config search path", "provider=", "To append to your config use")
-
-
-def hydra_message(e: BaseException, hydra, overrides: list[str]) -> str:
-    """One line for a Hydra composition error: what is wrong, the valid choices, a near match."""
-    if isinstance(e, OverrideParseException):
-        return f"could not parse the argument {e.override!r}: {str(e).splitlines()[0]} (see klperbench --hydra-help)"
-    if isinstance(e, MissingConfigException) and e.missing_cfg_file and "/" in e.missing_cfg_file:
-        group, _, name = e.missing_cfg_file.rpartition("/")
-        return _unknown_choice(group, name, list(e.options or []))
-    text = str(e)
-    m = _CANNOT_OVERRIDE.search(text)
-    if m and m.group(1).lstrip("+~").startswith("hydra.launcher.") and m.group(1).count(".") == 2:
-        return _unknown_launcher_key(m.group(1).lstrip("+~").rpartition(".")[2], hydra, overrides)
-    if m and m.group(1).lstrip("+~").startswith("hydra."):  # Hydra's own config: say its reason, and the '+' form
-        cause = str(e.__cause__ or "").splitlines()[0] if e.__cause__ else "no such key"
-        bare = m.group(1).lstrip("+~")
-        value = next((o.partition("=")[2] for o in overrides if o.lstrip("+~").partition("=")[0] == bare), "VALUE")
-        return f"could not override {bare}: {cause}; a key Hydra's config does not have yet is added with a leading '+' (+{bare}={value})"
-    said = _unknown_key(m.group(1), hydra, overrides) if m else _path_through_a_value(hydra, overrides)
-    if said:
-        return said
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith(_BOILERPLATE)]
-    cause = e.__cause__ or e.__context__
-    if cause is not None:
-        lines += [ln.strip() for ln in str(cause).splitlines()[:1] if ln.strip() and ln.strip() not in lines]
-    merging = _MERGING.match(lines[0]) if lines else None
-    if merging:  # "Error merging override K=V" + the type error: say it as "K=V: <why>"
-        return f"{merging.group(1)}: {'; '.join(lines[1:])}"
-    return "; ".join(lines) or type(e).__name__
-
-
-def _unknown_launcher_key(key: str, hydra, overrides: list[str]) -> str:
-    """launcher_key_message for hydra.launcher.K, from the config composed without it."""
-    rest = [o for o in overrides if o.lstrip("+~").partition("=")[0] != f"hydra.launcher.{key}"]
-    try:
-        launcher = hydra.compose_config("config", rest, run_mode=RunMode.MULTIRUN, from_shell=True).hydra.launcher
-    except Exception:
-        return f"unknown key hydra.launcher.{key}"
-    return launcher_key_message(key, hydra, overrides, [str(k) for k in launcher.keys() if k != "_target_"])
-
-
-def _path_through_a_value(hydra, overrides: list[str]) -> str | None:
-    """For an error Hydra words in its own terms (seed.x=1, agent.hidden.x=3): the first override whose
-    key goes through a value or a list, said so."""
-    for override in overrides:
-        key = override.partition("=")[0]
-        if "." in key and "/" not in key and not key.lstrip("+~").startswith("hydra."):
-            said = _unknown_key(key, hydra, overrides, missing_too=False)
-            if said:
-                return said
-    return None
-
-
-def _unknown_choice(group: str, name: str, options: list[str]) -> str:
-    near = difflib.get_close_matches(name, options, n=1, cutoff=0.5)
-    hint = f"did you mean {group}={near[0]}? " if near else ""
-    return f"unknown {group} {name!r}: {hint}valid choices: {', '.join(options)}"
-
-
-def _unknown_key(key: str, hydra, overrides: list[str], missing_too: bool = True) -> str | None:
-    """What is wrong with the dotted `key` of an override, in the config composed without it: a part of
-    it that does not exist ('unknown key K: did you mean ...? <parent> has ...'; only if `missing_too`),
-    or a part that is a value or a list, not a node with keys. None if the path itself is fine."""
-    bare = key.lstrip("+~")
-    rest = [o for o in overrides if o.partition("=")[0].lstrip("+~") != bare]
-    try:
-        cfg = hydra.compose_config("config", rest, run_mode=RunMode.MULTIRUN, from_shell=True)
-    except Exception:
-        return None
-    tree = OmegaConf.to_container(cfg, resolve=False)
-    tree.pop("hydra", None)
-    node: Any = tree
-    parts = bare.split(".")
-    for depth, part in enumerate(parts):
-        parent = ".".join(parts[:depth])
-        if not isinstance(node, dict):
-            what = "a list" if isinstance(node, list) else "a value"
-            return f"{bare}: {parent} is {what} ({node!r}), not a config node with keys"
-        if part not in node:
-            return _missing_key(bare, parent, node, tree) if missing_too else None
-        node = node[part]
-    return None
-
-
-def _missing_key(key: str, parent: str, node: dict, tree: dict) -> str:
-    """'unknown key K: did you mean ...? <parent> has ...' (K: the whole key; `parent`: its deepest part
-    that exists, `node` that part's keys)."""
-    keys = [str(k) for k in node if k != "defaults"]
-    groups = [g for g in ("agent", "buffer", "env", "experiment", "budget", "klper_reference") if not parent]
-    missing = key[len(parent) + 1:].partition(".")[0] if parent else key.partition(".")[0]
-    first = f"{parent}.{missing}" if parent else missing
-    hint = near_key(first, keys + groups, tree) or (near_key(key, [], tree) if first != key else "")
-    return f"unknown key {key}: {hint or _options_with(first)}{parent or 'the config'} has {', '.join(keys)}"
-
-
-def _options_with(key: str) -> str:
-    """'did you mean buffer=per (it has alpha)? ' for a buffer.K or agent.K that other strategies or
-    agents declare, else ''."""
-    group, _, name = key.partition(".")
-    kind = {"buffer": "strategies", "agent": "agents"}.get(group)
-    if kind is None or not name or "." in name:
-        return ""
-    entries = registry.discover()[kind].items()
-    declares = lambda cls: name in {f.name for f in dataclasses.fields(cls.Config)}  # noqa: E731
-    having = [f"{group}={n}" for n, e in entries if e.cls is not None and declares(e.cls)]
-    if not having:
-        return ""
-    return f"did you mean {' or '.join(having[:3])} ({'it has' if len(having) == 1 else 'they have'} {name})? "
