@@ -72,13 +72,15 @@ def _unknown_launcher_key(key: str, hydra, overrides: list[str]) -> str:
 
 def _path_through_a_value(hydra, overrides: list[str]) -> str | None:
     """For an error Hydra words in its own terms (seed.x=1, agent.hidden.x=3): the first override whose
-    key goes through a value or a list, said so."""
-    for override in overrides:
-        key = override.partition("=")[0]
-        if "." in key and "/" not in key and not key.lstrip("+~").startswith("hydra."):
-            said = _unknown_key(key, hydra, overrides, missing_too=False)
-            if said:
-                return said
+    key goes through a value or a list, said so. One composition, without every such override (they
+    set values; the group choices, which shape the tree, stay)."""
+    keys = {o: o.partition("=")[0] for o in overrides}
+    keyed = [o for o, k in keys.items() if "." in k and "/" not in k and not k.lstrip("+~").startswith("hydra.")]
+    tree = _tree(hydra, [o for o in overrides if o not in keyed])
+    for override in keyed if tree is not None else []:
+        said = _walk(override.partition("=")[0].lstrip("+~"), tree, missing_too=False)
+        if said:
+            return said
     return None
 
 
@@ -88,27 +90,37 @@ def _unknown_choice(group: str, name: str, options: list[str]) -> str:
     return f"unknown {group} {name!r}: {hint}valid choices: {', '.join(options)}"
 
 
-def _unknown_key(key: str, hydra, overrides: list[str], missing_too: bool = True) -> str | None:
-    """What is wrong with the dotted `key` of an override, in the config composed without it: a part of
-    it that does not exist ('unknown key K: did you mean ...? <parent> has ...'; only if `missing_too`),
-    or a part that is a value or a list, not a node with keys. None if the path itself is fine."""
+def _unknown_key(key: str, hydra, overrides: list[str]) -> str | None:
+    """What is wrong with the dotted `key` of an override, in the config composed without it (`_walk`);
+    None if the path itself is fine or that config does not compose either."""
     bare = key.lstrip("+~")
-    rest = [o for o in overrides if o.partition("=")[0].lstrip("+~") != bare]
+    tree = _tree(hydra, [o for o in overrides if o.partition("=")[0].lstrip("+~") != bare])
+    return None if tree is None else _walk(bare, tree, missing_too=True)
+
+
+def _tree(hydra, overrides: list[str]) -> dict | None:
+    """The config of `overrides` as nested dicts (interpolations unresolved, hydra's node left out)."""
     try:
-        cfg = hydra.compose_config("config", rest, run_mode=RunMode.MULTIRUN, from_shell=True)
+        cfg = hydra.compose_config("config", overrides, run_mode=RunMode.MULTIRUN, from_shell=True)
     except Exception:
         return None
     tree = OmegaConf.to_container(cfg, resolve=False)
     tree.pop("hydra", None)
+    return tree
+
+
+def _walk(key: str, tree: dict, missing_too: bool) -> str | None:
+    """A part of the dotted `key` that `tree` lacks ('unknown key K: ...', only if `missing_too`), or
+    one that is a value or a list, not a node with keys; None if the path is fine."""
     node: Any = tree
-    parts = bare.split(".")
+    parts = key.split(".")
     for depth, part in enumerate(parts):
         parent = ".".join(parts[:depth])
         if not isinstance(node, dict):
             what = "a list" if isinstance(node, list) else "a value"
-            return f"{bare}: {parent} is {what} ({node!r}), not a config node with keys"
+            return f"{key}: {parent} is {what} ({node!r}), not a config node with keys"
         if part not in node:
-            return _missing_key(bare, parent, node, tree) if missing_too else None
+            return _missing_key(key, parent, node, tree) if missing_too else None
         node = node[part]
     return None
 
