@@ -85,9 +85,11 @@ def _refuse_if_results_of_a_finished_run(run_dir: Path, config_yaml: str) -> Non
     """status.json is unreadable (it is written atomically, so something else damaged it). If eval.csv
     reaches the run's last step, the run had finished and deleted its checkpoints: training again
     would start over and overwrite its results, so refuse. Otherwise the run goes on as any run
-    whose status is unknown (from its checkpoint, or from the start)."""
+    whose status is unknown (from its checkpoint, or from the start). The last step is the one of the
+    config the run trained with (its config.yaml), else this command's."""
+    saved = run_dir / CONFIG
     try:
-        total = int(yaml.safe_load(config_yaml)["train"]["total_steps"])
+        total = int(yaml.safe_load(saved.read_text() if saved.exists() else config_yaml)["train"]["total_steps"])
         last = read_eval_table(run_dir / EVAL_TABLE)[-1]["env_step"]
     except (OSError, ValueError, KeyError, IndexError, TypeError, yaml.YAMLError):
         return

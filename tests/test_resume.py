@@ -119,14 +119,15 @@ def test_a_finished_run_is_reported_and_not_run_again(tmp_path, references):
 
 def test_a_finished_run_whose_status_is_damaged_is_not_trained_over(tmp_path, references):
     """status.json unreadable, no checkpoint left and eval.csv at the last step: the run had finished.
-    Training again would start over and overwrite its results; refused, every file as it was."""
+    Training again would start over and overwrite its results; refused, every file as it was. The last
+    step is the run's own (1500), not the command's (3000, which would not have been reached)."""
     import shutil
 
     run_dir = tmp_path / "copy"
     shutil.copytree(references("uniform"), run_dir)
     (run_dir / "status.json").write_text('{"status": "fini')
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file() and p.name != ".lock"}
-    r = klperbench_cli([f"resume={run_dir}"], cwd=tmp_path)
+    r = klperbench_cli([f"resume={run_dir}", "train.total_steps=3000"], cwd=tmp_path)
     assert r.returncode == 2, r.stderr[-2000:]
     (line,) = r.stderr.strip().splitlines()
     assert line == (f"klperbench: error: {run_dir / 'status.json'} cannot be read, but eval.csv reaches the run's last step "
@@ -178,11 +179,12 @@ def test_preemption_signal_checkpoints_and_exits_for_requeue(tmp_path, reference
     assert status["status"] == "preempted" and signal.Signals(sig).name in status["error"]
     assert 300 <= info["env_step"] < 1500 and status["env_step"] == info["env_step"]
     assert f"stopped by {signal.Signals(sig).name} after env step {info['env_step']}" in err
-    hydra_files = {f.name: f.read_text() for f in (run_dir / ".hydra").iterdir()}
-    r = klperbench_cli([f"resume={run_dir}", "seed=7"], cwd=tmp_path)  # refused: its checkpoint is of seed 0
-    assert r.returncode == 2 and "seed: 0 in the checkpoint, 7 now" in r.stderr, r.stderr[-2000:]
-    # Hydra had rewritten .hydra/ for seed 7 before the refusal: put back, so resume= replays seed 0
-    assert {f.name: f.read_text() for f in (run_dir / ".hydra").iterdir()} == hydra_files
+    if sig == signal.SIGTERM:  # (once: a refused resume is the same after either signal)
+        hydra_files = {f.name: f.read_text() for f in (run_dir / ".hydra").iterdir()}
+        r = klperbench_cli([f"resume={run_dir}", "seed=7"], cwd=tmp_path)  # refused: its checkpoint is of seed 0
+        assert r.returncode == 2 and "seed: 0 in the checkpoint, 7 now" in r.stderr, r.stderr[-2000:]
+        # Hydra had rewritten .hydra/ for seed 7 before the refusal: put back, so resume= replays seed 0
+        assert {f.name: f.read_text() for f in (run_dir / ".hydra").iterdir()} == hydra_files
     r = klperbench_cli([f"resume={run_dir}"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert f"resumed from env step {info['env_step']}" in r.stdout
