@@ -12,7 +12,6 @@ initialize_config_module, used to compose the command without the offending over
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import re
 from typing import Any
@@ -22,7 +21,7 @@ from hydra.types import RunMode
 from omegaconf import OmegaConf
 
 from klperbench import registry
-from klperbench.validation import near_key
+from klperbench.validation import declared_elsewhere, near_key
 
 
 _CANNOT_OVERRIDE = re.compile(r"Could not (?:override|append to|delete from) '([^']+)'")
@@ -133,22 +132,7 @@ def _missing_key(key: str, parent: str, node: dict, tree: dict) -> str:
     missing = key[len(parent) + 1:].partition(".")[0] if parent else key.partition(".")[0]
     first = f"{parent}.{missing}" if parent else missing
     hint = near_key(first, keys + groups, tree) or (near_key(key, [], tree) if first != key else "")
-    return f"unknown key {key}: {hint or _options_with(first)}{parent or 'the config'} has {', '.join(keys)}"
-
-
-def _options_with(key: str) -> str:
-    """'did you mean buffer=per (it has alpha)? ' for a buffer.K or agent.K that other strategies or
-    agents declare, else ''."""
-    group, _, name = key.partition(".")
-    kind = {"buffer": "strategies", "agent": "agents"}.get(group)
-    if kind is None or not name or "." in name:
-        return ""
-    entries = registry.discover()[kind].items()
-    declares = lambda cls: name in {f.name for f in dataclasses.fields(cls.Config)}  # noqa: E731
-    having = [f"{group}={n}" for n, e in entries if e.cls is not None and declares(e.cls)]
-    if not having:
-        return ""
-    return f"did you mean {' or '.join(having[:3])} ({'it has' if len(having) == 1 else 'they have'} {name})? "
+    return f"unknown key {key}: {hint or declared_elsewhere(first, registry.option_configs())}{parent or 'the config'} has {', '.join(keys)}"
 
 
 def launcher_key_message(key: str, hydra, overrides: list[str], declared: list[str]) -> str:

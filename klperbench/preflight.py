@@ -296,7 +296,8 @@ def check_job(cfg: DictConfig) -> None:
     agent = entries["agents"].get(str(cfg.agent.name))
     strategy = entries["strategies"].get(str(cfg.buffer.name))
     usable = lambda e: e is not None and e.error is None and e.cls is not None  # noqa: E731
-    check_schema(cfg, agent.cls.Config if usable(agent) else None, strategy.cls.Config if usable(strategy) else None)
+    check_schema(cfg, agent.cls.Config if usable(agent) else None, strategy.cls.Config if usable(strategy) else None,
+                 registry.option_configs())
     check_numbers(cfg)
     check_precision(str(cfg.precision), resolve_device(str(cfg.device)), cfg.get("scoring_precision"))
     if usable(agent):

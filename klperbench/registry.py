@@ -140,5 +140,11 @@ def register_configs() -> None:
     _stored = entries
 
 
+def option_configs() -> dict[str, dict[str, type]]:
+    """The Config dataclass of every usable entry, by option group: {"buffer": {"per": ...}, "agent": {...}}."""
+    return {GROUPS[kind][1]: {n: e.cls.Config for n, e in found.items() if e.cls is not None and not e.error}
+            for kind, found in discover().items()}
+
+
 def broken_entries() -> list[Entry]:
     return [e for kind in discover().values() for e in kind.values() if e.error]

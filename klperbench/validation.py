@@ -183,9 +183,24 @@ def _on_one_path(a: str, b: str) -> bool:
     return a == b or a.startswith(b + ".") or b.startswith(a + ".")
 
 
-def unknown_keys(node: Any, schema: type, path: str, tree: dict | None = None) -> list[str]:
+def declared_elsewhere(key: str, others: dict[str, dict[str, type]] | None) -> str:
+    """'did you mean buffer=per (it has alpha)? ' for a buffer.K or agent.K that other options' Config
+    dataclasses declare (`others`: option group -> option name -> Config), else ''."""
+    group, _, name = key.partition(".")
+    if not name or "." in name:
+        return ""
+    having = [f"{group}={n}" for n, config in (others or {}).get(group, {}).items()
+              if name in {f.name for f in dataclasses.fields(config)}]
+    if not having:
+        return ""
+    return f"did you mean {' or '.join(having[:3])} ({'it has' if len(having) == 1 else 'they have'} {name})? "
+
+
+def unknown_keys(node: Any, schema: type, path: str, tree: dict | None = None,
+                 others: dict[str, dict[str, type]] | None = None) -> list[str]:
     """Messages for keys of `node` (a DictConfig) that dataclass `schema` does not declare, each with
-    a near match (`near_key`; `tree`: the whole config, to look for the key elsewhere).
+    a near match (`near_key`; `tree`: the whole config, to look for the key elsewhere; `others`: the
+    other strategies' and agents' Configs, `declared_elsewhere`).
 
     Nested dataclass fields are checked recursively; free-form dict fields (env.kwargs) are not.
     """
@@ -198,9 +213,10 @@ def unknown_keys(node: Any, schema: type, path: str, tree: dict | None = None) -
         if key not in fields:
             named = _first_leaf(node[key], where)  # +eval.episodes=2 is named so, not as 'eval'
             hint = near_key(where, shown, tree) or (near_key(named, [], tree) if named != where else "")
+            hint = hint or declared_elsewhere(where, others)
             problems.append(f"unknown key {named}: {hint}{path or 'the config'} has {', '.join(shown)}")
         elif fields[key] is not None and isinstance(node[key], DictConfig):
-            problems.extend(unknown_keys(node[key], fields[key], where, tree))
+            problems.extend(unknown_keys(node[key], fields[key], where, tree, others))
     return problems
 
 
@@ -212,18 +228,20 @@ def _first_leaf(value: Any, path: str) -> str:
     return path
 
 
-def check_schema(cfg: Any, agent_config: type | None, strategy_config: type | None) -> None:
+def check_schema(cfg: Any, agent_config: type | None, strategy_config: type | None,
+                 others: dict[str, dict[str, type]] | None = None) -> None:
     """ConfigError for the first key that no schema declares (top level, train, log, env, agent, buffer).
 
     agent_config/strategy_config: the selected plugin's Config dataclass, or None when the plugin is
-    broken (its own error is reported when the run starts).
+    broken (its own error is reported when the run starts). others: every option's Config by group
+    (`registry.option_configs`), for a key that another strategy or agent has.
     """
     tree = OmegaConf.to_container(cfg, resolve=False)
     problems = unknown_keys(cfg, RunConfig, "", tree)  # agent and buffer are free (Any) here
     if agent_config is not None:
-        problems += unknown_keys(cfg.agent, agent_config, "agent", tree)
+        problems += unknown_keys(cfg.agent, agent_config, "agent", tree, others)
     if strategy_config is not None:
-        problems += unknown_keys(cfg.buffer, strategy_config, "buffer", tree)
+        problems += unknown_keys(cfg.buffer, strategy_config, "buffer", tree, others)
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise ConfigError(problems[0] + more)

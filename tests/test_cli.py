@@ -192,6 +192,7 @@ PREFLIGHT = [
     (["train.seed=3"], "unknown key train.seed: did you mean seed?", None),
     (["buffer.alpha=0.3"], "unknown key buffer.alpha: did you mean buffer=per (it has alpha)? buffer has name,", None),
     (["agent.critic_weight_decay=0.1"], "did you mean agent=ddpg (it has critic_weight_decay)?", None),
+    (["+buffer.alpha=0.3"], "unknown key buffer.alpha: did you mean buffer=per (it has alpha)? buffer has name,", None),  # the schema's path
     (["+foo=1"], "unknown key foo: the config has seed, device,", None),
     (["seed.x=1"], "seed.x: seed is a value (0), not a config node with keys", None),
     (["agent.hidden.x=3"], "agent.hidden.x: agent.hidden is a list ([", None),
