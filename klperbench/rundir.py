@@ -64,7 +64,8 @@ def last_eval(evaluations: list[dict]) -> dict | None:
 def finished_status(run_dir: Path, config_yaml: str) -> dict | None:
     """status.json of a run of this config that finished in run_dir; None if none finished there.
 
-    Raises CheckpointError if the finished run had another config (its files are left as they are).
+    Raises CheckpointError if the finished run had another config, or if its eval.csv cannot be read
+    (its files are left as they are).
     """
     status = read_status(run_dir)
     if status is None and (Path(run_dir) / STATUS).exists():
@@ -78,6 +79,11 @@ def finished_status(run_dir: Path, config_yaml: str) -> dict | None:
             f"{run_dir} holds a finished run of a different config: {'; '.join(differences[:12])}. "
             "Choose a new output directory for this one"
         )
+    try:
+        read_eval_table(Path(run_dir) / EVAL_TABLE)
+    except (OSError, ValueError) as e:  # its results are damaged: say so, never report it as finished
+        raise checkpoint.CheckpointError(f"{run_dir} is marked finished but its results cannot be read ({e}); "
+                                         "move the directory away to train the run again") from None
     return status
 
 

@@ -34,7 +34,8 @@ from klperbench.checkpoint import CheckpointError, manifest
 from klperbench.files import write_text_atomic
 from klperbench.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
 from klperbench.report.collect import find_runs, group
-from klperbench.rundir import STATUS, finished_status, read_status, restore_hydra_files, write_status
+from klperbench.logging.table import read_eval_table
+from klperbench.rundir import EVAL_TABLE, STATUS, finished_status, read_status, restore_hydra_files, write_status
 
 log = logging.getLogger("klperbench")
 
@@ -231,6 +232,11 @@ def summarize(sweep_dir: Path) -> SweepSummary:
             status, error = "unreadable status", f"{d / 'status.json'} is not valid JSON"
         if status == "running":
             status, error = "killed", "status.json still said 'running' when the sweep ended"
+        if status == "finished":
+            try:
+                read_eval_table(d / EVAL_TABLE)
+            except (OSError, ValueError) as e:  # finished once, but its results are damaged: not counted
+                status, error = "finished, results unreadable", str(e)
         jobs.append(JobState(d, status, error))
     return SweepSummary(Path(sweep_dir), jobs)
 

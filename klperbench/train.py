@@ -33,7 +33,7 @@ import torch
 from omegaconf import DictConfig
 
 from klperbench import checkpoint, faults, validation
-from klperbench.errors import DivergenceError, KlperbenchError
+from klperbench.errors import DivergenceError
 from klperbench.evaluation import evaluate
 from klperbench.files import write_text_atomic
 from klperbench.logging.metrics import MetricBuffer
@@ -144,12 +144,7 @@ class Trainer:
             return False
         log.info("%s already finished in %s; not training again", r.label, r.run_dir)
         restore_hydra_files(r.run_dir)  # .hydra/ as the run that trained here had it, not this visit's
-        try:
-            evaluations = read_eval_table(r.run_dir / EVAL_TABLE)
-        except (OSError, ValueError) as e:  # its results are damaged: say so, never report it as finished
-            raise KlperbenchError(f"{r.run_dir} is marked finished but its results cannot be read ({e}); "
-                                  "move the directory away to train the run again") from None
-        r.result = RunResult(r.run_dir, r.run_dir / RECORDING, evaluations,
+        r.result = RunResult(r.run_dir, r.run_dir / RECORDING, read_eval_table(r.run_dir / EVAL_TABLE),
                              float(status.get("steps_per_second", 0.0)), already_finished=True)
         return True
 

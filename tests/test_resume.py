@@ -390,3 +390,20 @@ def test_resume_of_a_directory_whose_saved_command_is_damaged_names_the_file(tmp
         expand_resume([f"resume={tmp_path / 'd'}"])
     assert str(e.value).startswith(f"resume: {tmp_path / 'd' / file} cannot be read (")
     assert why in str(e.value) and str(e.value).endswith("the command that made this directory is not known")
+
+
+def test_a_sweep_counts_a_finished_run_with_damaged_results_as_not_finished(tmp_path):
+    """The sweep's own path (finished_status in the driver, the summary) says what a single run says."""
+    from klperbench.rundir import finished_status, write_status
+    from klperbench.sweep import summarize
+
+    run_dir = tmp_path / "sweep" / "0_td3_uniform_pendulum_seed0"
+    (run_dir / ".hydra").mkdir(parents=True)
+    write_status(run_dir, status="finished")
+    (run_dir / "eval.csv").write_text("env_step,return_mean\n0,1.0\n1000,")
+    with pytest.raises(checkpoint.CheckpointError, match=r"is marked finished but its results cannot be read \(.*eval\.csv, line 3: no return_mean\)"):
+        finished_status(run_dir, "seed: 0\n")
+    summary = summarize(tmp_path / "sweep")
+    (job,) = summary.jobs
+    assert job.status == "finished, results unreadable" and "line 3: no return_mean" in job.error
+    assert summary.exit_code == 1 and "0 of 1 jobs finished, 1 did not" in summary.text()
