@@ -167,8 +167,10 @@ def test_multirun_across_families(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     dirs = sorted(p.parent for p in tmp_path.glob("outputs/multirun/*/*/status.json"))
     assert [d.name.split("_seed")[0].split("_", 3)[-1] for d in dirs] == ["inverted_pendulum", "cartpole-swingup", "fetch-reach"]
+    assert "[absl]" not in r.stdout + r.stderr  # dm_control's INFO lines on import, silenced in envs/dmc.py
     for d in dirs:
         assert '"finished"' in (d / "status.json").read_text()
+        assert "[absl]" not in (d / "klperbench.log").read_text()
         rec = read_recording(d / "recording.rrd")
         table = read_eval_table(d / "eval.csv")
         assert rec.scalars["eval/return"][1].tolist() == [row["return_mean"] for row in table]

@@ -21,6 +21,7 @@ the semantics the benchmark needs, with no extra dependency.
 from __future__ import annotations
 
 import difflib
+import logging
 import os
 
 import gymnasium as gym
@@ -31,6 +32,9 @@ from klperbench.errors import ConfigError
 # klperbench never renders; without this, importing dm_control probes GLFW and warns that there is
 # no display. A MUJOCO_GL the user set (egl, osmesa) is kept.
 os.environ.setdefault("MUJOCO_GL", "disable")
+# Importing dm_control logs two INFO lines through absl (the OpenGL backend, MuJoCo's version) into
+# every run's log; they say nothing about the run. Its warnings and errors still come through.
+logging.getLogger("absl").setLevel(logging.WARNING)
 
 
 def suite_tasks() -> list[tuple[str, str]]:
