@@ -7,7 +7,7 @@ import platform
 
 def cpu_model() -> str:
     """The CPU model from /proc/cpuinfo and the kernels its bf16 matmuls run on (speed figures are
-    only comparable on the same model; bf16's gain depends on AMX, README "Speed")."""
+    only comparable on the same model; bf16's gain depends on AMX, README "Speed" and benchmarks/README.md)."""
     return f"{cpu_name()} (bf16 matmuls: {bf16_kernels()})"
 
 

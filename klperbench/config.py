@@ -56,13 +56,13 @@ class RunConfig:
     # cores (13.7 vs 95.7 steps/s measured). null: torch's default (one per core).
     threads: Optional[int] = 1
     # fp32, or bf16: autocast on the update's forward passes (weights, Adam state and the KL scores
-    # stay fp32/float64). Off by default until learning parity is shown (README, "Speed"). fp64: every
+    # stay fp32/float64). Off by default until learning parity is shown (README, "Ensembles"). fp64: every
     # network in float64, the verification mode (an ensemble member equals its solo run).
     precision: str = "fp32"
     # The precision of the policy passes that only rank candidates (KLPER's scoring pass over its N*b
     # states; a strategy's SampleContext.policy): null = `precision`. bf16 under precision=fp32 picks
     # the candidate fp32 scoring picks in 99.8% of updates at about a third of the pass's cost, while
-    # every pass that trains stays fp32 (README, "Speed"); needs bf16 instructions, as precision=bf16.
+    # every pass that trains stays fp32 (README, "Ensembles"); needs bf16 instructions, as precision=bf16.
     scoring_precision: Optional[str] = None
     deterministic: bool = True  # torch.use_deterministic_algorithms (same seed, same run)
     # A run directory (or a sweep directory) to continue: its own overrides are used, see cli.py

@@ -104,8 +104,8 @@ def _say(note: str | None) -> None:
 
 def thread_advice(configs: list[DictConfig]) -> str | None:
     """What to say when a job asks for more torch threads than this machine has cores: the threads
-    take turns on the cores and each waits for the slowest (README "Speed": 2 threads on a shared 2-core
-    machine lost several-fold)."""
+    take turns on the cores and each waits for the slowest (README "Parallel multirun": 2 threads on a
+    shared 2-core machine lost several-fold)."""
     cores = os.cpu_count() or 1
     asked = max((int(t) for t in (c.get("threads") for c in configs) if t is not None), default=0)
     if asked <= cores or all(resolve_device(str(c.device)).type != "cpu" for c in configs):

@@ -143,7 +143,7 @@ def attempt(failures: dict, m: Member, work):
 def policy_actions(g: Group, states: dict[int, torch.Tensor]) -> dict[int, torch.Tensor]:
     """pi_k(states_k) for the listed members, one batched actor pass per distinct shape of states, in
     the group's scoring precision (scoring_precision, else precision; in bf16 KLPER picks the fp32
-    choice in >= 99% of updates, README "Speed")."""
+    choice in >= 99% of updates, README "Ensembles")."""
     out, by_shape = {}, {}
     for k, s in states.items():
         by_shape.setdefault(tuple(s.shape), []).append(k)

@@ -72,7 +72,7 @@ class Trainer:
         first = runs[0].run_cfg
         # Subnormal floats (below 1.2e-38: Adam's second moments of tiny gradients, small activations)
         # take a slow microcode path on x86 CPUs: with them, a solo TD3 update on Hopper-v5 took 7.1 ms
-        # instead of 5.3 ms (README, "Speed"). Flushing them to zero, as TensorFlow and XLA do on CPUs
+        # instead of 5.3 ms (benchmarks/README.md). Flushing them to zero, as TensorFlow and XLA do on CPUs
         # by default, changes no value that matters; set before the thread pool starts, which inherits it.
         torch.set_flush_denormal(True)
         if first.threads is not None:
@@ -83,7 +83,7 @@ class Trainer:
         # member-equals-solo tests would differ if one did), and the fill is paid on every update: oneDNN's
         # fused linear allocates its outputs so, and KLPER's scoring pass makes two (N*b, 256) of them
         # per update (0.12 ms of its 1.2 ms: about 0.01 of KLPER/uniform solo, 0.03 in a bf16 group of 8;
-        # README "Speed").
+        # benchmarks/README.md).
         torch.utils.deterministic.fill_uninitialized_memory = False
         for r in runs:
             r.build()
@@ -93,7 +93,7 @@ class Trainer:
                      "(100k steps, 3 seeds; README, Ensembles); other agents, strategies and budgets are not compared yet")
         elif first.scoring_precision == "bf16":
             log.info("scoring_precision=bf16: candidates are ranked by a bf16 actor (KLPER picks the fp32 choice in 99.8%% "
-                     "of updates, README Speed); every pass that trains stays %s", self.precision)
+                     "of updates, README Ensembles); every pass that trains stays %s", self.precision)
         slow = validation.bf16_speed_warning(self.precision, first.scoring_precision, self.device)
         if slow:
             log.warning(slow)

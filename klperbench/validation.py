@@ -63,7 +63,7 @@ def onednn_uses_amx() -> bool:
 def bf16_speed_warning(precision: str, scoring: str | None, device: torch.device) -> str | None:
     """Why bf16 may cost speed here, where a run asks for it on a CPU whose oneDNN has no AMX; else None.
 
-    Measured on an AMX Xeon with oneDNN capped at avx512_core_bf16 (README, "Speed"): bf16 was slower
+    Measured on an AMX Xeon with oneDNN capped at avx512_core_bf16 (benchmarks/README.md): bf16 was slower
     than fp32, not faster. On AMD Zen 4 (avx512_bf16, no AMX) issue 11 reports bf16 about 2x faster in
     the update alone, so this is a reason to measure, not an error."""
     asked = [key for key, value in (("precision", precision), ("scoring_precision", scoring)) if value == "bf16"]
@@ -71,7 +71,7 @@ def bf16_speed_warning(precision: str, scoring: str | None, device: torch.device
         return None
     return (f"{' and '.join(f'{key}=bf16' for key in asked)} on a CPU without AMX (avx512_bf16 kernels only): on "
             "an AMX Xeon capped at avx512_core_bf16, bf16 was slower than fp32 (the stacked update 1.5-2.0x per "
-            "member, KLPER's bf16 scoring 0.56x uniform against 0.62x in fp32; README, Speed), while AMD Zen 4 is "
+            "member, KLPER's bf16 scoring 0.56x uniform against 0.62x in fp32; benchmarks/README.md), while AMD Zen 4 is "
             "reported about 2x faster; measure this CPU before a sweep: python benchmarks/interleaved_speed.py "
             "--arms uniform,uniform:precision=bf16,klper,klper:scoring_precision=bf16")
 

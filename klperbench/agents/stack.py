@@ -54,7 +54,7 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, 
             # In place on the matmul's output (whose backward does not need it; ReLU's and Tanh's use
             # their own output, so a second activation in a row may not overwrite it): a new (K, n, 256)
             # tensor per activation was a pass over fresh memory, 3.5x slower than in place at K = 8
-            # (README "Speed").
+            # (benchmarks/README.md).
             if ours:
                 x = torch.relu_(x) if kind is nn.ReLU else torch.tanh_(x)
             else:
@@ -116,7 +116,7 @@ def fused_ranking_mlp(activations: list[str], params: list[torch.Tensor], x: tor
     baddbmm then relu exactly; a Tanh is rounded once instead of twice (autocast rounds its input to
     bf16 first), so actions differ from the unfused pass by at most one bf16 ulp (in 18% of them at
     a random initialisation). What it saves is the activations' own passes over the (n, 256) hidden
-    states, which cost as much as the bf16 matmul (README, "Speed"). `members`: the stacked members
+    states, which cost as much as the bf16 matmul (benchmarks/README.md). `members`: the stacked members
     x's slices belong to (default: all, in order), so a pass over some members copies no weights."""
     op, x = linear_pointwise(), x.to(torch.bfloat16)
     out = []
@@ -234,7 +234,7 @@ class StackedModule:
     def ranking(self) -> "StackedModule":
         """The same networks with the last Linear under autocast too (bf16 output under precision=bf16):
         for KLPER's scoring pass, whose candidates' ranking under a whole-bf16 actor agrees with fp32
-        in 99.8% of updates (benchmarks/klper_bf16_agreement.py, README "Speed"). No training pass uses it."""
+        in 99.8% of updates (benchmarks/klper_bf16_agreement.py, benchmarks/README.md). No training pass uses it."""
         view = copy.copy(self)
         view.fp32_head = False
         return view
