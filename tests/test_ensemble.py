@@ -692,7 +692,7 @@ def test_cluster_groups_run_as_submitit_jobs_and_a_requeued_group_resumes_exactl
     import time
     from pathlib import Path
 
-    args = ["-m", *TINY, "threads=1", "buffer=uniform,per", "seed=0", "train.total_steps=2400", "train.checkpoint_every=1000",
+    args = ["-m", *TINY, "threads=1", "buffer=uniform,per", "seed=0", "train.total_steps=1500", "train.checkpoint_every=1000",
             "hydra/launcher=ensemble", "hydra.launcher.max_members=2"]
     here = tmp_path / "here"
     assert klperbench_cli([*args, f"hydra.sweep.dir={here}"], tmp_path).returncode == 0
@@ -718,7 +718,7 @@ def test_cluster_groups_run_as_submitit_jobs_and_a_requeued_group_resumes_exactl
     assert "Caught signal SIGUSR2" in logs and "requeueing it through submitit" in logs
     for d in sorted(p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith(".")):
         status = json.loads((d / "status.json").read_text())
-        assert status["status"] == "finished" and 300 <= status["resumed_from"] < 2400 and status["members_together"] == 2
+        assert status["status"] == "finished" and 300 <= status["resumed_from"] < 1500 and status["members_together"] == 2
         assert (d / "eval.csv").read_text() == (here / d.name / "eval.csv").read_text()
 
 
@@ -737,7 +737,7 @@ def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp
     from pathlib import Path
 
     args = ["-m", *TINY, "threads=1", "env=inverted_pendulum,pendulum", "buffer=uniform,per", "seed=0", "hydra/launcher=ensemble",
-            "hydra.launcher.max_members=2", "train.total_steps=3000", "train.checkpoint_every=1000"]
+            "hydra.launcher.max_members=2", "train.total_steps=1500", "train.checkpoint_every=500"]
     here = tmp_path / "here"
     assert klperbench_cli([*args, f"hydra.sweep.dir={here}"], tmp_path).returncode == 0
     sweep = tmp_path / "ray"
@@ -752,7 +752,7 @@ def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp
     while killed is None and time.time() < deadline and driver.poll() is None:
         tables = sweep.glob("*/status.json") if sweep.exists() else []
         pendulum = [json.loads(t.read_text()) for t in tables if is_pendulum(t.parent.name)]
-        if len(pendulum) == 2 and all(s.get("status") == "running" and s.get("env_step", 0) >= 1200 for s in pendulum):
+        if len(pendulum) == 2 and all(s.get("status") == "running" and s.get("env_step", 0) >= 700 for s in pendulum):
             workers = subprocess.run(["pgrep", "-f", "ray::train_group"], capture_output=True, text=True).stdout.split()
             for pid in map(int, workers):  # the pendulum group's worker: the parent of the child training it
                 children = subprocess.run(["pgrep", "-a", "-P", str(pid)], capture_output=True, text=True).stdout
@@ -770,7 +770,7 @@ def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp
     for name in runs:
         status = json.loads((sweep / name / "status.json").read_text())
         assert status["status"] == "finished" and status["members_together"] == 2
-        assert (status["resumed_from"] in (1000, 2000)) if is_pendulum(name) else status["resumed_from"] is None, (name, status)
+        assert (status["resumed_from"] in (500, 1000)) if is_pendulum(name) else status["resumed_from"] is None, (name, status)
         assert (sweep / name / "eval.csv").read_text() == (here / name / "eval.csv").read_text()
 
 

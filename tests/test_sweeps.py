@@ -92,7 +92,7 @@ def test_cluster_launchers_give_the_basic_launchers_results(tmp_path, basic_swee
 
 def test_submitit_requeues_a_preempted_job_which_resumes_exactly(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
-    args = [*SMALL, "buffer=per", "train.total_steps=2400", "train.checkpoint_every=1000"]
+    args = [*SMALL, "buffer=per", "train.total_steps=1500", "train.checkpoint_every=1000"]
     ref = tmp_path / "ref"
     r = klperbench_cli([*args, f"hydra.run.dir={ref}"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -117,7 +117,7 @@ def test_submitit_requeues_a_preempted_job_which_resumes_exactly(tmp_path):
     assert driver.returncode == 0, err[-3000:]
     (job,) = job_dirs(sweep).values()
     s = status(job)
-    assert s["status"] == "finished" and 300 <= s["resumed_from"] < 2400
+    assert s["status"] == "finished" and 300 <= s["resumed_from"] < 1500
     logs = "".join(p.read_text() for p in sweep.glob(".submitit/*/*_log.err"))
     assert "Caught signal SIGUSR2" in logs and "stopped by SIGUSR2" in logs
     assert (job / "eval.csv").read_text() == (ref / "eval.csv").read_text()
