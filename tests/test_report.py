@@ -270,6 +270,23 @@ def test_corrupt_files_are_named_and_left_out_never_averaged(sweep, tmp_path):
     assert uniform["runs"] == 1 and np.isnan(uniform["ci_low"]) and np.isnan(uniform["ci_high"])
     assert "| td3 uniform | 1 x 2 | " in (tmp_path / "report" / "aggregate.md").read_text()
     assert "[n/a]" in (tmp_path / "report" / "aggregate.md").read_text()
+    assert report.damaged == 4  # two eval.csv, one config.yaml, one recording
+
+
+def test_the_report_command_exits_1_when_it_left_damaged_files_out(sweep, tmp_path, capsys):
+    from klperbench.report.cli import main
+
+    main([str(sweep), "-o", str(tmp_path / "intact"), "--bootstrap", "50", "--no-screenshot"])  # returns: exit 0
+    assert "error" not in capsys.readouterr().err
+    (sweep / "2_hopper_uniform_2" / "recording.rrd").write_bytes(b"hello, not an rrd")
+    with pytest.raises(SystemExit) as exit_:
+        main([str(sweep), "-o", str(tmp_path / "report"), "--bootstrap", "50", "--no-screenshot"])
+    out, err = capsys.readouterr()
+    assert exit_.value.code == 1
+    assert "note: UNREADABLE: " in out and "recording.rrd cannot be read: Not an RRD file" in out
+    assert err.splitlines()[-1] == (f"klperbench-report: error: 1 damaged file, each named in a note above and left out of every "
+                                    f"number and figure; the report at {tmp_path / 'report' / 'index.html'} covers the intact runs only")
+    assert (tmp_path / "report" / "index.html").exists()  # written, and the exit says what it lacks
 
 
 @pytest.mark.parametrize("content,why", [

@@ -30,7 +30,7 @@ import numpy as np
 from klperbench.report import plots, stats, viewer
 from klperbench.errors import RecordingError
 from klperbench.logging.read import read_recording
-from klperbench.report.collect import Line, Run, find_runs, group, label_of
+from klperbench.report.collect import DAMAGED, Line, Run, find_runs, group, label_of
 
 log = logging.getLogger("klperbench.report")
 
@@ -47,10 +47,17 @@ class Report:
     improvement: list[dict] = field(default_factory=list)
     screenshot: tuple[Path, str] | None = None  # (png, run name)
     unreadable_recordings: set[Path] = field(default_factory=set)  # left out of curves, screenshot, commands
+    unreadable_configs: list[str] = field(default_factory=list)  # runs in no line, each said with its file
+    damaged_runs: list[Path] = field(default_factory=list)  # an unreadable eval.csv or status.json: INCOMPLETE
 
     def viewable(self, run: Run) -> bool:
         """Whether `run` has a recording that the report could read (or has not tried to yet)."""
         return run.recording.exists() and run.recording not in self.unreadable_recordings
+
+    @property
+    def damaged(self) -> int:
+        """How many files the report could not read (each named in its notes): the command exits 1 if any."""
+        return len(self.unreadable_configs) + len(self.damaged_runs) + len(self.unreadable_recordings)
 
 
 def _umask() -> int:
@@ -174,7 +181,8 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
     out.parent.mkdir(parents=True, exist_ok=True)  # -o docs/new/report: made, so the rename below stays on one filesystem
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a report is for colleagues to read
-    report = Report(out, lines, reps)
+    report = Report(out, lines, reps, unreadable_configs=unreadable)
+    report.damaged_runs = [r.path for r in runs if r.status in DAMAGED]
     _notes_on_completeness(runs, lines, report.notes)
     report.notes[1:1] = [f"UNREADABLE: {said}; that run is in no line." for said in unreadable]  # after the count
 

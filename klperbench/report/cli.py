@@ -32,6 +32,11 @@ def main(argv: list[str] | None = None) -> None:
     print(f"klperbench-report: {n_runs} runs in {len(report.lines)} lines; report: {out / 'index.html'}")
     for note in report.notes:
         print(f"  note: {note}")
+    if report.damaged:  # a corrupt file is bad input: the report of the intact runs stands, the exit says so
+        n = report.damaged
+        print(f"klperbench-report: error: {n} damaged file{'s' * (n != 1)}, each named in a note above and left out of "
+              f"every number and figure; the report at {out / 'index.html'} covers the intact runs only", file=sys.stderr)
+        raise SystemExit(1)
 
 
 if __name__ == "__main__":

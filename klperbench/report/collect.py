@@ -24,6 +24,8 @@ from klperbench.logging.table import read_eval_table
 
 log = logging.getLogger("klperbench")
 
+UNREADABLE_STATUS, UNREADABLE_EVAL = "unreadable status", "unreadable eval.csv"  # a run's status when its file is damaged
+DAMAGED = (UNREADABLE_STATUS, UNREADABLE_EVAL)
 UNREADABLE_CONFIG = (OSError, ValueError, yaml.YAMLError, OmegaConfBaseException)  # what a broken config.yaml raises
 
 # Keys that never separate lines: the seed is what a line averages over; the rest do not change
@@ -93,13 +95,13 @@ def load_run(path: Path) -> Run:
             s = json.loads(status_file.read_text())
             status, error = s.get("status", "no status"), s.get("error")
         except json.JSONDecodeError:
-            status, error = "unreadable status", f"{status_file} is not valid JSON"
+            status, error = UNREADABLE_STATUS, f"{status_file} is not valid JSON"
     evaluations = []
     if (path / "eval.csv").exists():
         try:
             evaluations = read_eval_table(path / "eval.csv")
         except (ValueError, UnicodeDecodeError) as e:  # truncated, corrupt or foreign: not a result
-            status, error = "unreadable eval.csv", str(e)
+            status, error = UNREADABLE_EVAL, str(e)
     return Run(path, config, status, error, evaluations)
 
 
