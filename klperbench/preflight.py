@@ -26,7 +26,8 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from klperbench import registry
+from klperbench import envs, registry
+from klperbench.envs import naming
 from klperbench.composition_errors import hydra_message, launcher_key_message
 from klperbench.errors import ConfigError
 from klperbench.executor import executor
@@ -80,6 +81,7 @@ def check_command(argv: list[str]) -> int:
         master = _compose(hydra, overrides, RunMode.MULTIRUN if multirun else RunMode.RUN)
         if not multirun:
             check_job(master)
+            check_task_name(hydra, master)
             _say(thread_advice([master]))
             return 1
         check_launcher_keys(hydra, overrides, master.hydra.launcher)
@@ -262,6 +264,7 @@ def _check_sweep_job(hydra, master: DictConfig, job: list[str], checked: dict) -
     except Exception as e:
         raise ConfigError(hydra_message(e, hydra, job)) from None
     check_job(cfg)
+    check_task_name(hydra, cfg)
     checked[key] = cfg
     return cfg
 
@@ -285,6 +288,26 @@ def _varying(job: list[str], jobs: list[list[str]]) -> list[str]:
     """The overrides of `job` that differ between jobs (what tells it apart), else all of them."""
     varying = [o for i, o in enumerate(job) if any(len(j) != len(job) or j[i] != o for j in jobs)]
     return varying or job
+
+
+def check_task_name(hydra, cfg: DictConfig) -> None:
+    """A named env preset made to train another task keeps its name, so its runs would be filed and
+    reported as the preset's task (`env=hopper env.id=Walker2d-v5`): refused (envs/naming.py)."""
+    def preset(name: str) -> dict | None:  # as written in conf/env, interpolations unresolved
+        found = hydra.config_loader.repository.load_config(f"env/{name}")
+        return None if found is None else OmegaConf.to_container(found.config, resolve=False)
+
+    choice = str(cfg.hydra.runtime.choices.get("env"))
+    chosen = preset(choice)
+    if chosen is None or naming.names_itself(chosen):
+        return
+    env = OmegaConf.to_container(cfg.env, resolve=True)
+    if not any(k in chosen and env.get(k) != chosen[k] for k in naming.IDENTITY) or not envs.task_exists(env):
+        return  # the same task; or none at all, which making it names with near matches (env.id=Hoper-v5)
+    presets = {name: preset(name) for name in hydra.config_loader.get_group_options("env")}
+    error = naming.renamed_task(env, choice, presets)
+    if error:
+        raise ConfigError(error)
 
 
 def check_job(cfg: DictConfig) -> None:

@@ -150,8 +150,16 @@ BAD_INPUTS = [
     (["seed=4-0"], "seed=4-0", "A <= B"),
     (["seed=a-b"], "'a-b' is not an integer", None),
     (["seed=1.5"], "'1.5' is not an integer", None),
-    (["env.id=CartPole-v1"], "Discrete(2)", "Box"),
-    (["env.id=Hoper-v5"], "not a registered Gymnasium environment", "Hopper-v5"),
+    (["env=gymnasium", "env.id=CartPole-v1"], "Discrete(2)", "Box"),
+    (["env.id=Hoper-v5"], "not a registered Gymnasium environment", "Hopper-v5"),  # a typo: named as one, not as a rename
+    # another task under a named preset's name would be filed and averaged as that preset's task
+    (["env.id=Walker2d-v5"], "env.id=Walker2d-v5 changes the task of env=inverted_pendulum (id InvertedPendulum-v5), but its "
+     "runs would still be named 'inverted_pendulum' and averaged with inverted_pendulum's in reports; use env=walker2d, "
+     "env=gymnasium env.id=Walker2d-v5 (named by the task itself), or name the task: env.name=NAME", None),
+    (["env=walker-walk", "env.task=run"], "env.task=run changes the task of env=walker-walk (task walk)", "use env=walker-run, "
+     "env=dmc env.domain=walker env.task=run (named by the task itself)"),
+    (["-m", "env.id=InvertedPendulum-v5,Hopper-v5"], "sweep job 1 (env.id=Hopper-v5): env.id=Hopper-v5 changes the task of "
+     "env=inverted_pendulum", "use env=hopper, env=gymnasium env.id=Hopper-v5"),
     (["device=tpu"], "device='tpu'", "cpu, cuda"),
     (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper, klper_max", None),
     (["+buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma?", None),

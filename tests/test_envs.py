@@ -194,3 +194,42 @@ def test_a_maze_leaves_no_model_file_in_the_temp_dir(compose, name, tmp_path, mo
     env.reset(seed=1)
     _, reward, *_ = env.step(env.action_space.sample())
     assert np.isfinite(reward)
+
+
+def conf_env_presets() -> dict[str, dict]:
+    import yaml
+
+    from conftest import ROOT
+
+    return {p.stem: yaml.safe_load(p.read_text()) for p in sorted((ROOT / "conf" / "env").glob("*.yaml"))}
+
+
+def test_a_named_preset_made_to_train_another_task_is_caught_with_the_presets_that_name_it():
+    from klperbench.envs.naming import renamed_task
+
+    presets = conf_env_presets()
+    hopper = dict(presets["hopper"])
+    assert renamed_task(hopper, "hopper", presets) is None  # the preset as it is
+    assert renamed_task({**hopper, "id": "Hopper-v4", "name": "hopper-v4"}, "hopper", presets) is None  # renamed with it
+    assert renamed_task({"name": "Ant-v5", "family": "gymnasium", "id": "Ant-v5"}, "gymnasium", presets) is None  # named by its id
+    assert renamed_task({**hopper, "kwargs": {"ctrl_cost_weight": 0.0}}, "hopper", presets) is None  # the same task, other settings
+    assert renamed_task({**hopper, "id": "Hopper-v4"}, "hopper", presets) == (
+        "env.id=Hopper-v4 changes the task of env=hopper (id Hopper-v5), but its runs would still be named 'hopper' and "
+        "averaged with hopper's in reports; use env=gymnasium env.id=Hopper-v4 (named by the task itself), or name the task: "
+        "env.name=NAME")
+    walk = dict(presets["walker-walk"])
+    said = renamed_task({**walk, "domain": "cheetah", "task": "run"}, "walker-walk", presets)
+    assert said.startswith("env.domain=cheetah env.task=run changes the task of env=walker-walk (domain walker, task walk)")
+    assert said.endswith("use env=cheetah-run, env=dmc env.domain=cheetah env.task=run (named by the task itself), or name "
+                         "the task: env.name=NAME")
+    said = renamed_task({**presets["fetch-reach"], "id": "FetchPushDense-v4"}, "fetch-reach", presets)
+    assert "use env=fetch-push, env=robotics env.id=FetchPushDense-v4 (named by the task itself)" in said
+
+
+def test_task_exists_in_each_family_without_making_it():
+    from klperbench.envs import task_exists
+
+    assert task_exists({"family": "gymnasium", "id": "Walker2d-v5"}) and not task_exists({"family": "gymnasium", "id": "Hoper-v5"})
+    assert task_exists({"family": "dmc", "domain": "walker", "task": "run"})
+    assert not task_exists({"family": "dmc", "domain": "walker", "task": "fly"})
+    assert task_exists({"family": "robotics", "id": "FetchPushDense-v4"}) and not task_exists({"family": "robotics", "id": None})

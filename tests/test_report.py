@@ -134,6 +134,23 @@ def test_runs_with_different_budgets_are_never_averaged(tmp_path):
     assert any("different budgets" in n for n in report.notes)
 
 
+def test_env_settings_that_differ_within_a_task_are_separate_lines_and_tasks_stay_one_line_each(tmp_path):
+    """walker-walk at action_repeat 1 and 2 is two lines, never one average; the env keys that differ
+    between tasks (id, domain, family) say which task, and label no line."""
+    root = tmp_path / "sweep"
+    for seed in (0, 1):
+        make_run(root, f"r1_{seed}", ["env=walker-walk", "buffer=uniform", f"seed={seed}"], [1, 2, 3, 4])
+        make_run(root, f"r2_{seed}", ["env=walker-walk", "buffer=uniform", f"seed={seed}", "env.action_repeat=2"], [10, 20, 30, 40])
+        make_run(root, f"h_{seed}", ["env=hopper", "buffer=uniform", f"seed={seed}"], [5, 6, 7, 8 + seed])
+    report = build([root], tmp_path / "report", reps=50)
+    lines = {(l.task, l.label): [r.path.name for r in l.runs] for l in report.lines}
+    assert lines == {("hopper", "td3 uniform"): ["h_0", "h_1"],
+                     ("walker-walk", "td3 uniform env.action_repeat=1"): ["r1_0", "r1_1"],
+                     ("walker-walk", "td3 uniform env.action_repeat=2"): ["r2_0", "r2_1"]}
+    rows = {(r["task"], r["line"]): r for r in read_csv(tmp_path / "report" / "results.csv")}
+    assert float(rows[("walker-walk", "td3 uniform env.action_repeat=2")]["final_mean"]) == 40.0
+
+
 def test_ablation_plot_when_runs_differ_in_n(tmp_path):
     root = tmp_path / "sweep"
     for n in (1, 4, 16):

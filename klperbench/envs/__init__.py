@@ -75,6 +75,20 @@ def _make_gymnasium(cfg: EnvConfig, kwargs: dict) -> gym.Env:
         raise ConfigError(f"env.id={cfg.id!r} rejected env.kwargs={kwargs}: {e}") from None
 
 
+def task_exists(env: dict) -> bool:
+    """Whether the task `env` (a resolved env config) names is one its family offers, found without
+    making it; imports the family's library, as making the task would."""
+    if env.get("family") == "dmc":
+        from klperbench.envs.dmc import suite_tasks
+
+        return (env.get("domain"), env.get("task")) in suite_tasks()
+    if env.get("family") == "robotics":
+        import gymnasium_robotics
+
+        gym.register_envs(gymnasium_robotics)
+    return bool(env.get("id")) and env["id"] in gym.registry
+
+
 def make_env(cfg: EnvConfig, seed: int | None = None) -> gym.Env:
     """Build the task and check that it is one TD3/DDPG can learn: flat Box observations, bounded
     Box actions."""

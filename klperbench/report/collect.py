@@ -148,7 +148,7 @@ class Line:
 
     task: str
     label: str
-    settings: dict[str, Any]  # the varying keys' values, env keys excluded
+    settings: dict[str, Any]  # the varying keys' values; env keys only where they vary within the task
     runs: list[Run]
 
     @property
@@ -172,11 +172,16 @@ def label_of(settings: dict[str, Any]) -> str:
 
 
 def group(runs: list[Run]) -> list[Line]:
+    """Lines: a task's runs that differ only in their seed. The env keys that differ between tasks
+    (env.id, env.family, ...) say which task, not which line; those that differ within one task
+    (env.action_repeat=1,2,4 on walker-walk) separate its lines as any other setting does."""
     varying = [k for k in varying_keys(runs) if not k.startswith("env.")]
     always = [k for k in ("agent.name", "buffer.name") if k not in varying]
+    tasks = {r.task for r in runs}
+    env_varying = {t: [k for k in varying_keys([r for r in runs if r.task == t]) if k.startswith("env.")] for t in tasks}
     lines: dict[tuple, Line] = {}
     for r in runs:
-        settings = {k: r.config[k] for k in always + varying if k in r.config}
+        settings = {k: r.config[k] for k in always + varying + env_varying[r.task] if k in r.config}
         key = (r.task, tuple((k, repr(v)) for k, v in settings.items()))
         if key not in lines:
             lines[key] = Line(r.task, label_of(settings), settings, [])
