@@ -212,6 +212,7 @@ def results_table(sweep_dir: Path) -> list[str]:
         spread = f" ± {_std(finals):.1f}" if len(finals) > 1 else ""
         seeds = f"{len(finals)} seed{'s' if len(finals) > 1 else ''}"
         missing = f", {len(line.incomplete)} unfinished" if line.incomplete else ""
+        missing += f", {len(line.repeats)} repeated seed(s) not counted" if line.repeats else ""
         out.append(f"  {f'{line.task}  {line.label}'.ljust(width)}  {sum(finals) / len(finals):10.1f}{spread}  ({seeds}{missing})")
     return out
 

@@ -151,6 +151,32 @@ def test_env_settings_that_differ_within_a_task_are_separate_lines_and_tasks_sta
     assert float(rows[("walker-walk", "td3 uniform env.action_repeat=2")]["final_mean"]) == 40.0
 
 
+def test_a_seed_run_twice_counts_once_per_line_and_the_report_names_the_repeat(tmp_path):
+    """The same sweep reported from two directories (or runs that differ only in threads) would count
+    seed 0 twice: every std and interval would narrow. A line keeps one run per seed, the first
+    finished one by path, and a REPEATED note names the one left out."""
+    first, again = tmp_path / "a_sweep", tmp_path / "b_sweep"
+    for seed, returns in ((0, [1, 2, 3, 4]), (1, [1, 2, 3, 10])):
+        make_run(first, f"uniform_{seed}", ["env=hopper", "buffer=uniform", f"seed={seed}"], returns)
+    make_run(again, "uniform_0", ["env=hopper", "buffer=uniform", "seed=0", "threads=2"], [1, 2, 3, 100])
+    make_run(again, "uniform_0_unfinished", ["env=hopper", "buffer=uniform", "seed=0"], [1, 2], status="running")
+    report = build([again, first], tmp_path / "report", reps=50)
+    (line,) = report.lines
+    assert [r.path for r in line.runs] == [first / "uniform_0", first / "uniform_1"]  # finished first, then by path
+    assert [r.path for r in line.repeats] == [again / "uniform_0", again / "uniform_0_unfinished"]
+    (row,) = read_csv(tmp_path / "report" / "results.csv")
+    assert (row["seeds"], row["seed_ids"], float(row["final_mean"])) == ("2", "0 1", 7.0)
+    assert float(row["final_std"]) == pytest.approx(np.std([4, 10], ddof=1))
+    repeated = sorted(n for n in report.notes if n.startswith("REPEATED:"))
+    assert repeated == [f"REPEATED: hopper / td3 uniform: seed 0 again in {again / 'uniform_0'}; a seed counts once per line, "
+                        f"so only {first / 'uniform_0'} is in its numbers.",
+                        f"REPEATED: hopper / td3 uniform: seed 0 again in {again / 'uniform_0_unfinished'}; a seed counts once "
+                        f"per line, so only {first / 'uniform_0'} is in its numbers."]
+    from klperbench.sweep import results_table  # a sweep's own summary counts each seed once too
+
+    assert results_table(again)[1].split() == "hopper td3 uniform 100.0 (1 seed, 1 repeated seed(s) not counted)".split()
+
+
 def test_ablation_plot_when_runs_differ_in_n(tmp_path):
     root = tmp_path / "sweep"
     for n in (1, 4, 16):

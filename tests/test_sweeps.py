@@ -29,7 +29,7 @@ def status(d: Path) -> dict:
 def test_failed_and_killed_jobs_do_not_take_the_sweep_down(tmp_path, launcher):
     sweep = tmp_path / "sweep"
     extra = [] if launcher == "basic" else ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
-    # Job 1 (seed=1) is killed outright (SIGKILL at step 300); job 2 is refused when its env is made
+    # Job 1 is killed outright (SIGKILL at step 300); job 2 is refused when its env is made
     # (CartPole-v1 has Discrete actions: a problem only making the env reveals, so it is the job's
     # own failure, not the command's; a bad value the preflight can see refuses the whole sweep).
     ids = "env.id=InvertedPendulum-v5,InvertedPendulum-v5,CartPole-v1,InvertedPendulum-v5"

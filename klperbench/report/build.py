@@ -301,6 +301,11 @@ def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str])
         got = r.evaluations[-1]["env_step"] if r.evaluations else 0
         why = f": {r.error}" if r.error else ""
         notes.append(f"INCOMPLETE: {r.path.name} ({r.status}, evaluated up to step {got}{why}); not in any average.")
+    for l in lines:
+        for r in l.repeats:
+            kept = next(k for k in l.runs if k.seed == r.seed)
+            notes.append(f"REPEATED: {l.task} / {l.label}: seed {r.seed} again in {r.path}; a seed counts once per line, "
+                         f"so only {kept.path} is in its numbers.")
     for task in sorted({l.task for l in lines}):
         task_lines = [l for l in lines if l.task == task]
         all_seeds = set().union(*({r.seed for r in l.runs} for l in task_lines))

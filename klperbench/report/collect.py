@@ -149,7 +149,8 @@ class Line:
     task: str
     label: str
     settings: dict[str, Any]  # the varying keys' values; env keys only where they vary within the task
-    runs: list[Run]
+    runs: list[Run]  # one per seed
+    repeats: list[Run] = field(default_factory=list)  # runs of a seed the line has already: in no number
 
     @property
     def finished(self) -> list[Run]:
@@ -174,18 +175,24 @@ def label_of(settings: dict[str, Any]) -> str:
 def group(runs: list[Run]) -> list[Line]:
     """Lines: a task's runs that differ only in their seed. The env keys that differ between tasks
     (env.id, env.family, ...) say which task, not which line; those that differ within one task
-    (env.action_repeat=1,2,4 on walker-walk) separate its lines as any other setting does."""
+    (env.action_repeat=1,2,4 on walker-walk) separate its lines as any other setting does.
+
+    A seed counts once per line. A second run of it (the same sweep reported twice from two
+    directories, or runs that differ only in an ignored key such as `threads`) would count one
+    experiment twice, narrowing every interval; it goes to `repeats`, and the line keeps the first
+    finished run of that seed (by path), else the first."""
     varying = [k for k in varying_keys(runs) if not k.startswith("env.")]
     always = [k for k in ("agent.name", "buffer.name") if k not in varying]
     tasks = {r.task for r in runs}
     env_varying = {t: [k for k in varying_keys([r for r in runs if r.task == t]) if k.startswith("env.")] for t in tasks}
     lines: dict[tuple, Line] = {}
-    for r in runs:
+    for r in sorted(runs, key=lambda r: (not r.finished, str(r.path))):
         settings = {k: r.config[k] for k in always + varying + env_varying[r.task] if k in r.config}
         key = (r.task, tuple((k, repr(v)) for k, v in settings.items()))
         if key not in lines:
             lines[key] = Line(r.task, label_of(settings), settings, [])
-        lines[key].runs.append(r)
+        line = lines[key]
+        (line.repeats if r.seed in {k.seed for k in line.runs} else line.runs).append(r)
     for line in lines.values():
         line.runs.sort(key=lambda r: r.seed)
     return sorted(lines.values(), key=lambda l: (l.task, l.label))
