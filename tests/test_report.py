@@ -241,6 +241,45 @@ def test_report_command_errors(tmp_path):
     assert r.returncode == 2 and "no run directories" in r.stderr
 
 
+def tree(folder: Path) -> dict[str, bytes]:
+    return {str(f.relative_to(folder)): f.read_bytes() for f in sorted(folder.rglob("*")) if f.is_file()}
+
+
+def test_the_report_never_replaces_a_folder_of_runs_or_anything_but_a_report(tmp_path):
+    """A report is renamed onto -o OUT after removing what is there, so OUT naming a run, the sweep that
+    holds the runs, or any other folder would delete results: refused (exit 2, one line, every file as it
+    was). A new folder, an empty one, an earlier report, or one from before reports carried their
+    marker (its files only) is written."""
+    import subprocess
+    import sys
+
+    root = tmp_path / "sweep"
+    for seed in (0, 1):
+        make_run(root, f"run_{seed}", ["env=hopper", "buffer=uniform", f"seed={seed}"], [1, 2, 3, 4 + seed])
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "plan.txt").write_text("mine")
+    exe = Path(sys.executable).with_name("klperbench-report")
+    before = tree(tmp_path)
+    for out, said in ((root / "run_0", "holds the run"), (root, "holds the run"), (tmp_path, "holds the run"),
+                      (tmp_path / "notes", "is a folder but not a klperbench report"), (tmp_path / "notes" / "plan.txt", "is a file")):
+        r = subprocess.run([str(exe), str(root), "-o", str(out), "--no-screenshot"], capture_output=True, text=True)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and said in r.stderr, (out, r.stderr)
+        assert r.stderr.startswith(f"klperbench-report: error: -o {out.resolve()} "), r.stderr
+        assert tree(tmp_path) == before and not list(tmp_path.rglob(".report-*")), out
+    (tmp_path / "empty").mkdir()
+    for out in (tmp_path / "new" / "report", tmp_path / "empty"):
+        build([root], out, reps=20)
+        assert (out / ".klperbench-report").is_file() and (out / "index.html").is_file()
+    build([root], tmp_path / "empty", reps=20)  # an earlier report is replaced
+    (tmp_path / "empty" / ".klperbench-report").unlink()  # as reports were before the marker
+    build([root], tmp_path / "empty", reps=20)
+    (tmp_path / "empty" / ".klperbench-report").unlink()
+    (tmp_path / "empty" / "mine.txt").write_text("a file no report writes")  # then no longer only a report's files
+    with pytest.raises(FileExistsError, match="not a klperbench report"):
+        build([root], tmp_path / "empty", reps=20)
+    assert {k: v for k, v in tree(tmp_path).items() if k.startswith(("sweep", "notes"))} == before
+
+
 @pytest.mark.slow
 def test_end_to_end_multirun_then_report(tmp_path):
     r = klperbench_cli(["-m", "buffer=klper,uniform", "seed=0-1", *TINY, "train.total_steps=400", "train.eval_every=200"], cwd=tmp_path)

@@ -31,6 +31,7 @@ from klperbench.report import plots, stats, viewer
 from klperbench.errors import RecordingError
 from klperbench.logging.read import read_recording
 from klperbench.report.collect import DAMAGED, Line, Run, find_runs, group, label_of
+from klperbench.report.folder import check_out, mark
 
 log = logging.getLogger("klperbench.report")
 
@@ -177,6 +178,7 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
     if not runs:
         why = f": {unreadable[0]}" if unreadable else ""
         raise FileNotFoundError(f"no run directories (with .hydra/config.yaml) that can be read under {', '.join(map(str, paths))}{why}")
+    check_out(out, [r.path for r in runs])  # before anything is written: -o must not name the runs' own folder
     lines = group(runs)
     out.parent.mkdir(parents=True, exist_ok=True)  # -o docs/new/report: made, so the rename below stays on one filesystem
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
@@ -197,6 +199,7 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
         _viewer_screenshot(report, tmp)
     _write_tables(report, tmp)
     _write_index(report, tmp)
+    mark(tmp)
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)  # the finished report appears at once; a crash leaves no half-written folder

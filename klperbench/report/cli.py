@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"--bootstrap must be >= 1, got {args.bootstrap}")
     try:
         report = build(args.dirs, out, reps=args.bootstrap, seed=args.seed, screenshot=not args.no_screenshot)
-    except FileNotFoundError as e:
+    except (FileNotFoundError, FileExistsError) as e:
         print(f"klperbench-report: error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
     n_runs = sum(len(l.runs) for l in report.lines)
