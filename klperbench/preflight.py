@@ -302,7 +302,7 @@ def check_task_name(hydra, cfg: DictConfig) -> None:
     if chosen is None or naming.names_itself(chosen):
         return
     env = OmegaConf.to_container(cfg.env, resolve=True)
-    if not any(k in chosen and env.get(k) != chosen[k] for k in naming.IDENTITY) or not envs.task_exists(env):
+    if not naming.changed_task(env, chosen) or not envs.task_exists(env):
         return  # the same task; or none at all, which making it names with near matches (env.id=Hoper-v5)
     presets = {name: preset(name) for name in hydra.config_loader.get_group_options("env")}
     error = naming.renamed_task(env, choice, presets)

@@ -24,6 +24,11 @@ def names_itself(preset: dict) -> bool:
     return "${" in str(preset.get("name"))
 
 
+def changed_task(env: dict, preset: dict) -> list[str]:
+    """The keys of IDENTITY in which the run's env config `env` differs from the named preset it chose."""
+    return [k for k in IDENTITY if k in preset and env.get(k) != preset[k]]
+
+
 def renamed_task(env: dict, choice: str, presets: dict[str, dict]) -> str | None:
     """The error for `env` (the run's resolved env config) when it trains another task than its named
     preset `env=<choice>` under that preset's name, else None. `presets`: every env preset as written
@@ -31,7 +36,7 @@ def renamed_task(env: dict, choice: str, presets: dict[str, dict]) -> str | None
     preset = presets.get(choice)
     if preset is None or names_itself(preset) or env.get("name") != preset.get("name"):
         return None
-    changed = [k for k in IDENTITY if k in preset and env.get(k) != preset[k]]
+    changed = changed_task(env, preset)
     if not changed:
         return None
     asked = " ".join(f"env.{k}={env.get(k)}" for k in changed)
