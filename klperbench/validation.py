@@ -129,11 +129,25 @@ def check_numbers(cfg: Any) -> None:
         (cfg.log.kl_sigma > 0, f"log.kl_sigma must be > 0, got {cfg.log.kl_sigma}"),
         (cfg.log.progress in ("auto", "bar", "lines", "none"), f"log.progress={cfg.log.progress!r}; choose one of auto, bar, lines, none"),
         (cfg.seed >= 0, f"seed must be >= 0, got {cfg.seed}"),
+        *env_checks(cfg.env),
         (cfg.threads is None or cfg.threads >= 1, f"threads must be >= 1 (or null: torch's default), got {cfg.threads}"),
     ]
     for ok, message in checks:
         if not ok:
             raise ConfigError(message)
+
+
+def env_checks(env: Any) -> list[tuple[bool, str]]:
+    """The task settings' ranges, each with its message: a time limit below 1 would never end an episode
+    of a task that only truncates (Pendulum's evaluation would run forever), an empty name files runs
+    under 'td3/klper//seed0'."""
+    name, limit, repeat = env.get("name"), env.get("max_episode_steps"), env.get("action_repeat", 1)
+    return [
+        (isinstance(name, str) and name.strip() != "",
+         f"env.name={name!r}: a run's task needs a name (its directory and report line use it): env.name=NAME"),
+        (limit is None or limit >= 1, f"env.max_episode_steps must be >= 1 (or null: the task's own time limit), got {limit}"),
+        (repeat >= 1, f"env.action_repeat must be >= 1, got {repeat}"),
+    ]
 
 
 def _schema_fields(schema: type) -> dict[str, Any]:

@@ -214,6 +214,14 @@ PREFLIGHT = [
     (["threads=0"], "threads must be >= 1", None),
     (["agent=ddpg", "agent.critic_weight_decay=-1"], "agent.critic_weight_decay must be >= 0, got -1.0", None),
     (["agent.tau=0"], "agent.tau must be in (0, 1], got 0.0", None),
+    # silent before: a negative smoothing std drew the same noise as a positive one, a negative clip
+    # pinned every target action's noise to -c, a negative time limit never ended a truncating task's
+    # evaluation, and an empty name filed the run under td3/klper//seed0
+    (["agent.policy_noise=-0.2"], "agent.policy_noise must be >= 0 (a standard deviation), got -0.2", None),
+    (["agent.noise_clip=-1"], "agent.noise_clip must be >= 0", None),
+    (["env.max_episode_steps=-1"], "env.max_episode_steps must be >= 1 (or null: the task's own time limit), got -1", None),
+    (["env.max_episode_steps=0"], "env.max_episode_steps must be >= 1", None),
+    (["env.name="], "env.name='': a run's task needs a name", "env.name=NAME"),
     (["buffer.action_units=percent"], "buffer.action_units='percent'; choose one of raw, normalized", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),

@@ -50,8 +50,14 @@ class TD3(DeterministicActorCritic):
     @classmethod
     def check_config(cls, cfg) -> None:
         super().check_config(cfg)
-        if cfg.policy_delay < 1:
-            raise ConfigError(f"agent.policy_delay must be >= 1, got {cfg.policy_delay}")
+        checks = [
+            (cfg.policy_delay >= 1, f"agent.policy_delay must be >= 1, got {cfg.policy_delay}"),
+            (cfg.policy_noise >= 0, f"agent.policy_noise must be >= 0 (a standard deviation), got {cfg.policy_noise}"),
+            (cfg.noise_clip >= 0, f"agent.noise_clip must be >= 0 (the smoothing noise is clipped to [-c, c]), got {cfg.noise_clip}"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(message)
 
     def __init__(self, cfg: TD3Config, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
         self._setup(cfg, spec, device, generator)
