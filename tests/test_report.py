@@ -239,6 +239,13 @@ def test_report_command_errors(tmp_path):
     (tmp_path / "empty").mkdir()
     r = subprocess.run([str(exe), str(tmp_path / "empty")], capture_output=True, text=True)
     assert r.returncode == 2 and "no run directories" in r.stderr
+    (tmp_path / "run" / ".hydra").mkdir(parents=True)  # a file of a run, given for the run
+    (tmp_path / "run" / ".hydra" / "config.yaml").write_text("seed: 0\n")
+    (tmp_path / "run" / "eval.csv").write_text("env_step,return_mean\n")
+    r = subprocess.run([str(exe), str(tmp_path / "run" / "eval.csv")], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        f"klperbench-report: error: {tmp_path / 'run' / 'eval.csv'} is a file; name a run directory (with .hydra/) "
+        f"or a folder of runs (a sweep): {tmp_path / 'run'}"]
 
 
 def tree(folder: Path) -> dict[str, bytes]:

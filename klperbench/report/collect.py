@@ -113,6 +113,9 @@ def find_runs(paths: list[Path], unreadable: list[str] | None = None) -> list[Ru
         p = Path(p)
         if not p.exists():
             raise FileNotFoundError(f"{p} does not exist")
+        if not p.is_dir():
+            raise FileNotFoundError(f"{p} is a file; name a run directory (with .hydra/) or a folder of runs (a sweep)"
+                                    + (f": {p.parent}" if (p.parent / ".hydra" / "config.yaml").exists() else ""))
         candidates = [p] if (p / ".hydra" / "config.yaml").exists() else sorted(c.parent.parent for c in p.rglob(".hydra/config.yaml"))
         for c in candidates:
             c = c.resolve()
