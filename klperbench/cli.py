@@ -25,7 +25,7 @@ from omegaconf import DictConfig
 
 from klperbench import help, preflight, registry, rundir, sweep, train
 from klperbench.errors import KlperbenchError
-from klperbench.overrides import expand_resume, rewrite_exact_integers, rewrite_seed_ranges
+from klperbench.overrides import check_seed_sweep, expand_resume, flags_first, rewrite_exact_integers, rewrite_seed_ranges
 from klperbench.preemption import EXIT_INTERRUPTED, Preempted
 
 
@@ -129,7 +129,9 @@ def _warn_broken_plugins() -> None:
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        argv = rewrite_exact_integers(rewrite_seed_ranges(expand_resume(argv)))
+        argv = flags_first(expand_resume(argv))
+        check_seed_sweep(argv)
+        argv = rewrite_exact_integers(rewrite_seed_ranges(argv))
         check_launcher_extra(argv)
         check_modes(argv)
         register()

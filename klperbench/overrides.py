@@ -3,6 +3,7 @@
 - `seed=A-B` -> `seed=range(A,B+1)` (A..B inclusive; Hydra alone would read "0-4" as a string).
 - `train.total_steps=1e6` -> `train.total_steps=1000000` (exact integers in scientific notation).
 - `resume=DIR` -> the overrides that made DIR, pointed at DIR.
+- flags anywhere (`klperbench env=walker2d -m seed=0-4`) -> flags first, as Hydra's parser needs them.
 """
 
 from __future__ import annotations
@@ -61,6 +62,44 @@ def rewrite_seed_ranges(argv: list[str]) -> list[str]:
         else:
             out.append(f"{prefix}{key}={','.join(seeds)}")
     return out
+
+
+# Hydra's flags that take the next argument as their value (--info only when it names what to show).
+_FLAG_VALUE = {"--cfg", "-c", "--package", "-p", "--config-path", "-cp", "--config-name", "-cn", "--config-dir", "-cd",
+               "--experimental-rerun"}
+_INFO_FLAG, _INFO_CHOICES = {"--info", "-i"}, {"all", "config", "defaults", "defaults-tree", "plugins", "searchpath"}
+
+
+def flags_first(argv: list[str]) -> list[str]:
+    """The flags (with their values) first, then every override in its order: Hydra's parser takes its
+    overrides as one run of arguments, so `klperbench env=walker2d -m seed=0-4` stopped at
+    'unrecognized arguments: seed=0-4'."""
+    flags, overrides, i = [], [], 0
+    while i < len(argv):
+        arg = argv[i]
+        takes = arg in _FLAG_VALUE or (arg in _INFO_FLAG and i + 1 < len(argv) and argv[i + 1] in _INFO_CHOICES)
+        if arg.startswith("-"):
+            flags += argv[i:i + 2] if takes else [arg]
+            i += 2 if takes else 1
+        else:
+            overrides.append(arg)
+            i += 1
+    return flags + overrides
+
+
+def check_seed_sweep(argv: list[str]) -> None:
+    """`seed=0-4` (or 0,1,2 or range(0,5)) without -m: one line naming the sweep as the user wrote it,
+    instead of Hydra's about the rewritten `seed=range(0,5)`."""
+    if any(a in ("-m", "--multirun") for a in argv):
+        return
+    for arg in argv:
+        m = _SEED_KEY.match(arg)
+        if not m or _INT.match(m.group(3).strip()):
+            continue
+        (value,) = [a.partition("=")[2] for a in rewrite_seed_ranges([arg])]
+        n = len(range(*map(int, value[6:-1].split(",")))) if value.startswith("range(") else len(value.split(","))
+        raise KlperbenchError(f"{arg} is a sweep of {n} seed(s), one run each: add -m (klperbench -m {arg} ...), "
+                              "or give one seed (seed=0)")
 
 
 _EXACT_FLOAT_INT = re.compile(r"^[+-]?\d+(\.\d*)?[eE]\+?\d+$")

@@ -99,7 +99,8 @@ def test_mission_multirun_three_strategies_two_seeds(tmp_path):
 
 @pytest.mark.slow
 def test_ablation_sweep_names_each_job(tmp_path):
-    r = klperbench_cli(["-m", "buffer=klper", "buffer.n_candidates=1,2", *TINY, "train.total_steps=300", "train.eval_every=300"], cwd=tmp_path)
+    # -m between overrides, as users type it: Hydra's parser alone stops at 'unrecognized arguments'
+    r = klperbench_cli(["buffer=klper", "-m", "buffer.n_candidates=1,2", *TINY, "train.total_steps=300", "train.eval_every=300"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     names = sorted(d.name for d in job_dirs(tmp_path))
     assert names == [
@@ -272,6 +273,40 @@ def test_scientific_notation_budgets_are_integers():
         "-m", "train.total_steps=100000,200000", "agent.critic_lr=1e-3", "x=1.5e0"]
     assert rewrite_exact_integers(["hydra.run.dir=out/1e6", "env.id=Hopper-v5", "seed=range(0,5)"]) == [
         "hydra.run.dir=out/1e6", "env.id=Hopper-v5", "seed=range(0,5)"]
+
+
+def test_flags_go_first_and_overrides_keep_their_order():
+    from klperbench.overrides import flags_first
+
+    assert flags_first(["env=walker2d", "-m", "seed=0-4", "buffer=per"]) == ["-m", "env=walker2d", "seed=0-4", "buffer=per"]
+    assert flags_first(["seed=3", "--cfg", "job", "env=hopper", "--resolve"]) == ["--cfg", "job", "--resolve", "seed=3", "env=hopper"]
+    assert flags_first(["a=1", "-cn", "other", "-p", "agent", "b=2"]) == ["-cn", "other", "-p", "agent", "a=1", "b=2"]
+    # --info's value is optional: only one of its choices is taken as the value
+    assert flags_first(["a=1", "--info", "defaults", "b=2"]) == ["--info", "defaults", "a=1", "b=2"]
+    assert flags_first(["--info", "a=1"]) == ["--info", "a=1"]
+    assert flags_first(["--cfg=job", "a=1"]) == ["--cfg=job", "a=1"]
+
+
+def test_flags_after_overrides_reach_hydra(tmp_path, monkeypatch, capsys):
+    from klperbench.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    main(["seed=3", "--cfg", "job", "env=pendulum"])
+    out = capsys.readouterr().out
+    assert "seed: 3" in out.splitlines() and "  id: Pendulum-v1" in out.splitlines()
+
+
+@pytest.mark.parametrize("arg,n", [("seed=0-4", 5), ("seed=0,1,2", 3), ("seed=range(0,10,2)", 5), ("seed=0-0", 1)])
+def test_a_seed_sweep_without_m_is_named_as_typed(tmp_path, monkeypatch, capsys, arg, n):
+    from klperbench.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as e:
+        main(["env=pendulum", arg])
+    assert e.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"klperbench: error: {arg} is a sweep of {n} seed(s), one run each: add -m (klperbench -m {arg} ...), or give one seed (seed=0)"]
+    assert not (tmp_path / "outputs").exists()
 
 
 def test_scientific_notation_composes_as_integer(compose):
