@@ -23,7 +23,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from klperbench import help, preflight, registry, rundir, sweep, train
+from klperbench import help, preflight, registry, rundir, sweep, train, version_line
 from klperbench.errors import KlperbenchError
 from klperbench.overrides import check_seed_sweep, expand_resume, flags_first, rewrite_exact_integers, rewrite_seed_ranges
 from klperbench.preemption import EXIT_INTERRUPTED, Preempted
@@ -128,6 +128,9 @@ def _warn_broken_plugins() -> None:
 
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if "--version" in argv:  # Hydra's own says only "Hydra 1.3.8"
+        print(version_line())
+        return
     try:
         argv = flags_first(expand_resume(argv))
         check_seed_sweep(argv)

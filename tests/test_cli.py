@@ -2,6 +2,8 @@
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -273,6 +275,23 @@ def test_scientific_notation_budgets_are_integers():
         "-m", "train.total_steps=100000,200000", "agent.critic_lr=1e-3", "x=1.5e0"]
     assert rewrite_exact_integers(["hydra.run.dir=out/1e6", "env.id=Hopper-v5", "seed=range(0,5)"]) == [
         "hydra.run.dir=out/1e6", "env.id=Hopper-v5", "seed=range(0,5)"]
+
+
+def test_version_names_klperbench_and_its_libraries(tmp_path):
+    """Hydra's --version said only 'Hydra 1.3.8'; both commands say klperbench's and the libraries'."""
+    from importlib import metadata
+
+    import klperbench
+
+    want = (f"klperbench {klperbench.__version__} (torch {metadata.version('torch')}, gymnasium {metadata.version('gymnasium')}, "
+            f"mujoco {metadata.version('mujoco')}, hydra-core {metadata.version('hydra-core')}, rerun-sdk {metadata.version('rerun-sdk')})")
+    assert klperbench.__version__ == metadata.version("klperbench")
+    for args in (["--version"], ["env=pendulum", "--version"]):
+        r = klperbench_cli(args, cwd=tmp_path)
+        assert (r.returncode, r.stdout.strip()) == (0, want), r.stderr
+    report = subprocess.run([str(Path(sys.executable).with_name("klperbench-report")), "--version"], capture_output=True, text=True)
+    assert (report.returncode, report.stdout.strip()) == (0, want), report.stderr
+    assert not (tmp_path / "outputs").exists()
 
 
 def test_flags_go_first_and_overrides_keep_their_order():
