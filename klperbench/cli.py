@@ -25,7 +25,7 @@ from omegaconf import DictConfig
 
 from klperbench import help, preflight, registry, rundir, sweep, train, version_line
 from klperbench.errors import KlperbenchError
-from klperbench.overrides import check_seed_sweep, expand_resume, flags_first, rewrite_exact_integers, rewrite_seed_ranges
+from klperbench.overrides import expand_resume, flags_first, rewrite_exact_integers, rewrite_seed_ranges
 from klperbench.preemption import EXIT_INTERRUPTED, Preempted
 
 
@@ -132,9 +132,7 @@ def main(argv: list[str] | None = None) -> None:
         print(version_line())
         return
     try:
-        argv = flags_first(expand_resume(argv))
-        check_seed_sweep(argv)
-        argv = rewrite_exact_integers(rewrite_seed_ranges(argv))
+        argv = rewrite_exact_integers(rewrite_seed_ranges(flags_first(expand_resume(argv))))
         check_launcher_extra(argv)
         check_modes(argv)
         register()

@@ -26,6 +26,8 @@ from klperbench.validation import declared_elsewhere, near_key
 
 _CANNOT_OVERRIDE = re.compile(r"Could not (?:override|append to|delete from) '([^']+)'")
 _MERGING = re.compile(r"^Error merging override (\S+)$")
+_NEEDS_MULTIRUN = re.compile(r"^Sweep parameters '([^=']+)=(.*)' requires --multirun$")
+_SEED_RANGE = re.compile(r"^range\((-?\d+),(-?\d+)\)$")
 _BOILERPLATE = ("Set the environment variable HYDRA_FULL_ERROR", "full_key:", "object_type=", "reference_type=",
                 "Config search path", "provider=", "To append to your config use")
 
@@ -38,6 +40,9 @@ def hydra_message(e: BaseException, hydra, overrides: list[str]) -> str:
         group, _, name = e.missing_cfg_file.rpartition("/")
         return _unknown_choice(group, name, list(e.options or []))
     text = str(e)
+    sweep = _NEEDS_MULTIRUN.match(text.strip())
+    if sweep:
+        return _sweep_without_multirun(*sweep.groups())
     m = _CANNOT_OVERRIDE.search(text)
     if m and m.group(1).lstrip("+~").startswith("hydra.launcher.") and m.group(1).count(".") == 2:
         return _unknown_launcher_key(m.group(1).lstrip("+~").rpartition(".")[2], hydra, overrides)
@@ -57,6 +62,14 @@ def hydra_message(e: BaseException, hydra, overrides: list[str]) -> str:
     if merging:  # "Error merging override K=V" + the type error: say it as "K=V: <why>"
         return f"{merging.group(1)}: {'; '.join(lines[1:])}"
     return "; ".join(lines) or type(e).__name__
+
+
+def _sweep_without_multirun(key: str, value: str) -> str:
+    """`seed=0-4` (Hydra sees the `seed=range(0,5)` it became) in a command without -m."""
+    r = _SEED_RANGE.match(value.replace(" ", ""))
+    typed = f"{key}={r.group(1)}-{int(r.group(2)) - 1}" if key.lstrip("+~") == "seed" and r else f"{key}={value}"
+    return (f"{typed} is a sweep, one run per value: add -m (klperbench -m {typed} ...) to run them all, "
+            f"or give one value ({key}={r.group(1) if r else 'VALUE'})")
 
 
 def _unknown_launcher_key(key: str, hydra, overrides: list[str]) -> str:

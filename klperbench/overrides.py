@@ -87,21 +87,6 @@ def flags_first(argv: list[str]) -> list[str]:
     return flags + overrides
 
 
-def check_seed_sweep(argv: list[str]) -> None:
-    """`seed=0-4` (or 0,1,2 or range(0,5)) without -m: one line naming the sweep as the user wrote it,
-    instead of Hydra's about the rewritten `seed=range(0,5)`."""
-    if any(a in ("-m", "--multirun") for a in argv):
-        return
-    for arg in argv:
-        m = _SEED_KEY.match(arg)
-        if not m or _INT.match(m.group(3).strip()):
-            continue
-        (value,) = [a.partition("=")[2] for a in rewrite_seed_ranges([arg])]
-        n = len(range(*map(int, value[6:-1].split(",")))) if value.startswith("range(") else len(value.split(","))
-        raise KlperbenchError(f"{arg} is a sweep of {n} seed(s), one run each: add -m (klperbench -m {arg} ...), "
-                              "or give one seed (seed=0)")
-
-
 _EXACT_FLOAT_INT = re.compile(r"^[+-]?\d+(\.\d*)?[eE]\+?\d+$")
 
 

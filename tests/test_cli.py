@@ -315,8 +315,9 @@ def test_flags_after_overrides_reach_hydra(tmp_path, monkeypatch, capsys):
     assert "seed: 3" in out.splitlines() and "  id: Pendulum-v1" in out.splitlines()
 
 
-@pytest.mark.parametrize("arg,n", [("seed=0-4", 5), ("seed=0,1,2", 3), ("seed=range(0,10,2)", 5), ("seed=0-0", 1)])
-def test_a_seed_sweep_without_m_is_named_as_typed(tmp_path, monkeypatch, capsys, arg, n):
+@pytest.mark.parametrize("arg,one", [("seed=0-4", "seed=0"), ("seed=3-3", "seed=3"), ("seed=range(2,10,2)", "seed=VALUE")])
+def test_a_seed_sweep_without_m_is_named_as_typed(tmp_path, monkeypatch, capsys, arg, one):
+    """Hydra said "Sweep parameters 'seed=range(0,5)' requires --multirun", of an argument nobody typed."""
     from klperbench.cli import main
 
     monkeypatch.chdir(tmp_path)
@@ -324,7 +325,8 @@ def test_a_seed_sweep_without_m_is_named_as_typed(tmp_path, monkeypatch, capsys,
         main(["env=pendulum", arg])
     assert e.value.code == 2
     assert capsys.readouterr().err.strip().splitlines() == [
-        f"klperbench: error: {arg} is a sweep of {n} seed(s), one run each: add -m (klperbench -m {arg} ...), or give one seed (seed=0)"]
+        f"klperbench: error: {arg} is a sweep, one run per value: add -m (klperbench -m {arg} ...) to run them all, "
+        f"or give one value ({one})"]
     assert not (tmp_path / "outputs").exists()
 
 
