@@ -86,6 +86,7 @@ def check_command(argv: list[str]) -> int:
             return 1
         check_launcher_keys(hydra, overrides, master.hydra.launcher)
         check_launcher(master.hydra.launcher)
+        check_repeated_values(hydra, master)
         jobs = sweep_jobs(hydra, master)
         checked: dict[tuple[str, ...], DictConfig] = {}  # jobs that differ only in the seed compose alike: check one
         configs = []
@@ -276,12 +277,26 @@ def _compose(hydra, overrides: list[str], mode, validate_sweeps: bool = True) ->
         raise ConfigError(hydra_message(e, hydra, overrides)) from None
 
 
-def sweep_jobs(hydra, master: DictConfig) -> list[list[str]]:
-    """The overrides of each job, in Hydra's basic sweeper's order (its own expansion code)."""
+def _sweep_arguments(hydra, master: DictConfig) -> list:
     params = master.hydra.sweeper.get("params") or {}
     arguments = [f"{k}={v}" for k, v in params.items()] + [str(o) for o in master.hydra.overrides.task]
-    parsed = OverridesParser.create(config_loader=hydra.config_loader).parse_overrides(arguments)
-    return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+    return OverridesParser.create(config_loader=hydra.config_loader).parse_overrides(arguments)
+
+
+def sweep_jobs(hydra, master: DictConfig) -> list[list[str]]:
+    """The overrides of each job, in Hydra's basic sweeper's order (its own expansion code)."""
+    return [job for batch in BasicSweeper.split_arguments(_sweep_arguments(hydra, master), None) for job in batch]
+
+
+def check_repeated_values(hydra, master: DictConfig) -> None:
+    """A value swept twice (`seed=0,0`, `seed=0-4,3`, `buffer=klper,per,klper`) makes two jobs of one run:
+    the repeat trains the same numbers again and a report counts it once (report/collect.py)."""
+    for o in _sweep_arguments(hydra, master):
+        values = [str(v) for v in o.sweep_string_iterator()] if o.is_sweep_override() else []
+        repeated = sorted({v for v in values if values.count(v) > 1}, key=values.index)
+        if repeated:
+            raise ConfigError(f"{o.input_line or o.get_key_element()} sweeps {', '.join(repeated)} more than once: each repeat "
+                              "is a second job of the same run, trained again and counted once in a report; drop the repeat")
 
 
 def _varying(job: list[str], jobs: list[list[str]]) -> list[str]:

@@ -228,6 +228,10 @@ PREFLIGHT = [
     (["buffer.action_units=percent"], "buffer.action_units='percent'; choose one of raw, normalized", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),
+    # a value swept twice is the same run twice: trained again, counted once in a report
+    (["-m", "seed=0,0"], "seed=0,0 sweeps 0 more than once: each repeat is a second job of the same run", "drop the repeat"),
+    (["-m", "seed=0-4,3"], "seed=0,1,2,3,4,3 sweeps 3 more than once", None),
+    (["-m", "buffer=klper,per,klper", "seed=0,1"], "buffer=klper,per,klper sweeps klper more than once", None),
     (["precision=fp16"], "precision='fp16'; choose one of fp32, bf16, fp64", None),
     (["scoring_precision=fp64"], "scoring_precision='fp64'; choose one of fp32, bf16 (or leave it unset: the run's precision)", None),
     (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.max_members=0"],
