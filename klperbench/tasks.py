@@ -12,6 +12,7 @@ import sys
 from dataclasses import dataclass
 from importlib import resources
 
+from klperbench import version_line
 from klperbench.compose import compose
 from klperbench.envs import make_env
 
@@ -77,7 +78,9 @@ def describe(name: str) -> TaskInfo:
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="klperbench-tasks", description="List the tasks klperbench offers.")
+    p = argparse.ArgumentParser(prog="klperbench-tasks", description="List the tasks klperbench offers.",
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # the version line unwrapped
+    p.add_argument("--version", action="version", version=version_line(), help="print the versions of klperbench and its libraries, and exit")
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
     args = p.parse_args(argv)
     rows = []

@@ -293,8 +293,9 @@ def test_version_names_klperbench_and_its_libraries(tmp_path):
     for args in (["--version"], ["env=pendulum", "--version"]):
         r = klperbench_cli(args, cwd=tmp_path)
         assert (r.returncode, r.stdout.strip()) == (0, want), r.stderr
-    report = subprocess.run([str(Path(sys.executable).with_name("klperbench-report")), "--version"], capture_output=True, text=True)
-    assert (report.returncode, report.stdout.strip()) == (0, want), report.stderr
+    for command in ("klperbench-report", "klperbench-tasks"):
+        other = subprocess.run([str(Path(sys.executable).with_name(command)), "--version"], capture_output=True, text=True)
+        assert (other.returncode, other.stdout.strip()) == (0, want), other.stderr
     assert not (tmp_path / "outputs").exists()
 
 

@@ -12,17 +12,15 @@ from klperbench.report.build import build
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="klperbench-report", description="Figures, tables and statistics from klperbench runs.")
-    p.add_argument("--version", action="store_true", help="print the versions of klperbench and its libraries, and exit")
+    p = argparse.ArgumentParser(prog="klperbench-report", description="Figures, tables and statistics from klperbench runs.",
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # the version line unwrapped
+    p.add_argument("--version", action="version", version=version_line(), help="print the versions of klperbench and its libraries, and exit")
     p.add_argument("dirs", nargs="+", type=Path, help="sweep directories (outputs/multirun/...) or single run directories")
     p.add_argument("-o", "--out", type=Path, help="report folder (default: <first dir>/report)")
     p.add_argument("--bootstrap", type=int, default=2000, help="bootstrap resamples for the intervals (default 2000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
     p.add_argument("--no-screenshot", action="store_true",
                    help="skip the Rerun web-viewer screenshot (it needs Chromium and Playwright, and about a minute)")
-    if "--version" in (sys.argv[1:] if argv is None else argv):  # before the required DIRs are asked for
-        print(version_line())
-        return
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     out = args.out or args.dirs[0] / "report"
