@@ -2,23 +2,13 @@
 
 from __future__ import annotations
 
-import platform
+from klperbench.validation import cpu_name
 
 
 def cpu_model() -> str:
     """The CPU model from /proc/cpuinfo and the kernels its bf16 matmuls run on (speed figures are
     only comparable on the same model; bf16's gain depends on AMX, README "Speed" and benchmarks/README.md)."""
     return f"{cpu_name()} (bf16 matmuls: {bf16_kernels()})"
-
-
-def cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def bf16_kernels() -> str:

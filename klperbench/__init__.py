@@ -3,8 +3,12 @@
 __version__ = "0.1.0"
 
 
-def version_line() -> str:
-    """`klperbench --version`: this package's version and those of the libraries a run's numbers depend on."""
+LIBRARIES = ("torch", "gymnasium", "mujoco", "hydra-core", "rerun-sdk")
+
+
+def library_versions() -> dict[str, str]:
+    """klperbench's version, Python's and those of the libraries a run's numbers depend on."""
+    import platform
     from importlib import metadata
 
     def version(dist: str) -> str:
@@ -13,5 +17,10 @@ def version_line() -> str:
         except metadata.PackageNotFoundError:
             return "not installed"
 
-    libraries = ("torch", "gymnasium", "mujoco", "hydra-core", "rerun-sdk")
-    return f"klperbench {__version__} (" + ", ".join(f"{d} {version(d)}" for d in libraries) + ")"
+    return {"klperbench": __version__, "python": platform.python_version(), **{d: version(d) for d in LIBRARIES}}
+
+
+def version_line() -> str:
+    """`klperbench --version`: this package's version and those of the libraries a run's numbers depend on."""
+    versions = library_versions()
+    return f"klperbench {__version__} (" + ", ".join(f"{d} {versions[d]}" for d in LIBRARIES) + ")"

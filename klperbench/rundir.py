@@ -9,6 +9,7 @@ job.py, sweep.py) share it.
 from __future__ import annotations
 
 import fcntl
+import functools
 import json
 import os
 import shutil
@@ -17,10 +18,11 @@ from pathlib import Path
 
 import yaml
 
-from klperbench import checkpoint
+from klperbench import checkpoint, library_versions
 from klperbench.errors import ConfigError
 from klperbench.files import write_text_atomic
 from klperbench.logging.table import read_eval_table
+from klperbench.validation import cpu_name
 
 RECORDING = "recording.rrd"
 EVAL_TABLE = "eval.csv"
@@ -41,8 +43,19 @@ class RunResult:
 
 
 def write_status(run_dir: Path, **fields) -> None:
-    """status.json, replaced atomically: {'status': 'running' | 'finished' | 'failed' | 'preempted', ...}."""
+    """status.json, replaced atomically: {'status': 'running' | 'finished' | 'failed' | 'preempted', ...},
+    with the versions and the machine the run's numbers (and its steps/s) came from."""
+    fields = {**fields, "versions": library_versions(), "machine": machine()}
     write_text_atomic(Path(run_dir) / STATUS, json.dumps(fields, indent=2))
+
+
+@functools.cache
+def machine() -> dict:
+    """The CPU model and core count, and the GPU where torch sees one."""
+    import torch
+
+    gpu = torch.cuda.get_device_name() if torch.cuda.is_available() else None
+    return {"cpu": cpu_name(), "cores": os.cpu_count(), "gpu": gpu}
 
 
 def read_status(run_dir: Path) -> dict | None:

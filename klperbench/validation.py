@@ -47,6 +47,16 @@ def cpu_flags() -> str:
         return ""
 
 
+def cpu_name() -> str:
+    """The CPU model ('model name' in /proc/cpuinfo), else what the platform says."""
+    for line in cpu_flags().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    import platform
+
+    return platform.processor() or "unknown CPU"
+
+
 def cpu_has_bf16() -> bool:
     """True if the CPU executes bf16 matmuls natively (avx512_bf16 or AMX; /proc/cpuinfo on Linux)."""
     flags = cpu_flags()

@@ -125,6 +125,16 @@ def test_single_run_reports_its_recording(tmp_path):
     status = json.loads((run / "status.json").read_text())
     assert status["env_step"] == status["total_steps"] == 600 and status["torch_threads"] == 1  # threads defaults to 1
     assert status["last_eval"] == {"env_step": 600, "return_mean": final["return_mean"], "return_std": final["return_std"]}
+    # what the numbers came from: versions as the installed distributions say, the CPU as /proc/cpuinfo does
+    from importlib import metadata
+
+    assert status["versions"] == {"klperbench": metadata.version("klperbench"), "python": sys.version.split()[0],
+                                  **{d: metadata.version(d) for d in ("torch", "gymnasium", "mujoco", "hydra-core", "rerun-sdk")}}
+    names = [ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("model name")]
+    import torch
+
+    gpu = torch.cuda.get_device_name() if torch.cuda.is_available() else None
+    assert status["machine"] == {"cpu": names[0], "cores": os.cpu_count(), "gpu": gpu}
 
 
 def test_help_lists_groups_and_strategies(tmp_path):

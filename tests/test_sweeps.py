@@ -32,7 +32,7 @@ def test_failed_and_killed_jobs_do_not_take_the_sweep_down(tmp_path, launcher):
     # Job 1 is killed outright (SIGKILL at step 300); job 2 is refused when its env is made
     # (CartPole-v1 has Discrete actions: a problem only making the env reveals, so it is the job's
     # own failure, not the command's; a bad value the preflight can see refuses the whole sweep).
-    ids = "env.id=InvertedPendulum-v5,InvertedPendulum-v5,CartPole-v1,InvertedPendulum-v5"
+    ids = "env.id=InvertedPendulum-v5,InvertedDoublePendulum-v5,CartPole-v1,Reacher-v5"  # four runs (a repeat is refused)
     args = ["-m", ids, *SMALL, "env=gymnasium", *extra, f"hydra.sweep.dir={sweep}"]  # each task named by its id
     r = klperbench_cli(args, cwd=tmp_path, env={"KLPERBENCH_FAULT": "step@300/in=1_td3"})
     assert r.returncode == 1, r.stderr[-3000:]
