@@ -305,6 +305,11 @@ def test_end_to_end_multirun_then_report(tmp_path):
     assert png_size(out / "klper_choice_inverted_pendulum.png") == (800, 500)  # KLPER's chosen / median candidate
     rows = read_csv(out / "results.csv")
     assert sorted(r["line"] for r in rows) == ["td3 klper", "td3 uniform"] and all(r["seeds"] == "2" for r in rows)
+    # the four runs' versions and machine, as one note (this one process's versions and CPU)
+    from klperbench import library_versions
+
+    trained = "Trained with " + ", ".join(f"{k} {v}" for k, v in library_versions().items())
+    assert f"  note: {trained} on " in rep.stdout and f"- {trained} on " in (out / "index.md").read_text()
     # the commands name the recordings relative to the report folder, and work from anywhere
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
@@ -403,3 +408,25 @@ def test_an_eval_table_reads_back_what_was_written(tmp_path):
     table.append(rows[0])
     (tmp_path / "eval.csv").write_text((tmp_path / "eval.csv").read_text() + "\n")  # a blank line is no row
     assert read_eval_table(tmp_path / "eval.csv") == rows  # floats bit-exact (repr), '' as None
+
+
+def test_provenance_notes_say_what_the_runs_were_trained_with_and_where_they_differ():
+    from klperbench.report.collect import Run
+    from klperbench.report.provenance import provenance_notes
+
+    def run(name, torch="2.13.0", cpu="AMD EPYC 9R14", versions=True):
+        prov = {"versions": {"klperbench": "0.1.0", "torch": torch}, "machine": {"cpu": cpu, "cores": 2, "gpu": None}}
+        return Run(Path(name), {}, "finished", provenance=prov if versions else {})
+
+    assert provenance_notes([run("a"), run("b")]) == ["Trained with klperbench 0.1.0, torch 2.13.0 on AMD EPYC 9R14, 2 cores."]
+    assert provenance_notes([run("a"), run("b", torch="2.12.1"), run("c"), run("d", cpu="Intel Xeon 8488C")]) == [
+        "Trained with klperbench 0.1.0.",
+        "CAUTION: the runs were trained with different versions: torch 2.13.0 (3 runs), 2.12.1 (1 run). A difference "
+        "between lines may then come from the code, not the strategy.",
+        "The runs come from 2 machines: AMD EPYC 9R14, 2 cores (3 runs), Intel Xeon 8488C, 2 cores (1 run); steps/s "
+        "compare only within one.",
+    ]
+    assert provenance_notes([run("a"), run("old", versions=False)]) == [
+        "1 of 2 finished runs recorded no versions or machine (trained before klperbench wrote them into status.json).",
+        "Trained with klperbench 0.1.0, torch 2.13.0 on AMD EPYC 9R14, 2 cores."]
+    assert provenance_notes([]) == []

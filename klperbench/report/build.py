@@ -32,6 +32,7 @@ from klperbench.errors import RecordingError
 from klperbench.logging.read import read_recording
 from klperbench.report.collect import DAMAGED, Line, Run, find_runs, group, label_of
 from klperbench.report.folder import check_out, mark
+from klperbench.report.provenance import provenance_notes
 
 log = logging.getLogger("klperbench.report")
 
@@ -186,6 +187,7 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
     report = Report(out, lines, reps, unreadable_configs=unreadable)
     report.damaged_runs = [r.path for r in runs if r.status in DAMAGED]
     _notes_on_completeness(runs, lines, report.notes)
+    report.notes += provenance_notes([r for r in runs if r.finished])
     report.notes[1:1] = [f"UNREADABLE: {said}; that run is in no line." for said in unreadable]  # after the count
 
     report.results = results_rows(lines)

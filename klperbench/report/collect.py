@@ -40,6 +40,7 @@ class Run:
     status: str  # finished, failed, running, or "no status" (the job never started training)
     error: str | None = None
     evaluations: list[dict] = field(default_factory=list)
+    provenance: dict[str, dict] = field(default_factory=dict)  # status.json's "versions" and "machine", where it has them
 
     @property
     def seed(self) -> int:
@@ -89,11 +90,12 @@ def load_run(path: Path) -> Run:
     except Exception:  # an unresolvable interpolation: keep what resolves
         config = flatten(OmegaConf.to_container(cfg, resolve=False))
     status_file = path / "status.json"
-    status, error = "no status", None
+    status, error, provenance = "no status", None, {}
     if status_file.exists():
         try:
             s = json.loads(status_file.read_text())
             status, error = s.get("status", "no status"), s.get("error")
+            provenance = {k: s[k] for k in ("versions", "machine") if isinstance(s.get(k), dict)}
         except json.JSONDecodeError:
             status, error = UNREADABLE_STATUS, f"{status_file} is not valid JSON"
     evaluations = []
@@ -102,7 +104,7 @@ def load_run(path: Path) -> Run:
             evaluations = read_eval_table(path / "eval.csv")
         except (ValueError, UnicodeDecodeError) as e:  # truncated, corrupt or foreign: not a result
             status, error = UNREADABLE_EVAL, str(e)
-    return Run(path, config, status, error, evaluations)
+    return Run(path, config, status, error, evaluations, provenance)
 
 
 def find_runs(paths: list[Path], unreadable: list[str] | None = None) -> list[Run]:
