@@ -86,7 +86,13 @@ def finished_status(run_dir: Path, config_yaml: str) -> dict | None:
     if status is None or status.get("status") != "finished":
         return None
     saved = Path(run_dir) / CONFIG
-    differences = checkpoint.config_differences(saved.read_text(), config_yaml) if saved.exists() else []
+    try:
+        differences = checkpoint.config_differences(saved.read_text(), config_yaml) if saved.exists() else []
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError) as e:  # damaged: the run cannot be checked
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise checkpoint.CheckpointError(
+            f"{saved} cannot be read ({why}), so the finished run in {run_dir} cannot be checked against this config; "
+            f"its results are kept: restore {CONFIG} or choose a new output directory") from None
     if differences:
         raise checkpoint.CheckpointError(
             f"{run_dir} holds a finished run of a different config: {'; '.join(differences[:12])}. "

@@ -152,6 +152,24 @@ def test_a_finished_run_with_a_damaged_eval_table_is_refused_not_reported_as_fin
     assert table.read_text() == damaged and json.loads((run_dir / "status.json").read_text())["status"] == "finished"
 
 
+def test_a_finished_run_with_a_damaged_config_is_refused_not_a_traceback(tmp_path, references):
+    """config.yaml is what a finished run is checked against: damaged, the run cannot be checked, so the
+    command is refused in one line (a yaml traceback before), every file as it was."""
+    import shutil
+
+    run_dir = tmp_path / "copy"
+    shutil.copytree(references("uniform"), run_dir)
+    (run_dir / "config.yaml").write_text("train: {total_steps: [")
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file() and p.name != ".lock"}
+    r = klperbench_cli([f"resume={run_dir}"], cwd=tmp_path)
+    assert r.returncode == 2, r.stderr[-2000:]
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith(f"klperbench: error: {run_dir / 'config.yaml'} cannot be read (while parsing a flow ")
+    assert line.endswith(f"so the finished run in {run_dir} cannot be checked against this config; its results are kept: "
+                         "restore config.yaml or choose a new output directory")
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file() and p.name != ".lock"} == before
+
+
 def _start(run_dir: Path, cwd: Path) -> subprocess.Popen:
     exe = Path(sys.executable).with_name("klperbench")
     env = {k: v for k, v in os.environ.items() if k != "KLPERBENCH_FAULT"}
