@@ -59,10 +59,12 @@ def machine() -> dict:
 
 
 def read_status(run_dir: Path) -> dict | None:
+    """status.json's fields; None where it is missing or damaged (not JSON, or JSON but not an object)."""
     try:
-        return json.loads((Path(run_dir) / STATUS).read_text())
+        status = json.loads((Path(run_dir) / STATUS).read_text())
     except (OSError, ValueError):
         return None
+    return status if isinstance(status, dict) else None
 
 
 def last_eval(evaluations: list[dict]) -> dict | None:

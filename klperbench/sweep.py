@@ -224,13 +224,13 @@ def _std(values: list[float]) -> float:
 def summarize(sweep_dir: Path) -> SweepSummary:
     jobs = []
     for d in sorted((p for p in Path(sweep_dir).iterdir() if (p / ".hydra").is_dir()), key=_job_order):
-        try:
-            s = json.loads((d / STATUS).read_text())
+        s = read_status(d)
+        if s is not None:
             status, error = s.get("status", "unknown"), s.get("error")
-        except FileNotFoundError:
+        elif not (d / STATUS).exists():
             status, error = "not started", "the job never began training (see its klperbench.log)"
-        except (OSError, ValueError):
-            status, error = "unreadable status", f"{d / 'status.json'} is not valid JSON"
+        else:
+            status, error = "unreadable status", f"{d / 'status.json'} is not a JSON object"
         if status == "running":
             status, error = "killed", "status.json still said 'running' when the sweep ended"
         if status == "finished":

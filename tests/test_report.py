@@ -390,6 +390,16 @@ def test_the_report_command_exits_1_when_it_left_damaged_files_out(sweep, tmp_pa
     ("env_step,return_mean,return_s", "has return_s, which eval.csv has not"),
     ("", "its header [] has no env_step or return_mean column"),
 ])
+@pytest.mark.parametrize("damaged", ['{"status": "fini', '["finished"]', '"finished"'])
+def test_a_status_that_is_not_a_json_object_is_damaged_not_a_traceback(sweep, damaged):
+    from klperbench.report.collect import UNREADABLE_STATUS, load_run
+
+    (sweep / "0_hopper_uniform_0" / "status.json").write_text(damaged)  # the last two: AttributeError before
+    run = load_run(sweep / "0_hopper_uniform_0")
+    assert (run.status, run.error) == (UNREADABLE_STATUS, f"{sweep / '0_hopper_uniform_0' / 'status.json'} is not a JSON object")
+    assert not run.finished
+
+
 def test_an_eval_table_that_is_not_one_is_refused_naming_the_line(tmp_path, content, why):
     from klperbench.logging.table import read_eval_table
 

@@ -117,7 +117,8 @@ def test_a_finished_run_is_reported_and_not_run_again(tmp_path, references):
     assert {f.name: f.read_text() for f in (ref / ".hydra").iterdir()} == hydra_files  # .hydra/ too (the report reads it)
 
 
-def test_a_finished_run_whose_status_is_damaged_is_not_trained_over(tmp_path, references):
+@pytest.mark.parametrize("damaged", ['{"status": "fini', '["finished"]'], ids=["cut short", "JSON but not an object"])
+def test_a_finished_run_whose_status_is_damaged_is_not_trained_over(tmp_path, references, damaged):
     """status.json unreadable, no checkpoint left and eval.csv at the last step: the run had finished.
     Training again would start over and overwrite its results; refused, every file as it was. The last
     step is the run's own (1500), not the command's (3000, which would not have been reached)."""
@@ -125,7 +126,7 @@ def test_a_finished_run_whose_status_is_damaged_is_not_trained_over(tmp_path, re
 
     run_dir = tmp_path / "copy"
     shutil.copytree(references("uniform"), run_dir)
-    (run_dir / "status.json").write_text('{"status": "fini')
+    (run_dir / "status.json").write_text(damaged)  # the second was a traceback ('list' object has no attribute 'get')
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file() and p.name != ".lock"}
     r = klperbench_cli([f"resume={run_dir}", "train.total_steps=3000"], cwd=tmp_path)
     assert r.returncode == 2, r.stderr[-2000:]

@@ -94,10 +94,13 @@ def load_run(path: Path) -> Run:
     if status_file.exists():
         try:
             s = json.loads(status_file.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            s = None
+        if isinstance(s, dict):
             status, error = s.get("status", "no status"), s.get("error")
             provenance = {k: s[k] for k in ("versions", "machine") if isinstance(s.get(k), dict)}
-        except json.JSONDecodeError:
-            status, error = UNREADABLE_STATUS, f"{status_file} is not valid JSON"
+        else:
+            status, error = UNREADABLE_STATUS, f"{status_file} is not a JSON object"
     evaluations = []
     if (path / "eval.csv").exists():
         try:
