@@ -36,7 +36,8 @@ def make_run(root: Path, name: str, overrides: list[str], returns: list[float], 
     for s, r in zip(steps, returns):
         table.append({"env_step": s, "return_mean": r, "return_std": 0.0, "return_min": r, "return_max": r,
                       "episodes": 5, "length_mean": 100.0, "success_rate": None})
-    (d / "status.json").write_text(json.dumps({"status": status}))
+    (d / "status.json").write_text(json.dumps({"status": status, "versions": {"klperbench": "0.1.0", "torch": "2.13.0"},
+                                               "machine": {"cpu": "AMD EPYC 9R14", "cores": 2, "gpu": None}}))
     return d
 
 
@@ -94,6 +95,7 @@ def test_tables_equal_independent_computations(sweep, tmp_path):
         "18 of 18 runs finished, in 6 lines (2 tasks); 0 unfinished.",
         "CAUTION: a run has only 4 evaluation(s); its curve and area under it rest on that many points.",
         "CAUTION: the shortest run trained 4000 steps (the paper: 1,000,000); differences this early need not last.",
+        "Trained with klperbench 0.1.0, torch 2.13.0 on AMD EPYC 9R14, 2 cores.",
     ]
 
 
@@ -383,13 +385,6 @@ def test_the_report_command_exits_1_when_it_left_damaged_files_out(sweep, tmp_pa
     assert (tmp_path / "report" / "index.html").exists()  # written, and the exit says what it lacks
 
 
-@pytest.mark.parametrize("content,why", [
-    ("env_step,return_mean\n1000,abc\n", "line 2: could not convert string to float: 'abc'"),
-    ("env_step,return_mean\n1000,\n", "line 2: no return_mean"),
-    ("env_step,return_mean\n1000,1.0,2.0\n", "line 2: 3 cells where the header has 2"),
-    ("env_step,return_mean,return_s", "has return_s, which eval.csv has not"),
-    ("", "its header [] has no env_step or return_mean column"),
-])
 @pytest.mark.parametrize("damaged", ['{"status": "fini', '["finished"]', '"finished"'])
 def test_a_status_that_is_not_a_json_object_is_damaged_not_a_traceback(sweep, damaged):
     from klperbench.report.collect import UNREADABLE_STATUS, load_run
@@ -400,6 +395,13 @@ def test_a_status_that_is_not_a_json_object_is_damaged_not_a_traceback(sweep, da
     assert not run.finished
 
 
+@pytest.mark.parametrize("content,why", [
+    ("env_step,return_mean\n1000,abc\n", "line 2: could not convert string to float: 'abc'"),
+    ("env_step,return_mean\n1000,\n", "line 2: no return_mean"),
+    ("env_step,return_mean\n1000,1.0,2.0\n", "line 2: 3 cells where the header has 2"),
+    ("env_step,return_mean,return_s", "has return_s, which eval.csv has not"),
+    ("", "its header [] has no env_step or return_mean column"),
+])
 def test_an_eval_table_that_is_not_one_is_refused_naming_the_line(tmp_path, content, why):
     from klperbench.logging.table import read_eval_table
 
