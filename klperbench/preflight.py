@@ -88,6 +88,7 @@ def check_command(argv: list[str]) -> int:
         check_launcher(master.hydra.launcher)
         check_repeated_values(hydra, master)
         jobs = sweep_jobs(hydra, master)
+        check_job_dirs(hydra, master, jobs)
         checked: dict[tuple[str, ...], DictConfig] = {}  # jobs that differ only in the seed compose alike: check one
         configs = []
         for number, job in enumerate(jobs):
@@ -297,6 +298,26 @@ def check_repeated_values(hydra, master: DictConfig) -> None:
         if repeated:
             raise ConfigError(f"{o.input_line or o.get_key_element()} sweeps {', '.join(repeated)} more than once: each repeat "
                               "is a second job of the same run, trained again and counted once in a report; drop the repeat")
+
+
+def check_job_dirs(hydra, master: DictConfig, jobs: list[list[str]]) -> None:
+    """Each job needs a directory of its own: a `hydra.sweep.subdir` that names none of what tells jobs
+    apart (`hydra.sweep.subdir=same`) put the second job into the first's, where it was refused, and
+    the sweep still ended 'all finished'. Resolved per job only where the template lacks the job number."""
+    template = str(OmegaConf.to_container(master.hydra.sweep, resolve=False).get("subdir"))
+    if len(jobs) < 2 or "hydra.job.num" in template or "hydra.job.id" in template:
+        return
+    first: dict[str, int] = {}
+    for number, job in enumerate(jobs):
+        cfg = hydra.config_loader.load_sweep_config(master, list(job))
+        with open_dict(cfg):
+            cfg.hydra.job.num = number
+        subdir = str(cfg.hydra.sweep.subdir)
+        if subdir in first:
+            raise ConfigError(f"hydra.sweep.subdir={template} puts sweep jobs {first[subdir]} and {number} into one directory "
+                              f"({subdir}); each job needs its own: put ${{hydra.job.num}} in it, as the default does "
+                              "(${hydra.job.num}_${agent.name}_${buffer.name}_...)")
+        first[subdir] = number
 
 
 def _varying(job: list[str], jobs: list[list[str]]) -> list[str]:

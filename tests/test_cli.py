@@ -238,6 +238,10 @@ PREFLIGHT = [
     (["buffer.action_units=percent"], "buffer.action_units='percent'; choose one of raw, normalized", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),
+    # jobs sharing a directory: the second was refused there and the sweep still ended "1 of 1 jobs finished", exit 0
+    (["-m", "seed=0,1", "hydra.sweep.subdir=same"], "hydra.sweep.subdir=same puts sweep jobs 0 and 1 into one directory (same); "
+     "each job needs its own: put ${hydra.job.num} in it", None),
+    (["-m", "seed=0,1", "buffer=klper,per", "hydra.sweep.subdir=s${seed}"], "puts sweep jobs 0 and 1 into one directory (s0)", None),
     # a value swept twice is the same run twice: trained again, counted once in a report
     (["-m", "seed=0,0"], "seed=0,0 sweeps 0 more than once: each repeat is a second job of the same run", "drop the repeat"),
     (["-m", "seed=0-4,3"], "seed=0,1,2,3,4,3 sweeps 3 more than once", None),
