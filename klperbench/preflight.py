@@ -32,7 +32,8 @@ from klperbench.composition_errors import hydra_message, launcher_key_message
 from klperbench.errors import ConfigError
 from klperbench.executor import executor
 from klperbench.grouping import groups, processes_at_once, replay_bytes
-from klperbench.rundir import read_status
+from klperbench.errors import CheckpointError
+from klperbench.rundir import finished_status, read_status
 from klperbench.validation import available_memory, check_numbers, check_precision, check_schema, resolve_device
 
 # Flags after which Hydra prints or does something other than composing jobs: no preflight.
@@ -88,7 +89,6 @@ def check_command(argv: list[str]) -> int:
         check_launcher(master.hydra.launcher)
         check_repeated_values(hydra, master)
         jobs = sweep_jobs(hydra, master)
-        check_job_dirs(hydra, master, jobs)
         checked: dict[tuple[str, ...], DictConfig] = {}  # jobs that differ only in the seed compose alike: check one
         configs = []
         for number, job in enumerate(jobs):
@@ -96,6 +96,7 @@ def check_command(argv: list[str]) -> int:
                 configs.append(_check_sweep_job(hydra, master, job, checked))
             except ConfigError as e:
                 raise ConfigError(f"sweep job {number} ({' '.join(_varying(job, jobs))}): {e}") from None
+        check_job_dirs(master, jobs, configs)
         check_ensemble_memory(master.hydra.launcher, configs)
         _say(thread_advice(configs) or launcher_advice(master.hydra.launcher, configs, finished_runs(master)))
         return len(jobs)
@@ -300,24 +301,44 @@ def check_repeated_values(hydra, master: DictConfig) -> None:
                               "is a second job of the same run, trained again and counted once in a report; drop the repeat")
 
 
-def check_job_dirs(hydra, master: DictConfig, jobs: list[list[str]]) -> None:
-    """Each job needs a directory of its own: a `hydra.sweep.subdir` that names none of what tells jobs
-    apart (`hydra.sweep.subdir=same`) put the second job into the first's, where it was refused, and
-    the sweep still ended 'all finished'. Resolved per job only where the template lacks the job number."""
-    template = str(OmegaConf.to_container(master.hydra.sweep, resolve=False).get("subdir"))
-    if len(jobs) < 2 or "hydra.job.num" in template or "hydra.job.id" in template:
-        return
-    first: dict[str, int] = {}
-    for number, job in enumerate(jobs):
-        cfg = hydra.config_loader.load_sweep_config(master, list(job))
+def _job_configs(jobs: list[list[str]], configs: list[DictConfig]):
+    """(number, the job's full config with its seed and hydra.job.num, as its launcher sets them). The
+    configs of jobs that differ only in the seed are one object (`_check_sweep_job`): copied here."""
+    for number, (job, cfg) in enumerate(zip(jobs, configs)):
+        seeds = [o.partition("=")[2] for o in job if o.lstrip("+~").startswith("seed=")]
+        cfg = cfg.copy()
         with open_dict(cfg):
             cfg.hydra.job.num = number
+            if seeds:
+                cfg.seed = int(seeds[-1])
+        yield number, cfg
+
+
+def check_job_dirs(master: DictConfig, jobs: list[list[str]], configs: list[DictConfig]) -> None:
+    """Each job needs a directory of its own, and one that holds no finished run of another config. A
+    `hydra.sweep.subdir` that names none of what tells jobs apart (`hydra.sweep.subdir=same`), or a sweep
+    run again into its directory with another budget, made a job refused in its child while the
+    directory's earlier run still said 'finished': the sweep ended 'all finished', exit 0, with the old
+    run's numbers. Checked per job only where the template lacks the job number or the directory exists."""
+    template = str(OmegaConf.to_container(master.hydra.sweep, resolve=False).get("subdir"))
+    distinct = len(jobs) < 2 or "hydra.job.num" in template or "hydra.job.id" in template
+    where = OmegaConf.select(master, "hydra.sweep.dir", throw_on_resolution_failure=False)
+    if distinct and (where is None or not Path(str(where)).is_dir()):
+        return
+    first: dict[str, int] = {}
+    for number, cfg in _job_configs(jobs, configs):
         subdir = str(cfg.hydra.sweep.subdir)
         if subdir in first:
             raise ConfigError(f"hydra.sweep.subdir={template} puts sweep jobs {first[subdir]} and {number} into one directory "
                               f"({subdir}); each job needs its own: put ${{hydra.job.num}} in it, as the default does "
                               "(${hydra.job.num}_${agent.name}_${buffer.name}_...)")
         first[subdir] = number
+        run_dir = Path(str(cfg.hydra.sweep.dir)) / subdir
+        if (read_status(run_dir) or {}).get("status") == "finished":
+            try:
+                finished_status(run_dir, OmegaConf.to_yaml(_without_hydra(cfg), resolve=True))
+            except CheckpointError as e:
+                raise ConfigError(f"sweep job {number} ({' '.join(_varying(jobs[number], jobs))}): {e}") from None
 
 
 def _varying(job: list[str], jobs: list[list[str]]) -> list[str]:

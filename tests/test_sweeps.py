@@ -140,3 +140,23 @@ def test_slurm_preset_requeues_on_time_limits(compose):
     launcher = compose(["hydra/launcher=slurm", "hydra.launcher.partition=cpu"], return_hydra_config=True).hydra.launcher
     assert launcher._target_.endswith("SlurmLauncher")
     assert launcher.max_num_timeout > 0 and launcher.signal_delay_s >= 60 and launcher.partition == "cpu"
+
+
+def test_a_sweep_run_again_into_its_directory_with_another_config_is_refused(tmp_path):
+    """Job 0's directory holds a finished run of 300 steps; the same sweep with 600 was refused in the
+    job's child, while the directory still said 'finished': the sweep ended '1 of 1 jobs finished', exit
+    0, with the 300-step run's return. Now the command is refused before anything is written."""
+    sweep = tmp_path / "sweep"
+    args = ["-m", *TINY, "seed=0", "train.total_steps=300", "train.eval_every=300", f"hydra.sweep.dir={sweep}"]
+    assert klperbench_cli(args, cwd=tmp_path).returncode == 0
+    (job,) = job_dirs(sweep).values()
+    before = {p.relative_to(sweep): p.read_bytes() for p in sweep.rglob("*") if p.is_file() and p.name != ".lock"}
+    r = klperbench_cli([*args, "train.total_steps=600"], cwd=tmp_path)
+    assert r.returncode == 2, r.stderr[-2000:]
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith("klperbench: error: sweep job 0 (") and line.endswith(
+        f"{job} holds a finished run of a different config: train.total_steps: 300 in the checkpoint, 600 now. "
+        "Choose a new output directory for this one")
+    assert {p.relative_to(sweep): p.read_bytes() for p in sweep.rglob("*") if p.is_file() and p.name != ".lock"} == before
+    r = klperbench_cli([f"resume={sweep}"], cwd=tmp_path)  # the same sweep again: its finished job is skipped
+    assert r.returncode == 0 and "already finished" in r.stdout, r.stderr[-2000:]
