@@ -29,10 +29,9 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from klperbench import envs, registry
 from klperbench.envs import naming
 from klperbench.composition_errors import hydra_message, launcher_key_message
-from klperbench.errors import ConfigError
+from klperbench.errors import CheckpointError, ConfigError
 from klperbench.executor import executor
 from klperbench.grouping import groups, processes_at_once, replay_bytes
-from klperbench.errors import CheckpointError
 from klperbench.rundir import finished_status, read_status
 from klperbench.validation import available_memory, check_numbers, check_precision, check_schema, resolve_device
 
