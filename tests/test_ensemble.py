@@ -890,6 +890,7 @@ def test_a_ray_that_cannot_start_leaves_every_unfinished_member_failed_and_resum
     for d in sum(dirs, []):
         d.mkdir()
     write_status(tmp_path / "b", status="finished")
+    finished = read_status(tmp_path / "b")
     options = OmegaConf.create({"ray": {"address": "10.0.0.1:6379"}, "max_num_timeout": 1})
     run_on_ray(dirs, options, threads=1)
     for name in ("a", "c"):
@@ -897,4 +898,4 @@ def test_a_ray_that_cannot_start_leaves_every_unfinished_member_failed_and_resum
         assert status["status"] == "failed"
         assert status["error"] == ("its group's Ray start (ray.init({'address': '10.0.0.1:6379'})) failed "
                                    "(no Ray cluster at 10.0.0.1:6379); it had written no checkpoint")
-    assert read_status(tmp_path / "b") == {"status": "finished"}
+    assert finished["status"] == "finished" and read_status(tmp_path / "b") == finished
