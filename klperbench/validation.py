@@ -5,7 +5,7 @@ preflight (every job of a command, before anything is written) and the run itsel
   that Hydra's own hint suggests would otherwise be stored and silently ignored).
 - `check_numbers`: impossible budgets, sizes and schedules.
 - `resolve_device`: the device name.
-- `check_precision`: precision names and bf16 instructions; `bf16_speed_warning`: bf16 where oneDNN has no AMX.
+- `check_precision`: precision names and bf16 instructions; `bf16_speed_warning`: bf16 where oneDNN has no AMX and the CPU is not an AMD one with avx512_bf16.
 """
 
 from __future__ import annotations
@@ -47,14 +47,27 @@ def cpu_flags() -> str:
         return ""
 
 
-def cpu_name() -> str:
-    """The CPU model ('model name' in /proc/cpuinfo), else what the platform says."""
+def cpu_fields() -> dict[str, str]:
+    """The first processor's fields in /proc/cpuinfo ('model name', 'vendor_id', 'cpu family', ...)."""
+    fields: dict[str, str] = {}
     for line in cpu_flags().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    import platform
+        if not line.strip():
+            break
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    return fields
 
-    return platform.processor() or "unknown CPU"
+
+def cpu_name() -> str:
+    """The CPU model ('model name' in /proc/cpuinfo) with its x86 family and model, which tell apart
+    cores that a VM names alike ('AMD EPYC' is Zen 3, 4 or 5: family 25 or 26); else what the platform says."""
+    fields = cpu_fields()
+    if "model name" not in fields:
+        import platform
+
+        return platform.processor() or "unknown CPU"
+    family, model = fields.get("cpu family"), fields.get("model")
+    return fields["model name"] + (f" (family {family} model {model})" if family and model else "")
 
 
 def cpu_has_bf16() -> bool:
@@ -63,27 +76,42 @@ def cpu_has_bf16() -> bool:
     return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
+def onednn_cap() -> str:
+    """ONEDNN_MAX_CPU_ISA (or its old name DNNL_MAX_CPU_ISA), upper-cased; ALL where neither is set."""
+    return (os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA") or "ALL").upper()
+
+
 def onednn_uses_amx() -> bool:
     """Whether oneDNN (torch's bf16 matmuls on a CPU) runs on AMX tiles: the CPU has amx_bf16 and
-    ONEDNN_MAX_CPU_ISA (or its old name DNNL_MAX_CPU_ISA), if set, does not cap it below AMX."""
-    cap = (os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA") or "ALL").upper()
+    ONEDNN_MAX_CPU_ISA, if set, does not cap it below AMX."""
+    cap = onednn_cap()
     return "amx_bf16" in cpu_flags() and (cap in ("ALL", "DEFAULT") or "AMX" in cap)
 
 
+def amd_bf16() -> bool:
+    """Whether oneDNN runs bf16 matmuls on an AMD core's avx512_bf16 (Zen 4 and later), uncapped below it.
+    Measured faster than fp32 there, unlike Intel's avx512_bf16 (benchmarks/README.md, "bf16 on AMD")."""
+    cap = onednn_cap()
+    return ("AuthenticAMD" in cpu_fields().get("vendor_id", "") and "avx512_bf16" in cpu_flags()
+            and (cap in ("ALL", "DEFAULT") or "BF16" in cap or "AVX10" in cap))
+
+
 def bf16_speed_warning(precision: str, scoring: str | None, device: torch.device) -> str | None:
-    """Why bf16 may cost speed here, where a run asks for it on a CPU whose oneDNN has no AMX; else None.
+    """Why bf16 may cost speed here, where a run asks for it on a CPU whose bf16 matmuls are not measured
+    faster than fp32 (no AMX, and not an AMD core's avx512_bf16); else None.
 
     Measured on an AMX Xeon with oneDNN capped at avx512_core_bf16 (benchmarks/README.md): bf16 was slower
-    than fp32, not faster. On AMD Zen 4 (avx512_bf16, no AMX) issue 11 reports bf16 about 2x faster in
-    the update alone, so this is a reason to measure, not an error."""
+    than fp32, not faster. On AMD Zen 5 (avx512_bf16, no AMX) bf16 measured 1.5x faster for a whole uniform
+    run, and issue 11 reports Zen 4's update about 2x faster, so AMD is not warned about; elsewhere this
+    is a reason to measure, not an error."""
     asked = [key for key, value in (("precision", precision), ("scoring_precision", scoring)) if value == "bf16"]
-    if not asked or device.type != "cpu" or onednn_uses_amx():
+    if not asked or device.type != "cpu" or onednn_uses_amx() or amd_bf16():
         return None
     return (f"{' and '.join(f'{key}=bf16' for key in asked)} on a CPU without AMX (avx512_bf16 kernels only): on "
             "an AMX Xeon capped at avx512_core_bf16, bf16 was slower than fp32 (the stacked update 1.5-2.0x per "
-            "member, KLPER's bf16 scoring 0.56x uniform against 0.62x in fp32; benchmarks/README.md), while AMD Zen 4 is "
-            "reported about 2x faster; measure this CPU before a sweep: python benchmarks/interleaved_speed.py "
-            "--arms uniform,uniform:precision=bf16,klper,klper:scoring_precision=bf16")
+            "member, KLPER's bf16 scoring 0.56x uniform against 0.62x in fp32; benchmarks/README.md), while AMD "
+            "Zen 4 and Zen 5 run it faster (a uniform run 1.5x on Zen 5); measure this CPU before a sweep: "
+            "python benchmarks/interleaved_speed.py --arms uniform,uniform:precision=bf16,klper,klper:scoring_precision=bf16")
 
 
 def available_memory() -> int | None:

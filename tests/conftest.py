@@ -30,11 +30,12 @@ def klperbench_cli(args, cwd, env=None, timeout=600):
     return subprocess.run([str(exe), *args], cwd=cwd, env=full_env, capture_output=True, text=True, timeout=timeout)
 
 
-def fake_cpu(monkeypatch, flags: str, cap: str | None) -> None:
-    """Make klperbench see a CPU with these /proc/cpuinfo flags and this ONEDNN_MAX_CPU_ISA cap (None: unset)."""
+def fake_cpu(monkeypatch, flags: str, cap: str | None, vendor: str = "GenuineIntel") -> None:
+    """Make klperbench see a CPU of this vendor with these /proc/cpuinfo flags and this ONEDNN_MAX_CPU_ISA
+    cap (None: unset)."""
     from klperbench import validation
 
-    monkeypatch.setattr(validation, "cpu_flags", lambda: f"flags\t\t: fpu sse2 {flags}\n")
+    monkeypatch.setattr(validation, "cpu_flags", lambda: f"vendor_id\t: {vendor}\nflags\t\t: fpu sse2 {flags}\n")
     monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
     if cap is None:
         monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)

@@ -75,6 +75,21 @@ def test_the_cpu_line_names_the_bf16_kernels(monkeypatch, flags, cap, kernels):
     assert machine.cpu_model() == f"{machine.cpu_name()} (bf16 matmuls: {kernels})"
 
 
+@pytest.mark.parametrize("cpuinfo, name", [
+    ("processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\nmodel name\t: AMD EPYC\n\n"
+     "processor\t: 1\nvendor_id\t: AuthenticAMD\ncpu family\t: 25\nmodel\t\t: 17\nmodel name\t: other\n",
+     "AMD EPYC (family 26 model 2)"),  # the first processor's fields, not the last ones seen
+    ("processor\t: 0\nmodel name\t: ARMv8 Processor rev 1 (v8l)\nBogoMIPS\t: 50.00\n", "ARMv8 Processor rev 1 (v8l)"),
+])
+def test_the_cpu_name_tells_apart_cores_named_alike(monkeypatch, cpuinfo, name):
+    """'AMD EPYC' alone is Zen 3, 4 or 5 (family 25 or 26), whose bf16 speeds differ: the name carries
+    the x86 family and model where /proc/cpuinfo has them (status.json, every benchmark's CPU line)."""
+    from klperbench import validation
+
+    monkeypatch.setattr(validation, "cpu_flags", lambda: cpuinfo)
+    assert validation.cpu_name() == name
+
+
 @pytest.mark.parametrize("pass_only, members", [(True, 1), (False, 1), (True, 2)])
 def test_the_pass_only_arm_trains_on_the_first_candidate_of_klpers_pass(monkeypatch, tmp_path, pass_only, members):
     """interleaved_speed's bound arm (klper_pass_only): KLPER's N candidates are drawn and scored by the

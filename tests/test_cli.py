@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -130,11 +131,14 @@ def test_single_run_reports_its_recording(tmp_path):
 
     assert status["versions"] == {"klperbench": metadata.version("klperbench"), "python": sys.version.split()[0],
                                   **{d: metadata.version(d) for d in ("torch", "gymnasium", "mujoco", "hydra-core", "rerun-sdk")}}
-    names = [ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("model name")]
+    info = Path("/proc/cpuinfo").read_text()
+    name = re.search(r"^model name\s*: (.*)$", info, re.M).group(1).strip()
+    family, model = (re.search(rf"^{key}\s*: (\d+)$", info, re.M) for key in ("cpu family", "model"))
+    cpu = f"{name} (family {family.group(1)} model {model.group(1)})" if family and model else name
     import torch
 
     gpu = torch.cuda.get_device_name() if torch.cuda.is_available() else None
-    assert status["machine"] == {"cpu": names[0], "cores": os.cpu_count(), "gpu": gpu}
+    assert status["machine"] == {"cpu": cpu, "cores": os.cpu_count(), "gpu": gpu}
 
 
 def test_help_lists_groups_and_strategies(tmp_path):

@@ -504,19 +504,23 @@ def test_scoring_precision_is_checked(monkeypatch):
     validation.check_precision("fp32", torch.device("cpu"), "fp32")
 
 
-@pytest.mark.parametrize("flags, cap, warned", [
-    ("avx512f avx512_bf16", None, True),                      # Cooper Lake, Zen 4: no AMX
-    ("avx512f avx512_bf16 amx_tile amx_bf16", None, False),   # Sapphire Rapids and later
-    ("avx512f avx512_bf16 amx_tile amx_bf16", "AVX512_CORE_BF16", True),  # oneDNN capped below AMX
-    ("avx512f avx512_bf16 amx_tile amx_bf16", "avx512_core_amx", False),
-    ("avx512f avx512_bf16 amx_tile amx_bf16", "DEFAULT", False),
+@pytest.mark.parametrize("vendor, flags, cap, warned", [
+    ("GenuineIntel", "avx512f avx512_bf16", None, True),                      # Cooper Lake: no AMX
+    ("GenuineIntel", "avx512f avx512_bf16 amx_tile amx_bf16", None, False),   # Sapphire Rapids and later
+    ("GenuineIntel", "avx512f avx512_bf16 amx_tile amx_bf16", "AVX512_CORE_BF16", True),  # oneDNN capped below AMX
+    ("GenuineIntel", "avx512f avx512_bf16 amx_tile amx_bf16", "avx512_core_amx", False),
+    ("GenuineIntel", "avx512f avx512_bf16 amx_tile amx_bf16", "DEFAULT", False),
+    ("AuthenticAMD", "avx512f avx512_bf16", None, False),                     # Zen 4, Zen 5: measured faster
+    ("AuthenticAMD", "avx512f avx512_bf16", "AVX512_CORE_BF16", False),
+    ("AuthenticAMD", "avx512f avx512_bf16", "AVX2", True),                    # oneDNN capped below bf16
 ])
-def test_bf16_without_amx_is_warned_about(monkeypatch, flags, cap, warned):
-    """bf16 where oneDNN has no AMX (the CPU lacks it, or ONEDNN_MAX_CPU_ISA caps it): a warning that
-    names what was asked, the measured slowdown and the benchmark to run; nothing for fp32 or a GPU."""
+def test_bf16_without_amx_is_warned_about(monkeypatch, vendor, flags, cap, warned):
+    """bf16 where oneDNN has no AMX (the CPU lacks it, or ONEDNN_MAX_CPU_ISA caps it) and the CPU is not an
+    AMD one running avx512_bf16 (measured faster there): a warning that names what was asked, the measured
+    slowdown and the benchmark to run; nothing for fp32 or a GPU."""
     from klperbench import validation
 
-    fake_cpu(monkeypatch, flags, cap)
+    fake_cpu(monkeypatch, flags, cap, vendor)
     cpu = torch.device("cpu")
     assert validation.cpu_has_bf16()
     message = validation.bf16_speed_warning("bf16", None, cpu)
@@ -536,7 +540,7 @@ def test_a_run_logs_the_bf16_warning(compose, tmp_path, monkeypatch, caplog):
 
     from klperbench.train import Trainer
 
-    fake_cpu(monkeypatch, "avx512f avx512_bf16", None)  # Zen 4 or Cooper Lake, whatever this CPU is (the check reads the flags)
+    fake_cpu(monkeypatch, "avx512f avx512_bf16", None)  # Cooper Lake, whatever this CPU is (the check reads cpuinfo)
     jobs = [(compose([*TINY, f"seed={s}", "buffer=klper", "scoring_precision=bf16"]), tmp_path / f"r{s}") for s in range(2)]
     with caplog.at_level(logging.WARNING, logger="klperbench"):
         Trainer.group(jobs)
