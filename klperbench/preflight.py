@@ -98,6 +98,7 @@ def check_command(argv: list[str]) -> int:
         check_job_dirs(master, jobs, configs)
         check_ensemble_memory(master.hydra.launcher, configs)
         _say(thread_advice(configs) or launcher_advice(master.hydra.launcher, configs, finished_runs(master)))
+        _say(earlier_sweep_advice(master))
         return len(jobs)
 
 
@@ -338,6 +339,26 @@ def check_job_dirs(master: DictConfig, jobs: list[list[str]], configs: list[Dict
                 finished_status(run_dir, OmegaConf.to_yaml(_without_hydra(cfg), resolve=True))
             except CheckpointError as e:
                 raise ConfigError(f"sweep job {number} ({' '.join(_varying(jobs[number], jobs))}): {e}") from None
+
+
+def earlier_sweep_advice(master: DictConfig) -> str | None:
+    """What to say when the sweep directory holds an earlier sweep of other overrides: Hydra's
+    multirun.yaml will record this command alone, so resume= of the directory replays this sweep's
+    jobs only (the earlier jobs' directories stay, and a report reads them)."""
+    where = OmegaConf.select(master, "hydra.sweep.dir", throw_on_resolution_failure=False)
+    saved = Path(str(where)) / "multirun.yaml" if where is not None else None
+    if saved is None or not saved.is_file():
+        return None
+    try:
+        earlier = [str(o) for o in OmegaConf.load(saved).hydra.overrides.task]
+    except Exception:  # damaged: this sweep's multirun.yaml replaces it, and resume= reads the new one
+        return None
+    now = [str(o) for o in master.hydra.overrides.task]
+    if sorted(earlier) == sorted(now):
+        return None
+    return (f"{where} holds an earlier sweep ({' '.join(earlier) or 'no overrides'}); its multirun.yaml will record "
+            f"this command only, so resume={where} will replay this sweep's jobs, not the earlier ones "
+            "(their directories stay, and klperbench-report reads them); a new hydra.sweep.dir keeps the two apart")
 
 
 def _varying(job: list[str], jobs: list[list[str]]) -> list[str]:

@@ -93,7 +93,7 @@ def amd_bf16() -> bool:
     Measured faster than fp32 there, unlike Intel's avx512_bf16 (benchmarks/README.md, "bf16 on AMD")."""
     cap = onednn_cap()
     return ("AuthenticAMD" in cpu_fields().get("vendor_id", "") and "avx512_bf16" in cpu_flags()
-            and (cap in ("ALL", "DEFAULT") or "BF16" in cap or "AVX10" in cap))
+            and (cap in ("ALL", "DEFAULT") or "BF16" in cap))
 
 
 def bf16_speed_warning(precision: str, scoring: str | None, device: torch.device) -> str | None:

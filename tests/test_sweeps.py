@@ -160,3 +160,23 @@ def test_a_sweep_run_again_into_its_directory_with_another_config_is_refused(tmp
     assert {p.relative_to(sweep): p.read_bytes() for p in sweep.rglob("*") if p.is_file() and p.name != ".lock"} == before
     r = klperbench_cli([f"resume={sweep}"], cwd=tmp_path)  # the same sweep again: its finished job is skipped
     assert r.returncode == 0 and "already finished" in r.stdout, r.stderr[-2000:]
+    assert "earlier sweep" not in r.stderr
+
+
+def test_a_sweep_of_other_overrides_into_a_used_directory_is_told_what_resume_will_replay(tmp_path):
+    """Hydra's multirun.yaml records the last command only: after a second sweep of other seeds into the
+    same directory, resume= replays that one. It runs (adding seeds to a sweep is legitimate), with a
+    note saying so; the earlier job stays."""
+    sweep = tmp_path / "sweep"
+    args = ["-m", *TINY, "train.total_steps=300", "train.eval_every=300", f"hydra.sweep.dir={sweep}"]
+    assert klperbench_cli([*args, "seed=0"], cwd=tmp_path).returncode == 0
+    r = klperbench_cli([*args, "seed=1"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    notes = [ln for ln in r.stderr.splitlines() if "earlier sweep" in ln]
+    assert len(notes) == 1 and notes[0].startswith(f"klperbench: note: {sweep} holds an earlier sweep (")
+    assert "seed=0" in notes[0] and f"resume={sweep} will replay this sweep's jobs, not the earlier ones" in notes[0]
+    runs = sorted(d.name for d in sweep.iterdir() if (d / ".hydra").is_dir())  # both are job 0 of their sweep
+    assert len(runs) == 2 and "seed0" in runs[0] and "seed1" in runs[1], runs
+    r = klperbench_cli([f"resume={sweep}"], cwd=tmp_path)  # replays seed=1 only: one job, already finished
+    assert r.returncode == 0 and r.stdout.count("already finished") == 1, r.stdout[-2000:]
+    assert "earlier sweep" not in r.stderr
