@@ -139,8 +139,8 @@ def check_precision(precision: str, device: torch.device, scoring: str | None = 
                           "pass in float64; leave scoring_precision unset")
     for key, value in (("precision", precision), ("scoring_precision", scoring)):
         if value == "bf16" and device.type == "cpu" and not cpu_has_bf16():
-            raise ConfigError(f"{key}=bf16 needs a CPU with bf16 instructions (avx512_bf16 or AMX), which this one "
-                              f"lacks: bf16 would be emulated and slower than fp32; use {key}=fp32"
+            raise ConfigError(f"{key}=bf16 needs a CPU with bf16 instructions (avx512_bf16 or AMX), which this "
+                              f"one ({cpu_name()}) lacks: bf16 would be emulated and slower than fp32; use {key}=fp32"
                               + (" (the default)" if key == "precision" else " or leave it unset"))
 
 

@@ -482,7 +482,9 @@ def test_precision_bf16_refused_without_bf16_instructions(monkeypatch):
     from klperbench.errors import ConfigError
 
     monkeypatch.setattr(validation, "cpu_has_bf16", lambda: False)
-    with pytest.raises(ConfigError, match="precision=bf16 needs a CPU with bf16 instructions"):
+    monkeypatch.setattr(validation, "cpu_name", lambda: "AMD EPYC (family 25 model 1)")
+    with pytest.raises(ConfigError, match=r"precision=bf16 needs a CPU with bf16 instructions \(avx512_bf16 or AMX\), "
+                       r"which this one \(AMD EPYC \(family 25 model 1\)\) lacks"):
         validation.check_precision("bf16", torch.device("cpu"))
     validation.check_precision("bf16", torch.device("cuda"))  # GPUs: no CPU check
     with pytest.raises(ConfigError, match="choose one of fp32, bf16, fp64"):
