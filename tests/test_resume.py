@@ -66,7 +66,10 @@ def references(tmp_path_factory):
     return get
 
 
-@pytest.mark.parametrize("buffer", ["uniform", "per", "klper"])
+# PER and KLPER: the strategies whose sampling keeps more than the storage (PER's sum tree; KLPER's candidate draws).
+# Uniform's resume after a SIGKILL is checked by test_sigkill_at_an_arbitrary_moment_then_resume_gives_the_same_run,
+# and the checkpoint files' crash points below do not depend on the strategy.
+@pytest.mark.parametrize("buffer", ["per", "klper"])
 def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references, buffer):
     ref = references(buffer)
     run_dir = tmp_path / "run"

@@ -19,6 +19,7 @@ import sys
 import time
 import urllib.parse
 from pathlib import Path
+from typing import Callable
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -56,11 +57,12 @@ def _wait_for_port(port: int, timeout: float) -> None:
     raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout:.0f} s")
 
 
-def screenshot(recordings: list[Path], png: Path, settle_s: float = 45.0, size=(1600, 1000)) -> Path:
+def screenshot(recordings: list[Path], png: Path, settle_s: float = 45.0, size=(1600, 1000),
+               ready: Callable[[Path], bool] | None = None, timeout_s: float | None = None) -> Path:
     """Serve `recordings` with the web viewer, wait `settle_s` seconds for it to load and lay out the
-    stored blueprint, and save a PNG of the page."""
-    from playwright.sync_api import sync_playwright
-
+    stored blueprint, and save a PNG of the page. With `ready` (a test of the saved PNG), look again
+    every 10 s until it holds or `timeout_s` (default 3 x settle_s) has passed since the page loaded:
+    under software rendering a slow or busy CPU lays the views out late. The last PNG is kept either way."""
     rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
     grpc, web = _free_port(), _free_port()
     # Its own process group: the `rerun` entry point starts the viewer binary as a child, and
@@ -75,17 +77,30 @@ def screenshot(recordings: list[Path], png: Path, settle_s: float = 45.0, size=(
         _wait_for_port(grpc, 60)
         source = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
         url = f"http://127.0.0.1:{web}?url={source}&renderer=webgl"
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
-            page = browser.new_page(viewport={"width": size[0], "height": size[1]})
-            page.goto(url, wait_until="load", timeout=120_000)
-            page.wait_for_timeout(settle_s * 1000)
-            png.parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(png))
-            browser.close()
+        png.parent.mkdir(parents=True, exist_ok=True)
+        _capture(url, png, size, settle_s, ready, settle_s * 3 if timeout_s is None else timeout_s)
     finally:
         _stop_group(server)
     return png
+
+
+def _capture(url: str, png: Path, size, settle_s: float, ready: Callable[[Path], bool] | None,
+             timeout_s: float, poll_s: float = 10.0) -> None:
+    """Open `url` in headless Chromium and save screenshots to `png` until `ready(png)` holds (once,
+    after settle_s, where ready is None) or timeout_s has passed since the page loaded."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+        page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+        page.goto(url, wait_until="load", timeout=120_000)
+        deadline = time.monotonic() + timeout_s
+        page.wait_for_timeout(settle_s * 1000)
+        page.screenshot(path=str(png))
+        while ready is not None and not ready(png) and time.monotonic() + poll_s <= deadline:
+            page.wait_for_timeout(poll_s * 1000)
+            page.screenshot(path=str(png))
+        browser.close()
 
 
 def _stop_group(process: subprocess.Popen) -> None:
