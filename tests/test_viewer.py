@@ -2,6 +2,7 @@
 views on screen (read back from the screenshot with tesseract OCR)."""
 
 import shutil
+from pathlib import Path
 import subprocess
 
 import pytest
@@ -37,3 +38,67 @@ def test_web_viewer_shows_the_stored_blueprint(compose, tmp_path):
     # the viewer server is gone once the screenshot is taken (no process left spinning a core)
     left = subprocess.run(["pgrep", "-f", f"rerun.*{result.recording}"], capture_output=True, text=True).stdout.split()
     assert left == []
+
+
+class _FakePlaywright:
+    """Just enough of playwright.sync_api for viewer._capture: a page whose first `stalls` screenshots
+    time out (no frame drawn) and whose later ones write the shot's number to the PNG."""
+
+    class TimeoutError(Exception):
+        pass
+
+    def __init__(self, stalls: int):
+        self.stalls, self.shots, self.timeouts_ms = stalls, 0, []
+
+    def sync_playwright(self):
+        fake = self
+
+        class Page:
+            def goto(self, url, **kw): pass
+            def wait_for_timeout(self, ms): pass
+
+            def screenshot(self, path, timeout):
+                fake.timeouts_ms.append(timeout)
+                fake.shots += 1
+                if fake.shots <= fake.stalls:
+                    raise fake.TimeoutError("Page.screenshot: Timeout exceeded")
+                Path(path).write_text(str(fake.shots))
+
+        class Browser:
+            def new_page(self, **kw): return Page()
+            def close(self): pass
+
+        class Context:
+            chromium = type("Chromium", (), {"launch": lambda self, **kw: Browser()})()
+            def __enter__(self): return self
+            def __exit__(self, *exc): return False
+
+        return Context()
+
+
+def _fake_playwright(monkeypatch, stalls: int) -> _FakePlaywright:
+    import sys
+    import types
+
+    fake = _FakePlaywright(stalls)
+    module = types.ModuleType("playwright.sync_api")
+    module.sync_playwright, module.TimeoutError = fake.sync_playwright, _FakePlaywright.TimeoutError
+    monkeypatch.setitem(sys.modules, "playwright.sync_api", module)
+    return fake
+
+
+def test_a_screenshot_that_times_out_counts_as_not_ready_and_is_taken_again(monkeypatch, tmp_path):
+    fake = _fake_playwright(monkeypatch, stalls=2)
+    png = tmp_path / "viewer.png"
+    viewer._capture("http://x", png, (800, 600), settle_s=0, ready=lambda p: p.read_text() == "4",
+                    timeout_s=60, poll_s=0)
+    assert fake.shots == 4 and png.read_text() == "4"
+    # each shot may wait for a frame for what is left of the time, never less than Playwright's 30 s
+    assert all(30_000 <= t <= 60_000 for t in fake.timeouts_ms), fake.timeouts_ms
+
+
+def test_a_viewer_that_never_draws_a_frame_is_an_error_naming_the_wait(monkeypatch, tmp_path):
+    _fake_playwright(monkeypatch, stalls=10**6)
+    with pytest.raises(TimeoutError, match=r"drew no frame to screenshot within 5 s"):
+        viewer._capture("http://x", tmp_path / "viewer.png", (800, 600), settle_s=0, ready=None, timeout_s=5, poll_s=10)
+    assert not (tmp_path / "viewer.png").exists()

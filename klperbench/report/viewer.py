@@ -87,20 +87,37 @@ def screenshot(recordings: list[Path], png: Path, settle_s: float = 45.0, size=(
 def _capture(url: str, png: Path, size, settle_s: float, ready: Callable[[Path], bool] | None,
              timeout_s: float, poll_s: float = 10.0) -> None:
     """Open `url` in headless Chromium and save screenshots to `png` until `ready(png)` holds (once,
-    after settle_s, where ready is None) or timeout_s has passed since the page loaded."""
+    after settle_s, where ready is None) or timeout_s has passed since the page loaded. A screenshot
+    waits for the page to draw a frame, which software WebGL on a busy CPU can hold back past
+    Playwright's 30 s default: each one may take what is left of timeout_s, and one that times out
+    counts as not ready."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
         page = browser.new_page(viewport={"width": size[0], "height": size[1]})
         page.goto(url, wait_until="load", timeout=120_000)
-        deadline = time.monotonic() + timeout_s
+        deadline = time.monotonic() + max(timeout_s, settle_s)
         page.wait_for_timeout(settle_s * 1000)
-        page.screenshot(path=str(png))
-        while ready is not None and not ready(png) and time.monotonic() + poll_s <= deadline:
+        saved = _shoot(page, png, deadline)
+        while (ready is not None and not (saved and ready(png))) and time.monotonic() + poll_s <= deadline:
             page.wait_for_timeout(poll_s * 1000)
-            page.screenshot(path=str(png))
+            saved = _shoot(page, png, deadline) or saved
         browser.close()
+    if not saved:
+        raise TimeoutError(f"the web viewer drew no frame to screenshot within {max(timeout_s, settle_s):.0f} s of loading")
+
+
+def _shoot(page, png: Path, deadline: float) -> bool:
+    """Save a screenshot of `page` to `png`, waiting for a frame until `deadline` (at least 30 s);
+    False if none came, leaving an earlier PNG as it was."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    try:
+        page.screenshot(path=str(png), timeout=max(deadline - time.monotonic(), 30.0) * 1000)
+        return True
+    except PlaywrightTimeout:
+        return False
 
 
 def _stop_group(process: subprocess.Popen) -> None:
