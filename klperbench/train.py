@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import shutil
+import sys
 import time
 from contextlib import ExitStack
 from functools import partial
@@ -52,6 +53,20 @@ log = logging.getLogger("klperbench")
 EVAL_KEYS = ("return_mean", "return_std", "return_min", "return_max", "success_rate")
 
 
+def use_deterministic_algorithms(mode: bool) -> None:
+    """torch.use_deterministic_algorithms(mode, warn_only=True) without its import of torch._inductor,
+    which loads all of torch._dynamo (about 2 s of every run's start on a 2-core VM) to set Inductor's
+    own flag. Nothing here compiles with Inductor; where something already imported it, its flag is
+    set as torch would."""
+    setter = getattr(torch._C, "_set_deterministic_algorithms", None)
+    if setter is None:  # a torch without the private setter: the public call, import and all
+        torch.use_deterministic_algorithms(mode, warn_only=True)
+        return
+    setter(mode, warn_only=True)
+    if "torch._inductor.config" in sys.modules:
+        sys.modules["torch._inductor.config"].deterministic = mode
+
+
 class Trainer:
     """Builds the runs' parts from their configs, then `run_all()` trains them; the parts stay
     inspectable. Each run continues from its newest checkpoint (after checking it belongs to its
@@ -77,7 +92,7 @@ class Trainer:
         torch.set_flush_denormal(True)
         if first.threads is not None:
             torch.set_num_threads(first.threads)
-        torch.use_deterministic_algorithms(first.deterministic, warn_only=True)
+        use_deterministic_algorithms(first.deterministic)
         # Deterministic mode also fills every tensor from torch.empty with NaN by default, a debugging
         # aid for code that reads memory before writing it. No pass here does (the exact-resume and
         # member-equals-solo tests would differ if one did), and the fill is paid on every update: oneDNN's

@@ -6,6 +6,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from klperbench.agents.adam import Adam
 from klperbench.agents.base import ActionSpec, soft_update, td_target
 from klperbench.agents.stack import member_slice
 from klperbench.agents.ddpg import DDPG, DDPGConfig
@@ -185,7 +186,7 @@ def test_ddpg_critic_weight_decay_is_l2_on_the_critic_only():
     assert [g["weight_decay"] for g in agent.optimizers["actor"].param_groups] == [0.0]
     # with zero gradient, one Adam step moves each parameter by -lr * sign(w theta) (bias-corrected m/sqrt(v))
     p = torch.nn.Parameter(torch.tensor([0.5, -2.0]))
-    opt = torch.optim.Adam([p], lr=0.1, weight_decay=1e-2)
+    opt = Adam([p], lr=0.1, weight_decay=1e-2)
     p.grad = torch.zeros(2)
     opt.step()
     assert p.detach().tolist() == pytest.approx([0.4, -1.9], abs=1e-6)

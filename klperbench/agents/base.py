@@ -12,6 +12,7 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
+from klperbench.agents.adam import Adam
 from klperbench.agents.stack import Stack
 from klperbench.errors import ConfigError
 from klperbench.replay.storage import Transitions, stack_transitions
@@ -115,7 +116,7 @@ def full(x: torch.Tensor) -> torch.Tensor:
     return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
 
 
-def optimizer_step(optimizer: torch.optim.Optimizer, losses: torch.Tensor) -> None:
+def optimizer_step(optimizer: Adam, losses: torch.Tensor) -> None:
     """One step on the sum of the K members' losses: member k's gradient is that of its own loss."""
     optimizer.zero_grad(set_to_none=True)
     losses.sum().backward()

@@ -25,6 +25,8 @@ from contextlib import nullcontext
 import torch
 from torch import nn
 
+from klperbench.agents.adam import Adam
+
 PRECISIONS = ("fp32", "bf16", "fp64")
 
 
@@ -177,13 +179,10 @@ def member_slice(stacked: torch.Tensor, k: int, transposed: bool) -> torch.Tenso
     return stacked[k].t() if transposed else stacked[k]
 
 
-def adam(params, lr: float, device: torch.device, weight_decay: float = 0.0) -> torch.optim.Adam:
-    """Adam, fused into one kernel per step where this torch supports it for the device.
+def adam(params, lr: float, device: torch.device, weight_decay: float = 0.0) -> Adam:
+    """Adam, fused into one kernel per step where torch has one for the device (agents/adam.py).
     `weight_decay` is L2 regularisation (w * theta added to the gradient), as in Lillicrap et al."""
-    try:
-        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
-    except (RuntimeError, TypeError, ValueError):
-        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
+    return Adam(params, lr=lr, weight_decay=weight_decay)
 
 
 class StackedModule:
