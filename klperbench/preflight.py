@@ -75,10 +75,7 @@ def check_command(argv: list[str]) -> int:
         GlobalHydra.instance().clear()
     with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
         hydra = GlobalHydra.instance().hydra
-        # as Hydra does: the mode may come from the config (hydra.mode=MULTIRUN), then the real composition
-        first = _compose(hydra, overrides, RunMode.MULTIRUN, validate_sweeps=False)
-        multirun = multirun or str(first.hydra.mode) == "RunMode.MULTIRUN"
-        master = _compose(hydra, overrides, RunMode.MULTIRUN if multirun else RunMode.RUN)
+        master, multirun = _master(hydra, overrides, multirun)
         if not multirun:
             check_job(master)
             check_task_name(hydra, master)
@@ -270,6 +267,24 @@ def _check_sweep_job(hydra, master: DictConfig, job: list[str], checked: dict) -
     check_task_name(hydra, cfg)
     checked[key] = cfg
     return cfg
+
+
+def _master(hydra, overrides: list[str], multirun: bool) -> tuple[DictConfig, bool]:
+    """The command's config composed as Hydra will compose it, and whether it is a multirun: -m, or
+    else hydra.mode=MULTIRUN in the config (a preset's). Hydra learns the mode from a first composition
+    that ignores sweeps; here that one is made only where the run-mode composition does not settle it
+    (it failed, as a sweep without -m does, or its config asks for a multirun)."""
+    if multirun:
+        return _compose(hydra, overrides, RunMode.MULTIRUN), True
+    try:
+        run = _compose(hydra, overrides, RunMode.RUN)
+        if str(run.hydra.mode) != "RunMode.MULTIRUN":
+            return run, False
+    except ConfigError as e:
+        refused = e
+        if str(_compose(hydra, overrides, RunMode.MULTIRUN, validate_sweeps=False).hydra.mode) != "RunMode.MULTIRUN":
+            raise refused from None
+    return _compose(hydra, overrides, RunMode.MULTIRUN), True
 
 
 def _compose(hydra, overrides: list[str], mode, validate_sweeps: bool = True) -> DictConfig:

@@ -22,6 +22,7 @@ CASES = [  # script and its arguments, the exit status, what the one line starts
      "--strategies pr: unknown buffer 'pr': did you mean buffer=per? valid choices:"),
     (["ensemble_speed.py", "--env", "hoper", "--steps", "200"], 1, "--env: unknown env 'hoper': did you mean env=hopper?"),
     (["ensemble_speed.py", "--seeds", "0"], 2, "ensemble_speed.py: error: --seeds must be >= 1, got 0"),
+    (["startup.py", "--repeats", "0"], 2, "startup.py: error: --repeats must be >= 1, got 0"),
     (["klper_bf16_agreement.py", "--env", "walker"], 1, "--env: unknown env 'walker': did you mean env=walker2d?"),
     # these run the klperbench command line: its own message, and its exit status
     (["bf16_parity.py", "--env", "hoper", "--steps", "100", "--start", "50"], 2,
