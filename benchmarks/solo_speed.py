@@ -4,8 +4,9 @@
     python benchmarks/solo_speed.py [--env Hopper-v5] [--steps 3000] [--start 1000] [--repeats 3] [--threads 1] [--no-bf16]
 
 Arms, each a whole run in this process, alternated over `--repeats` rounds, the median reported:
-    minimal      a hand-written TD3 loop on klperbench's Storage: the same networks, fused Adam and
-                 equations, no logging, no diagnostics, no evaluation (the lower bound on overhead),
+    minimal      a hand-written TD3 loop on klperbench's Storage: the same networks, fused Adam
+                 (klperbench's, agents/adam.py) and equations, no logging, no diagnostics, no
+                 evaluation (the lower bound on overhead),
                  with subnormals flushed as klperbench does, and once more with them kept
     klperbench   klperbench's Trainer with uniform, PER and KLPER (N=8) replay, in fp32, and again
                  with precision=bf16 where the CPU has bf16 instructions (KLPER's scoring pass in bf16);
@@ -37,6 +38,7 @@ def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
     import gymnasium as gym
     from torch import nn
 
+    from klperbench.agents.adam import Adam
     from klperbench.replay.storage import Storage
 
     env = gym.make(env_id)
@@ -46,8 +48,8 @@ def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
     mlp = lambda i, o, out=None: nn.Sequential(nn.Linear(i, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, o), *([out] if out else []))  # noqa: E731
     actor, q1, q2 = mlp(m, l, nn.Tanh()), mlp(m + l, 1), mlp(m + l, 1)
     actor_t, q1_t, q2_t = (copy.deepcopy(n) for n in (actor, q1, q2))
-    opt_a = torch.optim.Adam(actor.parameters(), 1e-3, fused=True)
-    opt_c = torch.optim.Adam([*q1.parameters(), *q2.parameters()], 1e-3, fused=True)
+    opt_a = Adam(list(actor.parameters()), 1e-3)  # klperbench's: torch's fused kernel without torch.optim's Python
+    opt_c = Adam([*q1.parameters(), *q2.parameters()], 1e-3)
     storage, rng = Storage(steps + start, m, l), np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     t0 = None

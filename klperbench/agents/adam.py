@@ -5,10 +5,10 @@ Lillicrap et al. (DDPG's critic): g <- g + wd * theta, then
     theta <- theta - lr * (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)
 
 It is torch.optim.Adam's arithmetic, and on CPU and CUDA the same single fused kernel that
-torch.optim.Adam(fused=True) runs (`torch._fused_adam_`): the same numbers to the bit (tests/
-test_agents.py). What it leaves out is torch.optim's machinery for torch.compile. Every
+torch.optim.Adam(fused=True) runs (`torch._fused_adam_`): the same numbers to the bit
+(tests/test_adam.py). What it leaves out is torch.optim's machinery for torch.compile. Every
 torch.optim.Optimizer imports torch._dynamo on construction and on every step, to mark itself
-untraceable. That import is 2-2.5 s of each run's start-up on a 2-core VM, most of a short run's
+untraceable. That import is 2.1-2.6 s of each run's start-up on a 2-core VM, a fifth of the tests' tiny run
 (benchmarks/README.md, "Start-up"), and nothing here is traced.
 
 `state_dict()` has torch.optim.Adam's layout (state per parameter index: step, exp_avg, exp_avg_sq;
