@@ -8,8 +8,8 @@ It is torch.optim.Adam's arithmetic, and on CPU and CUDA the same single fused k
 torch.optim.Adam(fused=True) runs (`torch._fused_adam_`): the same numbers to the bit
 (tests/test_adam.py). What it leaves out is torch.optim's machinery for torch.compile. Every
 torch.optim.Optimizer imports torch._dynamo on construction and on every step, to mark itself
-untraceable. That import is 2.1-2.6 s of each run's start-up on a 2-core VM, a fifth of the tests' tiny run
-(benchmarks/README.md, "Start-up"), and nothing here is traced.
+untraceable. That import is 2.1-2.6 s of each run's start-up on a 2-core VM, a fifth of the tests'
+tiny run (benchmarks/README.md, "Start-up"), and nothing here is traced.
 
 `state_dict()` has torch.optim.Adam's layout (state per parameter index: step, exp_avg, exp_avg_sq;
 one param group with torch's keys), so checkpoints keep their format.
@@ -62,8 +62,8 @@ class Adam:
         with_grad = [p for p in self.params if p.grad is not None]
         for p in with_grad:
             if not self.state.get(p):  # as torch.optim.Adam: state made at the first step (or loaded)
-                self.state[p] = {"step": torch.tensor(0.0, dtype=torch.float32, device=p.device), "exp_avg": torch.zeros_like(p),
-                                 "exp_avg_sq": torch.zeros_like(p)}
+                self.state[p] = {"step": torch.tensor(0.0, dtype=torch.float32, device=p.device),
+                                 "exp_avg": torch.zeros_like(p), "exp_avg_sq": torch.zeros_like(p)}
         states = [self.state[p] for p in with_grad]
         (beta1, beta2), lr, eps, wd = group["betas"], group["lr"], group["eps"], group["weight_decay"]
         steps = [s["step"] for s in states]
