@@ -280,10 +280,9 @@ def _master(hydra, overrides: list[str], multirun: bool) -> tuple[DictConfig, bo
         run = _compose(hydra, overrides, RunMode.RUN)
         if str(run.hydra.mode) != "RunMode.MULTIRUN":
             return run, False
-    except ConfigError as e:
-        refused = e
+    except ConfigError:
         if str(_compose(hydra, overrides, RunMode.MULTIRUN, validate_sweeps=False).hydra.mode) != "RunMode.MULTIRUN":
-            raise refused from None
+            raise
     return _compose(hydra, overrides, RunMode.MULTIRUN), True
 
 

@@ -179,12 +179,6 @@ def member_slice(stacked: torch.Tensor, k: int, transposed: bool) -> torch.Tenso
     return stacked[k].t() if transposed else stacked[k]
 
 
-def adam(params, lr: float, device: torch.device, weight_decay: float = 0.0) -> Adam:
-    """Adam, fused into one kernel per step where torch has one for the device (agents/adam.py).
-    `weight_decay` is L2 regularisation (w * theta added to the gradient), as in Lillicrap et al."""
-    return Adam(params, lr=lr, weight_decay=weight_decay)
-
-
 class StackedModule:
     """One module of every member (each member's `critic1`, say), its parameters stacked and the
     members' own parameters made views of the stack. Calls the module's `stacked_forward`."""
@@ -296,7 +290,7 @@ class Stack:
         self.optimizer_modules = {name: modules for name, (modules, _, _) in optimizers.items()}
         self.transposed = {name: [t for m in modules for t in self.modules[m].transposed] for name, (modules, _, _) in optimizers.items()}
         self.optimizers = {
-            name: adam([p for m in modules for p in self.modules[m].params], lr, self.device, weight_decay=wd)
+            name: Adam([p for m in modules for p in self.modules[m].params], lr=lr, weight_decay=wd)  # L2, as Lillicrap et al.
             for name, (modules, lr, wd) in optimizers.items()
         }
         for name, (modules, _, _) in optimizers.items():
