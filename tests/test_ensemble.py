@@ -754,7 +754,9 @@ def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp
     cmd = [str(Path(sys.executable).with_name("klperbench")), *args, *ray, f"hydra.sweep.dir={sweep}"]
     driver = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     is_pendulum = lambda name: "_pendulum_" in name and "inverted" not in name  # noqa: E731
-    killed, deadline = None, time.time() + 240
+    # Ray's start and the groups' first 700 steps took up to 222 s of this window on a busy 2-core VM;
+    # the wait ends as soon as the group is found, so a long window costs a passing run nothing.
+    killed, deadline = None, time.time() + 480
     while killed is None and time.time() < deadline and driver.poll() is None:
         tables = sweep.glob("*/status.json") if sweep.exists() else []
         pendulum = [json.loads(t.read_text()) for t in tables if is_pendulum(t.parent.name)]
