@@ -22,7 +22,6 @@ import numpy as np
 import torch
 
 
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--capacity", type=int, default=1_000_000)

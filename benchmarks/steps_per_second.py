@@ -114,7 +114,6 @@ def calls_per_second(fn, seconds: float) -> float:
     return n / (time.perf_counter() - t0)
 
 
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=3000, help="training steps per run (after --start)")

@@ -45,8 +45,6 @@ RESUMABLE_DIFFERENCES = (
 )
 
 
-
-
 def checkpoint_dir(run_dir: str | Path) -> Path:
     return Path(run_dir) / DIRECTORY
 

@@ -161,7 +161,6 @@ class RunLock:
             self._fd = None
 
 
-
 def keep_hydra_files(run_dir: Path) -> None:
     """Copy .hydra/ (what Hydra wrote for the command now training here) to .hydra-accepted/.
 
