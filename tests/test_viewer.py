@@ -28,8 +28,10 @@ def _ocr(png) -> str:
 def test_web_viewer_shows_the_stored_blueprint(compose, tmp_path):
     result = Trainer(compose([*TINY, "buffer=klper"]), tmp_path / "run").run()
     # A slow or busy CPU (software WebGL beside the other test worker) lays the views out late, and
-    # OCR of a frame caught mid-layout misreads titles: look again until all three read, up to 3 minutes.
-    png = viewer.screenshot([result.recording], tmp_path / "viewer.png", settle_s=20, timeout_s=180,
+    # OCR of a frame caught mid-layout misreads titles: look again until all three read, up to 6 minutes.
+    # Measured on a 2-core Zen 3 VM: 42 s for the whole test alone, 68 s beside one busy core, 82-173 s
+    # in the suite (beside a sweep's or Ray's processes), when 3 minutes was the limit.
+    png = viewer.screenshot([result.recording], tmp_path / "viewer.png", settle_s=20, timeout_s=360,
                             ready=lambda png: all(title in _ocr(png) for title in TITLES))
     assert png.stat().st_size > 20_000
     text = _ocr(png)
