@@ -5,9 +5,12 @@ defaults:
   - agent: td3
   - buffer: klper
   - env: hopper
-  - optional klper_reference: null  # ablation_sigma's options (conf/klper_reference)
-  - optional experiment: null  # presets (conf/experiment): paper_td3, paper_ddpg, ablation_n, ...
-  - optional budget: null  # budget=laptop: the small form of any preset
+  # The three groups below are null (unselected) by default, and not `optional`: Hydra skips an optional
+  # group's missing option without a word, so experiment=paper_td33 trained the default run instead of
+  # being refused with the valid choices.
+  - klper_reference: null  # ablation_sigma's options (conf/klper_reference)
+  - experiment: null  # presets (conf/experiment): paper_td3, paper_ddpg, ablation_n, ...
+  - budget: null  # budget=laptop: the small form of any preset
 
 seed: 0
 device: cpu

@@ -158,6 +158,7 @@ BAD_INPUTS = [
     (["agent=sac"], "unknown agent 'sac': valid choices: ddpg, td3", None),
     (["buffer=lap"], "unknown buffer 'lap'", "klper"),
     (["env=ant_maze_huge"], "unknown env 'ant_maze_huge': did you mean env=ant-maze?", "walker2d"),
+    (["experiment=paper_td33"], "unknown experiment 'paper_td33': did you mean experiment=paper_td3?", "study_td3"),
     (["buffer.n_candidates=0"], "buffer.n_candidates must be >= 1, got 0", None),
     (["buffer.sigma=0"], "buffer.sigma must be > 0", None),
     (["buffer.sigma=-0.5"], "buffer.sigma must be > 0", None),
@@ -242,6 +243,14 @@ PREFLIGHT = [
     (["buffer.action_units=percent"], "buffer.action_units='percent'; choose one of raw, normalized", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),
+    # a preset, budget or reference that does not exist: while their groups were `optional` in
+    # conf/config.yaml, Hydra skipped the missing option and the command trained the default run
+    (["experiment=paper_td33"], "unknown experiment 'paper_td33': did you mean experiment=paper_td3? "
+     "valid choices: ablation_n, ablation_sigma, dmc, paper_ddpg, paper_td3, study_td3", None),
+    (["budget=laptp"], "unknown budget 'laptp': did you mean budget=laptop? valid choices: laptop", None),
+    (["klper_reference=sigma_0.3"], "unknown klper_reference 'sigma_0.3': did you mean klper_reference=sigma_0.5? "
+     "valid choices: sigma_0.01, sigma_0.05, sigma_0.1, sigma_0.2, sigma_0.5, true_noise", None),
+    (["-m", "experiment=ablation_n,abltion_sigma"], "unknown experiment 'abltion_sigma': did you mean experiment=ablation_sigma?", None),
     # jobs sharing a directory: the second was refused there and the sweep still ended "1 of 1 jobs finished", exit 0
     (["-m", "seed=0,1", "hydra.sweep.subdir=same"], "hydra.sweep.subdir=same puts sweep jobs 0 and 1 into one directory (same); "
      "each job needs its own: put ${hydra.job.num} in it", None),
