@@ -14,7 +14,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import II, MISSING, OmegaConf
 
 from klperbench.envs import EnvConfig
-from klperbench.replay.klper import paper_default
+from klperbench.errors import ConfigError
 
 
 @dataclass
@@ -101,6 +101,21 @@ def _job_tag(override_dirname: str) -> str:
     return f"_{tag[:96]}" if tag else ""
 
 
+# Each agent's `klper_defaults` by agent name ({"n_candidates": N, "sigma": sigma}, or None where it
+# declares none), filled by registry.discover; read by the resolver kb_klper_default.
+AGENT_KLPER_DEFAULTS: dict[str, dict | None] = {}
+
+
+def klper_default(key: str, agent_name: str):
+    """Resolver kb_klper_default: the agent's declared KLPER value of `key` (n_candidates, sigma),
+    never another agent's; a ConfigError naming the keys to set where it declares none."""
+    defaults = AGENT_KLPER_DEFAULTS.get(str(agent_name))
+    if not defaults or key not in defaults:
+        raise ConfigError(f"agent {agent_name!r} declares no KLPER default for {key} (its class attribute klper_defaults): "
+                          "set buffer.n_candidates and buffer.sigma")
+    return defaults[key]
+
+
 def _path_safe(name: str) -> str:
     """Resolver kb_safe: a name usable as one path component (env ids may hold '/')."""
     return str(name).replace("/", "_").replace(" ", "_")
@@ -108,7 +123,7 @@ def _path_safe(name: str) -> str:
 
 def register_resolvers() -> None:
     """The resolvers the run config uses (conf/*.yaml and the schema's defaults)."""
-    resolvers = (("kb_first", _first_set), ("kb_tag", _job_tag), ("kb_safe", _path_safe), ("kb_klper_default", paper_default))
+    resolvers = (("kb_first", _first_set), ("kb_tag", _job_tag), ("kb_safe", _path_safe), ("kb_klper_default", klper_default))
     for name, fn in resolvers:
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, fn)

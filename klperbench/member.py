@@ -14,13 +14,13 @@ import numpy as np
 import torch
 
 from klperbench import checkpoint
-from klperbench.agents.base import ActionSpec, full
+from klperbench.agents.base import ActionSpec, UpdateResult, full
 from klperbench.agents.stack import autocast
 from klperbench.config import RunConfig, scoring_precision
 from klperbench.envs import make_env, random_state, set_random_state
 from klperbench.replay.base import SampleContext
 from klperbench.replay.kl import isotropic_variance
-from klperbench.replay.storage import Storage
+from klperbench.replay.storage import Storage, stack_transitions
 
 
 def derived_seeds(seed: int, n: int) -> list[int]:
@@ -158,28 +158,93 @@ class Member:
 
 
 def stackable(agent) -> bool:
-    """Agents whose update is written for K stacked members (agents/stack.py): TD3, DDPG and their
-    subclasses. Other agents (plugins) train in a group one member at a time."""
-    return hasattr(agent, "stack") and hasattr(type(agent), "update_stack")
+    """Agents that declare a stacked update (agents/stack.py): TD3, DDPG, SAC and their subclasses.
+    Other agents (plugins) train in a group one member at a time."""
+    return hasattr(agent, "stack") and hasattr(type(agent), "update_stack") and hasattr(type(agent), "stack_members")
+
+
+def batch_weights(weights: list, data: list, device: torch.device) -> torch.Tensor | None:
+    """The K strategies' loss weights as one (K, b) tensor (ones for a member without), or None if no
+    member has any."""
+    if all(w is None for w in weights):
+        return None
+    return torch.stack([w if w is not None else torch.ones(len(d), device=device) for w, d in zip(weights, data)])
+
+
+class StackedTraining:
+    """Members whose agent trains as one stack: one batched pass explores, ranks candidates or
+    updates all K (the agent's `explore_stack`, `act_stack`, `update_stack`)."""
+
+    def __init__(self, members: list[Member], precision: str):
+        self.members, self.cls = members, type(members[0].agent)
+        self.stack = self.cls.stack_members([m.agent for m in members], precision)
+
+    def explore(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.cls.explore_stack(self.stack, obs)
+
+    def update(self, data: list, weights: list) -> UpdateResult:
+        return self.cls.update_stack(self.stack, stack_transitions(data), batch_weights(weights, data, self.stack.device))
+
+    def rank(self, states: dict[int, torch.Tensor], scoring: str) -> dict[int, torch.Tensor]:
+        """pi_k(states_k) for the listed members, one batched actor pass per distinct shape of states,
+        in the scoring precision (in bf16 KLPER picks the fp32 choice in >= 99% of updates)."""
+        out, by_shape = {}, {}
+        for k, s in states.items():
+            by_shape.setdefault(tuple(s.shape), []).append(k)
+        device = self.stack.device
+        for ks in by_shape.values():
+            members = None if len(ks) == len(self.members) else torch.tensor(ks, device=device)
+            with autocast(scoring, device):
+                actions = self.cls.act_stack(self.stack, torch.stack([states[k] for k in ks]), members)
+            out.update(zip(ks, full(actions)))
+        return out
+
+
+class OneByOne:
+    """Members of an agent without a stacked update (a plugin's): each explores, ranks and updates
+    alone, through the per-member interface (agents/base.py's Agent)."""
+
+    stack = None
+
+    def __init__(self, members: list[Member]):
+        self.members = members
+
+    def explore(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.stack([torch.as_tensor(m.agent.explore(o)) for m, o in zip(self.members, obs)])
+
+    def update(self, data: list, weights: list) -> UpdateResult:
+        """Each member's update; policy_actions: each pre-update actor on its batch (the KL diagnostic)."""
+        before = [m.agent.act(d.obs) for m, d in zip(self.members, data)]
+        results = [m.agent.update(d, w) for m, d, w in zip(self.members, data, weights)]
+        keys = set.intersection(*(set(r.metrics) for r in results))
+        return UpdateResult(torch.stack([r.td_error for r in results]), {k: torch.stack([r.metrics[k] for r in results]) for k in keys},
+                            torch.stack(before))
+
+    def rank(self, states: dict[int, torch.Tensor], scoring: str) -> dict[int, torch.Tensor]:
+        with torch.no_grad():
+            return {k: self.members[k].policy(s) for k, s in states.items()}
 
 
 class Group:
-    """K members of one agent class and config on one task, trained in lockstep (rl.py): one
-    batched actor pass acts for all K, one stacked update trains all K (agents/stack.py). Members
-    of a non-stackable agent are acted and updated one after the other."""
+    """K members of one agent class and config on one task, trained in lockstep (rl.py). The group,
+    not the RL step, chooses how: as one stack where the agent declares a stacked update
+    (`StackedTraining`), else one member after the other (`OneByOne`)."""
 
     def __init__(self, members: list[Member], precision: str = "fp32"):
         self.members, self.precision = list(members), precision
         self.scoring = scoring_precision(members[0].run)  # of the passes that rank candidates (rl.policy_actions)
         self.device = members[0].device
-        self.stack = None
         self._restack()
 
     def _restack(self) -> None:
-        agents = [m.agent for m in self.members]
-        if agents and stackable(agents[0]):
-            self.stack = type(agents[0]).stack_members(agents, self.precision)
+        stacked = self.members and stackable(self.members[0].agent)
+        self.training = StackedTraining(self.members, self.precision) if stacked else OneByOne(self.members)
         self._obs_host = torch.zeros(len(self.members), self.members[0].obs_dim) if self.members else None
+
+    @property
+    def stack(self):
+        """The members' Stack where they train as one, else None."""
+        return self.training.stack
 
     def remove(self, member: Member) -> None:
         """A member leaves (it failed); the others go on as a stack of K - 1."""

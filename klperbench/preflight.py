@@ -27,6 +27,8 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from klperbench import envs, registry
+from klperbench.agents.base import Agent
+from klperbench.config import klper_default
 from klperbench.envs import naming
 from klperbench.composition_errors import hydra_message, launcher_key_message
 from klperbench.errors import CheckpointError, ConfigError
@@ -416,5 +418,37 @@ def check_job(cfg: DictConfig) -> None:
     check_precision(str(cfg.precision), resolve_device(str(cfg.device)), cfg.get("scoring_precision"))
     if usable(agent):
         agent.cls.check_config(OmegaConf.to_object(cfg.agent))  # typed, as the run will hand it over
-    if usable(strategy):
+        check_agent_supports(agent, cfg)
+    if usable(strategy) and (usable(agent) or not klper_default_keys(cfg)):  # a broken agent fails its own job
+        check_klper_defaults(cfg)
         strategy.cls.check_config(OmegaConf.to_object(cfg.buffer))
+
+
+def check_agent_supports(entry: registry.Entry, cfg: DictConfig) -> None:
+    """ConfigError where the run asks an agent for what it does not declare (agents/base.py): a
+    precision outside its `precisions`, or klper_true_noise's reference without an `exploration_std`."""
+    name, supported = str(cfg.agent.name), getattr(entry.cls, "precisions", ("fp32",))
+    for key, value in (("precision", str(cfg.precision)), ("scoring_precision", cfg.get("scoring_precision"))):
+        if value is not None and value not in supported:
+            raise ConfigError(f"{key}={value}: agent {name!r} ({entry.distribution}) trains in {', '.join(supported)} only "
+                              "(its class attribute precisions)")
+    if cfg.buffer.get("reference") == "exploration_noise" and not declares_exploration_std(entry.cls):
+        raise ConfigError(f"buffer.reference=exploration_noise needs the agent's exploration_std, which agent {name!r} "
+                          f"({entry.distribution}) does not declare: use buffer.reference=isotropic")
+
+
+def declares_exploration_std(cls: type) -> bool:
+    """Whether an agent class has its own `exploration_std` (Agent's default says None: not declared)."""
+    return getattr(cls, "exploration_std", None) not in (None, Agent.exploration_std)
+
+
+def klper_default_keys(cfg: DictConfig) -> list[str]:
+    """The buffer keys that still default to the agent's KLPER value (the resolver kb_klper_default)."""
+    return [key for key in ("n_candidates", "sigma") if key in cfg.buffer and OmegaConf.is_interpolation(cfg.buffer, key)
+            and "kb_klper_default" in str(cfg.buffer._get_node(key)._value())]
+
+
+def check_klper_defaults(cfg: DictConfig) -> None:
+    """ConfigError naming the keys to set where the agent declares no KLPER defaults (`klper_defaults`)."""
+    for key in klper_default_keys(cfg):
+        klper_default(key, str(cfg.agent.name))

@@ -22,7 +22,8 @@ from hydra.core.config_store import ConfigStore
 
 from klperbench.agents.base import REQUIRED_METHODS as AGENT_METHODS
 from klperbench.agents.base import AgentConfig
-from klperbench.config import store_schemas
+from klperbench.agents.stack import PRECISIONS
+from klperbench.config import AGENT_KLPER_DEFAULTS, store_schemas
 from klperbench.errors import PluginError
 from klperbench.replay.base import REQUIRED_METHODS as STRATEGY_METHODS
 from klperbench.replay.base import Strategy, StrategyConfig
@@ -74,6 +75,21 @@ def _check_interface(kind: str, cls: Any) -> str | None:
     if kind == "strategies":
         if "sample" not in {k for c in cls.__mro__ if c is not Strategy for k in vars(c)}:
             return f"{cls.__qualname__} does not implement `sample`"
+    else:
+        return _check_agent_declarations(cls)
+    return None
+
+
+def _check_agent_declarations(cls: type) -> str | None:
+    """None if an agent's optional capabilities are declared consistently (agents/base.py), else what is wrong."""
+    precisions = getattr(cls, "precisions", ("fp32",))
+    if not isinstance(precisions, tuple) or not set(precisions) <= set(PRECISIONS) or "fp32" not in precisions:
+        return f"{cls.__qualname__}.precisions must be a tuple holding fp32 and any of {', '.join(PRECISIONS)}, got {precisions!r}"
+    if "fp64" in precisions and not callable(getattr(cls, "to_dtype", None)):
+        return f"{cls.__qualname__} declares precision fp64 but lacks the method to_dtype"
+    defaults = getattr(cls, "klper_defaults", None)
+    if defaults is not None and (not isinstance(defaults, dict) or set(defaults) != {"n_candidates", "sigma"}):
+        return f"{cls.__qualname__}.klper_defaults must be None or a dict with n_candidates and sigma, got {defaults!r}"
     return None
 
 
@@ -99,6 +115,8 @@ def discover(refresh: bool = False) -> dict[str, dict[str, Entry]]:
                 else:
                     entry.error = _check_interface(kind, entry.cls)
             found[kind][ep.name] = entry
+    AGENT_KLPER_DEFAULTS.clear()
+    AGENT_KLPER_DEFAULTS.update({n: getattr(e.cls, "klper_defaults", None) for n, e in found["agents"].items() if not e.error})
     _entries = found
     return found
 

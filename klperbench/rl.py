@@ -3,12 +3,13 @@ update of every member. A solo run is a group of one; an ensemble of K steps its
 
     a_k = uniform(low, high)                       while step < start_steps      act
         = clip(pi_k(s_k) + N(0, (0.1 scale)^2))     after: one batched actor pass for the K members
+                                                   (SAC: a sample of pi_k(.|s_k))
     s'_k, r_k, terminated_k, truncated_k = env_k.step(a_k)
     storage_k <- (s_k, a_k, r_k, s'_k, terminated_k)  bootstraps through truncated  store
     B_k = strategy_k.sample(b, ctx_k)              KLPER: one batched scoring pass  sample
     A_dot_k = pi_k(S_k) - A_k for kappa(B_k) etc.  the pre-update actors, computed   diagnose
                                                    over many updates at each flush
-    td_error = update of the K members             one stacked TD3 / DDPG step   update
+    td_error = update of the K members             one stacked TD3 / DDPG / SAC  update
     strategy_k.update(B_k.indices, td_error_k)     e.g. PER's priorities         feed back
 
 Member k draws from its own generators only (member.py), so it takes exactly the steps its solo run
@@ -23,11 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from klperbench.agents.base import UpdateResult, full
-from klperbench.agents.stack import autocast
 from klperbench.member import Group, Member
 from klperbench.replay.kl import trained_batch_diagnostics
-from klperbench.replay.storage import stack_transitions
 
 
 @dataclass
@@ -45,13 +43,10 @@ class StepResult:
 
 
 def act(g: Group, step: int) -> np.ndarray:
-    """The K behaviour actions (K, l): uniform during the warm-up, then the actors with exploration noise."""
+    """The K behaviour actions (K, l): uniform during the warm-up, then the agents' exploration."""
     if step < g.members[0].run.train.start_steps:
         return np.stack([m.action_rng.uniform(m.env.action_space.low, m.env.action_space.high).astype(np.float32) for m in g.members])
-    obs = g.observations()
-    if g.stack is not None:
-        return type(g.stack.lead).explore_stack(g.stack, obs).cpu().numpy()
-    return np.stack([m.agent.explore(o).cpu().numpy() for m, o in zip(g.members, obs)])
+    return g.training.explore(g.observations()).cpu().numpy()
 
 
 def store(m: Member, step: int, action: np.ndarray) -> dict:
@@ -74,55 +69,45 @@ def store(m: Member, step: int, action: np.ndarray) -> dict:
     return ended
 
 
-def diagnose(batches: list, data: list, policy_actions: list) -> list[tuple | None]:
+def diagnose(batches: list, data: list, policy_actions: list, members: list) -> list[tuple | None]:
     """The inputs of the KL diagnostic of each member's trained batch: A_dot = pi(S) - A (Eq. 10) under
-    the pre-update actor, and the strategy's own kappa of it or None. A_dot is the strategy's own where
-    it has one (KLPER, every update), else from pi(S) of the update's actor step (every policy_delay-th
-    TD3 update, every DDPG update), so no extra actor pass is made; a member with neither gets None
-    (its curves have a point every policy_delay updates). The values themselves are computed at the
-    run's next flush, over many updates at once (`diagnostics_of`)."""
+    the pre-update actor, the strategy's own kappa of it or None, and the agent's exploration_std after
+    the update (for SAC, its spread on this batch under the pre-update policy). A_dot is the strategy's
+    own where it has one (KLPER, every update), else from pi(S) of the update's actor pass (every
+    policy_delay-th TD3 update, every DDPG and SAC update), so no extra actor pass is made; a member
+    with neither gets None (its curves have a point every policy_delay updates). The values themselves
+    are computed at the run's next flush, over many updates at once (`diagnostics_of`)."""
     out = []
-    for b, d, pi in zip(batches, data, policy_actions):
+    for b, d, pi, m in zip(batches, data, policy_actions, members):
         a_dot = b.a_dot if b.a_dot is not None else (None if pi is None else pi - d.action)
-        out.append(None if a_dot is None else (a_dot, b.kl))
+        out.append(None if a_dot is None else (a_dot, b.kl, m.agent.exploration_std))
     return out
 
 
-def diagnostics_of(inputs: list[tuple], ref_var: torch.Tensor, exploration_std: torch.Tensor) -> dict[str, torch.Tensor]:
+def diagnostics_of(inputs: list[tuple], ref_var: torch.Tensor) -> dict[str, torch.Tensor]:
     """kappa, its mean and spread terms and the off-policy measure (kl.trained_batch_diagnostics) of
     n updates' `diagnose` inputs at once: {name: (n,)}. A strategy's own kappa is used where every
-    update has one; otherwise kappa is computed from A_dot for all n."""
-    kls = [kl for _, kl in inputs]
+    update has one; otherwise kappa is computed from A_dot for all n. No off-policy measure where the
+    agent declares no exploration_std."""
+    kls, stds = [x[1] for x in inputs], [x[2] for x in inputs]
     kl = torch.stack(kls) if all(x is not None for x in kls) else None
-    return trained_batch_diagnostics(torch.stack([a for a, _ in inputs]), ref_var, exploration_std, kl)
-
-
-def update(g: Group, batches: list, data: list):
-    """One update of every member: one stacked step, or one member at a time for other agents."""
-    weights = [b.weights for b in batches]
-    if g.stack is not None:
-        w = None if all(x is None for x in weights) else torch.stack(
-            [x if x is not None else torch.ones(len(d), device=g.device) for x, d in zip(weights, data)])
-        return type(g.stack.lead).update_stack(g.stack, stack_transitions(data), w)
-    results = [m.agent.update(d, w) for m, d, w in zip(g.members, data, weights)]
-    keys = set.intersection(*(set(r.metrics) for r in results))
-    return UpdateResult(torch.stack([r.td_error for r in results]), {k: torch.stack([r.metrics[k] for r in results]) for k in keys})
+    std = torch.stack([s.to(torch.float64) for s in stds]) if all(s is not None for s in stds) else None
+    return trained_batch_diagnostics(torch.stack([x[0] for x in inputs]), ref_var, std, kl)
 
 
 def sample(g: Group, step: int, failures: dict) -> list:
     """Every member's Batch (None for a member whose strategy raised: its error is in `failures`).
     Strategies that score candidates with the policy (KLPER: propose, then choose) get their
-    policies' actions from one batched pass over the members that need them."""
+    policies' actions from the group's one ranking pass over the members that need them."""
     contexts = [m.context(step) for m in g.members]
     for m in g.members:
         attempt(failures, m, m.storage.flush)
     proposals = {}
-    if g.stack is not None:
-        for k, m in enumerate(g.members):
-            if hasattr(m.strategy, "propose") and m not in failures:
-                p = attempt(failures, m, lambda m=m, k=k: m.strategy.propose(m.run.agent.batch_size, contexts[k]))
-                if p is not None:
-                    proposals[k] = p
+    for k, m in enumerate(g.members):
+        if hasattr(m.strategy, "propose") and m not in failures:
+            p = attempt(failures, m, lambda m=m, k=k: m.strategy.propose(m.run.agent.batch_size, contexts[k]))
+            if p is not None:
+                proposals[k] = p
     actions = policy_actions(g, {k: p.states for k, p in proposals.items()})
     return [None if m in failures else
             attempt(failures, m, lambda m=m, k=k: m.strategy.choose(proposals[k], actions[k], contexts[k]) if k in proposals
@@ -141,18 +126,9 @@ def attempt(failures: dict, m: Member, work):
 
 
 def policy_actions(g: Group, states: dict[int, torch.Tensor]) -> dict[int, torch.Tensor]:
-    """pi_k(states_k) for the listed members, one batched actor pass per distinct shape of states, in
-    the group's scoring precision (scoring_precision, else precision; in bf16 KLPER picks the fp32
-    choice in >= 99% of updates, README "Ensembles")."""
-    out, by_shape = {}, {}
-    for k, s in states.items():
-        by_shape.setdefault(tuple(s.shape), []).append(k)
-    for ks in by_shape.values():
-        members = None if len(ks) == len(g.members) else torch.tensor(ks, device=g.device)
-        with autocast(g.scoring, g.device):
-            actions = type(g.stack.lead).act_stack(g.stack, torch.stack([states[k] for k in ks]), members)
-        out.update(zip(ks, full(actions)))
-    return out
+    """pi_k(states_k) for the listed members in the group's scoring precision (scoring_precision,
+    else precision): one batched pass for a stack (member.StackedTraining.rank)."""
+    return g.training.rank(states, g.scoring) if states else {}
 
 
 def learn(g: Group, step: int) -> dict[Member, StepResult]:
@@ -169,13 +145,9 @@ def learn(g: Group, step: int) -> dict[Member, StepResult]:
     if not members:
         return out
     batches, data = [batches[m] for m in members], [data[m] for m in members]
-    before = None
-    if g.stack is None:  # other agents: the pre-update actors' pass, for the diagnostic
-        before = [m.agent.act(d.obs) for m, d in zip(members, data)]
-    result = update(g, batches, data)
-    if before is None:
-        before = [None] * len(members) if result.policy_actions is None else list(result.policy_actions)
-    diagnoses = diagnose(batches, data, before)
+    result = g.training.update(data, [b.weights for b in batches])
+    before = [None] * len(members) if result.policy_actions is None else list(result.policy_actions)
+    diagnoses = diagnose(batches, data, before, members)
     for k, (m, batch) in enumerate(zip(members, batches)):
         values = {name: v[k] for name, v in result.metrics.items()}
         values.update({name: v for name, v in batch.info.items() if v.ndim == 0})

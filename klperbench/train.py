@@ -204,7 +204,7 @@ class Trainer:
             log.info("%s: resuming from the checkpoint at env step %d (%s)", r.label, first_step, info["file"])
         run = r.run_cfg
         metrics = MetricBuffer(sink, run.log.histogram_every, run.log.histogram_bins,
-                               batched=partial(diagnostics_of, ref_var=m.diag_var, exploration_std=m.agent.exploration_std))
+                               batched=partial(diagnostics_of, ref_var=m.diag_var))
         if pending is not None:
             metrics.restore_pending(pending, r.device)
         mode = "lines" if len(self.runs) > 1 and run.log.progress in ("auto", "bar") else run.log.progress  # one bar per run is unreadable

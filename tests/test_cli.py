@@ -144,7 +144,7 @@ def test_single_run_reports_its_recording(tmp_path):
 def test_help_lists_groups_and_strategies(tmp_path):
     r = klperbench_cli(["--help"], cwd=tmp_path)
     assert r.returncode == 0
-    for text in ("agent: ddpg, td3", "buffer: klper, klper_max, klper_random, klper_true_noise, per, uniform", "seed=0-4",
+    for text in ("agent: ddpg, sac, td3", "buffer: klper, klper_max, klper_random, klper_true_noise, per, uniform", "seed=0-4",
                  "klperbench-tasks"):
         assert text in r.stdout, text
     (env_line,) = [line for line in r.stdout.splitlines() if line.startswith("env: ")]
@@ -155,7 +155,9 @@ def test_help_lists_groups_and_strategies(tmp_path):
 
 
 BAD_INPUTS = [
-    (["agent=sac"], "unknown agent 'sac': valid choices: ddpg, td3", None),
+    (["agent=sacc"], "unknown agent 'sacc': did you mean agent=sac? valid choices: ddpg, sac, td3", None),
+    (["agent=sac", "agent.policy_noise=0.1"], "unknown key agent.policy_noise: did you mean agent=td3 (it has policy_noise)? agent has "
+     "name, batch_size, start_steps, gamma, tau, hidden, actor_lr, critic_lr, alpha_lr, alpha, alpha_init, target_entropy", None),
     (["buffer=lap"], "unknown buffer 'lap'", "klper"),
     (["env=ant_maze_huge"], "unknown env 'ant_maze_huge': did you mean env=ant-maze?", "walker2d"),
     (["experiment=paper_td33"], "unknown experiment 'paper_td33': did you mean experiment=paper_td3?", "study_td3"),
@@ -232,6 +234,14 @@ PREFLIGHT = [
     (["threads=0"], "threads must be >= 1", None),
     (["agent=ddpg", "agent.critic_weight_decay=-1"], "agent.critic_weight_decay must be >= 0, got -1.0", None),
     (["agent.tau=0"], "agent.tau must be in (0, 1], got 0.0", None),
+    # SAC's own ranges and a key of TD3's and DDPG's exploration that SAC does not have
+    (["agent=sac", "agent.alpha=-0.1"], "agent.alpha (a fixed temperature) must be >= 0 or null (learned), got -0.1", None),
+    (["agent=sac", "agent.alpha_lr=0"], "agent.alpha_lr must be > 0, got 0.0", None),
+    (["agent=sac", "agent.alpha_init=0"], "agent.alpha_init must be > 0 (its log is learned), got 0.0", None),
+    (["agent=sac", "agent.critic_lr=-3e-4"], "agent.actor_lr and agent.critic_lr must be > 0, got 0.0003, -0.0003", None),
+    (["agent=sac", "agent.gamma=1.5"], "agent.gamma must be in [0, 1], got 1.5", None),
+    (["agent=sac", "agent.tau=2"], "agent.tau must be in (0, 1], got 2.0", None),
+    (["agent=sac", "agent.expl_noise=0.2"], "unknown key agent.expl_noise: did you mean agent=ddpg or agent=td3 (they have expl_noise)?", None),
     # silent before: a negative smoothing std drew the same noise as a positive one, a negative clip
     # pinned every target action's noise to -c, a negative time limit never ended a truncating task's
     # evaluation, and an empty name filed the run under td3/klper//seed0

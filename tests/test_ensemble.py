@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 from conftest import TINY, fake_cpu, klperbench_cli
 from klperbench.agents.base import ActionSpec
 from klperbench.agents.ddpg import DDPG, DDPGConfig
+from klperbench.agents.sac import SAC, SACConfig
 from klperbench.agents.td3 import TD3, TD3Config
 from klperbench.replay.storage import Transitions, stack_transitions
 
@@ -36,7 +37,8 @@ def batch(seed, dtype=torch.float32):
 
 
 @pytest.mark.parametrize("cls,config", [(TD3, TD3Config(hidden=[32, 32], policy_delay=2)),
-                                        (DDPG, DDPGConfig(hidden=[32, 24], critic_weight_decay=1e-2))])
+                                        (DDPG, DDPGConfig(hidden=[32, 24], critic_weight_decay=1e-2)),
+                                        (SAC, SACConfig(hidden=[32, 32]))])
 def test_float64_member_update_equals_its_solo_update(cls, config):
     """Three updates of a stack of 3 (one member with PER-like weights) against each agent updated
     alone: parameters, TD errors, metrics and the exported optimizer state agree to 1e-12."""
@@ -105,6 +107,20 @@ def test_bf16_keeps_the_last_layer_in_full_precision():
         h = torch.relu(F.linear(h, bf(w2), bf(b2)))
         expected = F.linear(h.float(), w3, b3).squeeze(-1)
         torch.testing.assert_close(q[k], expected, rtol=1e-5, atol=1e-5)
+
+
+def test_bf16_keeps_sacs_mean_and_log_std_in_full_precision():
+    """SAC's actor head (mu and log sigma) and its critics' Q heads under bf16 autocast: float32, not
+    bf16 values, as TD3's last layers; log alpha stays a float32 parameter."""
+    agents = [make(SAC, SACConfig(hidden=[32, 32]), s, torch.float32) for s in range(2)]
+    st = SAC.stack_members(agents, "bf16")
+    obs = torch.randn(2, 64, OBS) * 5
+    with st.autocast():
+        mu, log_std = st.net("actor")(obs)
+        q = st.net("critic1")(obs, torch.tanh(mu))
+    for x in (mu, log_std, q):
+        assert x.dtype == torch.float32 and (x.to(torch.bfloat16).float() != x).float().mean() > 0.8
+    assert st.net("log_alpha")().dtype == torch.float32
 
 
 def test_stacked_mlp_overwrites_only_the_matmul_outputs_it_made():
@@ -364,13 +380,14 @@ def test_stacked_noise_is_each_members_solo_draw():
         assert torch.equal(drawn[k], torch.randn((5, ACT), generator=g) * std)
 
 
-def test_fp64_ensemble_reproduces_the_solo_runs(compose, tmp_path):
+@pytest.mark.parametrize("agent", ["td3", "sac"])
+def test_fp64_ensemble_reproduces_the_solo_runs(compose, tmp_path, agent):
     """uniform, PER and KLPER members of one InvertedPendulum-v5 ensemble, in float64, give exactly
     the evaluation returns of their solo runs (every random stream is the member's own)."""
     from klperbench.train import Trainer
 
     base = ["env=inverted_pendulum", "train.total_steps=900", "train.start_steps=300", "train.eval_every=300",
-            "train.eval_episodes=2", "agent.batch_size=64", "log.progress=none", "precision=fp64", "seed=2"]
+            "train.eval_episodes=2", "agent.batch_size=64", "log.progress=none", "precision=fp64", "seed=2", f"agent={agent}"]
     strategies = ["buffer=uniform", "buffer=per", "buffer=klper"]
     solo = [Trainer(compose([*base, s]), tmp_path / f"solo{i}").run() for i, s in enumerate(strategies)]
     group = Trainer.group([(compose([*base, s]), tmp_path / f"member{i}") for i, s in enumerate(strategies)]).run_all()
@@ -660,14 +677,15 @@ def test_ctrl_c_checkpoints_every_member_and_resume_continues(tmp_path):
         assert status["status"] == "finished" and status["resumed_from"] == 450
 
 
-def test_bf16_ensemble_trains_where_the_cpu_has_bf16(compose, tmp_path):
+@pytest.mark.parametrize("agent", ["td3", "sac"])
+def test_bf16_ensemble_trains_where_the_cpu_has_bf16(compose, tmp_path, agent):
     """precision=bf16: the update's forward passes in bf16 (the recorded losses are finite and differ
     from fp32's), weights and Adam state fp32; refused with the reason on CPUs without bf16."""
     from klperbench.errors import ConfigError
     from klperbench.train import Trainer
     from klperbench.validation import cpu_has_bf16
 
-    jobs = lambda precision: [(compose([*TINY, f"seed={s}", "buffer=klper", f"precision={precision}"]),  # noqa: E731
+    jobs = lambda precision: [(compose([*TINY, f"seed={s}", "buffer=klper", f"precision={precision}", f"agent={agent}"]),  # noqa: E731
                                tmp_path / f"{precision}{s}") for s in range(2)]
     if not cpu_has_bf16():
         with pytest.raises(ConfigError, match="bf16 instructions"):

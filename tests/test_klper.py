@@ -115,7 +115,7 @@ def test_true_noise_reference_is_the_exploration_variance():
     # its own scores use diag(0.01, 0.09); the logged trained-batch KL uses the diagnostic 0.2 I
     assert batch.info["klper/selected_kl"].item() == pytest.approx(numpy_kl(-a, np.array([0.01, 0.09])), rel=1e-4)
     assert batch.kl is None  # not the diagnostic's reference: the loop computes that kappa from A_dot
-    kl = diagnostics_of([(batch.a_dot, batch.kl)], c.diagnostic_var, c.exploration_std)["kl/trained_batch"]
+    kl = diagnostics_of([(batch.a_dot, batch.kl, c.exploration_std)], c.diagnostic_var)["kl/trained_batch"]
     assert kl.item() == pytest.approx(numpy_kl(-a, np.full(ACT_DIM, 0.2)), rel=1e-4)
 
 
@@ -185,7 +185,7 @@ def test_normalized_action_units_score_a_dot_over_the_action_scale():
     assert torch.equal(a.indices, b.indices)
     # the diagnostic stays in raw units against log.kl_sigma: this score is not one, so the loop computes it
     assert a.kl is None
-    kl = diagnostics_of([(a.a_dot, a.kl)], c.diagnostic_var, c.exploration_std)["kl/trained_batch"]
+    kl = diagnostics_of([(a.a_dot, a.kl, c.exploration_std)], c.diagnostic_var)["kl/trained_batch"]
     assert kl.item() == pytest.approx(numpy_kl(a.a_dot.double().numpy(), np.full(ACT_DIM, 0.2)), rel=1e-6)
 
 

@@ -26,10 +26,13 @@ def numpy_kl(a_dot: np.ndarray, var: np.ndarray) -> float:
     return 0.5 * (np.trace(cov / var) + mu @ (mu / var) - l + np.log(var).sum() - np.linalg.slogdet(cov)[1])
 
 
+STD = torch.tensor([0.1, 0.2, 0.3])
+
+
 def buffer(batch_limit: int) -> tuple[MetricBuffer, Sink]:
-    var, std = torch.full((3,), 0.2, dtype=torch.float64), torch.tensor([0.1, 0.2, 0.3])
+    var = torch.full((3,), 0.2, dtype=torch.float64)
     sink = Sink()
-    return MetricBuffer(sink, 50, 20, batched=lambda inputs: diagnostics_of(inputs, var, std), batch_limit=batch_limit), sink
+    return MetricBuffer(sink, 50, 20, batched=lambda inputs: diagnostics_of(inputs, var), batch_limit=batch_limit), sink
 
 
 def test_batched_diagnostics_equal_the_per_step_formula_at_their_steps():
@@ -38,7 +41,7 @@ def test_batched_diagnostics_equal_the_per_step_formula_at_their_steps():
     metrics, sink = buffer(batch_limit=128)  # two chunks computed on the way, the rest at the flush
     for i, a in enumerate(a_dots):
         metrics.record(i, {"loss/critic": torch.tensor(float(i))})
-        metrics.record_batched(i, a, None)
+        metrics.record_batched(i, a, None, STD)
         if i == 200:
             assert sink.written == {}  # nothing written before the flush, whatever was computed
     metrics.flush()
@@ -61,7 +64,7 @@ def test_a_strategys_own_kappa_is_kept_and_a_nan_stops_at_its_step():
         a = 0.3 * torch.randn(64, 3, generator=g)
         if i == 25:
             a[3, 1] = float("nan")
-        metrics.record_batched(i, a, torch.tensor(float(i), dtype=torch.float64))  # the strategy's kappa
+        metrics.record_batched(i, a, torch.tensor(float(i), dtype=torch.float64), STD)  # the strategy's kappa
     with pytest.raises(DivergenceError, match="at env step 25"):
         metrics.flush()
     steps, kl = sink.written["kl/trained_batch"]

@@ -55,13 +55,14 @@ def references(tmp_path_factory):
     """Uninterrupted runs, one per strategy, made on first use."""
     made = {}
 
-    def get(buffer: str) -> Path:
-        if buffer not in made:
+    def get(buffer: str, *extra: str) -> Path:
+        key = (buffer, *extra)
+        if key not in made:
             d = tmp_path_factory.mktemp(f"ref_{buffer}")
-            r = klperbench_cli([*RUN, f"buffer={buffer}", f"hydra.run.dir={d}"], cwd=d)
+            r = klperbench_cli([*RUN, f"buffer={buffer}", *extra, f"hydra.run.dir={d}"], cwd=d)
             assert r.returncode == 0, r.stderr[-3000:]
-            made[buffer] = d
-        return made[buffer]
+            made[key] = d
+        return made[key]
 
     return get
 
@@ -69,11 +70,13 @@ def references(tmp_path_factory):
 # PER and KLPER: the strategies whose sampling keeps more than the storage (PER's sum tree; KLPER's candidate draws).
 # Uniform's resume after a SIGKILL is checked by test_sigkill_at_an_arbitrary_moment_then_resume_gives_the_same_run,
 # and the checkpoint files' crash points below do not depend on the strategy.
-@pytest.mark.parametrize("buffer", ["per", "klper"])
-def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references, buffer):
-    ref = references(buffer)
+# SAC with KLPER: its temperature, its optimizer and its policy spread (the reference of the off-policy
+# measure) are part of the state a checkpoint must carry.
+@pytest.mark.parametrize("buffer,extra", [("per", []), ("klper", []), ("klper", ["agent=sac"])])
+def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references, buffer, extra):
+    ref = references(buffer, *extra)
     run_dir = tmp_path / "run"
-    args = [*RUN, f"buffer={buffer}", f"hydra.run.dir={run_dir}"]
+    args = [*RUN, f"buffer={buffer}", *extra, f"hydra.run.dir={run_dir}"]
     env = {"KLPERBENCH_FAULT": KILLS}
     codes, seen = [], []
     for _ in range(6):

@@ -1,4 +1,4 @@
-"""The layout of a run: KLPER's defaults owned by the strategy, typed configs handed to components,
+"""The layout of a run: KLPER's defaults declared by each agent, typed configs handed to components,
 each trained row gathered once, the KL diagnostic in one helper."""
 
 import dataclasses
@@ -7,16 +7,17 @@ import numpy as np
 import pytest
 import torch
 
-from klperbench.agents.base import AgentConfig
+from klperbench.agents.base import AgentConfig, DeterministicConfig
 from klperbench.agents.ddpg import DDPGConfig
 from klperbench.agents.td3 import TD3Config
 from klperbench.replay.base import SampleContext
 from klperbench.replay.kl import kl_score, mean_term, offpolicy_measure, trained_batch_diagnostics
-from klperbench.replay.klper import KLPER, KLPERConfig, paper_default
+from klperbench.errors import ConfigError
+from klperbench.replay.klper import KLPER, KLPERConfig
 from klperbench.replay.storage import Storage
 
 
-@pytest.mark.parametrize("agent,n,sigma", [("td3", 8, 0.2), ("ddpg", 4, 0.1)])
+@pytest.mark.parametrize("agent,n,sigma", [("td3", 8, 0.2), ("ddpg", 4, 0.1), ("sac", 8, 0.2)])
 def test_klper_defaults_follow_the_agent_from_the_strategy_side(compose, agent, n, sigma):
     cfg = compose([f"agent={agent}", "buffer=klper"])
     assert (cfg.buffer.n_candidates, cfg.buffer.sigma, cfg.log.kl_sigma) == (n, sigma, 0.1)  # the figures' reference
@@ -24,8 +25,15 @@ def test_klper_defaults_follow_the_agent_from_the_strategy_side(compose, agent, 
     assert compose([f"agent={agent}", "buffer=klper", "buffer.n_candidates=2"]).buffer.n_candidates == 2
 
 
-def test_an_unknown_agent_gets_td3s_klper_defaults():
-    assert (paper_default("n_candidates", "sac"), paper_default("sigma", "sac")) == (8, 0.2)
+def test_an_agent_without_klper_defaults_gets_no_other_agents_values(monkeypatch):
+    from klperbench import config, registry
+
+    registry.discover()
+    assert config.klper_default("sigma", "ddpg") == 0.1  # each agent's own declaration
+    monkeypatch.setitem(config.AGENT_KLPER_DEFAULTS, "plain", None)
+    for key in ("n_candidates", "sigma"):
+        with pytest.raises(ConfigError, match=f"agent 'plain' declares no KLPER default for {key} .*set buffer.n_candidates and buffer.sigma"):
+            config.klper_default(key, "plain")
 
 
 def test_shared_agent_fields_are_declared_once():
@@ -34,7 +42,9 @@ def test_shared_agent_fields_are_declared_once():
                 for f in dataclasses.fields(cls)}
 
     base = defaults(AgentConfig)
-    assert {"batch_size", "start_steps", "gamma", "tau", "expl_noise", "hidden", "actor_lr", "critic_lr"} <= set(base)
+    assert set(base) == {"name", "batch_size", "start_steps", "gamma", "tau", "hidden", "actor_lr", "critic_lr"}
+    assert set(vars(DeterministicConfig)["__annotations__"]) == {"expl_noise"}  # TD3's and DDPG's, not SAC's
+    base = defaults(DeterministicConfig)
     # TD3 declares only its own fields; DDPG only the shared fields whose defaults differ (the paper's)
     assert set(vars(TD3Config)["__annotations__"]) == {"name", "policy_noise", "noise_clip", "policy_delay"}
     ddpg_own = set(vars(DDPGConfig)["__annotations__"]) - {"name", "critic_weight_decay"}

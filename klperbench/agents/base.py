@@ -1,7 +1,17 @@
-"""What every agent provides to the training loop, and the pieces TD3 and DDPG share.
+"""What every agent provides to the training loop, and the pieces TD3, DDPG and SAC share.
 
 An agent never sees the storage or the strategy: the loop hands it a batch of transitions and the
 strategy's loss weights, and gets back per-sample TD errors (for PER) and metrics (for logging).
+
+The interface is one class per member (`Agent`) with optional capabilities, each declared:
+
+| capability | declared by | used by |
+|---|---|---|
+| training K members as one stack | `stack_members` and `update_stack` (`ActorCritic`) | member.Group: stacked, else one by one |
+| how it explores | `exploration_std` (not None) | the off-policy measure, `klper_true_noise` |
+| precisions it trains in | `precisions` | the preflight refuses any other |
+| float64 for precision=fp64 | `to_dtype` (needed where `precisions` has fp64) | member.Member |
+| KLPER's N and sigma for it | `klper_defaults` | the resolver kb_klper_default (config.py) |
 """
 
 from __future__ import annotations
@@ -28,10 +38,16 @@ class AgentConfig:
     start_steps: int = 25_000  # uniform-random actions before learning starts (train.start_steps)
     gamma: float = 0.99
     tau: float = 0.005
-    expl_noise: float = 0.1  # std of the Gaussian exploration noise, as a fraction of the action scale
     hidden: list[int] = field(default_factory=lambda: [256, 256])  # actor and critic hidden layers
     actor_lr: float = 1e-3
     critic_lr: float = 1e-3
+
+
+@dataclass
+class DeterministicConfig(AgentConfig):
+    """AgentConfig plus the Gaussian exploration noise of a deterministic policy (TD3, DDPG)."""
+
+    expl_noise: float = 0.1  # std of the Gaussian exploration noise, as a fraction of the action scale
 
 
 @dataclass
@@ -146,9 +162,21 @@ def weighted_mse(pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor
 
 
 class Agent:
-    """Interface of agents. `Config` becomes the Hydra node `agent=<entry-point name>`."""
+    """The interface of one member. `Config` becomes the Hydra node `agent=<entry-point name>`.
+
+    Required: `__init__`, `act`, `explore`, `update`, `state_dict`, `load_state_dict`. Optional, each
+    declared (the module doc's table): a stacked update, `exploration_std`, `precisions`, `to_dtype`,
+    `klper_defaults`. An agent with the required methods alone trains solo and in ensembles (one
+    member after another), in fp32, with every strategy except those that need what it does not declare.
+    """
 
     Config: ClassVar[type] = AgentConfig
+    # The precisions it trains in (precision=, scoring_precision=): the preflight refuses the others.
+    # bf16 needs autocast-safe forward passes; fp64 needs `to_dtype`.
+    precisions: ClassVar[tuple[str, ...]] = ("fp32",)
+    # KLPER's defaults for this agent, {"n_candidates": N, "sigma": sigma}; None: a KLPER run must set
+    # buffer.n_candidates and buffer.sigma itself (it is refused, naming them, otherwise).
+    klper_defaults: ClassVar[dict | None] = None
 
     def __init__(self, cfg: Any, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
         raise NotImplementedError
@@ -159,16 +187,21 @@ class Agent:
         called for every job of a command before any run starts."""
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
-        """Deterministic action for a batch of observations (evaluation and KLPER scoring)."""
+        """Deterministic action for a batch of observations (evaluation and KLPER scoring); for a
+        stochastic policy, its mean action."""
         raise NotImplementedError
 
     def explore(self, obs: torch.Tensor) -> torch.Tensor:
-        """Behaviour action: act(obs) + Gaussian noise, clipped to the bounds."""
+        """Behaviour action for a batch of observations, within the bounds."""
         raise NotImplementedError
 
     @property
-    def exploration_std(self) -> torch.Tensor:
-        raise NotImplementedError
+    def exploration_std(self) -> torch.Tensor | None:
+        """(l,) the spread of the behaviour action around `act`, per action dimension, in action units:
+        the off-policy measure's unit (1 for data the current policy explored itself) and
+        klper_true_noise's reference. None (the default): not declared; the off-policy measure is not
+        logged and klper_true_noise is refused."""
+        return None
 
     def update(self, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
         raise NotImplementedError
@@ -183,32 +216,36 @@ class Agent:
 REQUIRED_METHODS = ("act", "explore", "update", "state_dict", "load_state_dict")
 
 
-class DeterministicActorCritic(Agent):
-    """Acting, exploration and state handling shared by TD3 and DDPG. Subclasses build the networks
-    (self.actor, self.actor_target, the critics, self.modules_to_save), call `_stack_up` with their
-    optimizers, and write the update once, for K stacked members, as `update_stack` (agents/stack.py).
-    `update` trains this agent alone: the stack of one."""
+def check_ranges(checks: list[tuple[bool, str]]) -> None:
+    """ConfigError with the message of the first check that fails."""
+    for ok, message in checks:
+        if not ok:
+            raise ConfigError(message)
+
+
+class ActorCritic(Agent):
+    """The stacked machinery TD3, DDPG and SAC share. Subclasses build the networks (self.actor, the
+    critics, their targets, self.modules_to_save), call `_stack_up` with their optimizers, and write
+    the update once, for K stacked members, as `update_stack` (agents/stack.py), with `act_stack` and
+    `explore_stack` for acting. `update` trains this agent alone: the stack of one."""
+
+    precisions = ("fp32", "bf16", "fp64")
 
     @classmethod
     def check_config(cls, cfg: Any) -> None:
         """The shared hyperparameters' ranges (AgentConfig's fields)."""
-        checks = [
+        check_ranges([
             (0 <= cfg.gamma <= 1, f"agent.gamma must be in [0, 1], got {cfg.gamma}"),
             (0 < cfg.tau <= 1, f"agent.tau must be in (0, 1], got {cfg.tau}"),
-            (cfg.expl_noise >= 0, f"agent.expl_noise must be >= 0, got {cfg.expl_noise}"),
             (cfg.actor_lr > 0 and cfg.critic_lr > 0, f"agent.actor_lr and agent.critic_lr must be > 0, got {cfg.actor_lr}, {cfg.critic_lr}"),
             (len(cfg.hidden) >= 1 and all(h >= 1 for h in cfg.hidden), f"agent.hidden must list layer sizes >= 1, got {list(cfg.hidden)}"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise ConfigError(message)
+        ])
 
     def _setup(self, cfg, spec: ActionSpec, device: torch.device, generator: torch.Generator) -> None:
         self.cfg = cfg
         self.device = device
         self.spec = spec.to(device)
         self.generator = generator  # exploration and target-smoothing noise
-        self._expl_std = (float(cfg.expl_noise) * self.spec.scale).float()
         self.total_updates = 0
 
     def _stack_up(self, optimizers: dict[str, tuple[list[str], float, float]]) -> None:
@@ -224,7 +261,18 @@ class DeterministicActorCritic(Agent):
     @classmethod
     def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
         """One update of K stacked members: batch fields (K, b, ...), weights (K, b) or None;
-        returns td_error (K, b) and metrics of shape (K,)."""
+        returns td_error (K, b), metrics of shape (K,) and policy_actions (K, b, l) or None."""
+        raise NotImplementedError
+
+    @staticmethod
+    def act_stack(st, obs: torch.Tensor, members: torch.Tensor | None = None) -> torch.Tensor:
+        """`act` for K stacked members: obs (K, n, m) -> (K, n, l); for the listed `members` only,
+        obs (len(members), n, m). It ranks candidates (KLPER's scoring pass)."""
+        raise NotImplementedError
+
+    @classmethod
+    def explore_stack(cls, st, obs: torch.Tensor) -> torch.Tensor:
+        """`explore` for K stacked members: obs (K, m) -> (K, l), each with its own noise draw."""
         raise NotImplementedError
 
     def update(self, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
@@ -249,6 +297,38 @@ class DeterministicActorCritic(Agent):
         for m in self.modules_to_save.values():
             m.to(dtype)
         self._stack_up(self.optimizer_spec)
+
+    def state_dict(self) -> dict:
+        """Modules and optimizers in a solo agent's layout (copies: the parameters are views of a stack)."""
+        return {
+            "modules": {k: {n: v.clone() for n, v in m.state_dict().items()} for k, m in self.modules_to_save.items()},
+            "optimizers": {k: self.stack.optimizer_state(self, k) for k in self.stack.optimizers},
+            "generator": self.generator.get_state(),
+            "total_updates": self.total_updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, m in self.modules_to_save.items():
+            m.load_state_dict(state["modules"][k])
+        for k in self.stack.optimizers:
+            self.stack.load_optimizer_state(self, k, state["optimizers"][k])
+        self.generator.set_state(state["generator"])
+        self.total_updates = self.stack.total_updates = int(state["total_updates"])
+
+
+class DeterministicActorCritic(ActorCritic):
+    """Acting and exploration of TD3 and DDPG: a = pi(s) + N(0, (expl_noise * scale)^2), clipped."""
+
+    Config = DeterministicConfig
+
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        super().check_config(cfg)
+        check_ranges([(cfg.expl_noise >= 0, f"agent.expl_noise must be >= 0, got {cfg.expl_noise}")])
+
+    def _setup(self, cfg, spec: ActionSpec, device: torch.device, generator: torch.Generator) -> None:
+        super()._setup(cfg, spec, device, generator)
+        self._expl_std = (float(cfg.expl_noise) * self.spec.scale).float()
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
@@ -280,20 +360,3 @@ class DeterministicActorCritic(Agent):
         a = st.net("actor")(obs.unsqueeze(1)).squeeze(1)
         spec = st.lead.spec
         return torch.clamp(a + st.noise(a.shape, st.lead.exploration_std), spec.low, spec.high)
-
-    def state_dict(self) -> dict:
-        """Modules and optimizers in a solo agent's layout (copies: the parameters are views of a stack)."""
-        return {
-            "modules": {k: {n: v.clone() for n, v in m.state_dict().items()} for k, m in self.modules_to_save.items()},
-            "optimizers": {k: self.stack.optimizer_state(self, k) for k in self.stack.optimizers},
-            "generator": self.generator.get_state(),
-            "total_updates": self.total_updates,
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        for k, m in self.modules_to_save.items():
-            m.load_state_dict(state["modules"][k])
-        for k in self.stack.optimizers:
-            self.stack.load_optimizer_state(self, k, state["optimizers"][k])
-        self.generator.set_state(state["generator"])
-        self.total_updates = self.stack.total_updates = int(state["total_updates"])

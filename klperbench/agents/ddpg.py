@@ -19,7 +19,7 @@ import torch
 from klperbench.agents.base import (
     ActionSpec,
     Actor,
-    AgentConfig,
+    DeterministicConfig,
     Critic,
     DeterministicActorCritic,
     UpdateResult,
@@ -34,7 +34,7 @@ from klperbench.replay.storage import Transitions
 
 
 @dataclass
-class DDPGConfig(AgentConfig):
+class DDPGConfig(DeterministicConfig):
     """The KLPER paper's DDPG settings where they differ from AgentConfig's (TD3's)."""
 
     name: str = "ddpg"
@@ -52,6 +52,7 @@ class DDPG(DeterministicActorCritic):
     """DDPG with the KLPER paper's networks and learning rates."""
 
     Config = DDPGConfig
+    klper_defaults = {"n_candidates": 4, "sigma": 0.1}  # the KLPER paper's DDPG values (Implementation Details)
 
     @classmethod
     def check_config(cls, cfg) -> None:

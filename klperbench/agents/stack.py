@@ -185,7 +185,7 @@ class StackedModule:
 
     def __init__(self, modules: list[nn.Module]):
         self.template = modules[0]
-        self.kinds = [type(layer) for layer in self.template.net]
+        self.kinds = [type(layer) for layer in getattr(self.template, "net", ())]  # () for a module of parameters alone (SAC's log alpha)
         self.activations = fused_layers(self.kinds)  # for fused_ranking_mlp; None: not fusable
         self.params: list[torch.Tensor] = []
         self.transposed: list[bool] = []  # per parameter: stacked as W^T (stack_parameter)

@@ -18,22 +18,22 @@ import torch
 from klperbench.agents.base import (
     ActionSpec,
     Actor,
-    AgentConfig,
+    DeterministicConfig,
     Critic,
     DeterministicActorCritic,
     UpdateResult,
+    check_ranges,
     full,
     optimizer_step,
     soft_update,
     td_target,
     weighted_mse,
 )
-from klperbench.errors import ConfigError
 from klperbench.replay.storage import Transitions
 
 
 @dataclass
-class TD3Config(AgentConfig):
+class TD3Config(DeterministicConfig):
     """AgentConfig's shared fields (the KLPER paper's TD3 values) plus TD3's own."""
 
     name: str = "td3"
@@ -46,18 +46,16 @@ class TD3(DeterministicActorCritic):
     """TD3: twin critics, clipped double Q, target policy smoothing, delayed actor updates."""
 
     Config = TD3Config
+    klper_defaults = {"n_candidates": 8, "sigma": 0.2}  # the KLPER paper's TD3 values (Implementation Details)
 
     @classmethod
     def check_config(cls, cfg) -> None:
         super().check_config(cfg)
-        checks = [
+        check_ranges([
             (cfg.policy_delay >= 1, f"agent.policy_delay must be >= 1, got {cfg.policy_delay}"),
             (cfg.policy_noise >= 0, f"agent.policy_noise must be >= 0 (a standard deviation), got {cfg.policy_noise}"),
             (cfg.noise_clip >= 0, f"agent.noise_clip must be >= 0 (the smoothing noise is clipped to [-c, c]), got {cfg.noise_clip}"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise ConfigError(message)
+        ])
 
     def __init__(self, cfg: TD3Config, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
         self._setup(cfg, spec, device, generator)

@@ -36,9 +36,11 @@ class StrategyConfig:
 class SampleContext:
     """What a strategy may use from the agent and the run at sampling time.
 
-    policy: the current deterministic actor, obs (n, m) -> actions (n, l) in the environment's action
-        units, called without gradients.
-    exploration_std: (l,) std of the Gaussian exploration noise per action dimension, action units.
+    policy: the current deterministic actor (a stochastic policy's mean action), obs (n, m) -> actions
+        (n, l) in the environment's action units, called without gradients.
+    exploration_std: (l,) the spread of the behaviour action around the policy's action per dimension,
+        in action units (TD3, DDPG: the exploration noise's std; SAC: its policy's spread on the last
+        trained batch, agents/sac.py), or None where the agent declares none.
     diagnostic_var: (l,) reference variance of the KL diagnostic logged for every strategy.
     step, total_steps: the environment step now and the run's budget (for schedules such as PER's beta).
     action_scale: (l,) half the action range per dimension (TD3's max_action), for strategies that
@@ -46,7 +48,7 @@ class SampleContext:
     """
 
     policy: Callable[[torch.Tensor], torch.Tensor]
-    exploration_std: torch.Tensor
+    exploration_std: torch.Tensor | None
     diagnostic_var: torch.Tensor
     step: int
     total_steps: int

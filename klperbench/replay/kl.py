@@ -97,7 +97,7 @@ def offpolicy_measure(a_dot: torch.Tensor, exploration_std: torch.Tensor) -> tor
     return (a_dot.double() ** 2 / exploration_std.double() ** 2).mean(dim=(-2, -1))
 
 
-def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, exploration_std: torch.Tensor,
+def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, exploration_std: torch.Tensor | None,
                               kl: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """The diagnostics of the batches an update trains on, for K members at once: A_dot (K, b, l) =
     policy(S) - A (Eq. 10) with the actor before the update, as KLPER scores its candidates. kappa
@@ -107,15 +107,17 @@ def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, explor
     The loop calls this at each flush, for all updates since the last at once (rl.diagnostics_of).
     All four come from A_dot's float64 moments, computed once (`moments`, as for KLPER's scores): the
     mean term is mu^T V^-1 mu / 2, and the off-policy measure's mean of A_dot_ij^2 over the batch is
-    ((b-1)/b) Sigma_jj + mu_j^2 (tests/test_structure.py checks them against the functions above)."""
+    ((b-1)/b) Sigma_jj + mu_j^2 (tests/test_structure.py checks them against the functions above).
+    exploration_std: (l,) or one (K, l) per batch; None (an agent that declares none): no off-policy measure."""
     mu, cov = moments(a_dot)
     var, b = ref_var.double(), a_dot.shape[-2]
     kl = gaussian_kl_to_diagonal(mu, cov, var) if kl is None else kl
     mean = 0.5 * (mu * mu / var).sum(-1)
-    second_moment = torch.diagonal(cov, dim1=-2, dim2=-1) * ((b - 1) / b) + mu * mu
-    offpolicy = (second_moment / exploration_std.double() ** 2).mean(-1)
-    return {"kl/trained_batch": kl, "kl/trained_batch_mean_term": mean, "kl/trained_batch_spread_term": kl - mean,
-            "offpolicy/trained_batch": offpolicy}
+    out = {"kl/trained_batch": kl, "kl/trained_batch_mean_term": mean, "kl/trained_batch_spread_term": kl - mean}
+    if exploration_std is not None:
+        second_moment = torch.diagonal(cov, dim1=-2, dim2=-1) * ((b - 1) / b) + mu * mu
+        out["offpolicy/trained_batch"] = (second_moment / exploration_std.double() ** 2).mean(-1)
+    return out
 
 
 def isotropic_variance(sigma: float, action_dim: int, device: torch.device | str = "cpu") -> torch.Tensor:

@@ -37,21 +37,11 @@ SELECTIONS = ("min", "max", "random")
 REFERENCES = ("isotropic", "exploration_noise")
 ACTION_UNITS = ("raw", "normalized")
 
-# The paper's N and sigma per agent (Implementation Details): DDPG 4 and 0.1, TD3 8 and 0.2. Any other
-# agent gets TD3's. Resolved from ${agent.name} by the config resolver kb_klper_default, so agents
-# carry no KLPER fields.
-PAPER_DEFAULTS = {"ddpg": {"n_candidates": 4, "sigma": 0.1}, "td3": {"n_candidates": 8, "sigma": 0.2}}
-
-
-def paper_default(key: str, agent_name: str):
-    """Resolver kb_klper_default: the paper's value of `key` (n_candidates, sigma) for that agent."""
-    return PAPER_DEFAULTS.get(str(agent_name), PAPER_DEFAULTS["td3"])[key]
-
-
 @dataclass
 class KLPERConfig(StrategyConfig):
     name: str = "klper"
-    # N and sigma default to the paper's for the agent (DDPG: 4 and 0.1, TD3: 8 and 0.2).
+    # N and sigma default to the agent's declared `klper_defaults` (the paper's: DDPG 4 and 0.1, TD3 8
+    # and 0.2; SAC: TD3's), resolved from ${agent.name} by the config resolver kb_klper_default.
     n_candidates: int = II("kb_klper_default:n_candidates,${agent.name}")
     sigma: float = II("kb_klper_default:sigma,${agent.name}")  # variance of the isotropic reference N(0, sigma I)
     select: str = "min"  # which candidate trains: min (KLPER), max, random
@@ -167,11 +157,13 @@ class KLPER(Strategy):
         # kappa under the diagnostic's reference, in raw units: this score where it is one, else the loop's
         trained_kl = scores[chosen] if unit is None and torch.equal(ref_var, ctx.diagnostic_var) else None
         data = self.storage.get(indices, obs=states.view(n, b, -1)[chosen], action=stored_actions.view(n, b, -1)[chosen])
-        offpolicy = offpolicy_measure(a_dot, ctx.exploration_std)  # (N,): was the chosen one more off-policy?
+        info = {"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen]}
+        if ctx.exploration_std is not None:  # an agent that declares none has no off-policy measure
+            offpolicy = offpolicy_measure(a_dot, ctx.exploration_std)  # (N,): was the chosen one more off-policy?
+            info.update({"klper/offpolicy/selected": offpolicy[chosen], "klper/offpolicy/median": offpolicy.median()})
         return Batch(
             indices=indices,
-            info={"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen],
-                  "klper/offpolicy/selected": offpolicy[chosen], "klper/offpolicy/median": offpolicy.median()},
+            info=info,
             kl=trained_kl,
             data=data,
             a_dot=a_dot[chosen].clone(),  # a copy: the loop keeps it until a flush, not the N candidates under it

@@ -1,0 +1,137 @@
+"""The agent plugin of docs/writing_an_agent.md, built from that page verbatim, installed and trained
+with: solo, in fp64, with KLPER, as ensemble members (the one-by-one path of member.OneByOne); what it
+does not declare refused before anything is written; a broken agent plugin named with its method.
+
+Each fenced block whose first line is `# my-agent/<path>` is written to <path>; nothing else is added,
+so a page that leaves out something a stranger needs fails here.
+"""
+
+import json
+import re
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT, TINY, klperbench_cli
+
+# one pytest-xdist worker for the module, so the plugin is installed once (module fixture)
+pytestmark = pytest.mark.xdist_group("agent_plugin")
+
+BLOCK = re.compile(r"```(?:toml|python)\n# my-agent/(\S+)\n(.*?)```", re.S)
+PAGE = ROOT / "docs" / "writing_an_agent.md"
+
+
+def page_files() -> dict[str, str]:
+    return {path: f"# my-agent/{path}\n{body}" for path, body in BLOCK.findall(PAGE.read_text())}
+
+
+def test_the_page_has_the_whole_plugin_and_examples_holds_the_same():
+    files = page_files()
+    assert set(files) == {"pyproject.toml", "my_agent/__init__.py"}
+    example = ROOT / "examples" / "my-agent"
+    assert sorted(str(p.relative_to(example)) for p in example.rglob("*") if p.is_file() and "__pycache__" not in p.parts) == sorted(files)
+    for path, body in files.items():
+        assert (example / path).read_text() == body, path
+
+
+@pytest.fixture(scope="module")
+def agent_plugin(tmp_path_factory):
+    src = tmp_path_factory.mktemp("my-agent")
+    for path, body in page_files().items():
+        (src / path).parent.mkdir(parents=True, exist_ok=True)
+        (src / path).write_text(body)
+    site = tmp_path_factory.mktemp("site")
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site), str(src)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return {"PYTHONPATH": str(site)}
+
+
+def finished(run_dir) -> dict:
+    status = json.loads((run_dir / "status.json").read_text())
+    assert status["status"] == "finished", status
+    return status
+
+
+@pytest.mark.slow
+def test_the_agent_plugin_is_listed_and_trains_solo_and_in_fp64(agent_plugin, tmp_path):
+    help_text = klperbench_cli(["--help"], cwd=tmp_path, env=agent_plugin).stdout
+    (line,) = [ln for ln in help_text.splitlines() if ln.strip().startswith("plain_ddpg ")]
+    assert "DDPG in plain PyTorch" in line and "my-agent 0.1.0" in line
+    for i, extra in enumerate([[], ["precision=fp64"]]):
+        r = klperbench_cli(["agent=plain_ddpg", "buffer=per", *TINY, f"hydra.run.dir=run{i}", *extra], cwd=tmp_path, env=agent_plugin)
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert finished(tmp_path / f"run{i}")["env_step"] == 600
+    from klperbench.logging.read import read_recording
+
+    scalars = read_recording(tmp_path / "run0" / "recording.rrd").scalars
+    assert {"loss/critic", "loss/actor", "kl/trained_batch", "offpolicy/trained_batch"} <= set(scalars)
+
+
+@pytest.mark.slow
+def test_agent_plugin_members_train_one_by_one_in_an_ensemble_with_klper(agent_plugin, tmp_path):
+    """Two seeds under the ensemble launcher: one group, its members acted for, ranked and updated
+    one after the other; KLPER with the N and sigma the user set (the plugin declares none)."""
+    r = klperbench_cli(["-m", "agent=plain_ddpg", "buffer=klper", "buffer.n_candidates=3", "buffer.sigma=0.1", "seed=0,1",
+                        "hydra/launcher=ensemble", "hydra.launcher.max_members=2", *TINY], cwd=tmp_path, env=agent_plugin)
+    assert r.returncode == 0, r.stderr[-3000:]
+    runs = sorted(p.parent for p in tmp_path.glob("outputs/multirun/*/*/status.json"))
+    assert len(runs) == 2 and all(finished(run)["members_together"] == 2 for run in runs)
+
+
+@pytest.mark.parametrize("args,message", [
+    (["precision=bf16"], "precision=bf16: agent 'plain_ddpg' (my-agent 0.1.0) trains in fp32, fp64 only (its class attribute precisions)"),
+    (["scoring_precision=bf16"], "scoring_precision=bf16: agent 'plain_ddpg' (my-agent 0.1.0) trains in fp32, fp64 only"),
+    (["buffer=klper"], "agent 'plain_ddpg' declares no KLPER default for n_candidates (its class attribute klper_defaults): "
+     "set buffer.n_candidates and buffer.sigma"),
+    (["buffer=klper", "buffer.n_candidates=4"], "agent 'plain_ddpg' declares no KLPER default for sigma"),
+    (["agent.policy_noise=0.2"], "unknown key agent.policy_noise: did you mean agent.expl_noise? agent has name, "
+     "batch_size, start_steps, gamma, tau, hidden, actor_lr, critic_lr, expl_noise"),
+    (["agent.expl_noise=-1"], "agent.expl_noise must be >= 0, got -1.0"),
+])
+def test_what_the_agent_plugin_does_not_declare_is_refused(agent_plugin, tmp_path, args, message):
+    r = klperbench_cli(["agent=plain_ddpg", *TINY, *args], cwd=tmp_path, env=agent_plugin)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert r.stderr.strip() == f"klperbench: error: {message}" or message in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert not (tmp_path / "outputs").exists()
+
+
+def test_an_agent_without_exploration_std_cannot_take_the_true_noise_reference():
+    from omegaconf import OmegaConf
+
+    from klperbench.agents.base import Agent
+    from klperbench.errors import ConfigError
+    from klperbench.preflight import check_agent_supports, declares_exploration_std
+    from klperbench.registry import Entry
+
+    class Bare(Agent):
+        """No exploration_std."""
+
+    assert not declares_exploration_std(Bare) and declares_exploration_std(type("Own", (Bare,), {"exploration_std": property(lambda s: 1)}))
+    cfg = OmegaConf.create({"agent": {"name": "bare"}, "buffer": {"reference": "exploration_noise"}, "precision": "fp32"})
+    with pytest.raises(ConfigError, match="needs the agent's exploration_std, which agent 'bare' .* does not declare: use buffer.reference=isotropic"):
+        check_agent_supports(Entry("agents", "bare", "m:Bare", "bare 1.0", Bare), cfg)
+
+
+@pytest.fixture
+def broken_agent_site(tmp_path):
+    """A distribution 'half-agent 0.2' declaring an agent class without `update`."""
+    pkg = tmp_path / "half_agent.py"
+    pkg.write_text("from klperbench.agents.base import Agent\n\n\nclass Half(Agent):\n    update = None\n")
+    dist = tmp_path / "half_agent-0.2.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: half-agent\nVersion: 0.2\n")
+    (dist / "entry_points.txt").write_text("[klperbench.agents]\nhalf = half_agent:Half\n")
+    return {"PYTHONPATH": str(tmp_path)}
+
+
+def test_an_agent_plugin_missing_a_method_is_named_and_the_others_listed(broken_agent_site, tmp_path):
+    help_text = klperbench_cli(["--help"], cwd=tmp_path, env=broken_agent_site).stdout
+    (line,) = [ln for ln in help_text.splitlines() if ln.strip().startswith("half ")]
+    assert "BROKEN: Half lacks the method(s) update" in line and "half-agent 0.2" in line
+    assert all(f"  {name} " in help_text for name in ("td3", "ddpg", "sac"))
+    r = klperbench_cli(["agent=half", *TINY], cwd=tmp_path, env=broken_agent_site)
+    assert r.returncode == 2 and "agent 'half' from half-agent 0.2 (half_agent:Half) is broken: Half lacks the method(s) update" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "outputs").exists()
