@@ -1,8 +1,8 @@
 """The mission sweep at a short budget: the ensemble launcher against one job per core under joblib.
 
-    python benchmarks/ensemble_speed.py [--env hopper] [--steps 3000] [--start 1000] [--seeds 5]
+    python benchmarks/ensemble_speed.py [--env hopper] [--agent td3] [--steps 3000] [--start 1000] [--seeds 5]
 
-The same jobs (klper, per, uniform x `--seeds` seeds: 15 by default, TD3, `--start` random steps then
+The same jobs (klper, per, uniform x `--seeds` seeds: 15 by default, `--agent` (TD3, DDPG or SAC), `--start` random steps then
 `--steps` training steps, evaluations at step 0 and at the end) run as whole `klperbench -m` commands,
 back to back on this machine:
 
@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def sweep(args, launcher: list[str], extra: list[str]) -> float:
     with tempfile.TemporaryDirectory() as d:
-        cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", "agent=td3",
+        cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", f"agent={args.agent}",
                "buffer=klper,per,uniform", f"seed=0-{args.seeds - 1}", f"train.total_steps={args.start + args.steps}",
                f"train.start_steps={args.start}", f"train.eval_every={args.start + args.steps}", "train.eval_episodes=1",
                "log.progress=none", f"hydra.sweep.dir={d}/sweep", *launcher, *extra]
@@ -53,6 +53,7 @@ def sweep(args, launcher: list[str], extra: list[str]) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="hopper")
+    p.add_argument("--agent", default="td3", help="td3, ddpg or sac (any agent with a stacked update)")
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--start", type=int, default=1000)
     p.add_argument("--seeds", type=int, default=5)
@@ -65,14 +66,14 @@ def main() -> None:
     from configs import checked_compose
     from machine import cpu_model
 
-    checked_compose([f"env={args.env}", "agent=td3", "buffer=klper"], "--env")  # before 20 minutes of sweeps
+    checked_compose([f"env={args.env}", f"agent={args.agent}", "buffer=klper"], "--env")  # before 20 minutes of sweeps
 
     from klperbench.validation import cpu_has_bf16
 
     cores = os.cpu_count() or 1
     jobs = 3 * args.seeds
     per_group = -(-jobs // cores)
-    print(f"CPU: {cpu_model()} ({cores} cores); {jobs} jobs of {args.env}, {args.start} random + {args.steps} training steps", flush=True)
+    print(f"CPU: {cpu_model()} ({cores} cores); {jobs} {args.agent} jobs of {args.env}, {args.start} random + {args.steps} training steps", flush=True)
     arms = [
         ("joblib, 1 thread per job", ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={cores}"], []),
         (f"ensemble, {cores} groups of <= {per_group} at once, 1 thread each",

@@ -1,9 +1,10 @@
-"""Parity of klperbench's TD3 or DDPG (uniform replay) with stable-baselines3's under the same settings.
+"""Parity of klperbench's TD3, DDPG or SAC (uniform replay) with stable-baselines3's under the same settings.
 
     pip install -e '.[bench]'
     python benchmarks/parity_sb3.py                              # TD3, HalfCheetah-v5, 5 seeds x 100k steps each
     python benchmarks/parity_sb3.py --agent ddpg --steps 50000 --start 10000 --seeds 3   # DDPG at a shorter budget
     python benchmarks/parity_sb3.py --steps 3000 --start 1000 --seeds 2 --eval-every 1000   # a smoke run
+    python benchmarks/parity_sb3.py --agent sac --env hopper                # SAC, Hopper-v5 (terminations)
 
 Both sides use the KLPER paper's TD3 settings: 256-256 networks, Adam lr 1e-3, batch 256, `--start`
 uniform-random steps (25k), exploration noise N(0, (0.1 scale)^2), target smoothing 0.2 / clip 0.5,
@@ -12,6 +13,9 @@ through time-limit truncation (SB3: handle_timeout_termination=True; klperbench:
 `--agent ddpg`: the KLPER paper's DDPG on both sides: 400-300 networks, Adam actor 1e-4 / critic
 3e-4 (SB3 has one learning rate for both: its schedule is switched off and each optimizer set), batch
 64, tau 0.005, no target smoothing, the actor every update, one critic, no weight decay.
+`--agent sac`: klperbench's SAC defaults on both sides (agents/sac.py): 256-256, Adam 3e-4 for actor,
+critics and temperature, batch 256, tau 0.005, gamma 0.99, the temperature learned from 1.0 towards
+the target entropy -|A|, `--start` 10k random steps, no action noise (SB3: ent_coef="auto").
 The evaluation protocol is klperbench's for both: the deterministic actor every `--eval-every` steps
 (and at step 0) over `--eval-episodes` episodes of a separate env reset with seeds eval_seed + i.
 
@@ -19,7 +23,8 @@ klperbench's runs are a sweep of its own command line; SB3's are written as run 
 same shape (eval.csv, status.json, .hydra/config.yaml with agent.name=sb3_td3), so
 `klperbench-report OUT/klperbench OUT/sb3` draws both. This script prints the final-return table:
 mean, std (ddof=1), IQM with a 95% stratified-bootstrap interval, and P(klperbench > SB3) with its
-interval, plus the CPU model.
+interval, the difference of the means (klperbench - SB3) with its Welch 95% t-interval, plus the CPU
+model.
 """
 
 from __future__ import annotations
@@ -51,7 +56,7 @@ def sb3_run(args, seed: int, out: Path) -> float:
     """One SB3 TD3 or DDPG run, written as a klperbench-shaped run directory; returns its final return."""
     import torch
     from omegaconf import OmegaConf
-    from stable_baselines3 import DDPG, TD3
+    from stable_baselines3 import DDPG, SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import NormalActionNoise
 
@@ -74,7 +79,11 @@ def sb3_run(args, seed: int, out: Path) -> float:
     eval_seed = (s_env + 1) % 2**31
     scale = (env.action_space.high - env.action_space.low) / 2
     noise = NormalActionNoise(np.zeros_like(scale), 0.1 * scale)
-    if args.agent == "td3":
+    if args.agent == "sac":
+        model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=1_000_000, learning_starts=args.start, batch_size=256,
+                    tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto", target_entropy="auto",
+                    policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
+    elif args.agent == "td3":
         model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=args.start, batch_size=256,
                     tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_delay=2, target_policy_noise=0.2,
                     target_noise_clip=0.5, action_noise=noise, policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
@@ -117,19 +126,22 @@ def sb3_run(args, seed: int, out: Path) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="halfcheetah", help="a klperbench env config name (default halfcheetah)")
-    p.add_argument("--agent", choices=("td3", "ddpg"), default="td3")
+    p.add_argument("--agent", choices=("td3", "ddpg", "sac"), default="td3")
     p.add_argument("--steps", type=int, default=100_000)
-    p.add_argument("--start", type=int, default=25_000)
+    p.add_argument("--start", type=int, default=None, help="random steps (default: 25k for TD3 and DDPG, 10k for SAC)")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--eval-every", type=int, default=5_000)
     p.add_argument("--eval-episodes", type=int, default=5)
     p.add_argument("--jobs", type=int, default=2, help="runs at once (one torch thread each)")
     p.add_argument("--out", type=Path, default=ROOT / "outputs" / "parity_sb3")
     args = p.parse_args()
+    args.start = args.start if args.start is not None else (10_000 if args.agent == "sac" else 25_000)
     if args.seeds < 2:
         p.error("--seeds must be >= 2 (the intervals and P(klperbench > SB3) need two runs a side)")
 
     from machine import cpu_model
+
+    from scipy import stats as stats_scipy
 
     from klperbench.report import stats
 
@@ -150,6 +162,10 @@ def main() -> None:
     prob, p_lo, p_hi = stats.probability_of_improvement_with_ci(x, y, reps=5000)
     print(f"P(klperbench > SB3) = {prob:.2f} [{p_lo:.2f}, {p_hi:.2f}]; runs: klperbench {np.round(ours, 1).tolist()}, "
           f"SB3 {np.round(theirs, 1).tolist()}")
+    diff = stats_scipy.ttest_ind(x[:, 0], y[:, 0], equal_var=False).confidence_interval(0.95)
+    d = x.mean() - y.mean()
+    print(f"difference of means klperbench - SB3: {d:.1f} [{diff.low:.1f}, {diff.high:.1f}] (Welch 95% t-interval), "
+          f"{100 * d / abs(y.mean()):+.1f}% [{100 * diff.low / abs(y.mean()):+.1f}%, {100 * diff.high / abs(y.mean()):+.1f}%] of SB3's mean")
     print(f"curves: klperbench-report {args.out / 'klperbench'} {args.out / 'sb3'}")
 
 

@@ -7,7 +7,7 @@ from omegaconf import OmegaConf
 from klperbench import registry
 
 USAGE = """\
-klperbench: benchmark experience-replay strategies (uniform, PER, KLPER, ...) for TD3 and DDPG.
+klperbench: benchmark experience-replay strategies (uniform, PER, KLPER, ...) for TD3, DDPG and SAC.
 
 Usage: klperbench [-m] [KEY=VALUE ...]
   klperbench                                          TD3 + KLPER on Hopper-v5 (the default experiment)

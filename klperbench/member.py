@@ -18,7 +18,7 @@ from klperbench.agents.base import ActionSpec, UpdateResult, full
 from klperbench.agents.stack import autocast
 from klperbench.config import RunConfig, scoring_precision
 from klperbench.envs import make_env, random_state, set_random_state
-from klperbench.replay.base import SampleContext
+from klperbench.replay.base import SampleContext, Strategy
 from klperbench.replay.kl import isotropic_variance
 from klperbench.replay.storage import Storage, stack_transitions
 
@@ -171,6 +171,53 @@ def batch_weights(weights: list, data: list, device: torch.device) -> torch.Tens
     return torch.stack([w if w is not None else torch.ones(len(d), device=device) for w, d in zip(weights, data)])
 
 
+class CriticLossError(Exception):
+    """A strategy's `critic_loss` returned the wrong shape or a NaN or inf (the member leaves its group)."""
+
+
+def custom_critic_loss(strategy) -> bool:
+    """Whether a strategy (an instance or its class) supplies its own per-sample critic loss (LAP, PAL; replay/base.py)."""
+    own = getattr(strategy if isinstance(strategy, type) else type(strategy), "critic_loss", None)
+    return own is not None and own is not Strategy.critic_loss
+
+
+def checked_loss(strategy, errors: torch.Tensor) -> torch.Tensor:
+    """strategy.critic_loss(errors (C, b)) -> (b,), or CriticLossError naming the strategy."""
+    name = getattr(strategy.cfg, "name", type(strategy).__name__)
+    out = strategy.critic_loss(errors)
+    if not isinstance(out, torch.Tensor) or out.shape != errors.shape[1:]:
+        shape = tuple(out.shape) if isinstance(out, torch.Tensor) else type(out).__name__
+        raise CriticLossError(f"buffer={name}: critic_loss returned {shape} for TD errors of shape {tuple(errors.shape)}; "
+                              f"it must return one loss per sample, shape {tuple(errors.shape[1:])}")
+    if not torch.isfinite(out).all():
+        raise CriticLossError(f"buffer={name}: critic_loss returned a NaN or inf")
+    return out
+
+
+def critic_loss_of(strategies: list, failed: dict):
+    """The per-sample critic loss of K members (errors (K, C, b) -> (K, b)): each member's strategy's
+    own, the squared TD error for the others; None where no strategy has its own. A member whose loss
+    fails is recorded in `failed` and trains on a zero loss this update, so the others' updates are
+    those of their solo runs; the member leaves the group after it (rl.learn)."""
+    if not any(custom_critic_loss(s) for s in strategies):
+        return None
+
+    def per_sample(errors: torch.Tensor) -> torch.Tensor:
+        rows = []
+        for k, s in enumerate(strategies):
+            if not custom_critic_loss(s):
+                rows.append(errors[k].pow(2).sum(0))
+                continue
+            try:
+                rows.append(checked_loss(s, errors[k]))
+            except Exception as e:  # the strategy's bug: its member's alone
+                failed[k] = e
+                rows.append(torch.zeros_like(errors[k][0]).detach())
+        return torch.stack(rows)
+
+    return per_sample
+
+
 class StackedTraining:
     """Members whose agent trains as one stack: one batched pass explores, ranks candidates or
     updates all K (the agent's `explore_stack`, `act_stack`, `update_stack`)."""
@@ -183,7 +230,11 @@ class StackedTraining:
         return self.cls.explore_stack(self.stack, obs)
 
     def update(self, data: list, weights: list) -> UpdateResult:
-        return self.cls.update_stack(self.stack, stack_transitions(data), batch_weights(weights, data, self.stack.device))
+        failed: dict = {}
+        per_sample = critic_loss_of([m.strategy for m in self.members], failed)
+        result = self.cls.update_stack(self.stack, stack_transitions(data), batch_weights(weights, data, self.stack.device), per_sample)
+        result.failed.update(failed)
+        return result
 
     def rank(self, states: dict[int, torch.Tensor], scoring: str) -> dict[int, torch.Tensor]:
         """pi_k(states_k) for the listed members, one batched actor pass per distinct shape of states,
@@ -215,10 +266,17 @@ class OneByOne:
     def update(self, data: list, weights: list) -> UpdateResult:
         """Each member's update; policy_actions: each pre-update actor on its batch (the KL diagnostic)."""
         before = [m.agent.act(d.obs) for m, d in zip(self.members, data)]
-        results = [m.agent.update(d, w) for m, d, w in zip(self.members, data, weights)]
+        failed: dict = {}
+        results = []
+        for k, (m, d, w) in enumerate(zip(self.members, data, weights)):
+            per_sample = critic_loss_of([m.strategy], failed)  # an agent without custom_losses never gets one (preflight)
+            results.append(m.agent.update(d, w) if per_sample is None else
+                           m.agent.update(d, w, lambda e, f=per_sample: f(e.unsqueeze(0))[0]))
+            if 0 in failed:
+                failed[k] = failed.pop(0)
         keys = set.intersection(*(set(r.metrics) for r in results))
         return UpdateResult(torch.stack([r.td_error for r in results]), {k: torch.stack([r.metrics[k] for r in results]) for k in keys},
-                            torch.stack(before))
+                            torch.stack(before), failed)
 
     def rank(self, states: dict[int, torch.Tensor], scoring: str) -> dict[int, torch.Tensor]:
         with torch.no_grad():

@@ -26,7 +26,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from klperbench import envs, registry
+from klperbench import envs, member, registry
 from klperbench.agents.base import Agent
 from klperbench.config import klper_default
 from klperbench.envs import naming
@@ -432,6 +432,11 @@ def check_agent_supports(entry: registry.Entry, cfg: DictConfig) -> None:
         if value is not None and value not in supported:
             raise ConfigError(f"{key}={value}: agent {name!r} ({entry.distribution}) trains in {', '.join(supported)} only "
                               "(its class attribute precisions)")
+    strategy = registry.discover()["strategies"].get(str(cfg.buffer.name))
+    if strategy is not None and strategy.cls is not None and not getattr(entry.cls, "custom_losses", False) \
+            and member.custom_critic_loss(strategy.cls):
+        raise ConfigError(f"buffer={cfg.buffer.name} trains the critics on its own loss, which agent {name!r} ({entry.distribution}) "
+                          "does not take (its class attribute custom_losses, and update's per_sample argument)")
     if cfg.buffer.get("reference") == "exploration_noise" and not declares_exploration_std(entry.cls):
         raise ConfigError(f"buffer.reference=exploration_noise needs the agent's exploration_std, which agent {name!r} "
                           f"({entry.distribution}) does not declare: use buffer.reference=isotropic")

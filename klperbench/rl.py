@@ -146,6 +146,8 @@ def learn(g: Group, step: int) -> dict[Member, StepResult]:
         return out
     batches, data = [batches[m] for m in members], [data[m] for m in members]
     result = g.training.update(data, [b.weights for b in batches])
+    for k, e in result.failed.items():  # its strategy's critic loss failed: it updated on a zero loss, and leaves
+        failures[members[k]] = e
     before = [None] * len(members) if result.policy_actions is None else list(result.policy_actions)
     diagnoses = diagnose(batches, data, before, members)
     for k, (m, batch) in enumerate(zip(members, batches)):
@@ -154,7 +156,7 @@ def learn(g: Group, step: int) -> dict[Member, StepResult]:
         out[m] = StepResult(values=values, batch=batch, diagnosis=diagnoses[k])
         attempt(failures, m, lambda m=m, batch=batch, k=k: m.strategy.update(batch.indices, result.td_error[k]))
     for m, e in failures.items():
-        if m in g.members:  # its feedback failed: it updated this step, and leaves now
+        if m in g.members:  # its loss or its feedback failed: it updated this step, and leaves now
             g.remove(m)
             out[m] = StepResult(failure=e)
     return out

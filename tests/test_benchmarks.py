@@ -58,7 +58,7 @@ def test_preflight_registers_the_strategies_itself(tmp_path):
     assert p.returncode == 0, p.stderr
     first, second = p.stdout.strip().splitlines()
     assert first == "1"
-    assert second.startswith("unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper, klper_max")
+    assert second.startswith("unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper, klper_max")
 
 
 @pytest.mark.parametrize("flags, cap, kernels", [

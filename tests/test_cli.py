@@ -144,7 +144,7 @@ def test_single_run_reports_its_recording(tmp_path):
 def test_help_lists_groups_and_strategies(tmp_path):
     r = klperbench_cli(["--help"], cwd=tmp_path)
     assert r.returncode == 0
-    for text in ("agent: ddpg, sac, td3", "buffer: klper, klper_max, klper_random, klper_true_noise, per, uniform", "seed=0-4",
+    for text in ("agent: ddpg, sac, td3", "buffer: cer, ere, klper, klper_max, klper_random, klper_true_noise, lap, pal, per, uniform", "seed=0-4",
                  "klperbench-tasks"):
         assert text in r.stdout, text
     (env_line,) = [line for line in r.stdout.splitlines() if line.startswith("env: ")]
@@ -181,7 +181,7 @@ BAD_INPUTS = [
     (["-m", "env.id=InvertedPendulum-v5,Hopper-v5"], "sweep job 1 (env.id=Hopper-v5): env.id=Hopper-v5 changes the task of "
      "env=inverted_pendulum", "use env=hopper, env=gymnasium env.id=Hopper-v5"),
     (["device=tpu"], "device='tpu'", "cpu, cuda"),
-    (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper, klper_max", None),
+    (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper, klper_max", None),
     (["+buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma?", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (["-m", "buffer=klper,per", "--cfg", "job"], "--cfg prints one job's config and cannot be combined with -m", "klperbench buffer=per --cfg job"),
@@ -203,7 +203,7 @@ def test_bad_input_gets_one_clear_message(tmp_path, args, message, valid):
 
 PREFLIGHT = [
     # Hydra's composition errors, re-said in one line with the valid choices and a near match
-    (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper, klper_max", None),
+    (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper, klper_max", None),
     (["env=hoper"], "did you mean env=hopper?", "walker2d"),
     (["buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma? buffer has name, capacity, n_candidates, sigma", None),
     # the key Hydra's own hint would add: refused against the strategy's schema
@@ -241,6 +241,14 @@ PREFLIGHT = [
     (["agent=sac", "agent.critic_lr=-3e-4"], "agent.actor_lr and agent.critic_lr must be > 0, got 0.0003, -0.0003", None),
     (["agent=sac", "agent.gamma=1.5"], "agent.gamma must be in [0, 1], got 1.5", None),
     (["agent=sac", "agent.tau=2"], "agent.tau must be in (0, 1], got 2.0", None),
+    # the replay baselines' ranges
+    (["buffer=lap", "buffer.alpha=-1"], "buffer.alpha must be >= 0, got -1.0", None),
+    (["buffer=pal", "buffer.alpha=-0.5"], "buffer.alpha must be >= 0, got -0.5", None),
+    (["buffer=ere", "buffer.eta0=0"], "buffer.eta0 must be in (0, 1], got 0.0", None),
+    (["buffer=ere", "buffer.eta0=1.5"], "buffer.eta0 must be in (0, 1], got 1.5", None),
+    (["buffer=ere", "buffer.eta_final=2"], "buffer.eta_final must be in (0, 1], got 2.0", None),
+    (["buffer=ere", "buffer.c_min=0"], "buffer.c_min must be >= 1, got 0", None),
+    (["buffer=ere", "buffer.cycle=0"], "buffer.cycle must be >= 1 (updates per phase), got 0", None),
     (["agent=sac", "agent.expl_noise=0.2"], "unknown key agent.expl_noise: did you mean agent=ddpg or agent=td3 (they have expl_noise)?", None),
     # silent before: a negative smoothing std drew the same noise as a positive one, a negative clip
     # pinned every target action's noise to -c, a negative time limit never ended a truncating task's
@@ -256,7 +264,7 @@ PREFLIGHT = [
     # a preset, budget or reference that does not exist: while their groups were `optional` in
     # conf/config.yaml, Hydra skipped the missing option and the command trained the default run
     (["experiment=paper_td33"], "unknown experiment 'paper_td33': did you mean experiment=paper_td3? "
-     "valid choices: ablation_n, ablation_sigma, dmc, paper_ddpg, paper_td3, study_td3", None),
+     "valid choices: ablation_n, ablation_sigma, baselines_td3, dmc, paper_ddpg, paper_td3, study_td3", None),
     (["budget=laptp"], "unknown budget 'laptp': did you mean budget=laptop? valid choices: laptop", None),
     (["klper_reference=sigma_0.3"], "unknown klper_reference 'sigma_0.3': did you mean klper_reference=sigma_0.5? "
      "valid choices: sigma_0.01, sigma_0.05, sigma_0.1, sigma_0.2, sigma_0.5, true_noise", None),

@@ -20,6 +20,16 @@ def test_paper_grids(compose, preset, agent, batch):
         agent, batch, 1_000_000, 5000, 5)
 
 
+def test_baselines_preset(compose):
+    cfg, params = sweep_params(compose, "experiment=baselines_td3")
+    assert params == {"env": PAPER_TASKS, "buffer": "uniform,per,lap,pal,ere,cer,klper,klper_random", "seed": "range(0,5)"}
+    assert (cfg.agent.name, cfg.train.total_steps, cfg.train.eval_every) == ("td3", 1_000_000, 5000)
+    cfg, params = sweep_params(compose, "experiment=baselines_td3", "budget=laptop")
+    assert (cfg.train.total_steps, params["seed"]) == (20000, "range(0,3)")
+    for buffer in params["buffer"].split(","):  # every strategy of the grid composes and is a registered option
+        assert compose(["experiment=baselines_td3", f"buffer={buffer}"]).buffer.name == buffer
+
+
 def test_laptop_budget_shrinks_any_preset(compose):
     cfg, params = sweep_params(compose, "experiment=paper_td3", "budget=laptop")
     assert (cfg.train.total_steps, cfg.train.start_steps, cfg.train.eval_every) == (20000, 1000, 2000)

@@ -12,6 +12,7 @@ The interface is one class per member (`Agent`) with optional capabilities, each
 | precisions it trains in | `precisions` | the preflight refuses any other |
 | float64 for precision=fp64 | `to_dtype` (needed where `precisions` has fp64) | member.Member |
 | KLPER's N and sigma for it | `klper_defaults` | the resolver kb_klper_default (config.py) |
+| a strategy's critic loss | `custom_losses` (update takes `per_sample`) | LAP, PAL; the preflight refuses them otherwise |
 """
 
 from __future__ import annotations
@@ -78,6 +79,7 @@ class UpdateResult:
     td_error: torch.Tensor
     metrics: dict[str, torch.Tensor] = field(default_factory=dict)
     policy_actions: torch.Tensor | None = None
+    failed: dict = field(default_factory=dict)  # member index -> why its strategy's critic loss failed (member.py)
 
 
 def mlp(sizes: list[int], output_activation: type[nn.Module] | None = None) -> nn.Sequential:
@@ -161,6 +163,16 @@ def weighted_mse(pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor
     return sq.mean(-1) if weights is None else (weights * sq).mean(-1)
 
 
+def critic_loss(preds: list[torch.Tensor], target: torch.Tensor, weights: torch.Tensor | None, per_sample=None) -> torch.Tensor:
+    """The critics' loss per stacked member, (K,): sum_j mean_i w_i (Q_j(s_i, a_i) - y_i)^2 over the C critics'
+    predictions (each (K, b)), or, where a strategy supplies its own per-sample loss (LAP, PAL:
+    `per_sample`, member.critic_loss_of), mean_i w_i l_i with l = per_sample(errors (K, C, b)) (K, b)."""
+    if per_sample is None:
+        return sum(weighted_mse(q, target, weights) for q in preds)
+    loss = per_sample(torch.stack([q - target for q in preds], dim=1))
+    return loss.mean(-1) if weights is None else (weights * loss).mean(-1)
+
+
 class Agent:
     """The interface of one member. `Config` becomes the Hydra node `agent=<entry-point name>`.
 
@@ -177,6 +189,9 @@ class Agent:
     # KLPER's defaults for this agent, {"n_candidates": N, "sigma": sigma}; None: a KLPER run must set
     # buffer.n_candidates and buffer.sigma itself (it is refused, naming them, otherwise).
     klper_defaults: ClassVar[dict | None] = None
+    # Whether `update` takes a strategy's per-sample critic loss (its third argument, `critic_loss`):
+    # without it, strategies that change the loss (LAP, PAL) are refused before the run.
+    custom_losses: ClassVar[bool] = False
 
     def __init__(self, cfg: Any, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
         raise NotImplementedError
@@ -230,6 +245,7 @@ class ActorCritic(Agent):
     `explore_stack` for acting. `update` trains this agent alone: the stack of one."""
 
     precisions = ("fp32", "bf16", "fp64")
+    custom_losses = True
 
     @classmethod
     def check_config(cls, cfg: Any) -> None:
@@ -259,9 +275,10 @@ class ActorCritic(Agent):
         return Stack(agents, agents[0].optimizer_spec, precision)
 
     @classmethod
-    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
-        """One update of K stacked members: batch fields (K, b, ...), weights (K, b) or None;
-        returns td_error (K, b), metrics of shape (K,) and policy_actions (K, b, l) or None."""
+    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None, per_sample=None) -> UpdateResult:
+        """One update of K stacked members: batch fields (K, b, ...), weights (K, b) or None, and the
+        strategies' per-sample critic loss or None (`critic_loss`); returns td_error (K, b), metrics of
+        shape (K,) and policy_actions (K, b, l) or None."""
         raise NotImplementedError
 
     @staticmethod
@@ -275,12 +292,14 @@ class ActorCritic(Agent):
         """`explore` for K stacked members: obs (K, m) -> (K, l), each with its own noise draw."""
         raise NotImplementedError
 
-    def update(self, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
-        """One update of this agent alone (its stack must be the stack of one)."""
+    def update(self, batch: Transitions, weights: torch.Tensor | None, per_sample=None) -> UpdateResult:
+        """One update of this agent alone (its stack must be the stack of one); per_sample: a
+        strategy's per-sample critic loss of errors (C, b) -> (b,), or None (the squared TD error)."""
         if self.stack.k != 1:
             raise RuntimeError("this agent trains in a stack of several members: update it through update_stack")
         batch1 = stack_transitions([batch])
-        result = self.update_stack(self.stack, batch1, None if weights is None else weights.unsqueeze(0))
+        stacked = None if per_sample is None else (lambda errors: per_sample(errors[0]).unsqueeze(0))
+        result = self.update_stack(self.stack, batch1, None if weights is None else weights.unsqueeze(0), stacked)
         actions = None if result.policy_actions is None else result.policy_actions[0]
         return UpdateResult(td_error=result.td_error[0], metrics={k: v[0] for k, v in result.metrics.items()}, policy_actions=actions)
 

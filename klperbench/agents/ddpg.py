@@ -27,7 +27,7 @@ from klperbench.agents.base import (
     optimizer_step,
     soft_update,
     td_target,
-    weighted_mse,
+    critic_loss,
 )
 from klperbench.errors import ConfigError
 from klperbench.replay.storage import Transitions
@@ -75,7 +75,7 @@ class DDPG(DeterministicActorCritic):
         self._stack_up({"actor": (["actor"], cfg.actor_lr, 0.0), "critic": (["critic"], cfg.critic_lr, cfg.critic_weight_decay)})
 
     @classmethod
-    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
+    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None, per_sample=None) -> UpdateResult:
         """The equations above, for K stacked members at once (agents/stack.py): fields (K, b, ...)."""
         cfg = st.lead.cfg
         s, a, r, s2, term = batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated
@@ -87,8 +87,8 @@ class DDPG(DeterministicActorCritic):
 
         with st.autocast():
             q = full(critic(s, a))
-        critic_loss = weighted_mse(q, y, weights)  # (K,): one per member
-        optimizer_step(st.optimizers["critic"], critic_loss)
+        loss = critic_loss([q], y, weights, per_sample)  # (K,): one per member
+        optimizer_step(st.optimizers["critic"], loss)
 
         with st.autocast():
             pi_s = actor(s)  # not changed yet in this update: pi(S) for the KL diagnostic too
@@ -101,6 +101,6 @@ class DDPG(DeterministicActorCritic):
 
         return UpdateResult(
             td_error=(q - y).detach(),
-            metrics={"loss/critic": critic_loss.detach(), "loss/actor": actor_loss.detach(), "q/mean": q.detach().mean(-1)},
+            metrics={"loss/critic": loss.detach(), "loss/actor": actor_loss.detach(), "q/mean": q.detach().mean(-1)},
             policy_actions=full(pi_s.detach()),
         )

@@ -49,7 +49,7 @@ from klperbench.agents.base import (
     optimizer_step,
     soft_update,
     td_target,
-    weighted_mse,
+    critic_loss,
 )
 from klperbench.replay.storage import Transitions
 
@@ -224,7 +224,7 @@ class SAC(ActorCritic):
         return (actor.buffers["center"] + actor.buffers["scale"] * squashed).squeeze(1)
 
     @classmethod
-    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
+    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None, per_sample=None) -> UpdateResult:
         """The equations above, for K stacked members at once (agents/stack.py): fields (K, b, ...)."""
         lead, cfg = st.lead, st.lead.cfg
         s, a, r, s2, term = batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated
@@ -252,8 +252,8 @@ class SAC(ActorCritic):
 
         with st.autocast():
             q1, q2 = full(critic1(s, a)), full(critic2(s, a))
-        critic_loss = 0.5 * (weighted_mse(q1, y, weights) + weighted_mse(q2, y, weights))  # (K,)
-        optimizer_step(st.optimizers["critic"], critic_loss)
+        loss = 0.5 * critic_loss([q1, q2], y, weights, per_sample)  # (K,)
+        optimizer_step(st.optimizers["critic"], loss)
 
         with st.autocast():
             q_pi = full(torch.minimum(critic1.frozen()(s, a_pi), critic2.frozen()(s, a_pi)))  # the updated critics
@@ -266,7 +266,7 @@ class SAC(ActorCritic):
         spread = policy_spread(mu.detach(), log_std.detach(), scale)
         for k, agent in enumerate(st.agents):
             agent._spread = spread[k]
-        metrics.update({"loss/critic": critic_loss.detach(), "loss/actor": actor_loss.detach(), "q/mean": q1.detach().mean(-1)})
+        metrics.update({"loss/critic": loss.detach(), "loss/actor": actor_loss.detach(), "q/mean": q1.detach().mean(-1)})
         td_error = torch.maximum((q1 - y).abs(), (q2 - y).abs()).detach()
         return UpdateResult(td_error=td_error, metrics=metrics, policy_actions=(center + scale * torch.tanh(mu)).detach())
 

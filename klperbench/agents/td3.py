@@ -27,7 +27,7 @@ from klperbench.agents.base import (
     optimizer_step,
     soft_update,
     td_target,
-    weighted_mse,
+    critic_loss,
 )
 from klperbench.replay.storage import Transitions
 
@@ -77,7 +77,7 @@ class TD3(DeterministicActorCritic):
         self._smooth_clip = (cfg.noise_clip * self.spec.scale).float()
 
     @classmethod
-    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None) -> UpdateResult:
+    def update_stack(cls, st, batch: Transitions, weights: torch.Tensor | None, per_sample=None) -> UpdateResult:
         """The equations above, for K stacked members at once (agents/stack.py): fields (K, b, ...)."""
         lead, cfg = st.lead, st.lead.cfg
         s, a, r, s2, term = batch.obs, batch.action, batch.reward, batch.next_obs, batch.terminated
@@ -92,10 +92,10 @@ class TD3(DeterministicActorCritic):
 
         with st.autocast():
             q1, q2 = full(critic1(s, a)), full(critic2(s, a))
-        critic_loss = weighted_mse(q1, y, weights) + weighted_mse(q2, y, weights)  # (K,): one per member
-        optimizer_step(st.optimizers["critic"], critic_loss)
+        loss = critic_loss([q1, q2], y, weights, per_sample)  # (K,): one per member
+        optimizer_step(st.optimizers["critic"], loss)
 
-        metrics = {"loss/critic": critic_loss.detach(), "q/mean": q1.detach().mean(-1)}
+        metrics = {"loss/critic": loss.detach(), "q/mean": q1.detach().mean(-1)}
         st.step_done()
         pi_s = None
         if st.total_updates % cfg.policy_delay == 0:

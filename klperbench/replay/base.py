@@ -9,6 +9,9 @@ the agent itself. The training loop calls, in order, per environment step and up
     result = agent.update(storage.get(batch.indices), batch.weights)
     strategy.update(batch.indices, result.td_error)   # e.g. PER: new priorities |delta| + eps
 
+and, inside the update, `strategy.critic_loss(td)` for the per-sample critic loss (LAP, PAL; default
+the squared TD error).
+
 Each strategy declares its parameters as a dataclass `Config` (a `name` field plus its own), which
 becomes the Hydra config node `buffer=<entry-point name>`; its fields are settable from the command
 line as `buffer.<field>=...`.
@@ -125,6 +128,13 @@ class Strategy:
 
     def update(self, indices: torch.Tensor, td_error: torch.Tensor) -> None:
         """Called after each update with the per-sample TD errors of the trained batch."""
+
+    def critic_loss(self, td: torch.Tensor) -> torch.Tensor:
+        """The per-sample critic loss of the trained batch: td (C, b), Q_j(s_i, a_i) - y_i of the agent's
+        C critics (TD3 and SAC 2, DDPG 1), -> (b,), summed over the critics; the agent minimises
+        mean_i w_i loss_i (SAC with its 1/2). The default, sum_j td_ji^2, is the squared TD error; a
+        strategy that overrides it (LAP's Huber loss, PAL's) changes the loss, and only for its own member."""
+        return td.pow(2).sum(0)
 
     def state_dict(self) -> dict:
         return {"generator": self.generator.get_state()}
