@@ -104,11 +104,16 @@ def _job_tag(override_dirname: str) -> str:
 # Each agent's `klper_defaults` by agent name ({"n_candidates": N, "sigma": sigma}, or None where it
 # declares none), filled by registry.discover; read by the resolver kb_klper_default.
 AGENT_KLPER_DEFAULTS: dict[str, dict | None] = {}
+AGENT_DISCOVERY: list = []  # registry.discover, put here when registry is imported: a job process resolves
+# its config before anything else has discovered the agents
 
 
 def klper_default(key: str, agent_name: str):
     """Resolver kb_klper_default: the agent's declared KLPER value of `key` (n_candidates, sigma),
     never another agent's; a ConfigError naming the keys to set where it declares none."""
+    if str(agent_name) not in AGENT_KLPER_DEFAULTS:
+        for discover in AGENT_DISCOVERY:
+            discover()
     defaults = AGENT_KLPER_DEFAULTS.get(str(agent_name))
     if not defaults or key not in defaults:
         raise ConfigError(f"agent {agent_name!r} declares no KLPER default for {key} (its class attribute klper_defaults): "

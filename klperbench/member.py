@@ -20,7 +20,7 @@ from klperbench.config import RunConfig, scoring_precision
 from klperbench.envs import make_env, random_state, set_random_state
 from klperbench.replay.base import SampleContext, Strategy
 from klperbench.replay.kl import isotropic_variance
-from klperbench.replay.storage import Storage, stack_transitions
+from klperbench.replay.storage import Storage, Transitions, stack_transitions
 
 
 def derived_seeds(seed: int, n: int) -> list[int]:
@@ -85,7 +85,7 @@ class Member:
         """What the strategy may know at env step `step` (replay/base.py); its policy runs in the run's
         scoring precision (bf16 autocast where that is bf16: `policy`)."""
         return SampleContext(self.policy, self.agent.exploration_std, self.diag_var, step, self.run.train.total_steps,
-                             self.action_scale)
+                             self.action_scale, getattr(self.agent, "td_errors", None))
 
     @property
     def policy(self):
@@ -229,6 +229,12 @@ class StackedTraining:
     def explore(self, obs: torch.Tensor) -> torch.Tensor:
         return self.cls.explore_stack(self.stack, obs)
 
+    def td_errors(self, rows: dict[int, Transitions]) -> dict[int, torch.Tensor]:
+        """The listed members' critics' TD errors on their rows (LaBER's scores), batched over members."""
+        device, n = self.stack.device, len(self.members)
+        return td_errors_by_shape(rows, lambda t, ks: self.cls.td_errors_stack(
+            self.stack, t, None if len(ks) == n else torch.tensor(ks, device=device)))
+
     def update(self, data: list, weights: list) -> UpdateResult:
         failed: dict = {}
         per_sample = critic_loss_of([m.strategy for m in self.members], failed)
@@ -249,6 +255,17 @@ class StackedTraining:
                 actions = self.cls.act_stack(self.stack, torch.stack([states[k] for k in ks]), members)
             out.update(zip(ks, full(actions)))
         return out
+
+
+def td_errors_by_shape(rows: dict[int, Transitions], score) -> dict[int, torch.Tensor]:
+    """score(stacked rows (K', n, ...), member indices) -> (K', n) for the listed members, one call per
+    distinct number of rows."""
+    out, by_size = {}, {}
+    for k, t in rows.items():
+        by_size.setdefault(len(t), []).append(k)
+    for ks in by_size.values():
+        out.update(zip(ks, score(stack_transitions([rows[k] for k in ks]), ks)))
+    return out
 
 
 class OneByOne:
@@ -281,6 +298,10 @@ class OneByOne:
     def rank(self, states: dict[int, torch.Tensor], scoring: str) -> dict[int, torch.Tensor]:
         with torch.no_grad():
             return {k: self.members[k].policy(s) for k, s in states.items()}
+
+    def td_errors(self, rows: dict[int, Transitions]) -> dict[int, torch.Tensor]:
+        with torch.no_grad():
+            return {k: self.members[k].agent.td_errors(t) for k, t in rows.items()}
 
 
 class Group:

@@ -437,6 +437,10 @@ def check_agent_supports(entry: registry.Entry, cfg: DictConfig) -> None:
             and member.custom_critic_loss(strategy.cls):
         raise ConfigError(f"buffer={cfg.buffer.name} trains the critics on its own loss, which agent {name!r} ({entry.distribution}) "
                           "does not take (its class attribute custom_losses, and update's per_sample argument)")
+    if strategy is not None and strategy.cls is not None and getattr(strategy.cls, "needs_td_errors", False) \
+            and not callable(getattr(entry.cls, "td_errors", None)):
+        raise ConfigError(f"buffer={cfg.buffer.name} scores candidates by the critics' TD errors, which agent {name!r} "
+                          f"({entry.distribution}) does not give (its method td_errors)")
     if cfg.buffer.get("reference") == "exploration_noise" and not declares_exploration_std(entry.cls):
         raise ConfigError(f"buffer.reference=exploration_noise needs the agent's exploration_std, which agent {name!r} "
                           f"({entry.distribution}) does not declare: use buffer.reference=isotropic")

@@ -23,7 +23,7 @@ from hydra.core.config_store import ConfigStore
 from klperbench.agents.base import REQUIRED_METHODS as AGENT_METHODS
 from klperbench.agents.base import AgentConfig
 from klperbench.agents.stack import PRECISIONS
-from klperbench.config import AGENT_KLPER_DEFAULTS, store_schemas
+from klperbench.config import AGENT_DISCOVERY, AGENT_KLPER_DEFAULTS, store_schemas
 from klperbench.errors import PluginError
 from klperbench.replay.base import REQUIRED_METHODS as STRATEGY_METHODS
 from klperbench.replay.base import Strategy, StrategyConfig
@@ -162,6 +162,9 @@ def option_configs() -> dict[str, dict[str, type]]:
     """The Config dataclass of every usable entry, by option group: {"buffer": {"per": ...}, "agent": {...}}."""
     return {GROUPS[kind][1]: {n: e.cls.Config for n, e in found.items() if e.cls is not None and not e.error}
             for kind, found in discover().items()}
+
+
+AGENT_DISCOVERY[:] = [discover]
 
 
 def broken_entries() -> list[Entry]:

@@ -97,8 +97,9 @@ def diagnostics_of(inputs: list[tuple], ref_var: torch.Tensor) -> dict[str, torc
 
 def sample(g: Group, step: int, failures: dict) -> list:
     """Every member's Batch (None for a member whose strategy raised: its error is in `failures`).
-    Strategies that score candidates with the policy (KLPER: propose, then choose) get their
-    policies' actions from the group's one ranking pass over the members that need them."""
+    Strategies that score candidates (propose, then choose) get their scores from the group's
+    batched passes over the members that need them: the policies' actions (KLPER), or the critics'
+    TD errors (LaBER)."""
     contexts = [m.context(step) for m in g.members]
     for m in g.members:
         attempt(failures, m, m.storage.flush)
@@ -108,9 +109,10 @@ def sample(g: Group, step: int, failures: dict) -> list:
             p = attempt(failures, m, lambda m=m, k=k: m.strategy.propose(m.run.agent.batch_size, contexts[k]))
             if p is not None:
                 proposals[k] = p
-    actions = policy_actions(g, {k: p.states for k, p in proposals.items()})
+    scores = policy_actions(g, {k: p.states for k, p in proposals.items() if p.states is not None})
+    scores.update(g.training.td_errors({k: p.transitions for k, p in proposals.items() if p.transitions is not None}))
     return [None if m in failures else
-            attempt(failures, m, lambda m=m, k=k: m.strategy.choose(proposals[k], actions[k], contexts[k]) if k in proposals
+            attempt(failures, m, lambda m=m, k=k: m.strategy.choose(proposals[k], scores[k], contexts[k]) if k in proposals
                     else m.strategy.sample(m.run.agent.batch_size, contexts[k]))
             for k, m in enumerate(g.members)]
 

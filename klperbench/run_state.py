@@ -39,6 +39,7 @@ class Outputs:
     t_checkpoint: float = 0.0
     steps_at_flush: int = 0
     checkpoint_time_due: bool = False
+    histograms: tuple = ()  # the strategy's declared Histogram keys (replay/base.py), pooled by `metrics`
 
     def close(self) -> None:
         self.progress.close()

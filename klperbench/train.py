@@ -39,7 +39,7 @@ from klperbench.evaluation import evaluate
 from klperbench.files import write_text_atomic
 from klperbench.logging.metrics import MetricBuffer
 from klperbench.logging.progress import Progress
-from klperbench.logging.rerun_sink import RerunSink, default_blueprint, recording_id
+from klperbench.logging.rerun_sink import RerunSink, declared_views, default_blueprint, recording_id
 from klperbench.logging.table import EvalTable, read_eval_table
 from klperbench.member import Group
 from klperbench.preemption import Preempted, StopRequest
@@ -184,7 +184,9 @@ class Trainer:
     def _open(self, r: Run) -> None:
         """A fresh start, or the state of the newest checkpoint; the recording opened to match."""
         run_dir, m = r.run_dir, r.member
-        blueprint = default_blueprint(getattr(type(m.strategy), "views", lambda: [])())
+        kind = type(m.strategy)
+        declared = getattr(kind, "diagnostics", lambda: [])()
+        blueprint = default_blueprint(declared_views(declared) + getattr(kind, "views", lambda: [])())
         result = RunResult(run_dir, run_dir / RECORDING)
         loaded = checkpoint.load(run_dir)
         if loaded is None:
@@ -214,6 +216,7 @@ class Trainer:
         now = time.perf_counter()
         r.out = Outputs(sink, metrics, EvalTable(run_dir / EVAL_TABLE, result.evaluations), progress, result, rec_id,
                         first_step, now, now, now, first_step)
+        r.out.histograms = tuple(d.key for d in declared if hasattr(d, "quantiles_title"))
         keep_hydra_files(run_dir)  # accepted: this command's .hydra/ is the run's, to restore if a later one is refused
         write_status(run_dir, status="running", env_step=first_step, total_steps=run.train.total_steps, resumed_from=result.resumed_from)
 
@@ -323,9 +326,10 @@ class Trainer:
             out.metrics.record(step, res.values)
         if res.diagnosis is not None:
             out.metrics.record_batched(step, *res.diagnosis)
-        candidates = res.batch.info.get("klper/candidate_kl") if res.batch is not None else None
-        if candidates is not None:
-            out.metrics.record_candidates(step, candidates)
+        if res.batch is not None:
+            for key in out.histograms:
+                if key in res.batch.info:
+                    out.metrics.record_histogram(key, step, res.batch.info[key])
 
     def _evaluate(self, r: Run, done: int) -> None:
         m, train, out = r.member, r.run_cfg.train, r.out

@@ -89,6 +89,8 @@ def test_agent_plugin_members_train_one_by_one_in_an_ensemble_with_klper(agent_p
     (["agent.policy_noise=0.2"], "unknown key agent.policy_noise: did you mean agent.expl_noise? agent has name, "
      "batch_size, start_steps, gamma, tau, hidden, actor_lr, critic_lr, expl_noise"),
     (["agent.expl_noise=-1"], "agent.expl_noise must be >= 0, got -1.0"),
+    (["buffer=laber"], "buffer=laber scores candidates by the critics' TD errors, which agent 'plain_ddpg' (my-agent 0.1.0) "
+     "does not give (its method td_errors)"),
     (["buffer=lap"], "buffer=lap trains the critics on its own loss, which agent 'plain_ddpg' (my-agent 0.1.0) does not take "
      "(its class attribute custom_losses, and update's per_sample argument)"),
 ])

@@ -1,4 +1,4 @@
-"""The replay baselines LAP, PAL, ERE and CER against their papers' formulas: priorities and losses
+"""The replay baselines LAP, PAL, LaBER, ERE and CER against their papers' formulas: priorities and losses
 computed independently, sampling frequencies by chi-square, ERE's window at given updates, CER's
 newest row, PAL's expected gradient equal to LAP's, and a strategy's broken loss failing its member only."""
 
@@ -11,6 +11,7 @@ from scipy import stats
 from klperbench.replay.base import SampleContext
 from klperbench.replay.cer import CombinedReplay
 from klperbench.replay.ere import EmphasizingRecentExperience, annealed_eta, window
+from klperbench.replay.laber import LargeBatchReplay, laber_choice
 from klperbench.replay.lap import LossAdjustedPER, PrioritizedApproximationLoss, huber, pal_loss
 from klperbench.replay.storage import Storage
 
@@ -153,13 +154,13 @@ def test_td3_trains_each_critic_on_the_strategys_loss(cls):
 
 
 def test_fp64_ensemble_of_the_baselines_reproduces_their_solo_runs(compose, tmp_path):
-    """LAP, PAL, ERE and CER members of one TD3 ensemble in float64 (each with its own critic loss or
-    sampling) give exactly the evaluation returns of their solo runs."""
+    """LAP, PAL, LaBER, ERE and CER members of one TD3 ensemble in float64 (each with its own critic
+    loss, scoring pass or sampling) give exactly the evaluation returns of their solo runs."""
     from klperbench.train import Trainer
 
     base = ["env=inverted_pendulum", "train.total_steps=900", "train.start_steps=300", "train.eval_every=300",
             "train.eval_episodes=2", "agent.batch_size=64", "log.progress=none", "precision=fp64", "seed=3"]
-    strategies = [["buffer=lap"], ["buffer=pal"], ["buffer=ere", "buffer.c_min=100", "buffer.cycle=50"], ["buffer=cer"]]
+    strategies = [["buffer=lap"], ["buffer=pal"], ["buffer=laber"], ["buffer=ere", "buffer.c_min=100", "buffer.cycle=50"], ["buffer=cer"]]
     solo = [Trainer(compose([*base, *s]), tmp_path / f"solo{i}").run() for i, s in enumerate(strategies)]
     group = Trainer.group([(compose([*base, *s]), tmp_path / f"member{i}") for i, s in enumerate(strategies)]).run_all()
     for alone, member in zip(solo, group):
@@ -184,3 +185,39 @@ def test_a_strategy_whose_loss_is_broken_fails_its_member_and_the_others_finish(
     assert results[1].error is None
     assert [e["env_step"] for e in results[1].evaluations] == [0, 300, 600]
     assert len(uniform_alone.evaluations) == 3
+
+
+def test_laber_draws_in_proportion_to_td_errors_with_laber_means_weights():
+    p = torch.tensor([0.0, 0.5, 1.0, 2.0, 4.5, 8.0])
+    chosen, weights = laber_choice(p, 200_000, torch.Generator().manual_seed(0))
+    counts = np.bincount(chosen.numpy(), minlength=6)
+    assert counts[0] == 0 and chi_square_p(counts[1:], (p[1:] / p.sum()).numpy()) > 1e-3
+    torch.testing.assert_close(weights, (p.mean() / p[chosen]).float())
+    chosen, weights = laber_choice(torch.zeros(6), 50, torch.Generator().manual_seed(0))  # nothing to prefer: uniform, weights 1
+    assert torch.equal(weights, torch.ones(50))
+
+
+def test_laber_scores_its_large_batch_with_the_critics_td_errors():
+    """TD3's TD errors of the m b candidates (the unsmoothed target, computed here from the networks)
+    are LaBER's priorities; the trained rows and weights follow from them and the strategy's generator."""
+    from klperbench.agents.base import ActionSpec
+    from klperbench.agents.td3 import TD3, TD3Config
+
+    torch.manual_seed(0)
+    agent = TD3(OmegaConf.structured(TD3Config(hidden=[16])), OBS, ActionSpec(-torch.ones(ACT), torch.ones(ACT)),
+                torch.device("cpu"), torch.Generator().manual_seed(0))
+    storage = filled(300)
+    laber = make(LargeBatchReplay, storage, m=4)
+    ctx = SampleContext(agent.act, agent.exploration_std, torch.full((ACT,), 0.1, dtype=torch.float64), 0, 100, None, agent.td_errors)
+    draws = torch.Generator().manual_seed(1)
+    b = laber.sample(16, ctx)
+    idx = torch.randint(0, 300, (64,), generator=draws)
+    t = storage.get(idx)
+    with torch.no_grad():
+        y = t.reward + 0.99 * (1 - t.terminated) * torch.minimum(agent.critic1_target(t.next_obs, agent.actor_target(t.next_obs)),
+                                                                 agent.critic2_target(t.next_obs, agent.actor_target(t.next_obs)))
+        td = torch.maximum((agent.critic1(t.obs, t.action) - y).abs(), (agent.critic2(t.obs, t.action) - y).abs())
+    chosen, weights = laber_choice(td, 16, draws)
+    assert torch.equal(b.indices, idx[chosen])
+    torch.testing.assert_close(b.weights, weights)
+    torch.testing.assert_close(b.data.obs, storage.get(idx[chosen]).obs)

@@ -144,7 +144,7 @@ def test_single_run_reports_its_recording(tmp_path):
 def test_help_lists_groups_and_strategies(tmp_path):
     r = klperbench_cli(["--help"], cwd=tmp_path)
     assert r.returncode == 0
-    for text in ("agent: ddpg, sac, td3", "buffer: cer, ere, klper, klper_max, klper_random, klper_true_noise, lap, pal, per, uniform", "seed=0-4",
+    for text in ("agent: ddpg, sac, td3", "buffer: cer, ere, klper, klper_max, klper_random, klper_true_noise, laber, lap, pal, per, uniform", "seed=0-4",
                  "klperbench-tasks"):
         assert text in r.stdout, text
     (env_line,) = [line for line in r.stdout.splitlines() if line.startswith("env: ")]
@@ -244,6 +244,7 @@ PREFLIGHT = [
     # the replay baselines' ranges
     (["buffer=lap", "buffer.alpha=-1"], "buffer.alpha must be >= 0, got -1.0", None),
     (["buffer=pal", "buffer.alpha=-0.5"], "buffer.alpha must be >= 0, got -0.5", None),
+    (["buffer=laber", "buffer.m=0"], "buffer.m must be >= 1 (the large batch is m times the trained one), got 0", None),
     (["buffer=ere", "buffer.eta0=0"], "buffer.eta0 must be in (0, 1], got 0.0", None),
     (["buffer=ere", "buffer.eta0=1.5"], "buffer.eta0 must be in (0, 1], got 1.5", None),
     (["buffer=ere", "buffer.eta_final=2"], "buffer.eta_final must be in (0, 1], got 2.0", None),

@@ -22,7 +22,7 @@ def test_paper_grids(compose, preset, agent, batch):
 
 def test_baselines_preset(compose):
     cfg, params = sweep_params(compose, "experiment=baselines_td3")
-    assert params == {"env": PAPER_TASKS, "buffer": "uniform,per,lap,pal,ere,cer,klper,klper_random", "seed": "range(0,5)"}
+    assert params == {"env": PAPER_TASKS, "buffer": "uniform,per,lap,pal,laber,ere,cer,klper,klper_random", "seed": "range(0,5)"}
     assert (cfg.agent.name, cfg.train.total_steps, cfg.train.eval_every) == ("td3", 1_000_000, 5000)
     cfg, params = sweep_params(compose, "experiment=baselines_td3", "budget=laptop")
     assert (cfg.train.total_steps, params["seed"]) == (20000, "range(0,3)")

@@ -13,6 +13,7 @@ The interface is one class per member (`Agent`) with optional capabilities, each
 | float64 for precision=fp64 | `to_dtype` (needed where `precisions` has fp64) | member.Member |
 | KLPER's N and sigma for it | `klper_defaults` | the resolver kb_klper_default (config.py) |
 | a strategy's critic loss | `custom_losses` (update takes `per_sample`) | LAP, PAL; the preflight refuses them otherwise |
+| the critics' TD errors on candidates | `td_errors` (stacked: `td_errors_stack`) | LaBER; the preflight refuses it otherwise |
 """
 
 from __future__ import annotations
@@ -126,6 +127,11 @@ class Critic(nn.Module):
     def stacked_forward(st, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The same for K stacked members: (K, n, m), (K, n, l) -> (K, n)."""
         return st.mlp(torch.cat([obs, action], dim=-1)).squeeze(-1)
+
+
+def nets(st, names: tuple[str, ...], members: torch.Tensor | None) -> list:
+    """The stack's modules `names`, for the listed members only where `members` is given (forward passes)."""
+    return [st.net(n) if members is None else st.net(n).subset(members) for n in names]
 
 
 def full(x: torch.Tensor) -> torch.Tensor:
@@ -286,6 +292,19 @@ class ActorCritic(Agent):
         """`act` for K stacked members: obs (K, n, m) -> (K, n, l); for the listed `members` only,
         obs (len(members), n, m). It ranks candidates (KLPER's scoring pass)."""
         raise NotImplementedError
+
+    @classmethod
+    def td_errors_stack(cls, st, batch: Transitions, members: torch.Tensor | None = None) -> torch.Tensor:
+        """max_j |Q_j(s, a) - y| for the listed members (default all) on batch fields (K', n, ...): (K', n),
+        y the agent's target without a fresh noise draw (so scoring leaves every generator as it was).
+        LaBER scores its large batch with it (replay/laber.py)."""
+        raise NotImplementedError
+
+    @torch.no_grad()
+    def td_errors(self, batch: Transitions) -> torch.Tensor:
+        """`td_errors_stack` for this member alone: batch fields (n, ...) -> (n,)."""
+        members = torch.tensor([self.stack_index], device=self.device)
+        return self.td_errors_stack(self.stack, stack_transitions([batch]), members)[0]
 
     @classmethod
     def explore_stack(cls, st, obs: torch.Tensor) -> torch.Tensor:

@@ -24,6 +24,7 @@ from klperbench.agents.base import (
     DeterministicActorCritic,
     UpdateResult,
     full,
+    nets,
     optimizer_step,
     soft_update,
     td_target,
@@ -104,3 +105,12 @@ class DDPG(DeterministicActorCritic):
             metrics={"loss/critic": loss.detach(), "loss/actor": actor_loss.detach(), "q/mean": q.detach().mean(-1)},
             policy_actions=full(pi_s.detach()),
         )
+
+    @classmethod
+    @torch.no_grad()
+    def td_errors_stack(cls, st, batch: Transitions, members: torch.Tensor | None = None) -> torch.Tensor:
+        """|Q(s, a) - y|, y = r + gamma (1 - terminated) Q_target(s', pi_target(s')) (LaBER's scores)."""
+        actor_t, critic_t, critic = nets(st, ("actor_target", "critic_target", "critic"), members)
+        with st.autocast():
+            y = td_target(batch.reward, batch.terminated, full(critic_t(batch.next_obs, actor_t(batch.next_obs))), st.lead.cfg.gamma)
+            return (full(critic(batch.obs, batch.action)) - y).abs()

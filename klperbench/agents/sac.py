@@ -45,6 +45,7 @@ from klperbench.agents.base import (
     UpdateResult,
     check_ranges,
     full,
+    nets,
     mlp,
     optimizer_step,
     soft_update,
@@ -269,6 +270,23 @@ class SAC(ActorCritic):
         metrics.update({"loss/critic": loss.detach(), "loss/actor": actor_loss.detach(), "q/mean": q1.detach().mean(-1)})
         td_error = torch.maximum((q1 - y).abs(), (q2 - y).abs()).detach()
         return UpdateResult(td_error=td_error, metrics=metrics, policy_actions=(center + scale * torch.tanh(mu)).detach())
+
+    @classmethod
+    @torch.no_grad()
+    def td_errors_stack(cls, st, batch: Transitions, members: torch.Tensor | None = None) -> torch.Tensor:
+        """max_j |Q_j(s, a) - y| with the soft target at the mean next action and no fresh draw:
+        y = r + gamma (1 - terminated) (min_j Q_target_j(s', a') - alpha log pi(a'|s')), a' = center + scale tanh(mu(s'))
+        (LaBER's scores; the update's own target samples a')."""
+        actor, q1_t, q2_t, q1, q2 = nets(st, ("actor", "critic1_target", "critic2_target", "critic1", "critic2"), members)
+        alpha = cls.alpha(st) if members is None else cls.alpha(st).index_select(0, members)
+        s, a, s2 = batch.obs, batch.action, batch.next_obs
+        with st.autocast():
+            mu, log_std = actor(s2)
+            squashed, logp = squashed_sample(full(mu), full(log_std), torch.zeros_like(full(mu)))
+            a2 = actor.buffers["center"] + actor.buffers["scale"] * squashed
+            soft = full(torch.minimum(q1_t(s2, a2), q2_t(s2, a2))) - alpha * logp
+            y = td_target(batch.reward, batch.terminated, soft, st.lead.cfg.gamma)
+            return torch.maximum((full(q1(s, a)) - y).abs(), (full(q2(s, a)) - y).abs())
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "spread": self._spread.clone()}

@@ -24,6 +24,7 @@ from klperbench.agents.base import (
     UpdateResult,
     check_ranges,
     full,
+    nets,
     optimizer_step,
     soft_update,
     td_target,
@@ -109,3 +110,15 @@ class TD3(DeterministicActorCritic):
 
         td_error = torch.maximum((q1 - y).abs(), (q2 - y).abs()).detach()
         return UpdateResult(td_error=td_error, metrics=metrics, policy_actions=None if pi_s is None else full(pi_s.detach()))
+
+    @classmethod
+    @torch.no_grad()
+    def td_errors_stack(cls, st, batch: Transitions, members: torch.Tensor | None = None) -> torch.Tensor:
+        """max_j |Q_j(s, a) - y|, y = r + gamma (1 - terminated) min_j Q_target_j(s', pi_target(s')): the target
+        above without its smoothing noise (LaBER's scores draw nothing)."""
+        actor_t, q1_t, q2_t, q1, q2 = nets(st, ("actor_target", "critic1_target", "critic2_target", "critic1", "critic2"), members)
+        s, a, s2 = batch.obs, batch.action, batch.next_obs
+        with st.autocast():
+            a2 = actor_t(s2)
+            y = td_target(batch.reward, batch.terminated, full(torch.minimum(q1_t(s2, a2), q2_t(s2, a2))), st.lead.cfg.gamma)
+            return torch.maximum((full(q1(s, a)) - y).abs(), (full(q2(s, a)) - y).abs())

@@ -32,9 +32,8 @@ class MetricBuffer:
         self._series: dict[str, tuple[list[int], list]] = {}
         self._waiting: tuple[list[int], list[tuple]] = ([], [])  # record_batched's steps and inputs
         self._computed: dict[str, tuple[list[int], list[torch.Tensor]]] = {}  # batched's (n,) outputs
-        self._candidates: list[torch.Tensor] = []  # KLPER candidate scores since the last histogram
-        self._candidate_steps: list[int] = []
-        self._histograms: list[tuple[int, torch.Tensor]] = []  # (step, pooled scores) ready to write
+        self._pooled: dict[str, tuple[list[int], list[torch.Tensor]]] = {}  # a declared histogram's values since its last one
+        self._histograms: list[tuple[str, int, torch.Tensor]] = []  # (key, step, pooled values) ready to write
 
     def record(self, step: int, values: dict) -> None:
         """Append one value per named series at `step` (0-d tensors or Python numbers)."""
@@ -60,20 +59,25 @@ class MetricBuffer:
             at.extend(steps)
             vals.append(values)
 
-    def record_candidates(self, step: int, scores: torch.Tensor) -> None:
-        self._candidates.append(scores)
-        self._candidate_steps.append(step)
-        if len(self._candidates) >= self.histogram_every:
-            self._histograms.append((step, torch.cat(self._candidates)))
-            self._candidates, self._candidate_steps = [], []
+    def record_histogram(self, key: str, step: int, values: torch.Tensor) -> None:
+        """A declared histogram's 1-D values at `step` (KLPER's candidate scores), pooled over histogram_every updates."""
+        steps, pooled = self._pooled.setdefault(key, ([], []))
+        steps.append(step)
+        pooled.append(values)
+        if len(pooled) >= self.histogram_every:
+            self._histograms.append((key, step, torch.cat(pooled)))
+            self._pooled[key] = ([], [])
 
     def pending(self) -> dict:
-        """What a checkpoint must carry after a flush: the candidate scores pooled for the next histogram."""
-        return {"candidates": [c.detach().cpu() for c in self._candidates], "steps": list(self._candidate_steps)}
+        """What a checkpoint must carry after a flush: the values pooled for each histogram's next one."""
+        return {"histograms": {key: {"values": [v.detach().cpu() for v in pooled], "steps": list(steps)}
+                               for key, (steps, pooled) in self._pooled.items()}}
 
     def restore_pending(self, state: dict, device: torch.device) -> None:
-        self._candidates = [c.to(device) for c in state["candidates"]]
-        self._candidate_steps = [int(s) for s in state["steps"]]
+        if "candidates" in state:  # a checkpoint written before histograms were declared: KLPER's scores
+            state = {"histograms": {"klper/candidate_kl": {"values": state["candidates"], "steps": state["steps"]}}}
+        self._pooled = {key: ([int(s) for s in h["steps"]], [v.to(device) for v in h["values"]])
+                        for key, h in state["histograms"].items()}
 
     def flush(self) -> None:
         """Write everything buffered; raise DivergenceError after writing the finite prefix."""
@@ -89,7 +93,7 @@ class MetricBuffer:
             else:
                 v = np.asarray(vals, dtype=np.float64)
             arrays[name] = (np.asarray(steps, dtype=np.int64), v)
-        hists = [(s, h.double().cpu().numpy()) for s, h in self._histograms]
+        hists = [(key, s, h.double().cpu().numpy()) for key, s, h in self._histograms]
         self._series = {k: ([], []) for k in self._series}
         self._histograms = []
 
@@ -101,20 +105,20 @@ class MetricBuffer:
                 s = int(steps[np.argmax(bad)])
                 if bad_step is None or s < bad_step:
                     bad_step, bad_name = s, name
-        for step, h in hists:
+        for key, step, h in hists:
             if not np.isfinite(h).all() and (bad_step is None or step < bad_step):
-                bad_step, bad_name = step, "klper/candidate_kl"
+                bad_step, bad_name = step, key
 
         for name, (steps, v) in arrays.items():
             keep = steps < bad_step if bad_step is not None else slice(None)
             self.sink.scalars(name, steps[keep], v[keep])
-        for step, h in hists:
+        for key, step, h in hists:
             if bad_step is not None and step >= bad_step:
                 continue
-            self.sink.histogram("klper/candidate_kl_hist", step, h, self.histogram_bins)
+            self.sink.histogram(f"{key}_hist", step, h, self.histogram_bins)
             qs = np.quantile(h, QUANTILES)
             for q, value in zip(QUANTILES, qs):
-                self.sink.scalars(f"klper/candidate_kl_quantiles/q{round(q * 100):02d}", np.array([step]), np.array([value]))
+                self.sink.scalars(f"{key}_quantiles/q{round(q * 100):02d}", np.array([step]), np.array([value]))
         if bad_step is not None:
             what = "a NaN or inf"
             raise DivergenceError(

@@ -45,6 +45,17 @@ def series_view(origin: str, name: str) -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=[whole])
 
 
+def declared_views(diagnostics: list) -> list:
+    """Rerun views for a strategy's declared diagnostics (replay/base.py: Series, Histogram)."""
+    views = []
+    for d in diagnostics:
+        if hasattr(d, "quantiles_title"):  # a Histogram
+            views += [rrb.BarChartView(origin=f"/{d.key}_hist", name=d.title), series_view(f"/{d.key}_quantiles", d.quantiles_title)]
+        else:
+            views.append(series_view(f"/{d.path}", d.title))
+    return views
+
+
 def default_blueprint(strategy_views: list) -> rrb.Blueprint:
     """The layout stored in every recording: returns, losses, KL, then the strategy's own views
     (`Strategy.views()`). auto_views adds a view for any series no view covers (a plugin's, say)."""

@@ -48,6 +48,8 @@ class SampleContext:
     step, total_steps: the environment step now and the run's budget (for schedules such as PER's beta).
     action_scale: (l,) half the action range per dimension (TD3's max_action), for strategies that
         measure actions in units of it; None where the caller does not know it (ones are then assumed).
+    td_errors: the agent's max_j |Q_j(s, a) - y| of transitions (n rows) -> (n,), without gradients
+        (agents/base.py, `td_errors`), or None where the agent declares none.
     """
 
     policy: Callable[[torch.Tensor], torch.Tensor]
@@ -56,6 +58,7 @@ class SampleContext:
     step: int
     total_steps: int
     action_scale: torch.Tensor | None = None
+    td_errors: Callable[[Transitions], torch.Tensor] | None = None
 
 
 @dataclass
@@ -81,22 +84,46 @@ class Batch:
     a_dot: torch.Tensor | None = None
 
 
+@dataclass(frozen=True)
+class Series:
+    """A strategy's scalar series, declared: every 0-d `Batch.info` key under `path` ("per" for
+    "per/beta", ...) is recorded, and the recording's layout draws them in one view titled `title`."""
+
+    path: str
+    title: str
+
+
+@dataclass(frozen=True)
+class Histogram:
+    """A strategy's 1-D `Batch.info` key, declared: its values are pooled over log.histogram_every
+    updates and recorded as a histogram (`<key>_hist`) with its 5/25/50/75/95% quantiles
+    (`<key>_quantiles/qNN`), drawn in two views titled `title` and `quantiles_title`."""
+
+    key: str
+    title: str
+    quantiles_title: str
+
+
 @dataclass
 class Proposal:
-    """The first half of a sample that scores candidates with the policy (KLPER): `states` (n, m) to
-    run the policy on, and whatever the strategy needs to finish (`payload`)."""
+    """The first half of a sample that scores candidates: `states` (n, m) to run the policy on (KLPER),
+    or `transitions` (n rows) for the agent's critics to score by their TD errors (LaBER), and whatever
+    the strategy needs to finish (`payload`). The group scores every member's proposal in one batched
+    pass (rl.sample) and hands the scores to `choose`: the policy's actions (n, l), or the TD errors (n,)."""
 
-    states: torch.Tensor
+    states: torch.Tensor | None = None
     payload: dict = field(default_factory=dict)
+    transitions: Transitions | None = None
 
 
 class Strategy:
     """Base class of replay strategies. Subclasses implement `sample`; the hooks default to no-ops.
 
-    A strategy that runs the policy on states it drew may split `sample` into `propose` (returns a
-    Proposal) and `choose(proposal, actions, ctx)` (actions = ctx.policy(proposal.states)), with
-    sample = choose(propose(...), policy(states)). An ensemble then runs the policies of all such
-    members in one batched pass (rl.py); a strategy with `sample` alone works everywhere.
+    A strategy that scores candidates it drew may split `sample` into `propose` (returns a Proposal)
+    and `choose(proposal, scores, ctx)`: scores = ctx.policy(proposal.states) for states, or
+    ctx.td_errors(proposal.transitions) for transitions, with sample = choose(propose(...), scores).
+    An ensemble then scores all such members in one batched pass (rl.py); a strategy with `sample`
+    alone works everywhere.
     """
 
     Config: ClassVar[type] = StrategyConfig
@@ -116,8 +143,15 @@ class Strategy:
         """
 
     @classmethod
+    def diagnostics(cls) -> list:
+        """This strategy's own series, declared (`Series`, `Histogram`): what to record beyond its 0-d
+        info keys and how the recording's layout shows them; the logging layer makes the views."""
+        return []
+
+    @classmethod
     def views(cls) -> list:
-        """Rerun blueprint views for this strategy's own series (added to the recording's layout)."""
+        """Rerun blueprint views for this strategy's series: the older way to lay them out, still
+        honoured beside `diagnostics` (a plugin's views are added to the layout as they are)."""
         return []
 
     def on_add(self, index: int) -> None:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import torch
 
 from klperbench.errors import ConfigError
-from klperbench.replay.base import Batch, SampleContext, Strategy, StrategyConfig
+from klperbench.replay.base import Batch, SampleContext, Series, Strategy, StrategyConfig
 
 
 @dataclass
@@ -50,6 +50,10 @@ class EmphasizingRecentExperience(Strategy):
         super().__init__(cfg, storage, generator, seed)
         self.check_config(cfg)
         self.updates = 0  # samples drawn so far: update u is k = (u mod K) + 1 of its phase
+
+    @classmethod
+    def diagnostics(cls) -> list:
+        return [Series("ere", "ERE: window and eta")]
 
     @classmethod
     def check_config(cls, cfg) -> None:

@@ -28,8 +28,7 @@ import torch
 from omegaconf import II
 
 from klperbench.errors import ConfigError
-from klperbench.logging.rerun_sink import series_view
-from klperbench.replay.base import Batch, Proposal, SampleContext, Strategy, StrategyConfig, uniform_indices
+from klperbench.replay.base import Batch, Histogram, Proposal, SampleContext, Series, Strategy, StrategyConfig, uniform_indices
 from klperbench.replay.kl import kl_score, offpolicy_measure
 
 
@@ -107,14 +106,11 @@ class KLPER(Strategy):
             raise ConfigError(f"buffer.sigma must be > 0 (a variance), got {cfg.sigma}")
 
     @classmethod
-    def views(cls) -> list:
-        import rerun.blueprint as rrb
-
+    def diagnostics(cls) -> list:
         return [
-            rrb.BarChartView(origin="/klper/candidate_kl_hist", name="KL histogram of candidates"),
-            series_view("/klper/candidate_kl_quantiles", "KL quantiles of candidates"),
-            series_view("/klper/selected_kl", "KL of the selected candidate"),
-            series_view("/klper/offpolicy", "Off-policy measure: selected vs median candidate"),
+            Histogram("klper/candidate_kl", "KL histogram of candidates", "KL quantiles of candidates"),
+            Series("klper/selected_kl", "KL of the selected candidate"),
+            Series("klper/offpolicy", "Off-policy measure: selected vs median candidate"),
         ]
 
     def units(self, ctx: SampleContext) -> torch.Tensor | None:

@@ -22,8 +22,7 @@ import numpy as np
 import torch
 
 from klperbench.errors import ConfigError
-from klperbench.logging.rerun_sink import series_view
-from klperbench.replay.base import Batch, SampleContext, Strategy, StrategyConfig, uniform_indices
+from klperbench.replay.base import Batch, SampleContext, Series, Strategy, StrategyConfig, uniform_indices
 from klperbench.replay.sumtree import SumTree
 
 MIN_PRIORITY = 1.0  # the paper's clip of |delta| from below, and the Huber threshold kappa
@@ -80,8 +79,8 @@ class LossAdjustedPER(Strategy):
         check_alpha(cfg)
 
     @classmethod
-    def views(cls) -> list:
-        return [series_view("/lap", "LAP: priorities")]
+    def diagnostics(cls) -> list:
+        return [Series("lap", "LAP: priorities")]
 
     def on_add(self, index: int) -> None:
         self.tree.set_one(index, self.max_priority)

@@ -18,8 +18,7 @@ import numpy as np
 import torch
 
 from klperbench.errors import ConfigError
-from klperbench.logging.rerun_sink import series_view
-from klperbench.replay.base import Batch, SampleContext, Strategy, StrategyConfig
+from klperbench.replay.base import Batch, SampleContext, Series, Strategy, StrategyConfig
 from klperbench.replay.sumtree import SumTree
 
 
@@ -65,8 +64,8 @@ class PrioritizedReplay(Strategy):
             raise ConfigError(f"buffer.eps must be > 0, got {cfg.eps}")
 
     @classmethod
-    def views(cls) -> list:
-        return [series_view("/per", "PER: beta and priorities")]
+    def diagnostics(cls) -> list:
+        return [Series("per", "PER: beta and priorities")]
 
     def on_add(self, index: int) -> None:
         self.tree.set_one(index, self.max_priority**self.cfg.alpha)
