@@ -114,7 +114,8 @@ def test_an_agent_without_exploration_std_cannot_take_the_true_noise_reference()
         """No exploration_std."""
 
     assert not declares_exploration_std(Bare) and declares_exploration_std(type("Own", (Bare,), {"exploration_std": property(lambda s: 1)}))
-    cfg = OmegaConf.create({"agent": {"name": "bare"}, "buffer": {"reference": "exploration_noise"}, "precision": "fp32"})
+    cfg = OmegaConf.create({"agent": {"name": "bare"}, "buffer": {"name": "klper_true_noise", "reference": "exploration_noise"},
+                            "precision": "fp32"})
     with pytest.raises(ConfigError, match="needs the agent's exploration_std, which agent 'bare' .* does not declare: use buffer.reference=isotropic"):
         check_agent_supports(Entry("agents", "bare", "m:Bare", "bare 1.0", Bare), cfg)
 

@@ -12,7 +12,7 @@ from conftest import ROOT, fake_cpu
 
 CASES = [  # script and its arguments, the exit status, what the one line starts with and names
     (["interleaved_speed.py", "--arms", "uniform,klpr", "--steps", "200"], 1,
-     "--arms klpr: unknown buffer 'klpr': did you mean buffer=klper? valid choices: klper,"),
+     "--arms klpr: unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper,"),
     (["interleaved_speed.py", "--arms", "uniform,klper:buffer.n_candidates=0", "--steps", "200", "--processes"], 1,
      "--arms klper:buffer.n_candidates=0: buffer.n_candidates must be >= 1, got 0"),
     (["interleaved_speed.py", "--members", "0"], 2,

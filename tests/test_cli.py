@@ -158,7 +158,7 @@ BAD_INPUTS = [
     (["agent=sacc"], "unknown agent 'sacc': did you mean agent=sac? valid choices: ddpg, sac, td3", None),
     (["agent=sac", "agent.policy_noise=0.1"], "unknown key agent.policy_noise: did you mean agent=td3 (it has policy_noise)? agent has "
      "name, batch_size, start_steps, gamma, tau, hidden, actor_lr, critic_lr, alpha_lr, alpha, alpha_init, target_entropy", None),
-    (["buffer=lap"], "unknown buffer 'lap'", "klper"),
+    (["buffer=lapp"], "unknown buffer 'lapp': did you mean buffer=lap?", "klper"),
     (["env=ant_maze_huge"], "unknown env 'ant_maze_huge': did you mean env=ant-maze?", "walker2d"),
     (["experiment=paper_td33"], "unknown experiment 'paper_td33': did you mean experiment=paper_td3?", "study_td3"),
     (["buffer.n_candidates=0"], "buffer.n_candidates must be >= 1, got 0", None),
@@ -218,9 +218,9 @@ PREFLIGHT = [
     (["+train.batch_size=64"], "unknown key train.batch_size: did you mean agent.batch_size? train has total_steps,", None),
     (["agent.lr=0.1"], "unknown key agent.lr: did you mean agent.actor_lr or agent.critic_lr? agent has name,", None),
     (["train.seed=3"], "unknown key train.seed: did you mean seed?", None),
-    (["buffer.alpha=0.3"], "unknown key buffer.alpha: did you mean buffer=per (it has alpha)? buffer has name,", None),
+    (["buffer.alpha=0.3"], "unknown key buffer.alpha: did you mean buffer=lap or buffer=pal or buffer=per (they have alpha)? buffer has name,", None),
     (["agent.critic_weight_decay=0.1"], "did you mean agent=ddpg (it has critic_weight_decay)?", None),
-    (["+buffer.alpha=0.3"], "unknown key buffer.alpha: did you mean buffer=per (it has alpha)? buffer has name,", None),  # the schema's path
+    (["+buffer.alpha=0.3"], "unknown key buffer.alpha: did you mean buffer=lap or buffer=pal or buffer=per (they have alpha)? buffer has name,", None),  # the schema's path
     (["+foo=1"], "unknown key foo: the config has seed, device,", None),
     (["seed.x=1"], "seed.x: seed is a value (0), not a config node with keys", None),
     (["agent.hidden.x=3"], "agent.hidden.x: agent.hidden is a list ([", None),

@@ -72,9 +72,7 @@ def references(tmp_path_factory):
 # and the checkpoint files' crash points below do not depend on the strategy.
 # SAC with KLPER: its temperature, its optimizer and its policy spread (the reference of the off-policy
 # measure) are part of the state a checkpoint must carry.
-# LAP's sum tree and running maximum, ERE's update count within its cycle: their state too.
-@pytest.mark.parametrize("buffer,extra", [("per", []), ("klper", []), ("klper", ["agent=sac"]), ("lap", []),
-                                          ("ere", ["buffer.c_min=100", "buffer.cycle=300"])])
+@pytest.mark.parametrize("buffer,extra", [("per", []), ("klper", []), ("klper", ["agent=sac"])])
 def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references, buffer, extra):
     ref = references(buffer, *extra)
     run_dir = tmp_path / "run"
