@@ -19,16 +19,16 @@ import torch
 from klperbench.agents.base import (
     ActionSpec,
     Actor,
-    DeterministicConfig,
     Critic,
     DeterministicActorCritic,
+    DeterministicConfig,
     UpdateResult,
+    critic_loss,
     full,
     nets,
     optimizer_step,
     soft_update,
     td_target,
-    critic_loss,
 )
 from klperbench.errors import ConfigError
 from klperbench.replay.storage import Transitions

@@ -44,13 +44,13 @@ from klperbench.agents.base import (
     Critic,
     UpdateResult,
     check_ranges,
+    critic_loss,
     full,
-    nets,
     mlp,
+    nets,
     optimizer_step,
     soft_update,
     td_target,
-    critic_loss,
 )
 from klperbench.replay.storage import Transitions
 

@@ -18,17 +18,17 @@ import torch
 from klperbench.agents.base import (
     ActionSpec,
     Actor,
-    DeterministicConfig,
     Critic,
     DeterministicActorCritic,
+    DeterministicConfig,
     UpdateResult,
     check_ranges,
+    critic_loss,
     full,
     nets,
     optimizer_step,
     soft_update,
     td_target,
-    critic_loss,
 )
 from klperbench.replay.storage import Transitions
 
