@@ -44,10 +44,16 @@ def klperbench_runs(args, out: Path) -> list[float]:
     from configs import run_cli
 
     sweep = out / "klperbench"
-    cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", f"agent={args.agent}", "buffer=uniform",
-           f"seed=0-{args.seeds - 1}", f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
-           f"train.eval_every={args.eval_every}", f"train.eval_episodes={args.eval_episodes}", "log.progress=lines",
-           "hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}", f"hydra.sweep.dir={sweep}"]
+    exe = str(Path(sys.executable).with_name("klperbench"))
+    if (sweep / "multirun.yaml").exists():  # an interrupted benchmark: its finished runs are kept, the others resume
+        print(f"resuming {sweep}", flush=True)
+        cmd = [exe, f"resume={sweep}"]
+    else:
+        cmd = [exe, "-m", f"env={args.env}", f"agent={args.agent}", "buffer=uniform",
+               f"seed=0-{args.seeds - 1}", f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
+               f"train.eval_every={args.eval_every}", f"train.eval_episodes={args.eval_episodes}", "log.progress=lines",
+               "train.checkpoint_every=10000", "hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}",
+               f"hydra.sweep.dir={sweep}"]
     run_cli(cmd)  # a bad --env: the command line's message, and its exit status
     return [json.loads((d / "status.json").read_text())["final_eval_return"] for d in sorted(sweep.glob("*_seed*"))]
 
@@ -72,13 +78,22 @@ def sb3_run(args, seed: int, out: Path) -> float:
                    f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
                    f"train.eval_every={args.eval_every}", f"train.eval_episodes={args.eval_episodes}"])
     run_dir = out / "sb3" / f"{seed}_{name}_uniform_{args.env}_seed{seed}"
+    status = run_dir / "status.json"
+    if status.exists() and json.loads(status.read_text()).get("status") == "finished":  # done by an earlier, interrupted call
+        return float(json.loads(status.read_text())["final_eval_return"])
+    if run_dir.exists():  # an SB3 run has no checkpoint here: an unfinished one starts again
+        import shutil
+
+        shutil.rmtree(run_dir)
     (run_dir / ".hydra").mkdir(parents=True, exist_ok=True)
     (run_dir / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
     s_env = derived_seeds(seed, 5)[0]
     env, eval_env = make_env(cfg.env, seed=s_env % 2**31), make_env(cfg.env, seed=(s_env + 1) % 2**31)
     eval_seed = (s_env + 1) % 2**31
     scale = (env.action_space.high - env.action_space.low) / 2
-    noise = NormalActionNoise(np.zeros_like(scale), 0.1 * scale)
+    # SB3 adds action noise in its normalised action space [-1, 1] (OffPolicyAlgorithm._sample_action), so
+    # sigma 0.1 there is klperbench's 0.1 x the action scale in the env's units.
+    noise = NormalActionNoise(np.zeros_like(scale), 0.1 * np.ones_like(scale))
     if args.agent == "sac":
         model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=1_000_000, learning_starts=args.start, batch_size=256,
                     tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto", target_entropy="auto",

@@ -8,8 +8,9 @@ defaults:
   # The three groups below are null (unselected) by default, and not `optional`: Hydra skips an optional
   # group's missing option without a word, so experiment=paper_td33 trained the default run instead of
   # being refused with the valid choices.
-  - klper_reference: null  # ablation_sigma's options (conf/klper_reference)
   - experiment: null  # presets (conf/experiment): paper_td3, paper_ddpg, ablation_n, ...
+  # after experiment: ablation_sigma's control arms (uniform, klper_random) replace its buffer=klper
+  - klper_reference: null  # ablation_sigma's options (conf/klper_reference)
   - budget: null  # budget=laptop: the small form of any preset
 
 seed: 0

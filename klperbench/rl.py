@@ -71,28 +71,26 @@ def store(m: Member, step: int, action: np.ndarray) -> dict:
 
 def diagnose(batches: list, data: list, policy_actions: list, members: list) -> list[tuple | None]:
     """The inputs of the KL diagnostic of each member's trained batch: A_dot = pi(S) - A (Eq. 10) under
-    the pre-update actor, the strategy's own kappa of it or None, and the agent's exploration_std after
-    the update (for SAC, its spread on this batch under the pre-update policy). A_dot is the strategy's
-    own where it has one (KLPER, every update), else from pi(S) of the update's actor pass (every
-    policy_delay-th TD3 update, every DDPG and SAC update), so no extra actor pass is made; a member
-    with neither gets None (its curves have a point every policy_delay updates). The values themselves
-    are computed at the run's next flush, over many updates at once (`diagnostics_of`)."""
+    the pre-update actor, and the agent's exploration_std after the update (for SAC, its spread on this
+    batch under the pre-update policy). pi(S) is the strategy's own where it has one (`Batch.
+    policy_actions`: KLPER, every update), else from the update's actor pass (every policy_delay-th TD3
+    update, every DDPG and SAC update), so no extra actor pass is made; a member with neither gets None
+    (its curves have a point every policy_delay updates). The values themselves are computed at the
+    run's next flush, over many updates at once (`diagnostics_of`)."""
     out = []
     for b, d, pi, m in zip(batches, data, policy_actions, members):
-        a_dot = b.a_dot if b.a_dot is not None else (None if pi is None else pi - d.action)
-        out.append(None if a_dot is None else (a_dot, b.kl, m.agent.exploration_std))
+        pi = b.policy_actions if b.policy_actions is not None else pi
+        out.append(None if pi is None else (pi - d.action, m.agent.exploration_std))
     return out
 
 
 def diagnostics_of(inputs: list[tuple], ref_var: torch.Tensor) -> dict[str, torch.Tensor]:
     """kappa, its mean and spread terms and the off-policy measure (kl.trained_batch_diagnostics) of
-    n updates' `diagnose` inputs at once: {name: (n,)}. A strategy's own kappa is used where every
-    update has one; otherwise kappa is computed from A_dot for all n. No off-policy measure where the
-    agent declares no exploration_std."""
-    kls, stds = [x[1] for x in inputs], [x[2] for x in inputs]
-    kl = torch.stack(kls) if all(x is not None for x in kls) else None
+    n updates' `diagnose` inputs at once: {name: (n,)}. No off-policy measure where the agent declares
+    no exploration_std."""
+    stds = [x[1] for x in inputs]
     std = torch.stack([s.to(torch.float64) for s in stds]) if all(s is not None for s in stds) else None
-    return trained_batch_diagnostics(torch.stack([x[0] for x in inputs]), ref_var, std, kl)
+    return trained_batch_diagnostics(torch.stack([x[0] for x in inputs]), ref_var, std)
 
 
 def sample(g: Group, step: int, failures: dict) -> list:

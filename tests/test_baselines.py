@@ -175,6 +175,23 @@ def test_fp64_ensemble_of_the_baselines_reproduces_their_solo_runs(compose, tmp_
         assert [e["return_mean"] for e in member.evaluations] == [e["return_mean"] for e in alone.evaluations], s
 
 
+@pytest.mark.parametrize("agent,strategies", [("ddpg", ["lap", "laber"]), ("sac", ["pal", "laber"])])
+def test_fp64_ensemble_of_the_loss_and_scoring_baselines_under_ddpg_and_sac(compose, tmp_path, agent, strategies):
+    """The two hooks the baselines added, under the other agents: the strategy's critic loss (LAP under
+    DDPG's one critic, PAL under SAC's twin soft critics) and the critics' TD errors of LaBER's large
+    batch (DDPG's Q, SAC's soft target). Each member in float64 equals its solo run."""
+    from klperbench.train import Trainer
+
+    base = ["env=inverted_pendulum", "train.total_steps=600", "train.start_steps=300", "train.eval_every=300",
+            "train.eval_episodes=2", "agent.batch_size=64", "log.progress=none", "precision=fp64", "seed=4", f"agent={agent}"]
+    solo = [Trainer(compose([*base, f"buffer={s}"]), tmp_path / f"solo_{s}").run() for s in strategies]
+    group = Trainer.group([(compose([*base, f"buffer={s}"]), tmp_path / f"member_{s}") for s in strategies]).run_all()
+    for s, alone, member in zip(strategies, solo, group):
+        assert member.error is None
+        assert [e["return_mean"] for e in member.evaluations] == [e["return_mean"] for e in alone.evaluations], s
+    assert solo[0].evaluations[-1]["return_mean"] != solo[1].evaluations[-1]["return_mean"]  # they did differ
+
+
 @pytest.mark.parametrize("broken,message", [
     (lambda self, td: td.pow(2), "buffer=pal: critic_loss returned (2, 64) for TD errors of shape (2, 64); it must return one loss "
      "per sample, shape (64,)"),

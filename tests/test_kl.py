@@ -145,3 +145,15 @@ def test_sync_free_logdet_matches_the_eigenvalue_form():
     singular = batch_covariance(torch.zeros(1, 8, 3, dtype=torch.float64))
     value = floored_logdet(singular, sync_free=True)
     assert torch.isfinite(value).all() and abs(float(value[0]) - 3 * math.log(EIGENVALUE_FLOOR)) < 1e-6
+
+
+def test_a_nan_in_one_batch_gives_that_batch_nan_and_the_others_their_value():
+    """A diverged actor's A_dot (NaN) must reach the metric buffer as NaN (a divergence at its step),
+    not stop the run inside eigvalsh with a LinAlgError."""
+    g = torch.Generator().manual_seed(4)
+    a = 0.1 * torch.randn(3, 64, 4, generator=g, dtype=torch.float64)
+    var = torch.full((4,), 0.2, dtype=torch.float64)
+    clean = kl_score(a, var)
+    a[1, 5, 2] = float("nan")
+    scores = kl_score(a, var)
+    assert torch.isnan(scores[1]) and torch.equal(scores[[0, 2]], clean[[0, 2]])

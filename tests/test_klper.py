@@ -51,7 +51,7 @@ def test_selects_the_argmin_of_independently_computed_scores():
         best = int(np.argmin(scores))
         assert batch.indices.tolist() == candidates[best].tolist()
         np.testing.assert_allclose(batch.info["klper/candidate_kl"].numpy(), scores, rtol=1e-4)
-        assert batch.kl.item() == pytest.approx(scores.min(), rel=1e-4)
+        assert batch.info["klper/selected_kl"].item() == pytest.approx(scores.min(), rel=1e-4)
 
 
 def test_uses_the_current_actor_on_stored_states():
@@ -61,19 +61,19 @@ def test_uses_the_current_actor_on_stored_states():
     batch = strategy.sample(16, ctx(policy))
     s, a = storage.field("obs")[batch.indices], storage.field("action")[batch.indices]
     expected = numpy_kl((policy(s) - a).numpy().astype(np.float64), np.full(ACT_DIM, 0.2))
-    assert batch.kl.item() == pytest.approx(expected, rel=1e-4)
+    assert batch.info["klper/selected_kl"].item() == pytest.approx(expected, rel=1e-4)
 
 
-def test_the_kept_a_dot_is_the_chosen_candidates_alone():
-    """The loop keeps each update's A_dot until the next flush (up to 256 updates): it must hold the
-    trained batch's b x l values, not the N x b x l of all candidates under a view."""
+def test_the_kept_policy_actions_are_the_chosen_candidates_alone():
+    """The loop keeps each update's policy actions until the next flush (up to 256 updates): they must
+    hold the trained batch's b x l values, not the N x b x l of all candidates under a view."""
     storage = make_storage()
     policy = lambda s: s[:, :ACT_DIM] * 0.5  # noqa: E731
     batch = KLPER(cfg(8), storage, torch.Generator().manual_seed(3), seed=0).sample(16, ctx(policy))
-    s, a = storage.field("obs")[batch.indices], storage.field("action")[batch.indices]
-    torch.testing.assert_close(batch.a_dot, policy(s) - a, rtol=0, atol=0)
-    assert batch.a_dot._base is None
-    assert batch.a_dot.untyped_storage().nbytes() == 16 * ACT_DIM * batch.a_dot.element_size()
+    s = storage.field("obs")[batch.indices]
+    torch.testing.assert_close(batch.policy_actions, policy(s), rtol=0, atol=0)
+    assert batch.policy_actions._base is None
+    assert batch.policy_actions.untyped_storage().nbytes() == 16 * ACT_DIM * batch.policy_actions.element_size()
 
 
 def test_select_candidate_rules_on_constructed_scores():
@@ -114,8 +114,8 @@ def test_true_noise_reference_is_the_exploration_variance():
     a = storage.field("action")[batch.indices].numpy().astype(np.float64)
     # its own scores use diag(0.01, 0.09); the logged trained-batch KL uses the diagnostic 0.2 I
     assert batch.info["klper/selected_kl"].item() == pytest.approx(numpy_kl(-a, np.array([0.01, 0.09])), rel=1e-4)
-    assert batch.kl is None  # not the diagnostic's reference: the loop computes that kappa from A_dot
-    kl = diagnostics_of([(batch.a_dot, batch.kl, c.exploration_std)], c.diagnostic_var)["kl/trained_batch"]
+    a_dot = batch.policy_actions - storage.field("action")[batch.indices]
+    kl = diagnostics_of([(a_dot, c.exploration_std)], c.diagnostic_var)["kl/trained_batch"]
     assert kl.item() == pytest.approx(numpy_kl(-a, np.full(ACT_DIM, 0.2)), rel=1e-4)
 
 
@@ -184,9 +184,9 @@ def test_normalized_action_units_score_a_dot_over_the_action_scale():
     np.testing.assert_allclose(a.info["klper/candidate_kl"].numpy(), b.info["klper/candidate_kl"].numpy(), rtol=1e-6)
     assert torch.equal(a.indices, b.indices)
     # the diagnostic stays in raw units against log.kl_sigma: this score is not one, so the loop computes it
-    assert a.kl is None
-    kl = diagnostics_of([(a.a_dot, a.kl, c.exploration_std)], c.diagnostic_var)["kl/trained_batch"]
-    assert kl.item() == pytest.approx(numpy_kl(a.a_dot.double().numpy(), np.full(ACT_DIM, 0.2)), rel=1e-6)
+    a_dot = a.policy_actions - storage.field("action")[a.indices]
+    kl = diagnostics_of([(a_dot, c.exploration_std)], c.diagnostic_var)["kl/trained_batch"]
+    assert kl.item() == pytest.approx(numpy_kl(a_dot.double().numpy(), np.full(ACT_DIM, 0.2)), rel=1e-6)
 
 
 def test_bad_action_units():

@@ -41,7 +41,7 @@ def test_batched_diagnostics_equal_the_per_step_formula_at_their_steps():
     metrics, sink = buffer(batch_limit=128)  # two chunks computed on the way, the rest at the flush
     for i, a in enumerate(a_dots):
         metrics.record(i, {"loss/critic": torch.tensor(float(i))})
-        metrics.record_batched(i, a, None, STD)
+        metrics.record_batched(i, a, STD)
         if i == 200:
             assert sink.written == {}  # nothing written before the flush, whatever was computed
     metrics.flush()
@@ -57,15 +57,15 @@ def test_batched_diagnostics_equal_the_per_step_formula_at_their_steps():
     assert len(sink.written["kl/trained_batch"][0]) == 300
 
 
-def test_a_strategys_own_kappa_is_kept_and_a_nan_stops_at_its_step():
+def test_a_nan_stops_at_its_step_and_the_values_before_it_are_kept():
     metrics, sink = buffer(batch_limit=256)
     g = torch.Generator().manual_seed(1)
-    for i in range(40):
-        a = 0.3 * torch.randn(64, 3, generator=g)
-        if i == 25:
-            a[3, 1] = float("nan")
-        metrics.record_batched(i, a, torch.tensor(float(i), dtype=torch.float64), STD)  # the strategy's kappa
+    a_dots = [0.3 * torch.randn(64, 3, generator=g) for _ in range(40)]
+    a_dots[25][3, 1] = float("nan")
+    for i, a in enumerate(a_dots):
+        metrics.record_batched(i, a, STD)
     with pytest.raises(DivergenceError, match="at env step 25"):
         metrics.flush()
     steps, kl = sink.written["kl/trained_batch"]
-    assert steps == list(range(25)) and kl == [float(i) for i in range(25)]  # its own values, up to the bad step
+    assert steps == list(range(25))  # the values up to the bad step
+    np.testing.assert_allclose(kl, [numpy_kl(a.double().numpy(), np.full(3, 0.2)) for a in a_dots[:25]], rtol=1e-9)

@@ -15,7 +15,7 @@ def sweep_params(compose, *overrides):
 @pytest.mark.parametrize("preset,agent,batch", [("paper_td3", "td3", 256), ("paper_ddpg", "ddpg", 64)])
 def test_paper_grids(compose, preset, agent, batch):
     cfg, params = sweep_params(compose, f"experiment={preset}")
-    assert params == {"env": PAPER_TASKS, "buffer": "klper,per,uniform,klper_random,klper_true_noise", "seed": "range(0,5)"}
+    assert params == {"env": PAPER_TASKS, "buffer": "klper,per,uniform,klper_random,klper_true_noise,klper_max", "seed": "range(0,5)"}
     assert (cfg.agent.name, cfg.agent.batch_size, cfg.train.total_steps, cfg.train.eval_every, cfg.train.eval_episodes) == (
         agent, batch, 1_000_000, 5000, 5)
 
@@ -41,9 +41,13 @@ def test_ablation_presets(compose):
     assert cfg.buffer.name == "klper" and params["buffer.n_candidates"] == "1,2,4,8,16"
     cfg, params = sweep_params(compose, "experiment=ablation_sigma")
     options = params["klper_reference"].split(",")
-    assert options == ["sigma_0.01", "sigma_0.05", "sigma_0.1", "sigma_0.2", "sigma_0.5", "true_noise"]
-    one = compose(["experiment=ablation_sigma", "klper_reference=sigma_0.05"]).buffer
-    assert (one.reference, one.sigma) == ("isotropic", 0.05)
+    assert options == ["sigma_0.01", "sigma_0.04", "sigma_0.05", "sigma_0.1", "sigma_0.2", "sigma_0.5", "control_uniform",
+                       "control_klper_random"]
+    arms = {o: compose(["experiment=ablation_sigma", f"klper_reference={o}"]).buffer for o in options}
+    assert [(b.name, b.get("reference"), b.get("sigma")) for b in arms.values()] == [
+        ("klper", "isotropic", s) for s in (0.01, 0.04, 0.05, 0.1, 0.2, 0.5)] + [("uniform", None, None), ("klper_random", "isotropic", 0.2)]
+    # no two arms train the same runs (the true-noise reference was sigma_0.01's at action scale 1)
+    assert len({str(dict(b)) for b in arms.values()}) == len(options)
     assert compose(["experiment=ablation_sigma", "klper_reference=true_noise"]).buffer.reference == "exploration_noise"
     cfg, params = sweep_params(compose, "experiment=study_td3")  # docs/study_td3: what it was run with
     assert params == {"env": "halfcheetah,hopper", "buffer": "uniform,per,klper,klper_random,klper_true_noise", "seed": "range(0,3)"}
@@ -57,7 +61,7 @@ def test_ablation_presets(compose):
 def test_a_preset_runs_from_the_command_line(tmp_path):
     # the preset's grid, narrowed on the command line (command-line values win over the preset's)
     r = klperbench_cli(["-m", "experiment=ablation_sigma", "budget=laptop", "env=inverted_pendulum", "seed=0",
-                        "klper_reference=sigma_0.05,true_noise", "train.total_steps=300", "train.start_steps=100",
+                        "klper_reference=sigma_0.05,control_uniform", "train.total_steps=300", "train.start_steps=100",
                         "train.eval_every=300", "train.eval_episodes=1", "agent.batch_size=16", "buffer.capacity=1000",
                         "log.progress=none"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]

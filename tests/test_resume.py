@@ -71,8 +71,11 @@ def references(tmp_path_factory):
 # Uniform's resume after a SIGKILL is checked by test_sigkill_at_an_arbitrary_moment_then_resume_gives_the_same_run,
 # and the checkpoint files' crash points below do not depend on the strategy.
 # SAC with KLPER: its temperature, its optimizer and its policy spread (the reference of the off-policy
-# measure) are part of the state a checkpoint must carry.
-@pytest.mark.parametrize("buffer,extra", [("per", []), ("klper", []), ("klper", ["agent=sac"])])
+# measure) are part of the state a checkpoint must carry. LAP under DDPG (a sum tree of clipped
+# priorities, the Huber loss) and ERE under SAC (its window's place in the update cycle): the baselines
+# that keep state of their own.
+@pytest.mark.parametrize("buffer,extra", [("per", []), ("klper", []), ("klper", ["agent=sac"]), ("lap", ["agent=ddpg"]),
+                                          ("ere", ["agent=sac", "buffer.c_min=100", "buffer.cycle=50"])])
 def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references, buffer, extra):
     ref = references(buffer, *extra)
     run_dir = tmp_path / "run"

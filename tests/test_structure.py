@@ -2,6 +2,7 @@
 each trained row gathered once, the KL diagnostic in one helper."""
 
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from klperbench.replay.kl import kl_score, mean_term, offpolicy_measure, trained
 from klperbench.errors import ConfigError
 from klperbench.replay.klper import KLPER, KLPERConfig
 from klperbench.replay.storage import Storage
+from klperbench.rl import diagnose
 
 
 @pytest.mark.parametrize("agent,n,sigma", [("td3", 8, 0.2), ("ddpg", 4, 0.1), ("sac", 8, 0.2)])
@@ -75,15 +77,16 @@ def test_klper_hands_over_the_trained_rows_gathered_once():
     again = s.get(batch.indices)
     for field in ("obs", "action", "reward", "next_obs", "terminated"):
         assert torch.equal(getattr(batch.data, field), getattr(again, field)), field
-    # the diagnostics: KLPER's own score and A_dot are used as they are; otherwise from one actor pass
+    # the diagnostics: KLPER's policy actions on the trained rows are used as they are (no actor pass)
     expl = torch.full((2,), 0.1)
     a_dot = ctx.policy(again.obs) - again.action
-    assert torch.equal(batch.a_dot, a_dot)
-    d = trained_batch_diagnostics(a_dot.unsqueeze(0), var, expl, kl=batch.kl.unsqueeze(0))
-    assert torch.equal(d["kl/trained_batch"], batch.kl.unsqueeze(0))
+    assert torch.equal(batch.policy_actions, ctx.policy(again.obs))
+    (inputs,) = diagnose([batch], [batch.data], [None], [SimpleNamespace(agent=SimpleNamespace(exploration_std=expl))])
+    assert torch.equal(inputs[0], a_dot) and inputs[1] is expl
     expected = kl_score(a_dot.unsqueeze(0), var)[0]
     e = {k: v[0] for k, v in trained_batch_diagnostics(a_dot.unsqueeze(0), var, expl).items()}
-    assert torch.equal(e["kl/trained_batch"], expected) and torch.allclose(batch.kl, expected)
+    assert torch.equal(e["kl/trained_batch"], expected)
+    assert batch.info["klper/selected_kl"].item() == pytest.approx(expected.item(), rel=1e-6)  # its own score, the same kappa
     mu = a_dot.double().mean(0)
     assert e["kl/trained_batch_mean_term"].item() == pytest.approx(0.5 * float((mu**2 / 0.2).sum()), rel=1e-12)
     assert (e["kl/trained_batch_mean_term"] + e["kl/trained_batch_spread_term"]).item() == pytest.approx(expected.item())
@@ -112,3 +115,15 @@ def test_storage_get_uses_fields_already_gathered():
     given = torch.zeros(2, 2)
     t = s.get(idx, obs=given)
     assert t.obs is given and t.reward.tolist() == [3.0, 7.0] and t.action[:, 0].tolist() == [-3.0, -7.0]
+
+
+def test_a_batch_written_against_the_earlier_interface_still_builds():
+    """Plugins wrote `Batch(indices, weights, info, kl)` (README before the strategy interface left
+    KLPER's fields); `kl` is accepted in its old place and ignored, and the generic fields stay unset."""
+    from klperbench.replay.base import Batch
+
+    idx = torch.arange(4)
+    for batch in (Batch(idx, None, {}, torch.tensor(0.5)), Batch(indices=idx, kl=None)):
+        assert torch.equal(batch.indices, idx) and batch.weights is None and batch.info == {}
+        assert batch.data is None and batch.policy_actions is None
+        assert "kl" not in {f.name for f in dataclasses.fields(batch)}

@@ -5,7 +5,7 @@ the agent itself. The training loop calls, in order, per environment step and up
 
     storage.add(...)                 -> row index i
     strategy.on_add(i)               # e.g. PER: new rows enter at the maximum priority
-    batch = strategy.sample(b, ctx)  # Batch(indices, weights, info, kl)
+    batch = strategy.sample(b, ctx)  # Batch(indices, weights, info, data, policy_actions)
     result = agent.update(storage.get(batch.indices), batch.weights)
     strategy.update(batch.indices, result.td_error)   # e.g. PER: new priorities |delta| + eps
 
@@ -19,7 +19,7 @@ line as `buffer.<field>=...`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 from typing import Any, Callable, ClassVar
 
 import torch
@@ -68,20 +68,24 @@ class Batch:
     indices: (b,) long tensor of storage rows.
     weights: (b,) loss weights, or None for equal weights.
     info: tensors to log (scalars, or 1-D like KLPER's candidate scores), keyed by name.
-    kl: the trained batch's KL score under ctx.diagnostic_var if the strategy computed it anyway
-        (KLPER with the diagnostic reference); None makes the loop compute it (kl.trained_batch_diagnostics).
     data: the trained rows if the strategy gathered them already (`storage.get(indices, obs=...)`);
         None makes the loop gather them. Either way each row is gathered once.
-    a_dot: (b, l) ctx.policy(obs) - action of the trained rows if the strategy computed it (KLPER);
-        None makes the loop's diagnostics run the actor once more.
+    policy_actions: (b, l) ctx.policy(obs) of the trained rows if the strategy computed it (a strategy
+        that scores candidates by the policy's actions, as KLPER does); the loop's KL diagnostic then
+        uses it instead of the update's actor pass, so every update has a point.
+    kl: accepted for plugins written against the earlier interface (`Batch(indices, kl=None)`) and
+        ignored: the loop computes every trained batch's KL diagnostic itself.
     """
 
     indices: torch.Tensor
     weights: torch.Tensor | None = None
     info: dict[str, torch.Tensor] = field(default_factory=dict)
-    kl: torch.Tensor | None = None
+    kl: InitVar[torch.Tensor | None] = None
     data: Transitions | None = None
-    a_dot: torch.Tensor | None = None
+    policy_actions: torch.Tensor | None = None
+
+    def __post_init__(self, kl: torch.Tensor | None) -> None:
+        pass  # `kl` is not kept (see the class doc)
 
 
 @dataclass(frozen=True)

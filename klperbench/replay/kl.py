@@ -61,10 +61,14 @@ def floored_logdet(cov: torch.Tensor, sync_free: bool = False) -> torch.Tensor:
     On the CPU: eigvalsh, the floor exact. On a GPU, eigvalsh's error check makes the host wait for the
     device at every call; `sync_free` uses the Cholesky factor of Sigma + floor * I instead
     (cholesky_ex, which checks nothing): the same value wherever every eigenvalue is well above the
-    floor (tests/test_kl.py), a finite one where Sigma is singular.
+    floor (tests/test_kl.py), a finite one where Sigma is singular. A Sigma with a NaN or inf gets NaN,
+    which the metric buffer reports as a divergence at its step.
     """
-    if not sync_free:
-        return torch.linalg.eigvalsh(cov).clamp_min(EIGENVALUE_FLOOR).log().sum(-1)
+    if not sync_free:  # eigvalsh raises on a NaN (a diverged actor's A_dot): such a batch gets NaN instead
+        finite = torch.isfinite(cov).all(-1).all(-1)
+        safe = torch.where(finite[..., None, None], cov, torch.eye(cov.shape[-1], dtype=cov.dtype))
+        logdet = torch.linalg.eigvalsh(safe).clamp_min(EIGENVALUE_FLOOR).log().sum(-1)
+        return torch.where(finite, logdet, torch.nan)
     eye = torch.eye(cov.shape[-1], dtype=cov.dtype, device=cov.device)
     factor, _ = torch.linalg.cholesky_ex(cov + EIGENVALUE_FLOOR * eye)
     return 2 * torch.diagonal(factor, dim1=-2, dim2=-1).log().sum(-1)
@@ -97,12 +101,12 @@ def offpolicy_measure(a_dot: torch.Tensor, exploration_std: torch.Tensor) -> tor
     return (a_dot.double() ** 2 / exploration_std.double() ** 2).mean(dim=(-2, -1))
 
 
-def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, exploration_std: torch.Tensor | None,
-                              kl: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor,
+                              exploration_std: torch.Tensor | None) -> dict[str, torch.Tensor]:
     """The diagnostics of the batches an update trains on, for K members at once: A_dot (K, b, l) =
     policy(S) - A (Eq. 10) with the actor before the update, as KLPER scores its candidates. kappa
     under N(0, diag(ref_var)) (the paper's Figs. 2 and 4), its mean and spread terms, and the
-    off-policy measure, each of shape (K,). `kl`, if given (a strategy's own score), is used as kappa.
+    off-policy measure, each of shape (K,).
 
     The loop calls this at each flush, for all updates since the last at once (rl.diagnostics_of).
     All four come from A_dot's float64 moments, computed once (`moments`, as for KLPER's scores): the
@@ -111,7 +115,7 @@ def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, explor
     exploration_std: (l,) or one (K, l) per batch; None (an agent that declares none): no off-policy measure."""
     mu, cov = moments(a_dot)
     var, b = ref_var.double(), a_dot.shape[-2]
-    kl = gaussian_kl_to_diagonal(mu, cov, var) if kl is None else kl
+    kl = gaussian_kl_to_diagonal(mu, cov, var)
     mean = 0.5 * (mu * mu / var).sum(-1)
     out = {"kl/trained_batch": kl, "kl/trained_batch_mean_term": mean, "kl/trained_batch_spread_term": kl - mean}
     if exploration_std is not None:

@@ -150,20 +150,14 @@ class KLPER(Strategy):
         scores = kl_score(a_dot if unit is None else a_dot / unit, ref_var)  # Eq. 14 for all N candidates, (N,)
         chosen = select_candidate(scores, self.selection, self.generator)
         indices = idx.view(n, b)[chosen]
-        # kappa under the diagnostic's reference, in raw units: this score where it is one, else the loop's
-        trained_kl = scores[chosen] if unit is None and torch.equal(ref_var, ctx.diagnostic_var) else None
         data = self.storage.get(indices, obs=states.view(n, b, -1)[chosen], action=stored_actions.view(n, b, -1)[chosen])
         info = {"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen]}
         if ctx.exploration_std is not None:  # an agent that declares none has no off-policy measure
             offpolicy = offpolicy_measure(a_dot, ctx.exploration_std)  # (N,): was the chosen one more off-policy?
             info.update({"klper/offpolicy/selected": offpolicy[chosen], "klper/offpolicy/median": offpolicy.median()})
-        return Batch(
-            indices=indices,
-            info=info,
-            kl=trained_kl,
-            data=data,
-            a_dot=a_dot[chosen].clone(),  # a copy: the loop keeps it until a flush, not the N candidates under it
-        )
+        # the chosen rows' policy actions for the loop's KL diagnostic: a copy, since the loop keeps it
+        # until a flush, and a view would keep all N candidates' actions alive under it
+        return Batch(indices=indices, info=info, data=data, policy_actions=actions.view(n, b, -1)[chosen].clone())
 
 
 class KLPERTrueNoise(KLPER):
