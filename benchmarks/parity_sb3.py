@@ -55,7 +55,14 @@ def klperbench_runs(args, out: Path) -> list[float]:
                "train.checkpoint_every=10000", "hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}",
                f"hydra.sweep.dir={sweep}"]
     run_cli(cmd)  # a bad --env: the command line's message, and its exit status
-    return [json.loads((d / "status.json").read_text())["final_eval_return"] for d in sorted(sweep.glob("*_seed*"))]
+    return [final_return(d, args.last) for d in sorted(sweep.glob("*_seed*"))]
+
+
+def final_return(run_dir: Path, last: int) -> float:
+    """The mean of a run's last `last` evaluation returns, as klperbench-report's final return."""
+    from klperbench.logging.table import read_eval_table
+
+    return float(np.mean([row["return_mean"] for row in read_eval_table(run_dir / "eval.csv")][-last:]))
 
 
 def sb3_run(args, seed: int, out: Path) -> float:
@@ -80,7 +87,7 @@ def sb3_run(args, seed: int, out: Path) -> float:
     run_dir = out / "sb3" / f"{seed}_{name}_uniform_{args.env}_seed{seed}"
     status = run_dir / "status.json"
     if status.exists() and json.loads(status.read_text()).get("status") == "finished":  # done by an earlier, interrupted call
-        return float(json.loads(status.read_text())["final_eval_return"])
+        return final_return(run_dir, args.last)
     if run_dir.exists():  # an SB3 run has no checkpoint here: an unfinished one starts again
         import shutil
 
@@ -135,7 +142,28 @@ def sb3_run(args, seed: int, out: Path) -> float:
         assert {g["lr"] for g in model.critic.optimizer.param_groups} == {3e-4}, model.critic.optimizer
     final = list(np.genfromtxt(run_dir / "eval.csv", delimiter=",", names=True)["return_mean"])[-1]
     (run_dir / "status.json").write_text(json.dumps({"status": "finished", "final_eval_return": float(final)}))
-    return float(final)
+    return final_return(run_dir, args.last)
+
+
+def parity_verdict(ours: np.ndarray, theirs: np.ndarray, margin: float) -> str:
+    """The difference with its Welch 95% interval, and the TOST of |difference| < margin x |SB3's mean|
+    at 5% (equivalent when the 90% interval lies inside the margin), with what the seeds can detect."""
+    from klperbench.report import compare
+
+    ref = abs(float(theirs.mean()))
+    d, lo, hi = compare.welch_difference(ours, theirs)
+    _, lo90, hi90 = compare.welch_difference(ours, theirs, confidence=0.90)
+    p = compare.tost_p_value(ours, theirs, margin * ref)
+    s = compare.pooled_std(ours, theirs)
+    mdd = compare.minimum_detectable_difference(s, ours.size, theirs.size)
+    need = compare.seeds_needed(s, margin * ref)
+    verdict = ("EQUIVALENT" if p < 0.05 else "NOT SHOWN EQUIVALENT (the seeds cannot tell; this is not a difference either)")
+    return (f"difference of means klperbench - SB3: {d:.1f} [{lo:.1f}, {hi:.1f}] (Welch 95% t-interval), "
+            f"{100 * d / ref:+.1f}% [{100 * lo / ref:+.1f}%, {100 * hi / ref:+.1f}%] of SB3's mean\n"
+            f"TOST at 5%, margin +-{100 * margin:.0f}% of SB3's mean (+-{margin * ref:.1f}): p = {p:.3f}, {verdict}; "
+            f"90% interval [{100 * lo90 / ref:+.1f}%, {100 * hi90 / ref:+.1f}%]\n"
+            f"at {ours.size} + {theirs.size} seeds a two-sided 5% test detects {mdd:.1f} ({100 * mdd / ref:.1f}% of SB3's mean) "
+            f"with 80% power; a {100 * margin:.0f}% difference needs about {need} seeds per side (pooled std {s:.1f})")
 
 
 def main() -> None:
@@ -149,14 +177,17 @@ def main() -> None:
     p.add_argument("--eval-episodes", type=int, default=5)
     p.add_argument("--jobs", type=int, default=2, help="runs at once (one torch thread each)")
     p.add_argument("--out", type=Path, default=ROOT / "outputs" / "parity_sb3")
+    p.add_argument("--last", type=int, default=3, help="final return: the mean of the last LAST evaluations (default 3)")
+    p.add_argument("--margin", type=float, default=0.10,
+                   help="equivalence margin of the TOST, as a fraction of SB3's mean final return (default 0.10)")
     args = p.parse_args()
+    if not 0 < args.margin < 1:
+        p.error(f"--margin must be in (0, 1) (a fraction of SB3's mean), got {args.margin}")
     args.start = args.start if args.start is not None else (10_000 if args.agent == "sac" else 25_000)
     if args.seeds < 2:
         p.error("--seeds must be >= 2 (the intervals and P(klperbench > SB3) need two runs a side)")
 
     from machine import cpu_model
-
-    from scipy import stats as stats_scipy
 
     from klperbench.report import stats
 
@@ -177,10 +208,7 @@ def main() -> None:
     prob, p_lo, p_hi = stats.probability_of_improvement_with_ci(x, y, reps=5000)
     print(f"P(klperbench > SB3) = {prob:.2f} [{p_lo:.2f}, {p_hi:.2f}]; runs: klperbench {np.round(ours, 1).tolist()}, "
           f"SB3 {np.round(theirs, 1).tolist()}")
-    diff = stats_scipy.ttest_ind(x[:, 0], y[:, 0], equal_var=False).confidence_interval(0.95)
-    d = x.mean() - y.mean()
-    print(f"difference of means klperbench - SB3: {d:.1f} [{diff.low:.1f}, {diff.high:.1f}] (Welch 95% t-interval), "
-          f"{100 * d / abs(y.mean()):+.1f}% [{100 * diff.low / abs(y.mean()):+.1f}%, {100 * diff.high / abs(y.mean()):+.1f}%] of SB3's mean")
+    print(parity_verdict(x[:, 0], y[:, 0], args.margin))
     print(f"curves: klperbench-report {args.out / 'klperbench'} {args.out / 'sb3'}")
 
 

@@ -31,7 +31,8 @@ def make_run(root: Path, name: str, overrides: list[str], returns: list[float], 
 
     d = root / name
     (d / ".hydra").mkdir(parents=True)
-    (d / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(compose(overrides)))
+    # the warm-up ends at step 2000, so the AUC after it spans the last three of STEPS
+    (d / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(compose(["train.start_steps=2000", *overrides])))
     table = EvalTable(d / "eval.csv")
     for s, r in zip(steps, returns):
         table.append({"env_step": s, "return_mean": r, "return_std": 0.0, "return_min": r, "return_max": r,
@@ -65,6 +66,8 @@ def png_size(path: Path) -> tuple[int, int]:
 
 
 def test_tables_equal_independent_computations(sweep, tmp_path):
+    from scipy import stats as scipy_stats
+
     report = build([sweep], tmp_path / "report", reps=300, seed=0)
     rows = {(r["task"], r["line"]): r for r in read_csv(tmp_path / "report" / "results.csv")}
     assert len(rows) == 6
@@ -72,31 +75,123 @@ def test_tables_equal_independent_computations(sweep, tmp_path):
         for buffer in ("uniform", "per", "klper"):
             r = rows[(task, f"td3 {buffer}")]
             curves = np.array([curve(task, buffer, s) for s in (0, 1, 2)])
+            finals = curves[:, -3:].mean(1)  # the final return: the mean of the last 3 evaluations
             assert int(r["seeds"]) == 3 and r["seed_ids"] == "0 1 2"
-            assert float(r["final_mean"]) == pytest.approx(curves[:, -1].mean())
-            assert float(r["final_std"]) == pytest.approx(curves[:, -1].std(ddof=1))
-            aucs = [np.trapezoid(c, STEPS) / (STEPS[-1] - STEPS[0]) for c in curves]
+            assert float(r["final_mean"]) == pytest.approx(finals.mean())
+            assert float(r["final_std"]) == pytest.approx(finals.std(ddof=1))
+            half = scipy_stats.t.ppf(0.975, 2) * finals.std(ddof=1) / np.sqrt(3)
+            assert (float(r["final_ci_low"]), float(r["final_ci_high"])) == pytest.approx((finals.mean() - half, finals.mean() + half))
+            aucs = [np.trapezoid(c[1:], STEPS[1:]) / (STEPS[-1] - STEPS[1]) for c in curves]  # from start_steps 2000 on
             assert float(r["auc_mean"]) == pytest.approx(np.mean(aucs))
     # aggregate: min-max normalised final returns per task, IQM over 3 seeds x 2 tasks
-    finals = {t: np.array([[curve(t, b, s)[-1] for s in (0, 1, 2)] for b in ("klper", "per", "uniform")]) for t in ("hopper", "inverted_pendulum")}
+    finals = {t: np.array([[np.mean(curve(t, b, s)[-3:]) for s in (0, 1, 2)] for b in ("klper", "per", "uniform")])
+              for t in ("hopper", "inverted_pendulum")}
     norm = {t: (v - v.min()) / (v.max() - v.min()) for t, v in finals.items()}
     agg = {a["line"]: a for a in report.aggregate}
     for i, b in enumerate(("klper", "per", "uniform")):
         m = np.column_stack([norm["hopper"][i], norm["inverted_pendulum"][i]])
         assert agg[f"td3 {b}"]["iqm"] == pytest.approx(stats.iqm(m))
         assert agg[f"td3 {b}"]["ci_low"] <= agg[f"td3 {b}"]["iqm"] <= agg[f"td3 {b}"]["ci_high"]
+        assert agg[f"td3 {b}"]["note"] == "3 runs per task: a percentile bootstrap interval covers less than 95%"
     poi = {(p["x"], p["y"]): p["p"] for p in report.improvement}
-    # hopper: klper beats uniform in every pair except where seeds overlap; computed independently:
     x = np.column_stack([norm["hopper"][0], norm["inverted_pendulum"][0]])
     y = np.column_stack([norm["hopper"][2], norm["inverted_pendulum"][2]])
     assert poi[("td3 klper", "td3 uniform")] == pytest.approx(stats.probability_of_improvement(x, y))
-    assert set(poi) == {("td3 klper", "td3 uniform"), ("td3 klper", "td3 per")}
+    # every pair once, whatever the strategies (a report without KLPER compares too)
+    assert set(poi) == {("td3 klper", "td3 per"), ("td3 klper", "td3 uniform"), ("td3 per", "td3 uniform")}
     assert report.notes == [
         "18 of 18 runs finished, in 6 lines (2 tasks); 0 unfinished.",
+        "CAUTION: a line has only 3 finished seed(s); below 5 per line a percentile bootstrap interval covers well under 95% "
+        "(at 3 seeds it is the sample range, about 75%), the std is itself uncertain by a factor of about 2, and a "
+        "comparison detects only large differences (comparisons.md).",
         "CAUTION: a run has only 4 evaluation(s); its curve and area under it rest on that many points.",
         "CAUTION: the shortest run trained 4000 steps (the paper: 1,000,000); differences this early need not last.",
         "Trained with klperbench 0.1.0, torch 2.13.0 on AMD EPYC 9R14, 2 cores.",
     ]
+
+
+def test_comparisons_equal_welch_hedges_and_the_power_formula(sweep, tmp_path):
+    """Every pair of lines per task, against formulas written out here: Welch's interval, Hedges' g,
+    the minimum detectable difference and the seeds for 10% and 20% of Y (found by brute force)."""
+    from scipy import stats as scipy_stats
+
+    report = build([sweep], tmp_path / "report", reps=200, seed=0)
+    rows = {(c["task"], c["x"], c["y"]): c for c in report.comparisons}
+    assert len(rows) == 6  # 3 pairs x 2 tasks
+    x = np.array([np.mean(curve("hopper", "klper", s)[-3:]) for s in (0, 1, 2)])
+    y = np.array([np.mean(curve("hopper", "uniform", s)[-3:]) for s in (0, 1, 2)])
+    c = rows[("hopper", "td3 klper", "td3 uniform")]
+    vx, vy = x.var(ddof=1) / 3, y.var(ddof=1) / 3
+    df = (vx + vy) ** 2 / (vx**2 / 2 + vy**2 / 2)
+    half = scipy_stats.t.ppf(0.975, df) * np.sqrt(vx + vy)
+    d = x.mean() - y.mean()
+    assert (c["difference"], c["ci_low"], c["ci_high"]) == pytest.approx((d, d - half, d + half))
+    sp = np.sqrt((2 * x.var(ddof=1) + 2 * y.var(ddof=1)) / 4)
+    assert c["hedges_g"] == pytest.approx(d / sp * (1 - 3 / (4 * 6 - 9)))
+    t = lambda q, df: scipy_stats.t.ppf(q, df)  # noqa: E731
+    assert c["mdd"] == pytest.approx((t(0.975, 4) + t(0.8, 4)) * sp * np.sqrt(2 / 3))
+    for key, frac in (("seeds_10pct", 0.1), ("seeds_20pct", 0.2)):
+        delta = frac * abs(y.mean())
+        n = next(n for n in range(2, 10_000) if (t(0.975, 2 * n - 2) + t(0.8, 2 * n - 2)) * sp * np.sqrt(2 / n) <= delta)
+        assert c[key] == n, key
+    text = (tmp_path / "report" / "comparisons.md").read_text()
+    assert "| hopper | td3 klper | td3 uniform | 3 / 3 |" in text
+    assert "## Comparisons" in (tmp_path / "report" / "index.md").read_text()
+
+
+def test_a_baseline_compares_every_line_with_it_and_an_unknown_one_is_refused(sweep, tmp_path):
+    import subprocess
+    import sys
+
+    report = build([sweep], tmp_path / "report", reps=100, seed=0, baseline="td3 uniform")
+    assert {(c["x"], c["y"]) for c in report.comparisons} == {("td3 klper", "td3 uniform"), ("td3 per", "td3 uniform")}
+    assert {(p["x"], p["y"]) for p in report.improvement} == {("td3 klper", "td3 uniform"), ("td3 per", "td3 uniform")}
+    exe = Path(sys.executable).with_name("klperbench-report")
+    r = subprocess.run([str(exe), str(sweep), "-o", str(tmp_path / "other"), "--baseline", "td3 unifrom", "--no-screenshot"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "--baseline 'td3 unifrom' is not a line of these runs; the lines are: td3 klper, td3 per, td3 uniform" in r.stderr
+    assert not (tmp_path / "other").exists()
+    r = subprocess.run([str(exe), str(sweep), "-o", str(tmp_path / "other"), "--last", "0"], capture_output=True, text=True)
+    assert r.returncode == 2 and "--last must be >= 1" in r.stderr and not (tmp_path / "other").exists()
+
+
+def test_three_runs_on_one_task_give_the_sample_range_and_the_report_says_so():
+    """The claim the report makes: at n = 3 the percentile bootstrap interval of the mean is exactly
+    [min, max], whose coverage of the median is 1 - 2 (1/2)^3 = 0.75; and an IQM of 3 trims nothing."""
+    from klperbench.report.build import interval_note
+
+    m = np.array([[1.0], [4.0], [9.0]])
+    point, lo, hi = stats.iqm_with_ci(m, reps=4000, seed=1)
+    assert (point, lo, hi) == (pytest.approx(m.mean()), 1.0, 9.0)
+    assert interval_note(m) == ("IQM = mean: 3 scores, nothing trimmed; interval = the sample range (min, max), which covers "
+                                "the median with probability 0.75, not 0.95")
+    rng = np.random.default_rng(0)  # the coverage of [min, max] of 3 draws, by simulation
+    draws = rng.normal(size=(20_000, 3))
+    assert ((draws.min(1) < 0) & (draws.max(1) > 0)).mean() == pytest.approx(0.75, abs=0.01)
+    assert interval_note(np.zeros((8, 2))) == ""
+
+
+def test_one_seed_a_side_says_why_no_power_can_be_estimated(tmp_path):
+    root = tmp_path / "runs"
+    for b in ("uniform", "per"):
+        make_run(root, b, ["env=hopper", f"buffer={b}", "seed=0"], curve("hopper", b, 0))
+    report = build([root], tmp_path / "report", reps=50, seed=0)
+    (c,) = report.comparisons
+    assert c["seeds_10pct"] is None and np.isnan(c["mdd"]) and np.isnan(c["ci_low"])
+    assert "n/a (needs 2 seeds a side for a spread) / n/a (needs 2 seeds a side for a spread)" in (
+        tmp_path / "report" / "comparisons.md").read_text()
+
+
+def test_lines_that_differ_in_more_than_their_strategy_get_one_caution_naming_what(tmp_path):
+    root = tmp_path / "runs"
+    for i, extra in enumerate([["buffer=uniform"], ["buffer=per", "precision=fp64"]]):
+        for seed in (0, 1):
+            make_run(root, f"{i}_{seed}", ["env=hopper", f"seed={seed}", *extra], curve("hopper", "uniform", seed))
+    report = build([root], tmp_path / "report", reps=50, seed=0)
+    cautions = [n for n in report.notes if "as well as in their replay strategy" in n]
+    assert cautions == ["CAUTION: the lines differ in precision as well as in their replay strategy: a difference between "
+                        "two lines that differ in these comes from them too, not from the strategy alone."]
 
 
 def test_figures_are_valid_images(sweep, tmp_path):
@@ -150,7 +245,7 @@ def test_env_settings_that_differ_within_a_task_are_separate_lines_and_tasks_sta
                      ("walker-walk", "td3 uniform env.action_repeat=1"): ["r1_0", "r1_1"],
                      ("walker-walk", "td3 uniform env.action_repeat=2"): ["r2_0", "r2_1"]}
     rows = {(r["task"], r["line"]): r for r in read_csv(tmp_path / "report" / "results.csv")}
-    assert float(rows[("walker-walk", "td3 uniform env.action_repeat=2")]["final_mean"]) == 40.0
+    assert float(rows[("walker-walk", "td3 uniform env.action_repeat=2")]["final_mean"]) == 30.0  # the last 3 evaluations
 
 
 def test_a_seed_run_twice_counts_once_per_line_and_the_report_names_the_repeat(tmp_path):
@@ -167,8 +262,8 @@ def test_a_seed_run_twice_counts_once_per_line_and_the_report_names_the_repeat(t
     assert [r.path for r in line.runs] == [first / "uniform_0", first / "uniform_1"]  # finished first, then by path
     assert [r.path for r in line.repeats] == [again / "uniform_0", again / "uniform_0_unfinished"]
     (row,) = read_csv(tmp_path / "report" / "results.csv")
-    assert (row["seeds"], row["seed_ids"], float(row["final_mean"])) == ("2", "0 1", 7.0)
-    assert float(row["final_std"]) == pytest.approx(np.std([4, 10], ddof=1))
+    assert (row["seeds"], row["seed_ids"], float(row["final_mean"])) == ("2", "0 1", 4.0)  # finals 3 and 5
+    assert float(row["final_std"]) == pytest.approx(np.std([3, 5], ddof=1))
     repeated = sorted(n for n in report.notes if n.startswith("REPEATED:"))
     assert repeated == [f"REPEATED: hopper / td3 uniform: seed 0 again in {again / 'uniform_0'}; a seed counts once per line, "
                         f"so only {first / 'uniform_0'} is in its numbers.",
@@ -203,14 +298,14 @@ def test_one_run_report_says_why_there_is_no_aggregate(tmp_path):
     assert report.aggregate == [] and report.improvement == []
     text = " ".join(report.notes)
     assert "1 of 1 runs finished, in 1 line (1 task)" in text
-    assert "No aggregate score for hopper: all 1 of its final returns equal 48.0, so (x - min) / (max - min) is 0/0" in text
+    assert "No aggregate score for hopper: all 1 of its final returns equal 29.0, so (x - min) / (max - min) is 0/0" in text
     assert "CAUTION: a line has only 1 finished seed(s)" in text
     assert "CAUTION: evaluations average only 1 episode(s)" in text
     assert "CAUTION: a run has only 2 evaluation(s)" in text
     (row,) = read_csv(tmp_path / "report" / "results.csv")
-    assert row["final_mean"] == "48.0" and row["final_std"] == "nan"
+    assert row["final_mean"] == "29.0" and row["final_std"] == "nan"
     md = (tmp_path / "report" / "results.md").read_text()
-    assert "48.0 ± n/a" in md and "0.500" not in (tmp_path / "report" / "aggregate.md").read_text()
+    assert "29.0 ± n/a" in md and "0.500" not in (tmp_path / "report" / "aggregate.md").read_text()
 
 
 def test_few_points_are_drawn_with_markers():
@@ -222,13 +317,14 @@ def test_few_points_are_drawn_with_markers():
     assert many.axes[0].lines[0].get_marker() in ("None", None, "")
 
 
-def test_shading_is_half_the_sample_std():
+def test_shading_is_the_means_95_percent_t_interval():
     from klperbench.report import plots
 
     curves = [(np.array([1, 2]), np.array([1.0, 4.0])), (np.array([1, 2]), np.array([3.0, 8.0]))]
-    steps, mean, half = plots.mean_and_half_std(curves)
+    steps, mean, half = plots.mean_and_interval(curves)
     assert mean.tolist() == [2.0, 6.0]
-    np.testing.assert_allclose(half, 0.5 * np.array([np.sqrt(2.0), np.sqrt(8.0)]))  # ddof=1 by hand
+    t_975_1 = 12.706204736174707  # Student t, 1 degree of freedom, 97.5% (tables)
+    np.testing.assert_allclose(half, t_975_1 * np.array([np.sqrt(2.0), np.sqrt(8.0)]) / np.sqrt(2))  # ddof=1 by hand
 
 
 def test_report_command_errors(tmp_path):
@@ -357,7 +453,7 @@ def test_corrupt_files_are_named_and_left_out_never_averaged(sweep, tmp_path):
     assert report.notes[0] == "15 of 17 runs finished, in 6 lines (2 tasks); 2 unfinished."  # 18 made, 1 unreadable
     rows = {(r["task"], r["line"]): r for r in read_csv(tmp_path / "report" / "results.csv")}
     only_seed2 = rows[("hopper", "td3 uniform")]
-    assert only_seed2["seeds"] == "1" and float(only_seed2["final_mean"]) == curve("hopper", "uniform", 2)[-1]
+    assert only_seed2["seeds"] == "1" and float(only_seed2["final_mean"]) == np.mean(curve("hopper", "uniform", 2)[-3:])
     assert rows[("hopper", "td3 per")]["seeds"] == "2"
     assert "2_hopper_uniform_2" not in (tmp_path / "report" / "rerun_commands.sh").read_text()
     # uniform kept one seed on both tasks: its IQM stands, with no bootstrap interval (scipy refuses one sample)

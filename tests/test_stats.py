@@ -74,3 +74,42 @@ def test_one_run_per_task_has_an_estimate_and_no_interval():
     assert p == 0.75 and np.isnan(lo) and np.isnan(hi)
     p, lo, hi = stats.probability_of_improvement_with_ci(np.array([[1.0], [3.0]]), np.array([[2.0]]), reps=50)
     assert p == 0.5 and np.isnan(lo) and np.isnan(hi)
+
+
+def test_tost_p_value_is_the_larger_one_sided_welch_test_and_agrees_with_the_90_percent_interval():
+    """Schuirmann's TOST written out: t statistics of d + margin and d - margin over Welch's SE, with
+    Welch-Satterthwaite df; equivalence at 5% exactly when the 90% Welch interval lies inside the margin."""
+    from scipy import stats as scipy_stats
+
+    from klperbench.report import compare
+
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        n, m = rng.integers(2, 12, size=2)
+        x, y = rng.normal(0.2, 1, n), rng.normal(0, 1.5, m)
+        margin = float(rng.uniform(0.2, 3))
+        vx, vy = x.var(ddof=1) / n, y.var(ddof=1) / m
+        se, df = np.sqrt(vx + vy), (vx + vy) ** 2 / (vx**2 / (n - 1) + vy**2 / (m - 1))
+        d = x.mean() - y.mean()
+        p_lower = scipy_stats.t.sf((d + margin) / se, df)  # H0: d <= -margin
+        p_upper = scipy_stats.t.cdf((d - margin) / se, df)  # H0: d >= margin
+        p = compare.tost_p_value(x, y, margin)
+        assert p == pytest.approx(max(p_lower, p_upper), rel=1e-9)
+        _, lo, hi = compare.welch_difference(x, y, confidence=0.90)
+        assert (p < 0.05) == (-margin < lo and hi < margin)
+    assert np.isnan(compare.tost_p_value([1.0], [1.0, 2.0], 1.0))  # one value a side: no spread, no test
+
+
+def test_minimum_detectable_difference_has_its_power_by_simulation():
+    """At the MDD for n = m = 8 and sigma = 1, a two-sided Welch test at 5% rejects about 80% of the time."""
+    from scipy import stats as scipy_stats
+
+    from klperbench.report import compare
+
+    mdd = compare.minimum_detectable_difference(1.0, 8, 8)
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(mdd, 1, (4000, 8)), rng.normal(0, 1, (4000, 8))
+    rejected = scipy_stats.ttest_ind(x, y, axis=1, equal_var=False).pvalue < 0.05
+    assert rejected.mean() == pytest.approx(0.8, abs=0.025)
+    assert compare.seeds_needed(1.0, mdd) == 8  # the same formula, inverted
+    assert compare.seeds_needed(float("nan"), 1.0) is None

@@ -2,10 +2,14 @@
 
 Output (self-contained; paths inside are relative):
     index.md, index.html      everything below, with the figures inline
-    results.md, results.csv   per task and line: seeds, final return mean +- std, AUC mean +- std
-    aggregate.md, aggregate.csv  IQM of normalised final returns with 95% stratified-bootstrap CIs,
-                               and P(KLPER > baseline) with its interval
-    curves_<task>.png/.svg     learning curves, mean +- half a std over seeds (paper Figs. 1, 3)
+    results.md, results.csv   per task and line: seeds, final return (the mean of the last k evaluations)
+                               mean +- std with its t-interval, AUC after the warm-up mean +- std
+    comparisons.md, .csv      per task, every pair of lines (or each against --baseline): the difference
+                               of means with its Welch interval, Hedges' g, P(X > Y), and the power the
+                               seeds give (minimum detectable difference, seeds for 10% and 20%)
+    aggregate.md, aggregate.csv  IQM of normalised final returns with 95% stratified-bootstrap CIs, and
+                               P(X > Y) for the same pairs with its interval
+    curves_<task>.png/.svg     learning curves, mean with its 95% t-interval over seeds (paper Figs. 1, 3)
     kl_<task>.png/.svg         KL of the trained batches (paper Figs. 2, 4)
     offpolicy_<task>.png/.svg  the off-policy measure of the trained batches, beside the KL
     ablation_<param>_<task>.png/.svg  final return against N or sigma, when runs differ in those
@@ -27,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from klperbench.report import plots, stats, viewer
+from klperbench.report import compare, plots, stats, viewer
 from klperbench.errors import RecordingError
 from klperbench.logging.read import read_recording
 from klperbench.report.collect import DAMAGED, Line, Run, find_runs, group, label_of
@@ -47,6 +51,9 @@ class Report:
     results: list[dict] = field(default_factory=list)
     aggregate: list[dict] = field(default_factory=list)
     improvement: list[dict] = field(default_factory=list)
+    comparisons: list[dict] = field(default_factory=list)
+    last: int = 3  # the final return is the mean of a run's last `last` evaluations
+    baseline: str | None = None  # compare every line with this one, not every pair
     screenshot: tuple[Path, str] | None = None  # (png, run name)
     unreadable_recordings: set[Path] = field(default_factory=set)  # left out of curves, screenshot, commands
     unreadable_configs: list[str] = field(default_factory=list)  # runs in no line, each said with its file
@@ -86,12 +93,43 @@ def sample_std(values: np.ndarray) -> float:
     return float(np.std(values, ddof=1)) if np.size(values) >= 2 else float("nan")
 
 
-def results_rows(lines: list[Line]) -> list[dict]:
+class ReportArgumentError(ValueError):
+    """A report option that does not fit the runs (an unknown --baseline): exit 2, nothing written."""
+
+
+def final_return(run: Run, last: int) -> float:
+    """The run's final return: the mean of its last `last` evaluation returns (fewer if it has fewer)."""
+    return float(run.returns[-last:].mean())
+
+
+def auc_after_warmup(run: Run) -> float:
+    """The area under the evaluation curve from the end of the random warm-up (train.start_steps) on, as
+    a mean return: the warm-up's evaluations measure a policy that has not trained."""
+    start = int(run.config.get("train.start_steps", 0) or 0)
+    keep = run.steps >= start
+    if not keep.any():
+        return float("nan")
+    return stats.area_under_curve(run.steps[keep], run.returns[keep])
+
+
+def mean_interval(values: np.ndarray) -> tuple[float, float]:
+    """The Student t 95% interval of a mean: exact for normal returns at any n >= 2; (nan, nan) below 2."""
+    from scipy import stats as scipy_stats
+
+    values = np.asarray(values, dtype=np.float64)
+    if values.size < 2:
+        return float("nan"), float("nan")
+    half = scipy_stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size)
+    return float(values.mean() - half), float(values.mean() + half)
+
+
+def results_rows(lines: list[Line], last: int = 3) -> list[dict]:
     rows = []
     for line in lines:
         done = line.finished
-        finals = np.array([r.returns[-1] for r in done]) if done else np.array([])
-        aucs = np.array([stats.area_under_curve(r.steps, r.returns) for r in done]) if done else np.array([])
+        finals = np.array([final_return(r, last) for r in done])
+        aucs = np.array([auc_after_warmup(r) for r in done])
+        low, high = mean_interval(finals)
         rows.append({
             "task": line.task,
             "line": line.label,
@@ -100,6 +138,8 @@ def results_rows(lines: list[Line]) -> list[dict]:
             "incomplete": len(line.incomplete),
             "final_mean": float(finals.mean()) if finals.size else float("nan"),
             "final_std": sample_std(finals),
+            "final_ci_low": low,
+            "final_ci_high": high,
             "auc_mean": float(aucs.mean()) if aucs.size else float("nan"),
             "auc_std": sample_std(aucs),
             "steps": int(max(r.steps[-1] for r in done)) if done else 0,
@@ -107,9 +147,32 @@ def results_rows(lines: list[Line]) -> list[dict]:
     return rows
 
 
-def score_matrices(lines: list[Line], notes: list[str]) -> tuple[dict[str, np.ndarray], list[str]]:
+def pairs(labels: list[str], baseline: str | None) -> list[tuple[str, str]]:
+    """(X, Y) to compare: each line against `baseline`, or every pair once (P(Y > X) = 1 - P(X > Y))."""
+    if baseline is not None:
+        return [(lab, baseline) for lab in labels if lab != baseline]
+    return [(x, y) for i, x in enumerate(labels) for y in labels[i + 1:]]
+
+
+def comparison_rows(lines: list[Line], last: int, baseline: str | None) -> list[dict]:
+    """Per task, X against Y on final returns (compare.comparison), percentages of Y's mean."""
+    rows = []
+    for task in sorted({l.task for l in lines}):
+        by = {l.label: l for l in lines if l.task == task and len(l.finished)}
+        if baseline is not None and baseline not in by:  # not run on this task: nothing to compare against
+            continue
+        for x, y in pairs(sorted(by), baseline):
+            fx = np.array([final_return(r, last) for r in by[x].finished])
+            fy = np.array([final_return(r, last) for r in by[y].finished])
+            row = {"task": task, "x": x, "y": y, **compare.comparison(fx, fy)}
+            row["p"] = stats.probability_of_improvement(fx[:, None], fy[:, None])
+            rows.append(row)
+    return rows
+
+
+def score_matrices(lines: list[Line], notes: list[str], last: int = 3) -> tuple[dict[str, np.ndarray], list[str]]:
     """Per strategy line (label across tasks): a (runs, tasks) matrix of min-max normalised final
-    returns, over the tasks every label has and the seeds finished on all of those tasks."""
+    returns (final_return), over the tasks every label has and the seeds finished on all of those tasks."""
     lines = [l for l in lines if l.finished]
     labels = sorted({l.label for l in lines})
     by = {(l.label, l.task): l for l in lines}
@@ -121,7 +184,7 @@ def score_matrices(lines: list[Line], notes: list[str]) -> tuple[dict[str, np.nd
         return {}, []
     if dropped:
         notes.append(f"Tasks left out of the aggregate (not run by every line): {', '.join(dropped)}.")
-    finals = {t: np.concatenate([[r.returns[-1] for r in by[(lab, t)].finished] for lab in labels]) for t in tasks}
+    finals = {t: np.concatenate([[final_return(r, last) for r in by[(lab, t)].finished] for lab in labels]) for t in tasks}
     ranges = stats.min_max_normalise(finals)
     flat = [t for t in tasks if not ranges[t][1] > ranges[t][0]]
     for t in flat:
@@ -142,7 +205,7 @@ def score_matrices(lines: list[Line], notes: list[str]) -> tuple[dict[str, np.nd
         m = np.empty((len(seeds), len(tasks)))
         for j, t in enumerate(tasks):
             lo, hi = ranges[t]
-            per_seed = {r.seed: r.returns[-1] for r in by[(lab, t)].finished}
+            per_seed = {r.seed: final_return(r, last) for r in by[(lab, t)].finished}
             for i, s in enumerate(sorted(seeds)):
                 m[i, j] = (per_seed[s] - lo) / (hi - lo)
         matrices[lab] = m
@@ -173,7 +236,8 @@ def diagnostic_curves(line: Line, edges: np.ndarray, report: Report) -> dict[str
     return curves
 
 
-def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screenshot: bool = False) -> Report:
+def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screenshot: bool = False, last: int = 3,
+          baseline: str | None = None) -> Report:
     unreadable: list[str] = []
     runs = find_runs(paths, unreadable)
     if not runs:
@@ -181,16 +245,20 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
         raise FileNotFoundError(f"no run directories (with .hydra/config.yaml) that can be read under {', '.join(map(str, paths))}{why}")
     check_out(out, [r.path for r in runs])  # before anything is written: -o must not name the runs' own folder
     lines = group(runs)
+    labels = sorted({l.label for l in lines})
+    if baseline is not None and baseline not in labels:
+        raise ReportArgumentError(f"--baseline {baseline!r} is not a line of these runs; the lines are: {', '.join(labels)}")
     out.parent.mkdir(parents=True, exist_ok=True)  # -o docs/new/report: made, so the rename below stays on one filesystem
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a report is for colleagues to read
-    report = Report(out, lines, reps, unreadable_configs=unreadable)
+    report = Report(out, lines, reps, unreadable_configs=unreadable, last=last, baseline=baseline)
     report.damaged_runs = [r.path for r in runs if r.status in DAMAGED]
     _notes_on_completeness(runs, lines, report.notes)
     report.notes += provenance_notes([r for r in runs if r.finished])
     report.notes[1:1] = [f"UNREADABLE: {said}; that run is in no line." for said in unreadable]  # after the count
 
-    report.results = results_rows(lines)
+    report.results = results_rows(lines, last)
+    report.comparisons = comparison_rows(lines, last, baseline)
     _aggregate(report, reps, seed)
     for task in _progress(sorted({l.task for l in lines}), "figures"):
         task_lines = [l for l in lines if l.task == task and l.finished]
@@ -209,9 +277,28 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
     return report
 
 
+def trimmed_count(scores: np.ndarray) -> int:
+    """How many scores the IQM cuts from each end of the pooled runs x tasks: int(0.25 N)."""
+    return int(0.25 * np.size(scores))
+
+
+def interval_note(m: np.ndarray) -> str:
+    """What the IQM and its percentile-bootstrap interval really are at this many runs per task."""
+    runs, tasks = m.shape
+    notes = []
+    if trimmed_count(m) == 0:
+        notes.append(f"IQM = mean: {m.size} scores, nothing trimmed")
+    if runs <= 3 and tasks == 1:  # every resample all-minimum with probability runs^-runs >= 2.5%
+        coverage = 1 - 2 * 0.5**runs
+        notes.append(f"interval = the sample range (min, max), which covers the median with probability {coverage:.2f}, not 0.95")
+    elif runs < FEW_SEEDS:
+        notes.append(f"{runs} runs per task: a percentile bootstrap interval covers less than 95%")
+    return "; ".join(notes)
+
+
 def _aggregate(report: Report, reps: int, seed: int) -> None:
-    """IQM of every line over the tasks, and P(KLPER line > each baseline line), with intervals."""
-    matrices, agg_tasks = score_matrices(report.lines, report.notes)
+    """IQM of every line over the tasks, and P(X > Y) for the report's pairs (`pairs`), with intervals."""
+    matrices, agg_tasks = score_matrices(report.lines, report.notes, report.last)
     single = [lab for lab, m in matrices.items() if m.shape[0] < 2]
     if single:
         report.notes.append(f"CAUTION: {', '.join(single)}: one run per task in the aggregate, so no bootstrap "
@@ -219,20 +306,17 @@ def _aggregate(report: Report, reps: int, seed: int) -> None:
     for lab, m in matrices.items():
         point, lo, hi = stats.iqm_with_ci(m, reps=reps, seed=seed)
         report.aggregate.append({"line": lab, "runs": m.shape[0], "tasks": m.shape[1], "iqm": point, "ci_low": lo, "ci_high": hi,
-                                 "mean": float(m.mean())})
-    klper = [lab for lab in matrices if lab.split()[1:2] == ["klper"]]
-    for k in klper:
-        for base in matrices:
-            if base == k or base.split()[1:2] == ["klper"]:
-                continue
-            p, lo, hi = stats.probability_of_improvement_with_ci(matrices[k], matrices[base], reps=reps, seed=seed)
-            report.improvement.append({"x": k, "y": base, "p": p, "ci_low": lo, "ci_high": hi, "tasks": len(agg_tasks)})
+                                 "mean": float(m.mean()), "note": interval_note(m)})
+    chosen = pairs(sorted(matrices), report.baseline) if report.baseline is None or report.baseline in matrices else []
+    for x, y in chosen:
+        p, lo, hi = stats.probability_of_improvement_with_ci(matrices[x], matrices[y], reps=reps, seed=seed)
+        report.improvement.append({"x": x, "y": y, "p": p, "ci_low": lo, "ci_high": hi, "tasks": len(agg_tasks)})
 
 
 def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) -> None:
     """Learning curves, the KL of the trained batches and the off-policy measure beside it, ablations."""
     series = {l.label: [(r.steps, r.returns) for r in l.finished] for l in task_lines}
-    fig = plots.curve_figure(task, series, "evaluation return", f"{task}: learning curves (mean; shading: half a sample std, ddof=1)")
+    fig = plots.curve_figure(task, series, "evaluation return", f"{task}: learning curves")
     report.figures += plots.save(fig, tmp, f"curves_{_slug(task)}")
     edges = np.unique(np.concatenate([[0], *[r.steps for l in task_lines for r in l.finished]]))
     diagnostics = {l.label: diagnostic_curves(l, edges, report) for l in task_lines}
@@ -324,11 +408,16 @@ def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str])
             budgets.setdefault((l.task, l.settings.get("buffer.name")), set()).add(l.settings["train.total_steps"])
     if any(len(v) > 1 for v in budgets.values()):
         notes.append("Runs with different budgets (train.total_steps) are shown as separate lines, never averaged together.")
+    keys = {k for l in lines for k in l.settings if not k.startswith(("buffer.", "env."))}
+    other = sorted(k for k in keys if len({repr(l.settings.get(k)) for l in lines}) > 1)
+    if other:
+        notes.append(f"CAUTION: the lines differ in {', '.join(other)} as well as in their replay strategy: a difference "
+                     "between two lines that differ in these comes from them too, not from the strategy alone.")
     _cautions([r for r in runs if r.finished], [l for l in lines if l.finished], notes)
 
 
 # Below these, intervals and spreads are computed but say little: stated next to them.
-FEW_SEEDS, FEW_EPISODES, FEW_EVALUATIONS, SHORT_BUDGET = 3, 5, 5, 100_000
+FEW_SEEDS, FEW_EPISODES, FEW_EVALUATIONS, SHORT_BUDGET = 5, 5, 5, 100_000
 
 
 def _cautions(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
@@ -337,8 +426,9 @@ def _cautions(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
         return
     seeds = min(len(l.finished) for l in lines)
     if seeds < FEW_SEEDS:
-        notes.append(f"CAUTION: a line has only {seeds} finished seed(s); with fewer than {FEW_SEEDS} per line the std "
-                     "and the bootstrap intervals describe these runs, not the method.")
+        notes.append(f"CAUTION: a line has only {seeds} finished seed(s); below {FEW_SEEDS} per line a percentile bootstrap "
+                     "interval covers well under 95% (at 3 seeds it is the sample range, about 75%), the std is itself "
+                     "uncertain by a factor of about 2, and a comparison detects only large differences (comparisons.md).")
     episodes = min(int(r.config.get("train.eval_episodes", FEW_EPISODES)) for r in runs)
     if episodes < FEW_EPISODES:
         notes.append(f"CAUTION: evaluations average only {episodes} episode(s); a final return is then one noisy draw.")
@@ -367,14 +457,17 @@ def _write_tables(report: Report, out: Path) -> None:
         w = csv.DictWriter(f, fieldnames=list(report.results[0]))
         w.writeheader()
         w.writerows(report.results)
-    md = ["| task | line | seeds | final return (mean ± std) | AUC (mean ± std) | steps | incomplete |", "|---|---|---|---|---|---|---|"]
+    md = ["| task | line | seeds | final return (mean ± std) | mean's 95% t-interval | AUC after warm-up (mean ± std) | steps | incomplete |",
+          "|---|---|---|---|---|---|---|---|"]
     for r in report.results:
         md.append(f"| {r['task']} | {r['line']} | {r['seeds']} | {_fmt(r['final_mean'])} ± {_fmt(r['final_std'])} | "
+                  f"[{_fmt(r['final_ci_low'])}, {_fmt(r['final_ci_high'])}] | "
                   f"{_fmt(r['auc_mean'])} ± {_fmt(r['auc_std'])} | {r['steps']} | {r['incomplete']} |")
     (out / "results.md").write_text("\n".join(md) + "\n")
-    agg = ["| line | runs x tasks | IQM [95% CI] | mean |", "|---|---|---|---|"]
+    _write_comparisons(report, out)
+    agg = ["| line | runs x tasks | IQM [95% CI] | mean | what the interval is |", "|---|---|---|---|---|"]
     for a in report.aggregate:
-        agg.append(f"| {a['line']} | {a['runs']} x {a['tasks']} | {a['iqm']:.3f} {_interval(a)} | {a['mean']:.3f} |")
+        agg.append(f"| {a['line']} | {a['runs']} x {a['tasks']} | {a['iqm']:.3f} {_interval(a)} | {a['mean']:.3f} | {a['note'] or '-'} |")
     if report.improvement:
         agg += ["", "| X | Y | tasks | P(X > Y) [95% CI] |", "|---|---|---|---|"]
         for p in report.improvement:
@@ -389,6 +482,37 @@ def _write_tables(report: Report, out: Path) -> None:
             w.writerow(["probability_of_improvement", p["x"], p["y"], "", p["tasks"], p["p"], p["ci_low"], p["ci_high"]])
 
 
+def _seeds(n: int | None) -> str:
+    return "n/a (needs 2 seeds a side for a spread)" if n is None else str(n)
+
+
+def _write_comparisons(report: Report, out: Path) -> None:
+    rows = report.comparisons
+    md = ["| task | X | Y | seeds X / Y | X - Y [Welch 95% CI] | % of Y | Hedges' g | P(X > Y) | detectable at these seeds "
+          "(80% power) | seeds per arm for 10% / 20% of Y |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for c in rows:
+        ref = c["reference_mean"]
+        pct = "n/a" if not ref > 0 else f"{100 * c['difference'] / ref:+.1f}%"
+        md.append(f"| {c['task']} | {c['x']} | {c['y']} | {c['n_x']} / {c['n_y']} | {_fmt(c['difference'])} "
+                  f"[{_fmt(c['ci_low'])}, {_fmt(c['ci_high'])}] | {pct} | {_fmt(c['hedges_g'], 2)} | {c['p']:.2f} | "
+                  f"{_fmt(c['mdd'])} | {_seeds(c['seeds_10pct'])} / {_seeds(c['seeds_20pct'])} |")
+    (out / "comparisons.md").write_text("\n".join(md) + "\n" if rows else "No two lines share a task: nothing to compare.\n")
+    fields = ["task", "x", "y", "n_x", "n_y", "difference", "ci_low", "ci_high", "hedges_g", "p", "mdd", "pooled_std",
+              "seeds_10pct", "seeds_20pct", "reference_mean"]
+    with open(out / "comparisons.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows({k: c[k] for k in fields} for c in rows)
+
+
+COMPARISONS = ("Each row compares the final returns of two lines on one task: the difference of their means with "
+               "Welch's 95% t-interval (exact for normal returns at any seeds; an interval that holds 0 does not show "
+               "the lines equal, only that these seeds cannot tell them apart), Hedges' g (the difference in pooled "
+               "standard deviations), P(X > Y) (Mann-Whitney), the smallest difference a two-sided Welch test at 5% "
+               "detects with 80% power at these seeds, and the seeds per arm that would detect a difference of 10% or "
+               "20% of Y's mean, both from the pooled spread of these runs (itself uncertain at few seeds). {which}")
+
+
 def _rerun_commands(report: Report) -> list[tuple[str, str]]:
     """One `rerun` command per line, its recordings named relative to the report folder."""
     import shlex
@@ -400,10 +524,12 @@ def _rerun_commands(report: Report) -> list[tuple[str, str]]:
     return [(lab, "rerun " + " ".join(shlex.quote(p) for p in paths)) for lab, paths in by_label.items() if paths]
 
 
-NORMALISATION = ("Spreads (±, shading) are sample standard deviations over seeds (ddof=1); n/a for one seed. Scores for the aggregate are final evaluation returns normalised per task by the range of final "
+NORMALISATION = ("Final return: the mean of a run's last {last} evaluations. Spreads (±) are sample standard deviations over seeds (ddof=1); n/a for one seed; "
+                 "the curves' shading is the 95% t-interval of the mean over seeds. Scores for the aggregate are final returns normalised per task by the range of final "
                  "returns of all runs in this report on that task: (x - min) / (max - min). IQM: interquartile mean "
                  "over runs x tasks; intervals: 95% stratified bootstrap (percentile), {reps} resamples. "
-                 "P(X > Y): probability that a run of X beats a run of Y on the same task (Mann-Whitney), averaged over tasks.")
+                 "P(X > Y): probability that a run of X beats a run of Y on the same task (Mann-Whitney), averaged over tasks. "
+                 "An IQM over fewer than 4 scores trims nothing and is the mean; the last column says so, and what the interval covers.")
 
 
 def _write_index(report: Report, out: Path) -> None:
@@ -415,8 +541,10 @@ def _write_index(report: Report, out: Path) -> None:
     md = ["# klperbench report", ""]
     if report.notes:
         md += ["## Completeness", ""] + [f"- {n}" for n in report.notes] + [""]
-    md += ["## Results per task", "", (out / "results.md").read_text(), "## Aggregate", "",
-           NORMALISATION.format(reps=report.reps), "", (out / "aggregate.md").read_text(), "## Figures", ""]
+    methods = NORMALISATION.format(reps=report.reps, last=report.last)
+    which = f"Every line against {report.baseline}." if report.baseline else "Every pair of lines once (P(Y > X) = 1 - P(X > Y))."
+    md += ["## Results per task", "", (out / "results.md").read_text(), "## Comparisons", "", COMPARISONS.format(which=which), "",
+           (out / "comparisons.md").read_text(), "## Aggregate", "", methods, "", (out / "aggregate.md").read_text(), "## Figures", ""]
     md += [f"![{f.stem}]({f.name})" for f in figs]
     if report.screenshot:
         md += ["", f"### The Rerun viewer on {report.screenshot[1]}", "", "![viewer](viewer.png)"]
@@ -425,8 +553,9 @@ def _write_index(report: Report, out: Path) -> None:
     body = ["<h1>klperbench report</h1>"]
     if report.notes:
         body += ["<h2>Completeness</h2><ul>"] + [f"<li>{html.escape(n)}</li>" for n in report.notes] + ["</ul>"]
-    body += ["<h2>Results per task</h2>", _md_table_html(out / "results.md"), "<h2>Aggregate</h2>",
-             f"<p>{html.escape(NORMALISATION.format(reps=report.reps))}</p>", _md_table_html(out / "aggregate.md"), "<h2>Figures</h2>"]
+    body += ["<h2>Results per task</h2>", _md_table_html(out / "results.md"), "<h2>Comparisons</h2>",
+             f"<p>{html.escape(COMPARISONS.format(which=which))}</p>", _md_table_html(out / "comparisons.md"), "<h2>Aggregate</h2>",
+             f"<p>{html.escape(methods)}</p>", _md_table_html(out / "aggregate.md"), "<h2>Figures</h2>"]
     body += [f'<figure><img src="{f.name}" alt="{f.stem}"><figcaption>{f.stem}</figcaption></figure>' for f in figs]
     if report.screenshot:
         body.append(f'<figure><img src="viewer.png" alt="Rerun viewer"><figcaption>The Rerun web viewer on '

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from klperbench import version_line
-from klperbench.report.build import build
+from klperbench.report.build import ReportArgumentError, build
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -19,6 +19,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("-o", "--out", type=Path, help="report folder (default: <first dir>/report)")
     p.add_argument("--bootstrap", type=int, default=2000, help="bootstrap resamples for the intervals (default 2000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
+    p.add_argument("--last", type=int, default=3, help="a run's final return is the mean of its last LAST evaluations (default 3)")
+    p.add_argument("--baseline", metavar="LINE", help="compare every line with this one (a line's label, e.g. 'td3 uniform'); "
+                   "default: every pair of lines")
     p.add_argument("--no-screenshot", action="store_true",
                    help="skip the Rerun web-viewer screenshot (it needs Chromium and Playwright, and about a minute)")
     args = p.parse_args(argv)
@@ -26,9 +29,12 @@ def main(argv: list[str] | None = None) -> None:
     out = args.out or args.dirs[0] / "report"
     if args.bootstrap < 1:
         p.error(f"--bootstrap must be >= 1, got {args.bootstrap}")
+    if args.last < 1:
+        p.error(f"--last must be >= 1 (evaluations averaged into the final return), got {args.last}")
     try:
-        report = build(args.dirs, out, reps=args.bootstrap, seed=args.seed, screenshot=not args.no_screenshot)
-    except (FileNotFoundError, FileExistsError) as e:
+        report = build(args.dirs, out, reps=args.bootstrap, seed=args.seed, screenshot=not args.no_screenshot,
+                       last=args.last, baseline=args.baseline)
+    except (FileNotFoundError, FileExistsError, ReportArgumentError) as e:
         print(f"klperbench-report: error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
     n_runs = sum(len(l.runs) for l in report.lines)

@@ -23,13 +23,19 @@ def save(fig, out: Path, stem: str) -> list[Path]:
     return paths
 
 
-def mean_and_half_std(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Curves on the steps all of them share: (steps, mean, half the std over runs)."""
+def mean_and_interval(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Curves on the steps all of them share: (steps, mean over runs, half-width of the mean's 95%
+    Student t interval, t_{0.975, n-1} s / sqrt(n)); zero width for one run."""
+    from scipy import stats as scipy_stats
+
     common = curves[0][0]
     for s, _ in curves[1:]:
         common = np.intersect1d(common, s)
     stacked = np.stack([v[np.searchsorted(s, common)] for s, v in curves])
-    half = 0.5 * stacked.std(0, ddof=1) if len(curves) > 1 else np.zeros(common.shape)  # sample std over runs
+    n = len(curves)
+    if n < 2:
+        return common, stacked.mean(0), np.zeros(common.shape)
+    half = scipy_stats.t.ppf(0.975, n - 1) * stacked.std(0, ddof=1) / np.sqrt(n)
     return common, stacked.mean(0), half
 
 
@@ -38,7 +44,7 @@ def curve_figure(task: str, series: dict[str, list[tuple[np.ndarray, np.ndarray]
     for label, curves in series.items():
         if not curves:
             continue
-        steps, mean, half = mean_and_half_std(curves)
+        steps, mean, half = mean_and_interval(curves)
         few = steps.size <= FEW_POINTS  # a line of a few points is drawn with markers, one point is visible
         line, = ax.plot(steps, mean, label=f"{label} (n={len(curves)})", marker="o" if few else None, markersize=4)
         ax.fill_between(steps, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
