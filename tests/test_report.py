@@ -68,7 +68,7 @@ def png_size(path: Path) -> tuple[int, int]:
 def test_tables_equal_independent_computations(sweep, tmp_path):
     from scipy import stats as scipy_stats
 
-    report = build([sweep], tmp_path / "report", reps=300, seed=0)
+    report = build([sweep], tmp_path / "report", reps=300, seed=0, normalisation="minmax")
     rows = {(r["task"], r["line"]): r for r in read_csv(tmp_path / "report" / "results.csv")}
     assert len(rows) == 6
     for task in ("hopper", "inverted_pendulum"):
@@ -108,6 +108,40 @@ def test_tables_equal_independent_computations(sweep, tmp_path):
         "CAUTION: the shortest run trained 4000 steps (the paper: 1,000,000); differences this early need not last.",
         "Trained with klperbench 0.1.0, torch 2.13.0 on AMD EPYC 9R14, 2 cores.",
     ]
+
+
+def test_fixed_normalisation_uses_the_stored_scores_and_a_new_line_changes_no_other(sweep, tmp_path):
+    """(x - random) / (reference - random) with the package's table: a collapsing line added to the
+    report leaves every other line's IQM as it was (min-max would rescale them all)."""
+    from klperbench.report.normalise import reference_scores
+
+    before = {a["line"]: a["iqm"] for a in build([sweep], tmp_path / "r1", reps=50).aggregate}
+    minmax_before = {a["line"]: a["iqm"] for a in build([sweep], tmp_path / "r0", reps=50, normalisation="minmax").aggregate}
+    table = reference_scores()
+    for b in ("klper", "per", "uniform"):
+        m = np.column_stack([[(np.mean(curve(t, b, s)[-3:]) - table[t]["random"]) / (table[t]["reference"] - table[t]["random"])
+                              for s in (0, 1, 2)] for t in ("hopper", "inverted_pendulum")])
+        assert before[f"td3 {b}"] == pytest.approx(stats.iqm(m))
+    for seed in (0, 1, 2):
+        make_run(sweep, f"collapse_{seed}", ["env=hopper", "buffer=cer", f"seed={seed}"], [-500.0] * 4)
+        make_run(sweep, f"collapse_ip_{seed}", ["env=inverted_pendulum", "buffer=cer", f"seed={seed}"], [0.0] * 4)
+    after = {a["line"]: a["iqm"] for a in build([sweep], tmp_path / "r2", reps=50).aggregate}
+    assert {k: after[k] for k in before} == before and "td3 cer" in after
+    minmax_after = {a["line"]: a["iqm"] for a in build([sweep], tmp_path / "r3", reps=50, normalisation="minmax").aggregate}
+    assert minmax_after["td3 uniform"] != pytest.approx(minmax_before["td3 uniform"])  # what fixed scores avoid
+    assert "fixed scores stored with klperbench" in (tmp_path / "r2" / "index.md").read_text()
+    assert "hopper: random 16.999, reference 3800 (Gymnasium 1.4" in (tmp_path / "r2" / "index.md").read_text()
+
+
+def test_a_task_without_a_reference_is_left_out_of_the_fixed_aggregate_and_said(tmp_path):
+    root = tmp_path / "runs"
+    for b in ("uniform", "per"):
+        for seed in (0, 1):
+            make_run(root, f"{b}_{seed}", ["env=adroit-door", f"buffer={b}", f"seed={seed}"], curve("hopper", b, seed))
+    report = build([root], tmp_path / "report", reps=50)
+    assert report.aggregate == []
+    assert any("Tasks left out of the aggregate: adroit-door (no stored reference return" in n for n in report.notes)
+    assert len(build([root], tmp_path / "mm", reps=50, normalisation="minmax").aggregate) == 2
 
 
 def test_comparisons_equal_welch_hedges_and_the_power_formula(sweep, tmp_path):
@@ -294,7 +328,7 @@ def current_umask() -> int:
 def test_one_run_report_says_why_there_is_no_aggregate(tmp_path):
     root = tmp_path / "sweep"
     make_run(root, "only", ["env=hopper", "buffer=klper", "seed=0", "train.eval_episodes=1"], [10.0, 48.0], steps=[1000, 2000])
-    report = build([root], tmp_path / "report", reps=50)
+    report = build([root], tmp_path / "report", reps=50, normalisation="minmax")
     assert report.aggregate == [] and report.improvement == []
     text = " ".join(report.notes)
     assert "1 of 1 runs finished, in 1 line (1 task)" in text

@@ -63,7 +63,9 @@ def test_probability_of_improvement_interval():
 def test_area_under_curve_and_normalisation():
     assert stats.area_under_curve(np.array([0, 10, 20]), np.array([0.0, 10.0, 10.0])) == 7.5
     assert stats.area_under_curve(np.array([5]), np.array([3.0])) == 3.0
-    assert stats.min_max_normalise({"a": np.array([1.0, 5.0, 3.0])}) == {"a": (1.0, 5.0)}
+    from klperbench.report import normalise
+
+    assert normalise.ranges("minmax", {"a": np.array([1.0, 5.0, 3.0])}) == ({"a": (1.0, 5.0)}, [])
 
 
 def test_one_run_per_task_has_an_estimate_and_no_interval():

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from klperbench.report import compare, plots, stats, viewer
+from klperbench.report import compare, normalise, plots, stats, viewer
 from klperbench.errors import RecordingError
 from klperbench.logging.read import read_recording
 from klperbench.report.collect import DAMAGED, Line, Run, find_runs, group, label_of
@@ -54,6 +54,8 @@ class Report:
     comparisons: list[dict] = field(default_factory=list)
     last: int = 3  # the final return is the mean of a run's last `last` evaluations
     baseline: str | None = None  # compare every line with this one, not every pair
+    normalise: str = "fixed"  # the aggregate's per-task scale (normalise.METHODS)
+    aggregate_tasks: list[str] = field(default_factory=list)
     screenshot: tuple[Path, str] | None = None  # (png, run name)
     unreadable_recordings: set[Path] = field(default_factory=set)  # left out of curves, screenshot, commands
     unreadable_configs: list[str] = field(default_factory=list)  # runs in no line, each said with its file
@@ -170,9 +172,10 @@ def comparison_rows(lines: list[Line], last: int, baseline: str | None) -> list[
     return rows
 
 
-def score_matrices(lines: list[Line], notes: list[str], last: int = 3) -> tuple[dict[str, np.ndarray], list[str]]:
-    """Per strategy line (label across tasks): a (runs, tasks) matrix of min-max normalised final
-    returns (final_return), over the tasks every label has and the seeds finished on all of those tasks."""
+def score_matrices(lines: list[Line], notes: list[str], last: int = 3, method: str = "fixed") -> tuple[dict[str, np.ndarray], list[str]]:
+    """Per strategy line (label across tasks): a (runs, tasks) matrix of normalised final returns
+    (final_return, normalise.ranges by `method`), over the tasks every label has and the seeds
+    finished on all of those tasks."""
     lines = [l for l in lines if l.finished]
     labels = sorted({l.label for l in lines})
     by = {(l.label, l.task): l for l in lines}
@@ -185,12 +188,13 @@ def score_matrices(lines: list[Line], notes: list[str], last: int = 3) -> tuple[
     if dropped:
         notes.append(f"Tasks left out of the aggregate (not run by every line): {', '.join(dropped)}.")
     finals = {t: np.concatenate([[final_return(r, last) for r in by[(lab, t)].finished] for lab in labels]) for t in tasks}
-    ranges = stats.min_max_normalise(finals)
-    flat = [t for t in tasks if not ranges[t][1] > ranges[t][0]]
+    ranges, said = normalise.ranges(method, finals)
+    notes += said
+    flat = [t for t in tasks if t in ranges and not ranges[t][1] > ranges[t][0]]
     for t in flat:
         notes.append(f"No aggregate score for {t}: all {finals[t].size} of its final returns equal {finals[t][0]:.1f}, so "
                      "(x - min) / (max - min) is 0/0; it is left out of the IQM and P(X > Y).")
-    tasks = [t for t in tasks if t not in flat]
+    tasks = [t for t in tasks if t in ranges and t not in flat]
     if not tasks:
         return {}, []
     matrices = {}
@@ -237,7 +241,7 @@ def diagnostic_curves(line: Line, edges: np.ndarray, report: Report) -> dict[str
 
 
 def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screenshot: bool = False, last: int = 3,
-          baseline: str | None = None) -> Report:
+          baseline: str | None = None, normalisation: str = "fixed") -> Report:
     unreadable: list[str] = []
     runs = find_runs(paths, unreadable)
     if not runs:
@@ -245,13 +249,15 @@ def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screens
         raise FileNotFoundError(f"no run directories (with .hydra/config.yaml) that can be read under {', '.join(map(str, paths))}{why}")
     check_out(out, [r.path for r in runs])  # before anything is written: -o must not name the runs' own folder
     lines = group(runs)
+    if normalisation not in normalise.METHODS:
+        raise ReportArgumentError(f"--normalise {normalisation!r} is not a method; choose one of {', '.join(normalise.METHODS)}")
     labels = sorted({l.label for l in lines})
     if baseline is not None and baseline not in labels:
         raise ReportArgumentError(f"--baseline {baseline!r} is not a line of these runs; the lines are: {', '.join(labels)}")
     out.parent.mkdir(parents=True, exist_ok=True)  # -o docs/new/report: made, so the rename below stays on one filesystem
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a report is for colleagues to read
-    report = Report(out, lines, reps, unreadable_configs=unreadable, last=last, baseline=baseline)
+    report = Report(out, lines, reps, unreadable_configs=unreadable, last=last, baseline=baseline, normalise=normalisation)
     report.damaged_runs = [r.path for r in runs if r.status in DAMAGED]
     _notes_on_completeness(runs, lines, report.notes)
     report.notes += provenance_notes([r for r in runs if r.finished])
@@ -298,7 +304,8 @@ def interval_note(m: np.ndarray) -> str:
 
 def _aggregate(report: Report, reps: int, seed: int) -> None:
     """IQM of every line over the tasks, and P(X > Y) for the report's pairs (`pairs`), with intervals."""
-    matrices, agg_tasks = score_matrices(report.lines, report.notes, report.last)
+    matrices, agg_tasks = score_matrices(report.lines, report.notes, report.last, report.normalise)
+    report.aggregate_tasks = agg_tasks
     single = [lab for lab, m in matrices.items() if m.shape[0] < 2]
     if single:
         report.notes.append(f"CAUTION: {', '.join(single)}: one run per task in the aggregate, so no bootstrap "
@@ -525,8 +532,7 @@ def _rerun_commands(report: Report) -> list[tuple[str, str]]:
 
 
 NORMALISATION = ("Final return: the mean of a run's last {last} evaluations. Spreads (±) are sample standard deviations over seeds (ddof=1); n/a for one seed; "
-                 "the curves' shading is the 95% t-interval of the mean over seeds. Scores for the aggregate are final returns normalised per task by the range of final "
-                 "returns of all runs in this report on that task: (x - min) / (max - min). IQM: interquartile mean "
+                 "the curves' shading is the 95% t-interval of the mean over seeds. {scale} IQM: interquartile mean "
                  "over runs x tasks; intervals: 95% stratified bootstrap (percentile), {reps} resamples. "
                  "P(X > Y): probability that a run of X beats a run of Y on the same task (Mann-Whitney), averaged over tasks. "
                  "An IQM over fewer than 4 scores trims nothing and is the mean; the last column says so, and what the interval covers.")
@@ -541,7 +547,7 @@ def _write_index(report: Report, out: Path) -> None:
     md = ["# klperbench report", ""]
     if report.notes:
         md += ["## Completeness", ""] + [f"- {n}" for n in report.notes] + [""]
-    methods = NORMALISATION.format(reps=report.reps, last=report.last)
+    methods = NORMALISATION.format(reps=report.reps, last=report.last, scale=normalise.describe(report.normalise, report.aggregate_tasks))
     which = f"Every line against {report.baseline}." if report.baseline else "Every pair of lines once (P(Y > X) = 1 - P(X > Y))."
     md += ["## Results per task", "", (out / "results.md").read_text(), "## Comparisons", "", COMPARISONS.format(which=which), "",
            (out / "comparisons.md").read_text(), "## Aggregate", "", methods, "", (out / "aggregate.md").read_text(), "## Figures", ""]

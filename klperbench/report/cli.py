@@ -22,6 +22,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--last", type=int, default=3, help="a run's final return is the mean of its last LAST evaluations (default 3)")
     p.add_argument("--baseline", metavar="LINE", help="compare every line with this one (a line's label, e.g. 'td3 uniform'); "
                    "default: every pair of lines")
+    p.add_argument("--normalise", choices=("fixed", "minmax"), default="fixed",
+                   help="the aggregate's per-task scale: fixed random and reference returns stored with klperbench "
+                   "(default), or the range of this report's runs (minmax)")
     p.add_argument("--no-screenshot", action="store_true",
                    help="skip the Rerun web-viewer screenshot (it needs Chromium and Playwright, and about a minute)")
     args = p.parse_args(argv)
@@ -33,7 +36,7 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"--last must be >= 1 (evaluations averaged into the final return), got {args.last}")
     try:
         report = build(args.dirs, out, reps=args.bootstrap, seed=args.seed, screenshot=not args.no_screenshot,
-                       last=args.last, baseline=args.baseline)
+                       last=args.last, baseline=args.baseline, normalisation=args.normalise)
     except (FileNotFoundError, FileExistsError, ReportArgumentError) as e:
         print(f"klperbench-report: error: {e}", file=sys.stderr)
         raise SystemExit(2) from None

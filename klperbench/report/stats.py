@@ -85,15 +85,6 @@ def probability_of_improvement_with_ci(x, y, reps: int = 2000, seed: int = 0) ->
     return probability_of_improvement(x, y), float(ci.low), float(ci.high)
 
 
-def min_max_normalise(per_task: dict[str, np.ndarray]) -> dict[str, float]:
-    """Per task, the (min, max) of every final return in the report, for (x - min) / (max - min).
-
-    Documented normalisation: there are no standard random/expert reference scores for all offered
-    tasks, so each task is scaled by the range of returns the compared runs reached on it.
-    """
-    return {t: (float(np.min(v)), float(np.max(v))) for t, v in per_task.items()}
-
-
 def area_under_curve(steps: np.ndarray, returns: np.ndarray) -> float:
     """Mean return over the run: the trapezoid integral of the evaluation curve divided by its span."""
     steps, returns = np.asarray(steps, dtype=np.float64), np.asarray(returns, dtype=np.float64)
