@@ -85,7 +85,7 @@ class Member:
         """What the strategy may know at env step `step` (replay/base.py); its policy runs in the run's
         scoring precision (bf16 autocast where that is bf16: `policy`)."""
         return SampleContext(self.policy, self.agent.exploration_std, self.diag_var, step, self.run.train.total_steps,
-                             self.action_scale, getattr(self.agent, "td_errors", None))
+                             self.action_scale, getattr(self.agent, "td_errors", None), self.run.train.start_steps)
 
     @property
     def policy(self):

@@ -194,3 +194,31 @@ def test_bad_action_units():
     c.action_units = "percent"
     with pytest.raises(ConfigError, match="buffer.action_units='percent'; choose one of raw, normalized"):
         KLPER(c, make_storage(10), torch.Generator(), seed=0)
+
+
+def test_candidate_ages_and_warmup_fractions_against_the_insertion_steps():
+    """A 100-row ring written 130 times (one row per env step 0..129): each candidate's mean age and
+    warm-up fraction from the env step each row was stored at, for the chosen and the true median
+    candidate; the median of an even N is the mean of the two middle values, not torch's lower one."""
+    from klperbench.replay.klper import true_median
+
+    storage, stored_at = Storage(100, OBS_DIM, ACT_DIM), np.zeros(100, dtype=np.int64)
+    rng = np.random.default_rng(2)
+    for step in range(130):
+        i = storage.add(rng.normal(size=OBS_DIM), rng.normal(size=ACT_DIM), 0.0, rng.normal(size=OBS_DIM), False)
+        stored_at[i] = step
+    c = SampleContext(lambda s: torch.zeros(s.shape[0], ACT_DIM), torch.full((ACT_DIM,), 0.1),
+                      torch.full((ACT_DIM,), 0.2, dtype=torch.float64), step=129, total_steps=1000, warmup_steps=60)
+    strategy = KLPER(cfg(8), storage, torch.Generator().manual_seed(3), seed=0)
+    draw = torch.Generator().manual_seed(3)
+    batch = strategy.sample(16, c)
+    rows = torch.randint(0, len(storage), (8 * 16,), generator=draw).view(8, 16).numpy()  # the candidates drawn
+    age = (129 - stored_at[rows]).mean(1)
+    warm = (stored_at[rows] < 60).mean(1)
+    chosen = int(np.flatnonzero((rows == batch.indices.numpy()).all(1))[0])
+    info = batch.info
+    assert info["klper/age/selected"].item() == pytest.approx(age[chosen])
+    assert info["klper/age/median"].item() == pytest.approx(np.median(age))
+    assert info["klper/warmup/selected"].item() == pytest.approx(warm[chosen])
+    assert info["klper/warmup/median"].item() == pytest.approx(np.median(warm))
+    assert true_median(torch.tensor([1.0, 2.0, 3.0, 10.0])).item() == 2.5  # torch.median: 2.0

@@ -435,6 +435,9 @@ def test_end_to_end_multirun_then_report(tmp_path):
     assert png_size(out / "kl_inverted_pendulum.png") == (800, 500)
     assert png_size(out / "offpolicy_inverted_pendulum.png") == (800, 500)
     assert png_size(out / "klper_choice_inverted_pendulum.png") == (800, 500)  # KLPER's chosen / median candidate
+    assert png_size(out / "klper_age_inverted_pendulum.png") == (800, 500)  # and its rows' age and warm-up share
+    assert png_size(out / "klper_warmup_inverted_pendulum.png") == (800, 500)
+    assert "comparisons.md" in {f.name for f in out.iterdir()}
     rows = read_csv(out / "results.csv")
     assert sorted(r["line"] for r in rows) == ["td3 klper", "td3 uniform"] and all(r["seeds"] == "2" for r in rows)
     # the four runs' versions and machine, as one note (this one process's versions and CPU)

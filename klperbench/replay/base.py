@@ -50,6 +50,8 @@ class SampleContext:
         measure actions in units of it; None where the caller does not know it (ones are then assumed).
     td_errors: the agent's max_j |Q_j(s, a) - y| of transitions (n rows) -> (n,), without gradients
         (agents/base.py, `td_errors`), or None where the agent declares none.
+    warmup_steps: the run's random-action steps (train.start_steps): the rows stored at env steps below
+        it hold uniform-random actions.
     """
 
     policy: Callable[[torch.Tensor], torch.Tensor]
@@ -59,6 +61,7 @@ class SampleContext:
     total_steps: int
     action_scale: torch.Tensor | None = None
     td_errors: Callable[[Transitions], torch.Tensor] | None = None
+    warmup_steps: int = 0
 
 
 @dataclass

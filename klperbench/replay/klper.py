@@ -111,6 +111,8 @@ class KLPER(Strategy):
             Histogram("klper/candidate_kl", "KL histogram of candidates", "KL quantiles of candidates"),
             Series("klper/selected_kl", "KL of the selected candidate"),
             Series("klper/offpolicy", "Off-policy measure: selected vs median candidate"),
+            Series("klper/age", "Mean age (env steps since stored): selected vs median candidate"),
+            Series("klper/warmup", "Warm-up (random-action) fraction: selected vs median candidate"),
         ]
 
     def units(self, ctx: SampleContext) -> torch.Tensor | None:
@@ -154,10 +156,28 @@ class KLPER(Strategy):
         info = {"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen]}
         if ctx.exploration_std is not None:  # an agent that declares none has no off-policy measure
             offpolicy = offpolicy_measure(a_dot, ctx.exploration_std)  # (N,): was the chosen one more off-policy?
-            info.update({"klper/offpolicy/selected": offpolicy[chosen], "klper/offpolicy/median": offpolicy.median()})
+            info.update({"klper/offpolicy/selected": offpolicy[chosen], "klper/offpolicy/median": true_median(offpolicy)})
+        info.update(candidate_ages(self.storage, idx.view(n, b), chosen, ctx))
         # the chosen rows' policy actions for the loop's KL diagnostic: a copy, since the loop keeps it
         # until a flush, and a view would keep all N candidates' actions alive under it
         return Batch(indices=indices, info=info, data=data, policy_actions=actions.view(n, b, -1)[chosen].clone())
+
+
+def true_median(x: torch.Tensor) -> torch.Tensor:
+    """The median of a 1-D tensor, the mean of the two middle values for even n (torch.median returns
+    the lower one: the 4th of 8 candidates, which would alone put a random pick above it)."""
+    return torch.quantile(x.double(), 0.5).to(x.dtype)
+
+
+def candidate_ages(storage, idx: torch.Tensor, chosen: torch.Tensor, ctx: SampleContext) -> dict[str, torch.Tensor]:
+    """What separates candidates besides their off-policy measure: each one's mean age (env steps since
+    its rows were stored) and the fraction of its rows stored during the random warm-up (env step <
+    warmup_steps), for the chosen candidate and the median over the N. idx: (N, b) rows."""
+    ages = storage.ages(idx).double()  # the row stored at env step s has age ctx.step - s
+    warm = (ctx.step - ages < ctx.warmup_steps).double()
+    age, warmup = ages.mean(1), warm.mean(1)
+    return {"klper/age/selected": age[chosen], "klper/age/median": true_median(age),
+            "klper/warmup/selected": warmup[chosen], "klper/warmup/median": true_median(warmup)}
 
 
 class KLPERTrueNoise(KLPER):

@@ -114,6 +114,11 @@ class Storage:
         d = self._data
         return Transitions(*(gathered[k] if k in gathered else d[k].index_select(0, indices) for k in _FIELDS))
 
+    def ages(self, indices: torch.Tensor) -> torch.Tensor:
+        """How many rows were added after each of `indices`: 0 for the newest row. With one row per env
+        step, a row of age a was stored a env steps before the newest."""
+        return (self.ptr - 1 - indices) % self.capacity
+
     def newest_indices(self, n: int) -> torch.Tensor:
         """Row indices of the `n` most recent transitions, oldest first."""
         n = min(n, self.size)

@@ -216,7 +216,8 @@ def score_matrices(lines: list[Line], notes: list[str], last: int = 3, method: s
     return matrices, tasks
 
 
-DIAGNOSTICS = ("kl/trained_batch", "offpolicy/trained_batch", "klper/offpolicy/selected", "klper/offpolicy/median")
+DIAGNOSTICS = ("kl/trained_batch", "offpolicy/trained_batch", "klper/offpolicy/selected", "klper/offpolicy/median",
+               "klper/age/selected", "klper/age/median", "klper/warmup/selected", "klper/warmup/median")
 
 
 def diagnostic_curves(line: Line, edges: np.ndarray, report: Report) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
@@ -342,18 +343,41 @@ def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) 
                                  f"{task}: chosen candidate / median of the N (below 1: less off-policy)")
         fig.axes[0].axhline(1.0, color="grey", linewidth=0.8, linestyle="--")
         report.figures += plots.save(fig, tmp, f"klper_choice_{_slug(task)}")
+    # what else the choice reflects (issue 38's confound): the chosen candidate's age and warm-up share
+    age = {label: choice_ratio(d["klper/age/selected"], d["klper/age/median"]) for label, d in diagnostics.items()}
+    if any(age.values()):
+        fig = plots.curve_figure(task, age, "mean age of the rows: chosen / median candidate",
+                                 f"{task}: age of the chosen candidate / median of the N (below 1: newer data)")
+        fig.axes[0].axhline(1.0, color="grey", linewidth=0.8, linestyle="--")
+        report.figures += plots.save(fig, tmp, f"klper_age_{_slug(task)}")
+    warm = {label: choice_difference(d["klper/warmup/selected"], d["klper/warmup/median"]) for label, d in diagnostics.items()}
+    if any(warm.values()):
+        fig = plots.curve_figure(task, warm, "warm-up fraction: chosen - median candidate",
+                                 f"{task}: random-action (warm-up) rows, chosen candidate minus the median (below 0: fewer)")
+        fig.axes[0].axhline(0.0, color="grey", linewidth=0.8, linestyle="--")
+        report.figures += plots.save(fig, tmp, f"klper_warmup_{_slug(task)}")
     for param in ("buffer.n_candidates", "buffer.sigma"):
         _ablation(report, task_lines, task, param, tmp)
 
 
-def choice_ratio(selected: list, median: list) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per run, binned off-policy measure of the chosen candidate over the candidates' median."""
+def _paired(selected: list, median: list, op) -> list[tuple[np.ndarray, np.ndarray]]:
     out = []
     for (s_steps, s_vals), (m_steps, m_vals) in zip(selected, median):
         common, i, j = np.intersect1d(s_steps, m_steps, return_indices=True)
         if common.size:
-            out.append((common, s_vals[i] / m_vals[j]))
+            out.append((common, op(s_vals[i], m_vals[j])))
     return out
+
+
+def choice_ratio(selected: list, median: list) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per run, a binned measure of the chosen candidate over the candidates' median, on common bins."""
+    return _paired(selected, median, np.divide)
+
+
+def choice_difference(selected: list, median: list) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per run, a binned measure of the chosen candidate minus the candidates' median (for fractions,
+    whose median can be 0)."""
+    return _paired(selected, median, np.subtract)
 
 
 def _viewer_screenshot(report: Report, out: Path) -> None:
