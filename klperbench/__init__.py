@@ -17,7 +17,22 @@ def library_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             return "not installed"
 
-    return {"klperbench": __version__, "python": platform.python_version(), **{d: version(d) for d in LIBRARIES}}
+    return {"klperbench": __version__, "python": platform.python_version(), **{d: version(d) for d in LIBRARIES},
+            **plugin_versions()}
+
+
+def plugin_versions() -> dict[str, str]:
+    """{"plugin <distribution>": version} of every installed package other than klperbench that declares
+    strategies or agents (its code can be in a run, and a report says which version trained it)."""
+    from importlib import metadata
+
+    out = {}
+    for group in ("klperbench.strategies", "klperbench.agents"):
+        for ep in metadata.entry_points(group=group):
+            dist = getattr(ep, "dist", None)
+            if dist is not None and dist.metadata["Name"] != "klperbench":
+                out[f"plugin {dist.metadata['Name']}"] = dist.version
+    return dict(sorted(out.items()))
 
 
 def version_line() -> str:

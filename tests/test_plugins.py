@@ -52,6 +52,8 @@ def test_example_plugin_trains_through_the_command_line(plugin_site, tmp_path):
     runs = sorted(tmp_path.glob("outputs/multirun/*/*/status.json"))
     assert len(runs) == 2
     assert all('"finished"' in p.read_text() for p in runs)
+    # the plugin's version is part of each run's provenance (and so of every report over it)
+    assert all(json.loads(p.read_text())["versions"]["plugin klperbench-recent"] == "0.1.0" for p in runs)
     from klperbench.logging.read import read_recording
 
     windows = sorted(read_recording(p.parent / "recording.rrd").scalars["recent/window"][1].max() for p in runs)

@@ -575,3 +575,12 @@ def test_provenance_notes_say_what_the_runs_were_trained_with_and_where_they_dif
         "1 of 2 finished runs recorded no versions or machine (trained before klperbench wrote them into status.json).",
         "Trained with klperbench 0.1.0, torch 2.13.0 on AMD EPYC 9R14, 2 cores."]
     assert provenance_notes([]) == []
+
+
+def test_each_line_says_its_precision_versions_and_machine(sweep, tmp_path):
+    make_run(sweep, "bf16_0", ["env=hopper", "buffer=uniform", "seed=0", "precision=bf16"], curve("hopper", "uniform", 0))
+    build([sweep], tmp_path / "report", reps=50)
+    text = (tmp_path / "report" / "provenance.md").read_text()
+    assert "| hopper | td3 uniform precision=fp32 | fp32 (3 runs) | klperbench 0.1.0, torch 2.13.0 (3 runs) | AMD EPYC 9R14, 2 cores (3 runs) |" in text
+    assert "| hopper | td3 uniform precision=bf16 | bf16 (1 run) |" in text
+    assert "## What each line was trained with" in (tmp_path / "report" / "index.md").read_text()

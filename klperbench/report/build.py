@@ -4,6 +4,7 @@ Output (self-contained; paths inside are relative):
     index.md, index.html      everything below, with the figures inline
     results.md, results.csv   per task and line: seeds, final return (the mean of the last k evaluations)
                                mean +- std with its t-interval, AUC after the warm-up mean +- std
+    provenance.md             per line: its precision, klperbench / torch / plugin versions, machines
     comparisons.md, .csv      per task, every pair of lines (or each against --baseline): the difference
                                of means with its Welch interval, Hedges' g, P(X > Y), and the power the
                                seeds give (minimum detectable difference, seeds for 10% and 20%)
@@ -36,7 +37,7 @@ from klperbench.errors import RecordingError
 from klperbench.logging.read import read_recording
 from klperbench.report.collect import DAMAGED, Line, Run, find_runs, group, label_of
 from klperbench.report.folder import check_out, mark
-from klperbench.report.provenance import provenance_notes
+from klperbench.report.provenance import line_provenance, provenance_notes
 
 log = logging.getLogger("klperbench.report")
 
@@ -495,6 +496,9 @@ def _write_tables(report: Report, out: Path) -> None:
                   f"[{_fmt(r['final_ci_low'])}, {_fmt(r['final_ci_high'])}] | "
                   f"{_fmt(r['auc_mean'])} ± {_fmt(r['auc_std'])} | {r['steps']} | {r['incomplete']} |")
     (out / "results.md").write_text("\n".join(md) + "\n")
+    prov = ["| task | line | precision | versions | machine |", "|---|---|---|---|---|"]
+    prov += [f"| {r['task']} | {r['line']} | {r['precision']} | {r['versions']} | {r['machine']} |" for r in line_provenance(report.lines)]
+    (out / "provenance.md").write_text("\n".join(prov) + "\n")
     _write_comparisons(report, out)
     agg = ["| line | runs x tasks | IQM [95% CI] | mean | what the interval is |", "|---|---|---|---|---|"]
     for a in report.aggregate:
@@ -573,7 +577,8 @@ def _write_index(report: Report, out: Path) -> None:
         md += ["## Completeness", ""] + [f"- {n}" for n in report.notes] + [""]
     methods = NORMALISATION.format(reps=report.reps, last=report.last, scale=normalise.describe(report.normalise, report.aggregate_tasks))
     which = f"Every line against {report.baseline}." if report.baseline else "Every pair of lines once (P(Y > X) = 1 - P(X > Y))."
-    md += ["## Results per task", "", (out / "results.md").read_text(), "## Comparisons", "", COMPARISONS.format(which=which), "",
+    md += ["## Results per task", "", (out / "results.md").read_text(), "## What each line was trained with", "",
+           (out / "provenance.md").read_text(), "## Comparisons", "", COMPARISONS.format(which=which), "",
            (out / "comparisons.md").read_text(), "## Aggregate", "", methods, "", (out / "aggregate.md").read_text(), "## Figures", ""]
     md += [f"![{f.stem}]({f.name})" for f in figs]
     if report.screenshot:
@@ -583,7 +588,8 @@ def _write_index(report: Report, out: Path) -> None:
     body = ["<h1>klperbench report</h1>"]
     if report.notes:
         body += ["<h2>Completeness</h2><ul>"] + [f"<li>{html.escape(n)}</li>" for n in report.notes] + ["</ul>"]
-    body += ["<h2>Results per task</h2>", _md_table_html(out / "results.md"), "<h2>Comparisons</h2>",
+    body += ["<h2>Results per task</h2>", _md_table_html(out / "results.md"), "<h2>What each line was trained with</h2>",
+             _md_table_html(out / "provenance.md"), "<h2>Comparisons</h2>",
              f"<p>{html.escape(COMPARISONS.format(which=which))}</p>", _md_table_html(out / "comparisons.md"), "<h2>Aggregate</h2>",
              f"<p>{html.escape(methods)}</p>", _md_table_html(out / "aggregate.md"), "<h2>Figures</h2>"]
     body += [f'<figure><img src="{f.name}" alt="{f.stem}"><figcaption>{f.stem}</figcaption></figure>' for f in figs]

@@ -47,3 +47,21 @@ def provenance_notes(runs: list[Run]) -> list[str]:
     if len(machines) > 1:
         notes.append(f"The runs come from {len(machines)} machines: {_counted(machines)}; steps/s compare only within one.")
     return notes
+
+
+def line_provenance(lines) -> list[dict]:
+    """Per line: the precision its runs trained in, the klperbench and torch versions (and any plugin's),
+    and the CPUs, each value with its run count where the runs differ."""
+    rows = []
+    for line in lines:
+        done = line.finished
+        if not done:
+            continue
+        versions = Counter(", ".join(f"{k} {v}" for k, v in r.provenance.get("versions", {}).items()
+                                     if k in ("klperbench", "torch") or k.startswith("plugin ")) or "not recorded" for r in done)
+        rows.append({"task": line.task, "line": line.label,
+                     "precision": _counted(Counter(str(r.config.get("precision", "fp32")) for r in done)),
+                     "versions": _counted(versions),
+                     "machine": _counted(Counter(_machine(r.provenance["machine"]) if "machine" in r.provenance else "not recorded"
+                                                 for r in done))})
+    return rows
