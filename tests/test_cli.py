@@ -265,7 +265,7 @@ PREFLIGHT = [
     # a preset, budget or reference that does not exist: while their groups were `optional` in
     # conf/config.yaml, Hydra skipped the missing option and the command trained the default run
     (["experiment=paper_td33"], "unknown experiment 'paper_td33': did you mean experiment=paper_td3? "
-     "valid choices: ablation_n, ablation_sigma, baselines_td3, dmc, paper_ddpg, paper_td3, study_td3", None),
+     "valid choices: ablation_n, ablation_sigma, baselines_td3, claim_klper, dmc, paper_ddpg, paper_td3, study_td3", None),
     (["budget=laptp"], "unknown budget 'laptp': did you mean budget=laptop? valid choices: laptop", None),
     (["klper_reference=sigma_0.3"], "unknown klper_reference 'sigma_0.3': did you mean klper_reference=sigma_0.5? "
      "valid choices: sigma_0.01, sigma_0.05, sigma_0.1, sigma_0.2, sigma_0.5, true_noise", None),

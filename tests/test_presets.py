@@ -67,3 +67,21 @@ def test_a_preset_runs_from_the_command_line(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     runs = sorted(tmp_path.glob("outputs/multirun/ablation_sigma/*/*/status.json"))
     assert len(runs) == 2 and all('"finished"' in p.read_text() for p in runs)
+
+
+def test_the_preregistered_claim_preset_is_the_docs_design(compose):
+    """docs/preregistration.md: TD3, the paper's six tasks, KLPER against PER, LAP and uniform, 10 seeds,
+    1M steps, evaluation every 5,000 steps over 10 episodes; and the power plan it cites."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    cfg, params = sweep_params(compose, "experiment=claim_klper")
+    assert params == {"env": PAPER_TASKS, "buffer": "klper,per,lap,uniform", "seed": "range(0,10)"}
+    assert (cfg.agent.name, cfg.train.total_steps, cfg.train.eval_every, cfg.train.eval_episodes) == ("td3", 1_000_000, 5000, 10)
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "benchmarks" / "power_plan.py")], capture_output=True, text=True, check=True)
+    doc = (root / "docs" / "preregistration.md").read_text()
+    for line in r.stdout.splitlines()[:12]:  # the plan printed in the doc is the script's, as it runs today
+        assert line in doc, line
+    assert "plan: 10 seeds per arm" in r.stdout and "240 runs" in r.stdout

@@ -97,6 +97,15 @@ def test_tables_equal_independent_computations(sweep, tmp_path):
     x = np.column_stack([norm["hopper"][0], norm["inverted_pendulum"][0]])
     y = np.column_stack([norm["hopper"][2], norm["inverted_pendulum"][2]])
     assert poi[("td3 klper", "td3 uniform")] == pytest.approx(stats.probability_of_improvement(x, y))
+    from scipy import stats as scipy_stats
+
+    row = next(p for p in report.improvement if (p["x"], p["y"]) == ("td3 klper", "td3 uniform"))
+    welch = scipy_stats.ttest_ind(x.mean(1), y.mean(1), equal_var=False)  # each seed's mean normalised score
+    assert row["difference"] == pytest.approx(x.mean() - y.mean()) and row["welch_p"] == pytest.approx(welch.pvalue)
+    assert (row["difference_low"], row["difference_high"]) == pytest.approx(tuple(welch.confidence_interval(0.95)))
+    from klperbench.report.compare import holm
+
+    assert [p["holm_p"] for p in report.improvement] == pytest.approx(holm([p["welch_p"] for p in report.improvement]))
     # every pair once, whatever the strategies (a report without KLPER compares too)
     assert set(poi) == {("td3 klper", "td3 per"), ("td3 klper", "td3 uniform"), ("td3 per", "td3 uniform")}
     assert report.notes == [

@@ -115,3 +115,12 @@ def test_minimum_detectable_difference_has_its_power_by_simulation():
     assert rejected.mean() == pytest.approx(0.8, abs=0.025)
     assert compare.seeds_needed(1.0, mdd) == 8  # the same formula, inverted
     assert compare.seeds_needed(float("nan"), 1.0) is None
+
+
+def test_holm_adjusts_as_written_out():
+    """Holm: sort p ascending, multiply the k-th smallest by (m - k + 1), keep the running maximum, cap at 1."""
+    from klperbench.report import compare
+
+    assert compare.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert compare.holm([0.5, 0.001]) == pytest.approx([0.5, 0.002])
+    assert compare.holm([0.9, 0.8]) == pytest.approx([1.0, 1.0])  # 2 x 0.8 capped at 1, then the running maximum

@@ -319,7 +319,13 @@ def _aggregate(report: Report, reps: int, seed: int) -> None:
     chosen = pairs(sorted(matrices), report.baseline) if report.baseline is None or report.baseline in matrices else []
     for x, y in chosen:
         p, lo, hi = stats.probability_of_improvement_with_ci(matrices[x], matrices[y], reps=reps, seed=seed)
-        report.improvement.append({"x": x, "y": y, "p": p, "ci_low": lo, "ci_high": hi, "tasks": len(agg_tasks)})
+        ex, ey = matrices[x].mean(1), matrices[y].mean(1)  # per seed: the mean normalised score over the tasks
+        d, d_lo, d_hi = compare.welch_difference(ex, ey)
+        report.improvement.append({"x": x, "y": y, "p": p, "ci_low": lo, "ci_high": hi, "tasks": len(agg_tasks),
+                                   "difference": d, "difference_low": d_lo, "difference_high": d_hi,
+                                   "welch_p": compare.welch_p_value(ex, ey)})
+    for row, adjusted in zip(report.improvement, compare.holm([r["welch_p"] for r in report.improvement])):
+        row["holm_p"] = adjusted
 
 
 def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) -> None:
@@ -504,9 +510,11 @@ def _write_tables(report: Report, out: Path) -> None:
     for a in report.aggregate:
         agg.append(f"| {a['line']} | {a['runs']} x {a['tasks']} | {a['iqm']:.3f} {_interval(a)} | {a['mean']:.3f} | {a['note'] or '-'} |")
     if report.improvement:
-        agg += ["", "| X | Y | tasks | P(X > Y) [95% CI] |", "|---|---|---|---|"]
+        agg += ["", "| X | Y | tasks | P(X > Y) [95% CI] | X - Y, mean normalised score [Welch 95% CI] | Welch p | Holm p |",
+                "|---|---|---|---|---|---|---|"]
         for p in report.improvement:
-            agg.append(f"| {p['x']} | {p['y']} | {p['tasks']} | {p['p']:.3f} {_interval(p)} |")
+            agg.append(f"| {p['x']} | {p['y']} | {p['tasks']} | {p['p']:.3f} {_interval(p)} | {_fmt(p['difference'], 3)} "
+                       f"[{_fmt(p['difference_low'], 3)}, {_fmt(p['difference_high'], 3)}] | {_fmt(p['welch_p'], 4)} | {_fmt(p['holm_p'], 4)} |")
     (out / "aggregate.md").write_text("\n".join(agg) + "\n")
     with open(out / "aggregate.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -515,6 +523,8 @@ def _write_tables(report: Report, out: Path) -> None:
             w.writerow(["iqm", a["line"], "", a["runs"], a["tasks"], a["iqm"], a["ci_low"], a["ci_high"]])
         for p in report.improvement:
             w.writerow(["probability_of_improvement", p["x"], p["y"], "", p["tasks"], p["p"], p["ci_low"], p["ci_high"]])
+            w.writerow(["difference_of_mean_normalised_score", p["x"], p["y"], "", p["tasks"], p["difference"],
+                        p["difference_low"], p["difference_high"]])
 
 
 def _seeds(n: int | None) -> str:
@@ -563,7 +573,9 @@ NORMALISATION = ("Final return: the mean of a run's last {last} evaluations. Spr
                  "the curves' shading is the 95% t-interval of the mean over seeds. {scale} IQM: interquartile mean "
                  "over runs x tasks; intervals: 95% stratified bootstrap (percentile), {reps} resamples. "
                  "P(X > Y): probability that a run of X beats a run of Y on the same task (Mann-Whitney), averaged over tasks. "
-                 "An IQM over fewer than 4 scores trims nothing and is the mean; the last column says so, and what the interval covers.")
+                 "An IQM over fewer than 4 scores trims nothing and is the mean; the last column says so, and what the interval covers. "
+                 "X - Y: the difference of each seed's mean normalised score over the tasks, with Welch's interval and "
+                 "p-value; Holm p: adjusted over this table's comparisons (familywise 5% where below 0.05).")
 
 
 def _write_index(report: Report, out: Path) -> None:

@@ -44,6 +44,24 @@ def welch_difference(x, y, confidence: float = 0.95) -> tuple[float, float, floa
     return d, float(ci.low), float(ci.high)
 
 
+def welch_p_value(x, y) -> float:
+    """The two-sided Welch t-test's p-value for mean(x) = mean(y); nan below two values a side."""
+    x, y = _arrays(x, y)
+    if min(x.size, y.size) < 2 or (x.std() == 0 and y.std() == 0):
+        return float("nan")
+    return float(scipy_stats.ttest_ind(x, y, equal_var=False).pvalue)
+
+
+def holm(p_values: list[float]) -> list[float]:
+    """Holm-Bonferroni adjusted p-values (reject where adjusted < alpha: familywise error <= alpha)."""
+    order = sorted(range(len(p_values)), key=lambda i: p_values[i])
+    adjusted, running = [float("nan")] * len(p_values), 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(p_values) - rank) * p_values[i]))
+        adjusted[i] = running
+    return adjusted
+
+
 def pooled_std(x, y) -> float:
     """sqrt(((n-1) s_x^2 + (m-1) s_y^2) / (n + m - 2)); nan below two values a side."""
     x, y = _arrays(x, y)
