@@ -12,6 +12,11 @@ defaults:
   # after experiment: ablation_sigma's control arms (uniform, klper_random) replace its buffer=klper
   - klper_reference: null  # ablation_sigma's options (conf/klper_reference)
   - budget: null  # budget=laptop: the small form of any preset
+  # Multiruns (-m) train their jobs as ensembles over the machine's cores (klperbench/ensemble.py): in
+  # fp32 a member's run is its solo run bit for bit whatever its group (tests/test_ensemble.py), and the
+  # mission sweep runs at about 1.3x one job per core under joblib (README, "Speed"). A single run is
+  # unchanged. hydra/launcher=basic (one job after another), joblib, slurm or ray still choose another.
+  - override hydra/launcher: ensemble
 
 seed: 0
 device: cpu

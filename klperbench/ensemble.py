@@ -17,6 +17,7 @@ Killed groups, preemption, requeue and Ctrl-C: groups.py.
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 
 from hydra.core.hydra_config import HydraConfig
@@ -63,6 +64,7 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
              "; ".join(f"{len(g)} x {g[0][0].agent.name} on {g[0][0].env.name}" for g in planned))
     dirs = [[run_dir for _, run_dir in g] for g in planned]
     threads = int(jobs[0][0].threads or 1)
+    started = time.perf_counter()
     if cluster == "ray":
         run_on_ray(dirs, launcher.options, threads)
     elif cluster:
@@ -72,4 +74,19 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
     for ret, (_, run_dir) in zip(returns, jobs):
         ret.return_value = (read_status(run_dir) or {}).get("final_eval_return")
         ret.status = JobStatus.COMPLETED
+    if not cluster:
+        log.info("ensemble launcher: %s", sweep_rate([run_dir for _, run_dir in jobs], time.perf_counter() - started))
     return returns
+
+
+def sweep_rate(run_dirs: list[Path], seconds: float) -> str:
+    """The sweep's env steps/s over all its groups: the steps its runs trained in this launch (from
+    their status.json: total or reached, less where a resume began) over the launch's wall time."""
+    steps, since = 0, time.time() - seconds
+    for d in run_dirs:
+        status = Path(d) / "status.json"
+        if not status.exists() or status.stat().st_mtime < since:  # finished before this launch: skipped, not trained
+            continue
+        s = read_status(d) or {}
+        steps += int(s.get("env_step") or 0) - int(s.get("resumed_from") or 0)
+    return f"{len(run_dirs)} jobs, {steps} env steps trained in {seconds:.0f} s: {steps / max(seconds, 1e-9):.1f} env steps/s for the sweep"

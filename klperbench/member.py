@@ -203,7 +203,7 @@ def critic_loss_of(strategies: list, failed: dict):
         return None
 
     def per_sample(errors: torch.Tensor) -> torch.Tensor:
-        rows = []
+        rows = []  # the default rows are placeholders: the agent takes those members' plain loss (`custom`)
         for k, s in enumerate(strategies):
             if not custom_critic_loss(s):
                 rows.append(errors[k].pow(2).sum(0))
@@ -215,6 +215,7 @@ def critic_loss_of(strategies: list, failed: dict):
                 rows.append(torch.zeros_like(errors[k][0]).detach())
         return torch.stack(rows)
 
+    per_sample.custom = [custom_critic_loss(s) for s in strategies]  # agents/base.py, critic_loss
     return per_sample
 
 

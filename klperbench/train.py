@@ -113,6 +113,7 @@ class Trainer:
         if slow:
             log.warning(slow)
         self.step = 0
+        self.members_now = len(runs)  # members still training together (the group's env steps/s is K x a member's)
 
     # the (first) run's parts, for scripts and tests
     member = property(lambda self: self.runs[0].member)
@@ -273,6 +274,7 @@ class Trainer:
         train = live[0].run_cfg.train
         for step in range(live[0].out.first_step, train.total_steps):
             self.step = step
+            self.members_now = len(group.members)
             results = rl_step(group, step)
             done = step + 1
             for r in list(live):
@@ -349,9 +351,11 @@ class Trainer:
         sps = (done - out.steps_at_flush) / max(now - out.t_flush, 1e-9)
         out.metrics.record(done, {"perf/steps_per_second": sps})
         out.metrics.flush()
-        out.progress.update(done, sps)
+        k = self.members_now
+        out.progress.update(done, sps, group=(k, k * sps) if k > 1 else None)
         write_status(r.run_dir, status="running", env_step=done, total_steps=r.run_cfg.train.total_steps,
-                     steps_per_second=sps, last_eval=last_eval(out.result.evaluations), resumed_from=out.result.resumed_from)
+                     steps_per_second=sps, group_steps_per_second=k * sps, members_together=k,
+                     last_eval=last_eval(out.result.evaluations), resumed_from=out.result.resumed_from)
         out.t_flush, out.steps_at_flush = now, done
         every_s = r.run_cfg.train.checkpoint_every_minutes * 60.0
         out.checkpoint_time_due = every_s > 0 and now - out.t_checkpoint >= every_s  # read per flush, not per step
@@ -380,6 +384,7 @@ class Trainer:
             r.run_dir, status="finished", env_step=total, total_steps=total,
             final_eval_return=result.evaluations[-1]["return_mean"], last_eval=last_eval(result.evaluations),
             steps_per_second=result.steps_per_second, torch_threads=torch.get_num_threads(),
+            group_steps_per_second=result.steps_per_second * self.members_now,  # the members training at the end
             recording=str(result.recording), resumed_from=result.resumed_from, members_together=len(self.runs),
         )
         shutil.rmtree(checkpoint.checkpoint_dir(r.run_dir), ignore_errors=True)  # only a run in progress needs them

@@ -112,3 +112,30 @@ def test_a_run_never_imports_torch_dynamo():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_a_members_slice_steps_as_it_would_alone_whatever_the_stack():
+    """Issue 39: the fused kernel rounds a tensor's SIMD tail differently from its body, so one call over
+    stacked (K, n) parameters gave member 0 other bits than its solo run (K = 1) for n = 3 or 17 within a
+    few steps. per_member=True steps such slices as tensors of their own: member 0 equals its run alone."""
+    import torch
+
+    from klperbench.agents.adam import Adam
+
+    for n in (3, 17, 48, 256):
+        g = torch.Generator().manual_seed(n)
+        alone = torch.randn(1, n, generator=g).requires_grad_()
+        stacked = torch.cat([alone.detach(), torch.randn(4, n, generator=g)]).requires_grad_()
+        solo_opt, stack_opt, plain_opt = Adam([alone], lr=1e-3), Adam([stacked], lr=1e-3, per_member=True), None
+        plain = stacked.detach().clone().requires_grad_()
+        plain_opt = Adam([plain], lr=1e-3)  # one call over the stack: what it was
+        differed = False
+        for _ in range(100):
+            grad = torch.randn(5, n, generator=g) * 0.01
+            alone.grad, stacked.grad, plain.grad = grad[:1].clone(), grad.clone(), grad.clone()
+            solo_opt.step(), stack_opt.step(), plain_opt.step()
+            assert torch.equal(stacked.detach()[0], alone.detach()[0]), n
+            assert torch.equal(stack_opt.state[stacked]["exp_avg_sq"][0], solo_opt.state[alone]["exp_avg_sq"][0]), n
+            differed |= not torch.equal(plain_opt.state[plain]["exp_avg_sq"][0], solo_opt.state[alone]["exp_avg_sq"][0])
+        if n in (3, 17):
+            assert differed, n  # the kernel's tail does round differently here: the test can fail

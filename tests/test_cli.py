@@ -48,9 +48,10 @@ def job_dirs(root: Path) -> list[Path]:
 def test_mission_multirun_three_strategies_two_seeds(tmp_path):
     r = klperbench_cli(["-m", "buffer=klper,per,uniform", "seed=0-1", *TINY], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
-    # the default (basic) launcher trains them one by one on one core: said once, before they start
-    idle = "klperbench: note: the basic launcher trains these 6 jobs one after another with 1 torch thread(s) each"
-    assert r.stderr.count(idle) == (1 if (os.cpu_count() or 1) >= 2 else 0), r.stderr[:2000]
+    # the default launcher for -m is the ensemble launcher: the jobs train in groups over the cores, and
+    # the log says the groups' and the sweep's env steps/s; no note about idle cores
+    assert "klperbench: note:" not in r.stderr, r.stderr[:2000]
+    assert "ensemble launcher: 6 jobs in" in r.stderr + r.stdout and "env steps/s for the sweep" in r.stderr + r.stdout
     dirs = job_dirs(tmp_path)
     # the summary: every line's final return over its seeds, and what to run next
     summary = r.stdout[r.stdout.index("klperbench: sweep "):].splitlines()

@@ -380,6 +380,41 @@ def test_stacked_noise_is_each_members_solo_draw():
         assert torch.equal(drawn[k], torch.randn((5, ACT), generator=g) * std)
 
 
+def recorded_series(run_dir) -> dict:
+    from klperbench.logging.read import read_recording
+
+    return {name: (list(steps), list(values)) for name, (steps, values) in read_recording(run_dir / "recording.rrd").scalars.items()
+            if not name.startswith("perf/")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agent", ["td3", "sac"])
+def test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_1_3_and_8(compose, tmp_path, agent):
+    """Issue 39: a member's numbers do not depend on its group. Eight jobs of every kind of strategy
+    (its own sampling, loss, scoring pass or nothing) train solo, as one group of 8, and three of them
+    as a group of 3, in fp32 at one thread: every member's eval.csv and every recorded series (the
+    losses, Q values, KL diagnostics, priorities) equal its solo run's bit for bit. What made them
+    differ: the one-output layer's matmul for K = 1 (stack.stacked_linear), the fused Adam kernel's
+    vector tail (adam.py, per_member), and the per-sample loss form of LAP's companions (base.critic_loss)."""
+    from klperbench.train import Trainer
+
+    base = ["env=inverted_pendulum", f"agent={agent}", "train.total_steps=600", "train.start_steps=200", "train.eval_every=300",
+            "train.eval_episodes=2", "agent.batch_size=64", "agent.hidden=[64,64]", "log.progress=none", "threads=1"]
+    jobs = ["uniform", "per", "klper", "lap", "pal", "laber", "ere", "cer"]
+    cfgs = [compose([*base, f"buffer={b}", f"seed={i}"]) for i, b in enumerate(jobs)]
+    solo = [Trainer(c, tmp_path / f"solo_{b}").run() for c, b in zip(cfgs, jobs)]
+    assert all(r.error is None for r in solo)
+    groups = {8: list(range(8)), 3: [1, 2, 5], 1: [3]}
+    for size, members in groups.items():
+        results = Trainer.group([(cfgs[i], tmp_path / f"g{size}_{jobs[i]}") for i in members]).run_all()
+        for i, r in zip(members, results):
+            assert r.error is None, (size, jobs[i], r.error)
+            alone, member = tmp_path / f"solo_{jobs[i]}", tmp_path / f"g{size}_{jobs[i]}"
+            assert (member / "eval.csv").read_text() == (alone / "eval.csv").read_text(), (size, jobs[i])
+            assert recorded_series(member) == recorded_series(alone), (size, jobs[i])
+    assert len({(tmp_path / f"solo_{b}" / "eval.csv").read_text() for b in jobs}) > 1  # the runs did differ
+
+
 @pytest.mark.parametrize("agent", ["td3", "sac"])
 def test_fp64_ensemble_reproduces_the_solo_runs(compose, tmp_path, agent):
     """uniform, PER and KLPER members of one InvertedPendulum-v5 ensemble, in float64, give exactly
@@ -860,13 +895,27 @@ def test_a_sweep_that_would_leave_cores_idle_gets_a_note_naming_the_launchers_th
     from klperbench import preflight
 
     monkeypatch.setattr(preflight.os, "cpu_count", lambda: cores)
-    argv = ["-m", "env=inverted_pendulum", "buffer=uniform,per", "seed=0,1", *extra]
+    named = any(e.startswith("hydra/launcher=") for e in extra)  # the basic launcher, asked for, where none is named
+    argv = ["-m", "env=inverted_pendulum", "buffer=uniform,per", "seed=0,1", *([] if named else ["hydra/launcher=basic"]), *extra]
     assert preflight.check_command(argv) == (1 if "seed=0" in extra else 4)
     err = capsys.readouterr().err
     if note is None:
         assert err == ""
     else:
         assert err.startswith("klperbench: note: ") and note in err and err.count("\n") == 1, err
+
+
+def test_a_multirun_as_typed_takes_the_ensemble_launcher_and_gets_no_note(compose, monkeypatch, capsys):
+    """Issue 39: the project's config makes the ensemble launcher the default for -m, so the mission
+    command as typed groups its jobs over the cores; nothing idles, so nothing is said."""
+    from klperbench import preflight
+
+    monkeypatch.setattr(preflight.os, "cpu_count", lambda: 2)
+    assert preflight.check_command(["-m", "env=walker2d", "buffer=klper,per,uniform", "seed=range(0,5)"]) == 15
+    assert capsys.readouterr().err == ""
+    cfg = compose(["buffer=uniform"], return_hydra_config=True)
+    assert cfg.hydra.launcher._target_.endswith("EnsembleLauncher")
+    assert compose(["buffer=uniform", "hydra/launcher=basic"], return_hydra_config=True).hydra.launcher._target_.endswith("BasicLauncher")
 
 
 @pytest.mark.parametrize("finished, note", [
@@ -884,7 +933,7 @@ def test_the_idle_core_note_counts_only_the_jobs_left_to_train(compose, monkeypa
         (tmp_path / f"{i}_run").mkdir()
         (tmp_path / f"{i}_run" / "status.json").write_text(json.dumps({"status": status}))
     (tmp_path / "9_fresh").mkdir()
-    argv = ["-m", "env=inverted_pendulum", "buffer=uniform,per", "seed=0,1", f"hydra.sweep.dir={tmp_path}"]
+    argv = ["-m", "env=inverted_pendulum", "buffer=uniform,per", "seed=0,1", "hydra/launcher=basic", f"hydra.sweep.dir={tmp_path}"]
     assert preflight.check_command(argv) == 4
     err = capsys.readouterr().err
     if note is None:

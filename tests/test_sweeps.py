@@ -28,7 +28,7 @@ def status(d: Path) -> dict:
 @pytest.mark.parametrize("launcher", ["basic", "joblib"])
 def test_failed_and_killed_jobs_do_not_take_the_sweep_down(tmp_path, launcher):
     sweep = tmp_path / "sweep"
-    extra = [] if launcher == "basic" else ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
+    extra = ["hydra/launcher=basic"] if launcher == "basic" else ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
     # Job 1 is killed outright (SIGKILL at step 300); job 2 is refused when its env is made
     # (CartPole-v1 has Discrete actions: a problem only making the env reveals, so it is the job's
     # own failure, not the command's; a bad value the preflight can see refuses the whole sweep).
@@ -62,7 +62,7 @@ def test_failed_and_killed_jobs_do_not_take_the_sweep_down(tmp_path, launcher):
 @pytest.fixture(scope="module")
 def basic_sweep(tmp_path_factory):
     sweep = tmp_path_factory.mktemp("basic") / "sweep"
-    r = klperbench_cli(["-m", "buffer=uniform,per", *SMALL, f"hydra.sweep.dir={sweep}"], cwd=sweep.parent)
+    r = klperbench_cli(["-m", "buffer=uniform,per", *SMALL, "hydra/launcher=basic", f"hydra.sweep.dir={sweep}"], cwd=sweep.parent)
     assert r.returncode == 0, r.stderr[-3000:]
     tables = {k: (d / "eval.csv").read_text() for k, d in job_dirs(sweep).items()}
     assert sorted(tables) == ["0", "1"] and all(len(t.splitlines()) == 4 for t in tables.values())  # header, 0, 300, 600

@@ -30,8 +30,13 @@ class Adam:
     """Adam over `params` (one param group), stepped by the fused kernel where the device has one."""
 
     def __init__(self, params: list[torch.Tensor], lr: float = 1e-3, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8, weight_decay: float = 0.0):
+                 eps: float = 1e-8, weight_decay: float = 0.0, per_member: bool = False):
         params = list(params)
+        # Stacked parameters (K, ...): step each member's slice as a tensor of its own. The fused kernel
+        # computes a tensor's vector body and its last few elements (the tail past a multiple of the
+        # SIMD width) with different roundings (fused multiply-adds in the body), so a member's Adam
+        # state depended on where its elements fell in the stacked tensor, i.e. on K (issue 39).
+        self.per_member = per_member
         if not params:
             raise ValueError("Adam got an empty parameter list")
         self.fused = all(p.device.type in FUSED_DEVICES and p.dtype in (torch.float32, torch.float64) for p in params)
@@ -69,8 +74,10 @@ class Adam:
         steps = [s["step"] for s in states]
         if self.fused and with_grad:
             torch._foreach_add_(steps, 1)
-            torch._fused_adam_(with_grad, [p.grad for p in with_grad], [s["exp_avg"] for s in states],
-                               [s["exp_avg_sq"] for s in states], [], steps, amsgrad=False, lr=lr, beta1=beta1,
+            tensors = [with_grad, [p.grad for p in with_grad], [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states]]
+            if self.per_member and with_grad[0].shape[0] > 1:  # one member: its tensors are whole already
+                tensors, steps = member_slices(tensors, steps)
+            torch._fused_adam_(*tensors, [], steps, amsgrad=False, lr=lr, beta1=beta1,
                                beta2=beta2, weight_decay=wd, eps=eps, maximize=False)
         else:
             for p, s in zip(with_grad, states):
@@ -86,6 +93,22 @@ class Adam:
                   for g in self.param_groups]
         state = sorted((index[id(p)], dict(s)) for p, s in self.state.items() if s)
         return {"state": dict(state), "param_groups": groups}
+
+
+# A member whose slice holds a multiple of this many elements starts and ends on a SIMD boundary in the
+# stacked tensor (up to 16 float32 lanes, unrolled up to 4 times), so the kernel computes it as alone.
+WHOLE_CHUNKS = 64
+
+
+def member_slices(tensors: list[list[torch.Tensor]], steps: list[torch.Tensor]):
+    """The fused kernel's tensor lists with each stacked (K, ...) tensor whose member slices would not
+    start and end on a SIMD boundary (a bias of 3, a Q head's 1) split into its K slices (each member's
+    step tensor repeated for them); the others stay whole, which costs the kernel nothing (issue 39:
+    splitting all of them doubled the Adam step, benchmarks/group_independence_cost.py)."""
+    params = tensors[0]
+    split = [p.shape[0] > 1 and p[0].numel() % WHOLE_CHUNKS != 0 for p in params]
+    out = [[piece for t, cut in zip(ts, split) for piece in (t.unbind(0) if cut else (t,))] for ts in tensors]
+    return out, [step for p, step, cut in zip(params, steps, split) for _ in range(p.shape[0] if cut else 1)]
 
 
 def _adam_update(p, g, m, v, t: float, lr: float, beta1: float, beta2: float, eps: float, wd: float) -> None:

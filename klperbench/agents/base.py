@@ -175,8 +175,17 @@ def critic_loss(preds: list[torch.Tensor], target: torch.Tensor, weights: torch.
     `per_sample`, member.critic_loss_of), mean_i w_i l_i with l = per_sample(errors (K, C, b)) (K, b)."""
     if per_sample is None:
         return sum(weighted_mse(q, target, weights) for q in preds)
+    custom = getattr(per_sample, "custom", None)  # per member: has its strategy a loss of its own (member.critic_loss_of)
+    plain = None if custom is None or all(custom) else sum(weighted_mse(q, target, weights) for q in preds)
     loss = per_sample(torch.stack([q - target for q in preds], dim=1))
-    return loss.mean(-1) if weights is None else (weights * loss).mean(-1)
+    own = loss.mean(-1) if weights is None else (weights * loss).mean(-1)
+    if plain is None:
+        return own
+    # Members whose strategy has no loss of its own take the plain form, as in their solo runs: the
+    # per-sample form sums in another order (mean_i sum_j against sum_j mean_i), so their losses,
+    # and the runs, would depend on having a LAP or PAL member beside them (issue 39). The unselected
+    # form gets an exact zero gradient.
+    return torch.where(torch.tensor(custom, device=own.device), own, plain)
 
 
 class Agent:

@@ -71,12 +71,15 @@ def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) ->
     """x_k W_k^T + b_k for every member k: x (K, n, in), weight W^T (K, in, out) (a view of the
     stored W where the layer is narrow, `stack_parameter`), bias (K, out) -> (K, n, out).
 
-    A one-output layer (a critic's Q head) of several members is a product and a sum over `in`: the
-    batched matmul with one output column took 5-6x as long, forward and backward (K = 8, 256 states:
-    1.10 against 0.36 ms; AMD EPYC, MKL). One member keeps the matmul (0.10 against 0.13 ms), and so
-    does a pass under autocast (a one-action actor's bf16 ranking pass), whose matmul accumulates in
-    fp32 where the product would round every term to bf16."""
-    if weight.shape[-1] == 1 and x.shape[0] > 1 and not torch.is_autocast_enabled(x.device.type):
+    A one-output layer (a critic's Q head) is a product and a sum over `in`, for any K: the batched
+    matmul with one output column took 5-6x as long, forward and backward (K = 8, 256 states: 1.10
+    against 0.36 ms; AMD EPYC, MKL), and MKL computes that column for one member (K = 1) in another
+    order than for several, so a member's Q values, and its whole run, depended on its group's size
+    (issue 39). The product and sum give member k the same bits whatever K (tests/test_ensemble.py); a
+    solo run pays about 0.03 ms per head (0.13 against 0.10 ms). A pass under autocast (a one-action
+    actor's bf16 ranking pass) keeps the matmul, which accumulates in fp32 where the product would
+    round every term to bf16."""
+    if weight.shape[-1] == 1 and not torch.is_autocast_enabled(x.device.type):
         return (x * weight.transpose(-1, -2)).sum(-1, keepdim=True) + bias.unsqueeze(-2)
     return torch.baddbmm(bias.unsqueeze(-2), x, weight)
 
@@ -290,7 +293,8 @@ class Stack:
         self.optimizer_modules = {name: modules for name, (modules, _, _) in optimizers.items()}
         self.transposed = {name: [t for m in modules for t in self.modules[m].transposed] for name, (modules, _, _) in optimizers.items()}
         self.optimizers = {
-            name: Adam([p for m in modules for p in self.modules[m].params], lr=lr, weight_decay=wd)  # L2, as Lillicrap et al.
+            # L2 as Lillicrap et al.; per member, so that a member's steps do not depend on K (adam.py)
+            name: Adam([p for m in modules for p in self.modules[m].params], lr=lr, weight_decay=wd, per_member=True)
             for name, (modules, lr, wd) in optimizers.items()
         }
         for name, (modules, _, _) in optimizers.items():

@@ -15,6 +15,8 @@ log = logging.getLogger("klperbench")
 
 
 LINE = "%s: step %d/%d, %.0f steps/s, last eval return %s"
+# a member of a group makes one env step per group step: its steps/s is the group's divided by K
+GROUP_LINE = "%s: step %d/%d, %.0f steps/s (its group of %d: %.0f env steps/s), last eval return %s"
 
 
 def to_log_files(msg: str, *args) -> None:
@@ -59,8 +61,9 @@ class Progress:
                 ncols=None if sized else 100, nrows=None if sized else 20,
             )
 
-    def update(self, step: int, steps_per_second: float) -> None:
-        """Called at each flush with the number of steps done."""
+    def update(self, step: int, steps_per_second: float, group: tuple[int, float] | None = None) -> None:
+        """Called at each flush with the number of steps done; `group`: (K, the group's env steps/s)
+        where the run trains in a group of K > 1."""
         if self._bar is not None:
             self._bar.update(step - self._last_step)
             if self.last_return is not None:
@@ -68,11 +71,12 @@ class Progress:
         now = time.perf_counter()
         if self.mode != "none" and (now - self._last_line >= self.every_s or step >= self.total):
             ret = "n/a" if self.last_return is None else f"{self.last_return:.2f}"
-            args = (self.label, step, self.total, steps_per_second, ret)
+            line, args = (LINE, (self.label, step, self.total, steps_per_second, ret)) if group is None else \
+                (GROUP_LINE, (self.label, step, self.total, steps_per_second, *group, ret))
             if self._bar is None:
-                log.info(LINE, *args)
+                log.info(line, *args)
             else:
-                to_log_files(LINE, *args)
+                to_log_files(line, *args)
             self._last_line = now
         self._last_step = step
 
