@@ -7,7 +7,8 @@ The same jobs (klper, per, uniform x `--seeds` seeds: 15 by default, `--agent` (
 back to back on this machine:
 
     joblib       hydra/launcher=joblib n_jobs=<cores>, one torch thread per job (the baseline)
-    ensemble     hydra/launcher=ensemble, the jobs dealt to <cores> groups run at once, one thread each
+    as typed     no launcher named: the default for -m, the ensemble launcher, the jobs dealt to <cores>
+                 groups run at once, one thread each
     ensemble-1   hydra/launcher=ensemble, one group of all jobs, <cores> threads
     ... and the ensemble arms again with precision=bf16 where the CPU has bf16 instructions, and
     the first ensemble arm once more in fp32 with scoring_precision=bf16 (KLPER's scoring pass alone
@@ -76,8 +77,9 @@ def main() -> None:
     print(f"CPU: {cpu_model()} ({cores} cores); {jobs} {args.agent} jobs of {args.env}, {args.start} random + {args.steps} training steps", flush=True)
     arms = [
         ("joblib, 1 thread per job", ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={cores}"], []),
-        (f"ensemble, {cores} groups of <= {per_group} at once, 1 thread each",
-         ["hydra/launcher=ensemble", f"hydra.launcher.max_members={per_group}", f"hydra.launcher.groups_at_once={cores}"], []),
+        # the mission command as a user types it: no launcher named, so the project's default (the
+        # ensemble launcher with its own grouping: a task's jobs dealt to one group per core)
+        (f"as typed (the default ensemble launcher: {cores} groups of <= {per_group}, 1 thread each)", [], []),
         (f"ensemble, 1 group of {jobs}, {cores} threads", ["hydra/launcher=ensemble", f"hydra.launcher.max_members={jobs}"], [f"threads={cores}"]),
     ]
     bf16 = cpu_has_bf16() and not args.no_bf16
@@ -87,7 +89,7 @@ def main() -> None:
         precisions["bf16"] = ["precision=bf16"]
     figures = []
     for name, launcher, extra in [*arms, arms[0]]:
-        for precision, overrides in precisions.items() if name.startswith("ensemble") else [("fp32", [])]:
+        for precision, overrides in precisions.items() if not name.startswith("joblib") else [("fp32", [])]:
             if "scoring" in precision and name != arms[1][0]:
                 continue
             figures.append((name, precision, sweep(args, launcher, [*extra, *overrides])))

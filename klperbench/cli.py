@@ -24,6 +24,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from klperbench import help, preflight, registry, rundir, sweep, train, version_line
+from klperbench.compose import find_own_launcher
 from klperbench.errors import KlperbenchError
 from klperbench.overrides import expand_resume, flags_first, rewrite_exact_integers, rewrite_seed_ranges
 from klperbench.preemption import EXIT_INTERRUPTED, Preempted
@@ -34,19 +35,7 @@ def register() -> None:
     resolver of the help text; make the ensemble launcher findable."""
     help.register_resolver()
     registry.register_configs()
-    _find_own_launcher()
-
-
-def _find_own_launcher() -> None:
-    """Hydra loads launchers from the namespace package hydra_plugins by listing its directories. A
-    wheel puts hydra_plugins/klperbench_ensemble_launcher into site-packages; an editable install
-    (pip install -e .) maps it through an import hook that this listing does not see, so the
-    checkout's directory is added to the namespace's path (hydra/launcher=ensemble, ensemble.py)."""
-    import hydra_plugins
-
-    own = Path(__file__).resolve().parent.parent / "hydra_plugins"
-    if (own / "klperbench_ensemble_launcher").is_dir() and str(own) not in list(hydra_plugins.__path__):
-        hydra_plugins.__path__.append(str(own))
+    find_own_launcher()
 
 
 @hydra.main(version_base="1.3", config_path="pkg://klperbench.conf", config_name="config")
