@@ -13,8 +13,8 @@ Arms, each a whole run in this process, alternated over `--repeats` rounds, the 
                  there, KLPER once more in fp32 with scoring_precision=bf16 (only its scoring pass in bf16)
     sb3          stable-baselines3's TD3 with the same hyperparameters
 The figure is training-phase env steps per second: `--steps` steps after `--start` random ones,
-timed from the first update to the last (klperbench: its recorded perf/steps_per_second over the
-flushes inside the training phase). Ratios are printed against the minimal loop and against SB3
+timed from the first update to the last for every arm (klperbench: the flush windows of 500 steps
+that tile the training phase, their recorded durations summed, the final evaluation outside them). Ratios are printed against the minimal loop and against SB3
 (both fp32), and KLPER/uniform and PER/uniform within each precision (KLPER with bf16 scoring
 against fp32 uniform).
 """
@@ -95,8 +95,9 @@ def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: i
     from klperbench.logging.read import read_recording
     from klperbench.train import Trainer
 
-    overrides = [f"env={env_name}", f"buffer={strategy}", f"train.total_steps={start + steps}", f"train.start_steps={start}",
-                 f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
+    # 500 steps past the window: the run's last step evaluates, which the other arms' windows do not hold
+    overrides = [f"env={env_name}", f"buffer={strategy}", f"train.total_steps={start + steps + 500}", f"train.start_steps={start}",
+                 f"train.eval_every={start + steps + 500}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
                  f"seed={seed}", f"precision={precision}", f"threads={threads}", *extra]  # the Trainer sets torch's threads
     deterministic, fill = torch.are_deterministic_algorithms_enabled(), torch.utils.deterministic.fill_uninitialized_memory
     try:
@@ -106,7 +107,10 @@ def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: i
     finally:  # the Trainer turns torch's deterministic mode on (`deterministic`); the arms after it run as they ship
         torch.use_deterministic_algorithms(deterministic)
         torch.utils.deterministic.fill_uninitialized_memory = fill
-    return float(np.median(sps[(at > start + 500) & (at < start + steps)]))
+    # the whole training phase, as the other arms are timed: every flush window in (start, start + steps]
+    # (500 steps each, its recorded rate 500 / seconds), so the rate is the windows' harmonic mean
+    window = (at > start) & (at <= start + steps)
+    return float(window.sum() / np.sum(1.0 / sps[window]))
 
 
 def sb3(env_id: str, steps: int, start: int, seed: int) -> float:
@@ -119,7 +123,7 @@ def sb3(env_id: str, steps: int, start: int, seed: int) -> float:
     scale = env.action_space.high
     model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=start + steps, learning_starts=start, batch_size=256,
                 tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_delay=2, target_policy_noise=0.2,
-                target_noise_clip=0.5, action_noise=NormalActionNoise(np.zeros_like(scale), 0.1 * scale),
+                target_noise_clip=0.5, action_noise=NormalActionNoise(np.zeros_like(scale), 0.1 * np.ones_like(scale)),  # SB3's normalised units
                 policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
     marks = {}
 
@@ -152,6 +156,9 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-bf16", action="store_true", help="skip the precision=bf16 arms")
     args = p.parse_args()
+    if args.start % 500 or args.steps % 500 or args.steps < 500:
+        p.error(f"--start and --steps must be multiples of 500 (klperbench's flush windows tile the training phase), "
+                f"got {args.start} and {args.steps}")
     sys.path.insert(0, str(Path(__file__).parent))
     from machine import cpu_model
 

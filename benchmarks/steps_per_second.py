@@ -3,8 +3,9 @@
     python benchmarks/steps_per_second.py [--steps 3000] [--repeats 3] [--threads 1]
 
 Each run fills the storage with `--start` random steps, then trains for `--steps` steps; the figure
-is training steps per second (the median over flushes of the recorded perf/steps_per_second, then the
-median over repeats). All strategies run in this one process, back to back, on the same machine.
+is training steps per second over the whole training phase (klperbench's recorded flush windows,
+the final evaluation outside them), the median over `--repeats` rounds in which the strategies take
+turns. All run in this one process on the same machine.
 A second part times the replay machinery alone, each against a baseline run in the same process:
 the vectorised sum tree against a per-sample Python loop, and batched KLPER scoring against a Python
 loop over candidates with torch.distributions.
@@ -26,9 +27,9 @@ def training_throughput(strategy: str, steps: int, start: int, threads: int, see
     from klperbench.logging.read import read_recording
     from klperbench.train import Trainer
 
-    overrides = [
-        "env=hopper", f"buffer={strategy}", f"train.total_steps={start + steps}", f"train.start_steps={start}",
-        f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
+    overrides = [  # 500 steps past the window: the last step evaluates, outside it
+        "env=hopper", f"buffer={strategy}", f"train.total_steps={start + steps + 500}", f"train.start_steps={start}",
+        f"train.eval_every={start + steps + 500}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
         f"threads={threads}", f"seed={seed}",
     ]
     if strategy == "klper":
@@ -36,9 +37,10 @@ def training_throughput(strategy: str, steps: int, start: int, threads: int, see
     with tempfile.TemporaryDirectory() as d:
         result = Trainer(compose(overrides), d).run()
         steps_at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
-    # flushes wholly inside the training phase, excluding the last (it includes the evaluation)
-    training = sps[(steps_at > start + 500) & (steps_at < start + steps)]
-    return float(np.median(training))
+    # the whole training phase: the 500-step flush windows that tile (start, start + steps], their
+    # durations (500 / recorded rate) summed, so the rate is their harmonic mean
+    window = (steps_at > start) & (steps_at <= start + steps)
+    return float(window.sum() / np.sum(1.0 / sps[window]))
 
 
 def sumtree_benchmark(capacity: int = 1_000_000, batch: int = 256, seconds: float = 2.0) -> tuple[float, float]:
@@ -127,11 +129,13 @@ def main() -> None:
 
     print(f"CPU: {cpu_model()}")
     print(f"TD3 on Hopper-v5, {args.steps} training steps, {args.threads} thread(s), median of {args.repeats}")
-    results = {}
-    for strategy in ("uniform", "per", "klper"):
-        runs = [training_throughput(strategy, args.steps, args.start, args.threads, seed) for seed in range(args.repeats)]
-        results[strategy] = statistics.median(runs)
-        print(f"  {strategy:8s} {results[strategy]:7.1f} steps/s  (runs: {', '.join(f'{r:.1f}' for r in runs)})", flush=True)
+    results, runs = {}, {s: [] for s in ("uniform", "per", "klper")}
+    for seed in range(args.repeats):  # the arms alternate, round by round: a drifting machine tilts none of them
+        for strategy in runs:
+            runs[strategy].append(training_throughput(strategy, args.steps, args.start, args.threads, seed))
+    for strategy, figures in runs.items():
+        results[strategy] = statistics.median(figures)
+        print(f"  {strategy:8s} {results[strategy]:7.1f} steps/s  (runs: {', '.join(f'{r:.1f}' for r in figures)})", flush=True)
     print("| strategy | steps/s | ratio to uniform |")
     print("|---|---|---|")
     for strategy, sps in results.items():
