@@ -344,25 +344,14 @@ def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) 
         fig = plots.curve_figure(task, offpolicy, "mean A_dot^2 / exploration variance",
                                  f"{task}: off-policy measure of the trained batches (1: on-policy; binned per evaluation)")
         report.figures += plots.save(fig, tmp, f"offpolicy_{_slug(task)}")
-    choice = {label: choice_ratio(d["klper/offpolicy/selected"], d["klper/offpolicy/median"]) for label, d in diagnostics.items()}
-    if any(choice.values()):  # KLPER-family lines: was the trained candidate more or less off-policy than a typical one?
-        fig = plots.curve_figure(task, choice, "off-policy measure: chosen / median candidate",
-                                 f"{task}: chosen candidate / median of the N (below 1: less off-policy)")
-        fig.axes[0].axhline(1.0, color="grey", linewidth=0.8, linestyle="--")
-        report.figures += plots.save(fig, tmp, f"klper_choice_{_slug(task)}")
-    # what else the choice reflects (issue 38's confound): the chosen candidate's age and warm-up share
-    age = {label: choice_ratio(d["klper/age/selected"], d["klper/age/median"]) for label, d in diagnostics.items()}
-    if any(age.values()):
-        fig = plots.curve_figure(task, age, "mean age of the rows: chosen / median candidate",
-                                 f"{task}: age of the chosen candidate / median of the N (below 1: newer data)")
-        fig.axes[0].axhline(1.0, color="grey", linewidth=0.8, linestyle="--")
-        report.figures += plots.save(fig, tmp, f"klper_age_{_slug(task)}")
-    warm = {label: choice_difference(d["klper/warmup/selected"], d["klper/warmup/median"]) for label, d in diagnostics.items()}
-    if any(warm.values()):
-        fig = plots.curve_figure(task, warm, "warm-up fraction: chosen - median candidate",
-                                 f"{task}: random-action (warm-up) rows, chosen candidate minus the median (below 0: fewer)")
-        fig.axes[0].axhline(0.0, color="grey", linewidth=0.8, linestyle="--")
-        report.figures += plots.save(fig, tmp, f"klper_warmup_{_slug(task)}")
+    # KLPER-family lines: was the trained candidate more or less off-policy than a typical one, and what
+    # else the choice reflects (issue 38's confound): its rows' age and warm-up share
+    for key, stem, combine, ylabel, title, level in CHOICE_FIGURES:
+        curves = {label: combine(d[f"{key}/selected"], d[f"{key}/median"]) for label, d in diagnostics.items()}
+        if any(curves.values()):
+            fig = plots.curve_figure(task, curves, ylabel, f"{task}: {title}")
+            fig.axes[0].axhline(level, color="grey", linewidth=0.8, linestyle="--")
+            report.figures += plots.save(fig, tmp, f"{stem}_{_slug(task)}")
     for param in ("buffer.n_candidates", "buffer.sigma"):
         _ablation(report, task_lines, task, param, tmp)
 
@@ -385,6 +374,17 @@ def choice_difference(selected: list, median: list) -> list[tuple[np.ndarray, np
     """Per run, a binned measure of the chosen candidate minus the candidates' median (for fractions,
     whose median can be 0)."""
     return _paired(selected, median, np.subtract)
+
+
+# (recorded key, figure stem, chosen against median, y label, title, the level of "no difference")
+CHOICE_FIGURES = (
+    ("klper/offpolicy", "klper_choice", choice_ratio, "off-policy measure: chosen / median candidate",
+     "chosen candidate / median of the N (below 1: less off-policy)", 1.0),
+    ("klper/age", "klper_age", choice_ratio, "mean age of the rows: chosen / median candidate",
+     "age of the chosen candidate / median of the N (below 1: newer data)", 1.0),
+    ("klper/warmup", "klper_warmup", choice_difference, "warm-up fraction: chosen - median candidate",
+     "random-action (warm-up) rows, chosen candidate minus the median (below 0: fewer)", 0.0),
+)
 
 
 def _viewer_screenshot(report: Report, out: Path) -> None:
