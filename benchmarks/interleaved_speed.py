@@ -49,13 +49,13 @@ PASS_ONLY = "klper_pass_only"  # the bound arm (module doc)
 
 def first_candidate(strategy, proposal, actions, ctx):
     """`choose` of the klper_pass_only arm: candidate 0 of KLPER's N, taken without scoring any.
-    A_dot (Eq. 10) of its b rows goes to the loop as KLPER's does, for the trained-batch diagnostic."""
+    The policy's actions on its b rows go to the loop as KLPER's do, for the trained-batch diagnostic."""
     from klperbench.replay.base import Batch
 
     p = proposal.payload
     b, idx, stored = p["b"], p["idx"], p["stored_actions"]
     data = strategy.storage.get(idx[:b], obs=proposal.states[:b], action=stored[:b])
-    return Batch(indices=idx[:b], info={}, kl=None, data=data, a_dot=actions[:b] - stored[:b])
+    return Batch(indices=idx[:b], info={}, data=data, policy_actions=actions[:b].clone())
 
 
 def trainer_for(cfgs: list, run_dir: Path, pass_only: bool):

@@ -24,7 +24,6 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from klperbench import help, preflight, registry, rundir, sweep, train, version_line
-from klperbench.compose import find_own_launcher
 from klperbench.errors import KlperbenchError
 from klperbench.overrides import expand_resume, flags_first, rewrite_exact_integers, rewrite_seed_ranges
 from klperbench.preemption import EXIT_INTERRUPTED, Preempted
@@ -35,7 +34,6 @@ def register() -> None:
     resolver of the help text; make the ensemble launcher findable."""
     help.register_resolver()
     registry.register_configs()
-    find_own_launcher()
 
 
 @hydra.main(version_base="1.3", config_path="pkg://klperbench.conf", config_name="config")

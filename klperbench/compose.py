@@ -10,8 +10,6 @@ entry point first, as anything calling `hydra.compose` must.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from hydra import compose as hydra_compose
 from hydra import initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
@@ -21,23 +19,9 @@ from klperbench import help, registry
 from klperbench.overrides import rewrite_exact_integers, rewrite_seed_ranges
 
 
-def find_own_launcher() -> None:
-    """Hydra loads launchers from the namespace package hydra_plugins by listing its directories. A
-    wheel puts hydra_plugins/klperbench_ensemble_launcher into site-packages; an editable install
-    (pip install -e .) maps it through an import hook that this listing does not see, so the
-    checkout's directory is added to the namespace's path (hydra/launcher=ensemble, the project's
-    default launcher for multiruns, which every composition must find)."""
-    import hydra_plugins
-
-    own = Path(__file__).resolve().parent.parent / "hydra_plugins"
-    if (own / "klperbench_ensemble_launcher").is_dir() and str(own) not in list(hydra_plugins.__path__):
-        hydra_plugins.__path__.append(str(own))
-
-
 def compose(overrides: list[str] | None = None, return_hydra_config: bool = False) -> DictConfig:
     help.register_resolver()
     registry.register_configs()
-    find_own_launcher()
     if GlobalHydra.instance().is_initialized():
         GlobalHydra.instance().clear()
     with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):

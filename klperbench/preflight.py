@@ -415,10 +415,10 @@ def check_job(cfg: DictConfig) -> None:
     check_schema(cfg, agent.cls.Config if usable(agent) else None, strategy.cls.Config if usable(strategy) else None,
                  registry.option_configs())
     check_numbers(cfg)
-    check_precision(str(cfg.precision), resolve_device(str(cfg.device)), cfg.get("scoring_precision"))
-    if usable(agent):
+    if usable(agent):  # what the agent cannot do at all comes before what this machine cannot do
         agent.cls.check_config(OmegaConf.to_object(cfg.agent))  # typed, as the run will hand it over
         check_agent_supports(agent, cfg)
+    check_precision(str(cfg.precision), resolve_device(str(cfg.device)), cfg.get("scoring_precision"))
     if usable(strategy) and (usable(agent) or not klper_default_keys(cfg)):  # a broken agent fails its own job
         check_klper_defaults(cfg)
         strategy.cls.check_config(OmegaConf.to_object(cfg.buffer))

@@ -16,6 +16,7 @@ import dataclasses
 import inspect
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
+from pathlib import Path
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
@@ -134,6 +135,19 @@ def get(kind: str, name: str) -> type:
     return entry.cls
 
 
+def find_own_launcher() -> None:
+    """Hydra loads launchers from the namespace package hydra_plugins by listing its directories. A
+    wheel puts hydra_plugins/klperbench_ensemble_launcher into site-packages; an editable install
+    (pip install -e .) maps it through an import hook that this listing does not see, so the
+    checkout's directory is added to the namespace's path. Every composition needs it: the ensemble
+    launcher is the project's default for multiruns (conf/config.yaml)."""
+    import hydra_plugins
+
+    own = Path(__file__).resolve().parent.parent / "hydra_plugins"
+    if (own / "klperbench_ensemble_launcher").is_dir() and str(own) not in list(hydra_plugins.__path__):
+        hydra_plugins.__path__.append(str(own))
+
+
 def register_configs() -> None:
     """Store every entry's Config as a Hydra config option; call before `hydra.compose` or the main.
 
@@ -143,6 +157,7 @@ def register_configs() -> None:
     preflight and main both call it) until `discover(refresh=True)` finds the entries anew.
     """
     global _stored
+    find_own_launcher()
     entries = discover()
     if _stored is entries:
         return

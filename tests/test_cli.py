@@ -269,7 +269,7 @@ PREFLIGHT = [
      "valid choices: ablation_n, ablation_sigma, baselines_td3, claim_klper, dmc, paper_ddpg, paper_td3, study_td3", None),
     (["budget=laptp"], "unknown budget 'laptp': did you mean budget=laptop? valid choices: laptop", None),
     (["klper_reference=sigma_0.3"], "unknown klper_reference 'sigma_0.3': did you mean klper_reference=sigma_0.5? "
-     "valid choices: sigma_0.01, sigma_0.05, sigma_0.1, sigma_0.2, sigma_0.5, true_noise", None),
+     "valid choices: control_klper_random, control_uniform, sigma_0.01, sigma_0.04, sigma_0.05, sigma_0.1, sigma_0.2, sigma_0.5, true_noise", None),
     (["-m", "experiment=ablation_n,abltion_sigma"], "unknown experiment 'abltion_sigma': did you mean experiment=ablation_sigma?", None),
     # jobs sharing a directory: the second was refused there and the sweep still ended "1 of 1 jobs finished", exit 0
     (["-m", "seed=0,1", "hydra.sweep.subdir=same"], "hydra.sweep.subdir=same puts sweep jobs 0 and 1 into one directory (same); "
@@ -286,9 +286,9 @@ PREFLIGHT = [
     (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.groups_at_once=0"],
      "hydra.launcher.groups_at_once must be an integer >= 1 or null (automatic), got 0", None),
     # a launcher option under a launcher that lacks it names the launcher that has it, '+' or not
-    (["-m", "seed=0,1", "hydra.launcher.max_members=8"],
+    (["-m", "seed=0,1", "hydra/launcher=basic", "hydra.launcher.max_members=8"],
      "unknown key hydra.launcher.max_members: did you mean hydra/launcher=ensemble (it has max_members)? the basic launcher has no options", None),
-    (["-m", "seed=0,1", "+hydra.launcher.max_members=8"],
+    (["-m", "seed=0,1", "hydra/launcher=basic", "+hydra.launcher.max_members=8"],
      "unknown key hydra.launcher.max_members: did you mean hydra/launcher=ensemble (it has max_members)? the basic launcher has no options", None),
     (["-m", "seed=0,1", "hydra/launcher=joblib", "+hydra.launcher.max_members=8"],
      "did you mean hydra/launcher=ensemble (it has max_members)? the joblib launcher has n_jobs, backend,", None),

@@ -69,7 +69,8 @@ def test_second_ctrl_c_stops_at_once(tmp_path):
 @pytest.mark.slow
 def test_ctrl_c_stops_a_sweep_and_resume_finishes_it(tmp_path):
     sweep = tmp_path / "sweep"
-    r = run_in_session(["-m", "buffer=uniform,per", *RUN, f"hydra.sweep.dir={sweep}"], tmp_path,
+    # the basic launcher: one job after another (the ensemble launcher's Ctrl-C is tests/test_ensemble.py's)
+    r = run_in_session(["-m", "buffer=uniform,per", *RUN, "hydra/launcher=basic", f"hydra.sweep.dir={sweep}"], tmp_path,
                        fault="ctrl-c:step@700/in=_uniform_")
     assert r.returncode == 130, r.stderr[-3000:]
     (job,) = [d for d in sweep.iterdir() if d.is_dir()]  # the sweep stopped: the second job never began
