@@ -35,7 +35,7 @@ from klperbench.errors import CheckpointError, ConfigError
 from klperbench.executor import executor
 from klperbench.grouping import groups, processes_at_once, replay_bytes
 from klperbench.rundir import finished_status, read_status
-from klperbench.validation import available_memory, check_numbers, check_precision, check_schema, resolve_device
+from klperbench.validation import available_memory, check_numbers, check_precision, check_precision_names, check_schema, resolve_device
 
 # Flags after which Hydra prints or does something other than composing jobs: no preflight.
 _NOT_A_RUN = {"--help", "-h", "--hydra-help", "--info", "-i", "--shell-completion", "-sc", "--version",
@@ -415,6 +415,7 @@ def check_job(cfg: DictConfig) -> None:
     check_schema(cfg, agent.cls.Config if usable(agent) else None, strategy.cls.Config if usable(strategy) else None,
                  registry.option_configs())
     check_numbers(cfg)
+    check_precision_names(str(cfg.precision), cfg.get("scoring_precision"))
     if usable(agent):  # what the agent cannot do at all comes before what this machine cannot do
         agent.cls.check_config(OmegaConf.to_object(cfg.agent))  # typed, as the run will hand it over
         check_agent_supports(agent, cfg)

@@ -126,9 +126,20 @@ def available_memory() -> int | None:
 
 
 def check_precision(precision: str, device: torch.device, scoring: str | None = None) -> None:
-    """precision=fp32|bf16|fp64 and scoring_precision=null|fp32|bf16; bf16 refused on a CPU without
-    bf16 instructions (it would emulate bf16 and run several times slower than fp32, not faster), and
-    a scoring precision under fp64, the verification mode in which every pass is float64."""
+    """precision=fp32|bf16|fp64 and scoring_precision=null|fp32|bf16 (`check_precision_names`); bf16
+    refused on a CPU without bf16 instructions (it would emulate bf16 and run several times slower
+    than fp32, not faster)."""
+    check_precision_names(precision, scoring)
+    for key, value in (("precision", precision), ("scoring_precision", scoring)):
+        if value == "bf16" and device.type == "cpu" and not cpu_has_bf16():
+            raise ConfigError(f"{key}=bf16 needs a CPU with bf16 instructions (avx512_bf16 or AMX), which this "
+                              f"one ({cpu_name()}) lacks: bf16 would be emulated and slower than fp32; use {key}=fp32"
+                              + (" (the default)" if key == "precision" else " or leave it unset"))
+
+
+def check_precision_names(precision: str, scoring: str | None = None) -> None:
+    """The precision names alone, and no scoring precision under fp64, the verification mode in which
+    every pass is float64."""
     if precision not in PRECISIONS:
         raise ConfigError(f"precision={precision!r}; choose one of {', '.join(PRECISIONS)}")
     if scoring is not None and scoring not in SCORING_PRECISIONS:
@@ -137,11 +148,6 @@ def check_precision(precision: str, device: torch.device, scoring: str | None = 
     if scoring is not None and precision == "fp64":
         raise ConfigError(f"scoring_precision={scoring} with precision=fp64: fp64 is the verification mode, every "
                           "pass in float64; leave scoring_precision unset")
-    for key, value in (("precision", precision), ("scoring_precision", scoring)):
-        if value == "bf16" and device.type == "cpu" and not cpu_has_bf16():
-            raise ConfigError(f"{key}=bf16 needs a CPU with bf16 instructions (avx512_bf16 or AMX), which this "
-                              f"one ({cpu_name()}) lacks: bf16 would be emulated and slower than fp32; use {key}=fp32"
-                              + (" (the default)" if key == "precision" else " or leave it unset"))
 
 
 def check_numbers(cfg: Any) -> None:
