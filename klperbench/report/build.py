@@ -117,12 +117,10 @@ def auc_after_warmup(run: Run) -> float:
 
 def mean_interval(values: np.ndarray) -> tuple[float, float]:
     """The Student t 95% interval of a mean: exact for normal returns at any n >= 2; (nan, nan) below 2."""
-    from scipy import stats as scipy_stats
-
     values = np.asarray(values, dtype=np.float64)
     if values.size < 2:
         return float("nan"), float("nan")
-    half = scipy_stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / np.sqrt(values.size)
+    half = float(compare.mean_half_width(values))
     return float(values.mean() - half), float(values.mean() + half)
 
 

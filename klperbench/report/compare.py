@@ -32,6 +32,14 @@ def _arrays(x, y) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(x, dtype=np.float64).ravel(), np.asarray(y, dtype=np.float64).ravel()
 
 
+def mean_half_width(values, axis: int = 0) -> np.ndarray:
+    """Half the Student t 95% interval of a mean over `axis` (n >= 2 values): t_{0.975, n-1} s / sqrt(n).
+    Exact for normal returns at any n; the report's per-line intervals and its curves' shading."""
+    values = np.asarray(values, dtype=np.float64)
+    n = values.shape[axis]
+    return scipy_stats.t.ppf(0.975, n - 1) * values.std(axis=axis, ddof=1) / np.sqrt(n)
+
+
 def welch_difference(x, y, confidence: float = 0.95) -> tuple[float, float, float]:
     """(mean(x) - mean(y), low, high): Welch's t-interval; (d, nan, nan) below two values a side."""
     x, y = _arrays(x, y)

@@ -26,7 +26,7 @@ def save(fig, out: Path, stem: str) -> list[Path]:
 def mean_and_interval(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Curves on the steps all of them share: (steps, mean over runs, half-width of the mean's 95%
     Student t interval, t_{0.975, n-1} s / sqrt(n)); zero width for one run."""
-    from scipy import stats as scipy_stats
+    from klperbench.report.compare import mean_half_width
 
     common = curves[0][0]
     for s, _ in curves[1:]:
@@ -35,7 +35,7 @@ def mean_and_interval(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.n
     n = len(curves)
     if n < 2:
         return common, stacked.mean(0), np.zeros(common.shape)
-    half = scipy_stats.t.ppf(0.975, n - 1) * stacked.std(0, ddof=1) / np.sqrt(n)
+    half = mean_half_width(stacked, axis=0)
     return common, stacked.mean(0), half
 
 
