@@ -54,9 +54,21 @@ def train(out: Path, args, precision: str) -> Path:
 
     sweep = out / precision
     launcher = ["hydra/launcher=ensemble"] if precision == "bf16" else []
-    cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", "agent=td3", f"buffer={args.buffer}",
-           f"seed=0-{args.seeds - 1}", f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
-           "train.eval_every=5000", "train.eval_episodes=5", f"precision={precision}", *launcher, f"hydra.sweep.dir={sweep}"]
+    cmd = [
+        str(Path(sys.executable).with_name("klperbench")),
+        "-m",
+        f"env={args.env}",
+        "agent=td3",
+        f"buffer={args.buffer}",
+        f"seed=0-{args.seeds - 1}",
+        f"train.total_steps={args.steps}",
+        f"train.start_steps={args.start}",
+        "train.eval_every=5000",
+        "train.eval_episodes=5",
+        f"precision={precision}",
+        *launcher,
+        f"hydra.sweep.dir={sweep}",
+    ]
     print("$", " ".join(cmd[1:]), flush=True)
     run_cli(cmd)  # a bad --env or --buffer: the command line's message, and its exit status
     return sweep
@@ -83,8 +95,10 @@ def main() -> None:
 
     print(f"CPU: {cpu_model()}")
     arms = {"bf16": args.bf16 or train(args.out, args, "bf16"), "fp32": args.fp32 or train(args.out, args, "fp32")}
-    returns = {name: {seed: v for seed, v in final_returns(where, args.env, args.buffer, name).items() if seed < args.seeds}
-               for name, where in arms.items()}  # seeds 0 .. --seeds-1 of each arm
+    returns = {
+        name: {seed: v for seed, v in final_returns(where, args.env, args.buffer, name).items() if seed < args.seeds}
+        for name, where in arms.items()
+    }  # seeds 0 .. --seeds-1 of each arm
     for name, r in returns.items():
         if len(r) < 2:
             raise SystemExit(f"the {name} arm has {len(r)} finished {args.env}/{args.buffer} run(s) under {arms[name]}; need >= 2")
@@ -94,13 +108,17 @@ def main() -> None:
     print("| precision | seeds | final returns | mean | std (ddof=1) | mean's 95% bootstrap CI |")
     print("|---|---|---|---|---|---|")
     for name, v in x.items():
-        print(f"| {name} | {sorted(returns[name])} | {np.round(v, 1).tolist()} | {v.mean():.1f} | {v.std(ddof=1):.1f} | "
-              f"[{ci[name][0]:.1f}, {ci[name][1]:.1f}] |")
+        print(
+            f"| {name} | {sorted(returns[name])} | {np.round(v, 1).tolist()} | {v.mean():.1f} | {v.std(ddof=1):.1f} | "
+            f"[{ci[name][0]:.1f}, {ci[name][1]:.1f}] |"
+        )
     inside = {a: ci[b][0] <= x[a].mean() <= ci[b][1] for a, b in (("bf16", "fp32"), ("fp32", "bf16"))}
     u = sps.mannwhitneyu(x["bf16"], x["fp32"], alternative="two-sided")
     prob = u.statistic / (x["bf16"].size * x["fp32"].size)
-    print(f"bf16 mean inside fp32's interval: {inside['bf16']}; fp32 mean inside bf16's: {inside['fp32']}; "
-          f"Mann-Whitney U p = {u.pvalue:.2f}; P(bf16 > fp32) = {prob:.2f}")
+    print(
+        f"bf16 mean inside fp32's interval: {inside['bf16']}; fp32 mean inside bf16's: {inside['fp32']}; "
+        f"Mann-Whitney U p = {u.pvalue:.2f}; P(bf16 > fp32) = {prob:.2f}"
+    )
     print("parity holds" if all(inside.values()) else "parity NOT shown: the means fall outside each other's intervals")
 
 

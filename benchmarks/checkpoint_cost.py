@@ -29,17 +29,21 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     args = p.parse_args()
 
-    from klperbench import checkpoint
-    from klperbench.member import Episode
-    from klperbench.train import Trainer
-    from klperbench.logging.metrics import MetricBuffer
-
     from configs import checked_compose
     from machine import cpu_model
 
-    cfgs = {strategy: checked_compose(["env=walker2d", "agent=td3", f"buffer={strategy}", f"buffer.capacity={args.capacity}",
-                                       "log.progress=none"], f"--strategies {strategy}")
-            for strategy in args.strategies.split(",")}  # all checked before any is measured
+    from klperbench.member import Episode
+    from klperbench.recording.metrics import MetricBuffer
+    from klperbench.run import checkpoint
+    from klperbench.run.train import Trainer
+
+    cfgs = {
+        strategy: checked_compose(
+            ["env=walker2d", "agent=td3", f"buffer={strategy}", f"buffer.capacity={args.capacity}", "log.progress=none"],
+            f"--strategies {strategy}",
+        )
+        for strategy in args.strategies.split(",")
+    }  # all checked before any is measured
     print(f"CPU: {cpu_model()}")
     print(f"{'strategy':<9} {'file MB':>8} {'write s':>8} {'load s':>8} {'bare torch.save s':>18}")
     for strategy, cfg in cfgs.items():
@@ -72,7 +76,10 @@ def main() -> None:
                 torch.save(s.state_dict(), Path(tmp) / "bare.pt")
                 bare.append(time.perf_counter() - t0)
             trainer.close_envs()
-            print(f"{strategy:<9} {info['bytes'] / 1e6:8.1f} {statistics.median(writes):8.2f} {statistics.median(loads):8.2f} {statistics.median(bare):18.2f}")
+            print(
+                f"{strategy:<9} {info['bytes'] / 1e6:8.1f} {statistics.median(writes):8.2f} "
+                f"{statistics.median(loads):8.2f} {statistics.median(bare):18.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -15,8 +15,8 @@ from omegaconf import DictConfig
 def checked_compose(overrides: list[str], option: str) -> DictConfig:
     """`compose(overrides)` after klperbench's preflight has checked them; on a ConfigError, exit
     with `option: <the message>`."""
-    from klperbench import preflight
-    from klperbench.compose import compose
+    from klperbench.cli import preflight
+    from klperbench.cli.compose import compose
     from klperbench.errors import ConfigError
 
     try:

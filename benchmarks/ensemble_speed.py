@@ -36,10 +36,22 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def sweep(args, launcher: list[str], extra: list[str]) -> float:
     with tempfile.TemporaryDirectory() as d:
-        cmd = [str(Path(sys.executable).with_name("klperbench")), "-m", f"env={args.env}", f"agent={args.agent}",
-               "buffer=klper,per,uniform", f"seed=0-{args.seeds - 1}", f"train.total_steps={args.start + args.steps}",
-               f"train.start_steps={args.start}", f"train.eval_every={args.start + args.steps}", "train.eval_episodes=1",
-               "log.progress=none", f"hydra.sweep.dir={d}/sweep", *launcher, *extra]
+        cmd = [
+            str(Path(sys.executable).with_name("klperbench")),
+            "-m",
+            f"env={args.env}",
+            f"agent={args.agent}",
+            "buffer=klper,per,uniform",
+            f"seed=0-{args.seeds - 1}",
+            f"train.total_steps={args.start + args.steps}",
+            f"train.start_steps={args.start}",
+            f"train.eval_every={args.start + args.steps}",
+            "train.eval_episodes=1",
+            "log.progress=none",
+            f"hydra.sweep.dir={d}/sweep",
+            *launcher,
+            *extra,
+        ]
         t = time.perf_counter()
         p = subprocess.run(cmd, capture_output=True, text=True)
         seconds = time.perf_counter() - t
@@ -69,18 +81,25 @@ def main() -> None:
 
     checked_compose([f"env={args.env}", f"agent={args.agent}", "buffer=klper"], "--env")  # before 20 minutes of sweeps
 
-    from klperbench.validation import cpu_has_bf16
+    from klperbench.hardware import cpu_has_bf16
 
     cores = os.cpu_count() or 1
     jobs = 3 * args.seeds
     per_group = -(-jobs // cores)
-    print(f"CPU: {cpu_model()} ({cores} cores); {jobs} {args.agent} jobs of {args.env}, {args.start} random + {args.steps} training steps", flush=True)
+    print(
+        f"CPU: {cpu_model()} ({cores} cores); {jobs} {args.agent} jobs of {args.env}, {args.start} random + {args.steps} training steps",
+        flush=True,
+    )
     arms = [
         ("joblib, 1 thread per job", ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={cores}"], []),
         # the mission command as a user types it: no launcher named, so the project's default (the
         # ensemble launcher with its own grouping: a task's jobs dealt to one group per core)
         (f"as typed (the default ensemble launcher: {cores} groups of <= {per_group}, 1 thread each)", [], []),
-        (f"ensemble, 1 group of {jobs}, {cores} threads", ["hydra/launcher=ensemble", f"hydra.launcher.max_members={jobs}"], [f"threads={cores}"]),
+        (
+            f"ensemble, 1 group of {jobs}, {cores} threads",
+            ["hydra/launcher=ensemble", f"hydra.launcher.max_members={jobs}"],
+            [f"threads={cores}"],
+        ),
     ]
     bf16 = cpu_has_bf16() and not args.no_bf16
     precisions = {"fp32": ["precision=fp32"]}

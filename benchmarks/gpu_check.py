@@ -38,17 +38,27 @@ def device_line() -> tuple[str, bool]:
 
 def train_rate(device: str, precision: str, k: int, args) -> float:
     """Env steps/s of k runs trained together (one ensemble) on `device`, over their training phase."""
-    from klperbench.compose import compose
-    from klperbench.train import Trainer
+    from klperbench.cli.compose import compose
+    from klperbench.run.train import Trainer
 
     buffers = ["klper", "per", "uniform"]
     with tempfile.TemporaryDirectory() as d:
         jobs = []
         for i in range(k):
-            cfg = compose([f"env={args.env}", f"buffer={buffers[i % 3] if k > 1 else 'uniform'}", f"seed={i // 3}",
-                           f"device={device}", f"precision={precision}", f"train.start_steps={args.start}",
-                           f"train.total_steps={args.start + args.steps}", f"train.eval_every={args.start + args.steps}",
-                           "train.eval_episodes=1", "log.progress=none"])
+            cfg = compose(
+                [
+                    f"env={args.env}",
+                    f"buffer={buffers[i % 3] if k > 1 else 'uniform'}",
+                    f"seed={i // 3}",
+                    f"device={device}",
+                    f"precision={precision}",
+                    f"train.start_steps={args.start}",
+                    f"train.total_steps={args.start + args.steps}",
+                    f"train.eval_every={args.start + args.steps}",
+                    "train.eval_episodes=1",
+                    "log.progress=none",
+                ]
+            )
             jobs.append((cfg, Path(d) / f"run{i}"))
         t = time.perf_counter()
         trainer = Trainer(*jobs[0]) if k == 1 else Trainer.group(jobs)
@@ -70,13 +80,17 @@ def main() -> None:
     args = p.parse_args()
     from machine import cpu_model
 
-    from klperbench.validation import cpu_has_bf16
+    from klperbench.hardware import cpu_has_bf16
 
     line, cuda = device_line()
     print(f"device: {line}; CPU: {cpu_model()}", flush=True)
     if not args.no_tests:
-        r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-n", "0", "-k", "cuda or device", str(ROOT / "tests")],
-                           capture_output=True, text=True, cwd=ROOT)
+        r = subprocess.run(
+            [sys.executable, "-m", "pytest", "-q", "-n", "0", "-k", "cuda or device", str(ROOT / "tests")],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
         print(f"tests (-k 'cuda or device'): {(r.stdout.strip().splitlines() or ['no output'])[-1]}", flush=True)
         if r.returncode not in (0, 5):
             print(r.stdout[-3000:], file=sys.stderr)

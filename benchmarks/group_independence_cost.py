@@ -45,8 +45,13 @@ def batch(k: int):
     from klperbench.replay.storage import Transitions
 
     g = torch.Generator().manual_seed(k)
-    return Transitions(torch.randn(k, B, OBS, generator=g), torch.rand(k, B, ACT, generator=g) * 2 - 1, torch.randn(k, B, generator=g),
-                       torch.randn(k, B, OBS, generator=g), (torch.rand(k, B, generator=g) < 0.05).float())
+    return Transitions(
+        torch.randn(k, B, OBS, generator=g),
+        torch.rand(k, B, ACT, generator=g) * 2 - 1,
+        torch.randn(k, B, generator=g),
+        torch.randn(k, B, OBS, generator=g),
+        (torch.rand(k, B, generator=g) < 0.05).float(),
+    )
 
 
 def timed(fn, n: int) -> float:
@@ -64,9 +69,11 @@ def adam_arms(k: int):
     opt = st.optimizers["critic"]
     arms = {}
     for per_member in (False, True):
+
         def step(per_member=per_member):
             opt.per_member = per_member
             opt.step()
+
         arms[per_member] = step
     update = lambda: cls.update_stack(st, batch(k), None)  # noqa: E731
     return arms, update
@@ -87,9 +94,11 @@ def main() -> None:
             for key, fn in ((False, arms[False]), (True, arms[True]), ("update", update)):
                 rounds[key].append(timed(fn, 20 if key == "update" else 200))
         one, split, upd = (statistics.median(rounds[x]) for x in (False, True, "update"))
-        print(f"K = {k:2d}: critic Adam step {one:.3f} ms in one call, {split:.3f} ms per member ({split / one:.2f}x); "
-              f"+{split - one:.3f} ms = {100 * (split - one) / upd:.1f}% of a {upd:.2f} ms update (two Adam steps per update "
-              f"at most: the actor's every policy_delay-th)")
+        print(
+            f"K = {k:2d}: critic Adam step {one:.3f} ms in one call, {split:.3f} ms per member ({split / one:.2f}x); "
+            f"+{split - one:.3f} ms = {100 * (split - one) / upd:.1f}% of a {upd:.2f} ms update (two Adam steps per update "
+            f"at most: the actor's every policy_delay-th)"
+        )
     x, w, bias = torch.randn(1, B, 256), torch.randn(1, 256, 1), torch.randn(1, 1)
     matmul = lambda: torch.baddbmm(bias.unsqueeze(-2), x, w)  # noqa: E731
     product = lambda: (x * w.transpose(-1, -2)).sum(-1, keepdim=True) + bias.unsqueeze(-2)  # noqa: E731
@@ -97,8 +106,10 @@ def main() -> None:
     for _ in range(args.rounds):
         a.append(timed(matmul, 2000))
         b.append(timed(product, 2000))
-    print(f"K = 1 Q head forward ({B} x 256 -> 1): matmul {statistics.median(a) * 1e3:.1f} us, product and sum "
-          f"{statistics.median(b) * 1e3:.1f} us ({statistics.median(b) / statistics.median(a):.2f}x)")
+    print(
+        f"K = 1 Q head forward ({B} x 256 -> 1): matmul {statistics.median(a) * 1e3:.1f} us, product and sum "
+        f"{statistics.median(b) * 1e3:.1f} us ({statistics.median(b) / statistics.median(a):.2f}x)"
+    )
 
 
 if __name__ == "__main__":

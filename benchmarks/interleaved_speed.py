@@ -43,7 +43,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-
 PASS_ONLY = "klper_pass_only"  # the bound arm (module doc)
 
 
@@ -63,7 +62,7 @@ def trainer_for(cfgs: list, run_dir: Path, pass_only: bool):
     together as the ensemble launcher does); for the bound arm, each KLPER strategy chooses `first_candidate`."""
     from functools import partial
 
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
     dirs = [run_dir] if len(cfgs) == 1 else [run_dir / f"member{k}" for k in range(len(cfgs))]
     trainer = Trainer.group(list(zip(cfgs, dirs)))  # sets this thread's subnormal flush
@@ -85,10 +84,18 @@ def arm_overrides(spec: str, args) -> tuple[list[list[str]], bool]:
     them, seeds 0, 1, ...), and whether it is the bound arm."""
     strategy, _, extra = spec.partition(":")
     pass_only = strategy == PASS_ONLY
-    common = [f"env={args.env}", f"buffer={'klper' if pass_only else strategy}",
-              f"train.total_steps={args.start + args.steps}", f"train.start_steps={args.start}",
-              f"train.eval_every={args.start + args.steps}", "train.eval_episodes=1", "log.progress=none",
-              f"threads={args.threads}", f"precision={args.precision}", *[o for o in extra.split(",") if o]]
+    common = [
+        f"env={args.env}",
+        f"buffer={'klper' if pass_only else strategy}",
+        f"train.total_steps={args.start + args.steps}",
+        f"train.start_steps={args.start}",
+        f"train.eval_every={args.start + args.steps}",
+        "train.eval_episodes=1",
+        "log.progress=none",
+        f"threads={args.threads}",
+        f"precision={args.precision}",
+        *[o for o in extra.split(",") if o],
+    ]
     return [[*common, f"seed={k}"] for k in range(args.members)], pass_only
 
 
@@ -168,8 +175,8 @@ def arm_process(overrides: list[list[str]], pass_only: bool, run_dir: Path, slic
     """--processes: one arm's run in this child process. Each turn starts when the parent sends on
     `conn` and ends with (kind, first step, steps, seconds, error): kind "slice", or "done" for the
     last, whose error is the run's exception as text (None for the others and a run that finished)."""
-    import klperbench.faults as faults
-    from klperbench.compose import compose
+    from klperbench.cli.compose import compose
+    from klperbench.run import faults
 
     torch.set_num_threads(threads)
     began = [0.0, 0]
@@ -243,28 +250,34 @@ def main() -> None:
     p.add_argument("--start", type=int, default=1000)
     p.add_argument("--slice", type=int, default=50, help="env steps an arm trains per turn")
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
-    p.add_argument("--arms", default="uniform,per,klper,klper:scoring_precision=bf16",
-                   help="comma-separated strategy[:override;...] (the first is the baseline); "
-                        f"{PASS_ONLY}[:override;...] is KLPER with its choosing free (a bound); "
-                        "an arm with scoring_precision=bf16 is skipped where the CPU has no bf16")
-    p.add_argument("--members", type=int, default=1,
-                   help="every arm an ensemble of this many members (seeds 0, 1, ...; one group)")
+    p.add_argument(
+        "--arms",
+        default="uniform,per,klper,klper:scoring_precision=bf16",
+        help="comma-separated strategy[:override;...] (the first is the baseline); "
+        f"{PASS_ONLY}[:override;...] is KLPER with its choosing free (a bound); "
+        "an arm with scoring_precision=bf16 is skipped where the CPU has no bf16",
+    )
+    p.add_argument("--members", type=int, default=1, help="every arm an ensemble of this many members (seeds 0, 1, ...; one group)")
     p.add_argument("--processes", action="store_true", help="every arm in its own process (default: threads)")
     p.add_argument("--threads", type=int, default=1, help="torch threads per arm (above 1 with --processes only)")
     args = p.parse_args()
     if args.threads < 1 or (args.threads > 1 and not args.processes):
-        p.error(f"--threads must be >= 1, and above 1 only with --processes (in threads the waiting arms' OpenMP "
-                f"teams spin on the cores); got --threads {args.threads}")
+        p.error(
+            f"--threads must be >= 1, and above 1 only with --processes (in threads the waiting arms' OpenMP "
+            f"teams spin on the cores); got --threads {args.threads}"
+        )
     if args.members < 1:
         p.error(f"--members must be >= 1 (the members of each arm's group), got {args.members}")
     if args.slice < 1 or args.steps < 100 + 2 * args.slice:
-        p.error(f"--slice must be >= 1 and --steps >= 100 + 2 * --slice (the first 100 training steps and the "
-                f"last slice are left out); got --slice {args.slice}, --steps {args.steps}")
+        p.error(
+            f"--slice must be >= 1 and --steps >= 100 + 2 * --slice (the first 100 training steps and the "
+            f"last slice are left out); got --slice {args.slice}, --steps {args.steps}"
+        )
     sys.path.insert(0, str(Path(__file__).parent))
     from machine import cpu_model
 
-    import klperbench.faults as faults
-    from klperbench.validation import cpu_has_bf16
+    from klperbench.hardware import cpu_has_bf16
+    from klperbench.run import faults
 
     specs = [s.replace(";", ",") for s in args.arms.split(",") if s]
     if not cpu_has_bf16():
@@ -277,7 +290,7 @@ def main() -> None:
         arms = [Arm(i, s, args, turns, Path(d)) for i, s in enumerate(specs)]
         for a in arms:  # an arm listed twice (an A/A check of the method) keeps its own row
             if specs.count(a.name) > 1:
-                a.name = f"{a.name} #{specs[:a.index + 1].count(a.name)}"
+                a.name = f"{a.name} #{specs[: a.index + 1].count(a.name)}"
         if args.processes:
             run_in_processes(arms, args.slice, args.threads)
         else:
@@ -296,17 +309,22 @@ def main() -> None:
     figures = {a.name: rate(a.slices, lo, hi) for a in arms}
     base_name = arms[0].name
     base, base_slices = figures[base_name]
-    print(f"CPU: {cpu_model()}; {args.env}, {args.start} random + {args.steps} training steps, precision={args.precision}, "
-          f"{args.threads} thread(s), arms interleaved every {args.slice} env steps in "
-          f"{'processes' if args.processes else 'threads'}"
-          + (f"; every arm a group of {args.members} members (seeds 0-{args.members - 1})" if args.members > 1 else ""))
+    print(
+        f"CPU: {cpu_model()}; {args.env}, {args.start} random + {args.steps} training steps, precision={args.precision}, "
+        f"{args.threads} thread(s), arms interleaved every {args.slice} env steps in "
+        f"{'processes' if args.processes else 'threads'}"
+        + (f"; every arm a group of {args.members} members (seeds 0-{args.members - 1})" if args.members > 1 else "")
+    )
     unit = "training steps/s" if args.members == 1 else "training env steps/s, all members"
     print(f"| arm | {unit} | vs {base_name} | per-round ratio, 10th-90th percentile |")
     print("|---|---|---|---|")
     for name, (value, per_slice) in figures.items():
         ratios = [per_slice[at] / base_slices[at] for at in per_slice if at in base_slices]
         lo_q, hi_q = np.percentile(ratios, [10, 90]) if ratios else (float("nan"),) * 2
-        print(f"| {name} | {value * args.members:.1f} | {value / base:.3f}x | {lo_q:.2f}-{hi_q:.2f} (median {statistics.median(ratios):.2f}) |")
+        print(
+            f"| {name} | {value * args.members:.1f} | {value / base:.3f}x | "
+            f"{lo_q:.2f}-{hi_q:.2f} (median {statistics.median(ratios):.2f}) |"
+        )
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ over the candidates' median, each averaged within windows of env steps, per task
 
     python benchmarks/kl_phases.py SWEEP_DIR [--windows 25000,50000,75000,100000]
 
-Reads each finished run's recording.rrd (klperbench.logging.read) and .hydra/config.yaml; prints
+Reads each finished run's recording.rrd (klperbench.recording.read) and .hydra/config.yaml; prints
 markdown tables. docs/study_td3 was made with it.
 """
 
@@ -37,7 +37,7 @@ def window_means(at: np.ndarray, values: np.ndarray, edges: list[int]) -> list[f
 
 
 def run_phases(run: Path, edges: list[int]) -> dict[str, list[float]]:
-    from klperbench.logging.read import read_recording
+    from klperbench.recording.read import read_recording
 
     scalars = read_recording(run / "recording.rrd").scalars
     out = {name: window_means(*scalars[key], edges) for name, key in SERIES.items() if key in scalars}

@@ -24,15 +24,23 @@ import torch
 
 def measure(env: str, steps: int, start: int, seed: int) -> tuple[int, int, list[float]]:
     from klperbench.agents.base import full
-    from klperbench.compose import compose
+    from klperbench.cli.compose import compose
     from klperbench.replay import klper as klper_module
     from klperbench.replay.kl import kl_score
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
     same, total, rel = 0, 0, []
     plain = klper_module.KLPER.choose
-    overrides = [f"env={env}", "buffer=klper", f"train.total_steps={start + steps}", f"train.start_steps={start}",
-                 f"train.eval_every={start + steps}", "train.eval_episodes=1", "log.progress=none", f"seed={seed}"]
+    overrides = [
+        f"env={env}",
+        "buffer=klper",
+        f"train.total_steps={start + steps}",
+        f"train.start_steps={start}",
+        f"train.eval_every={start + steps}",
+        "train.eval_episodes=1",
+        "log.progress=none",
+        f"seed={seed}",
+    ]
 
     def choose(self, proposal, actions, ctx):
         nonlocal same, total
@@ -78,8 +86,10 @@ def main() -> None:
         s, t, r = measure(args.env, args.steps, args.start, seed)
         print(f"seed {seed}: same candidate in {s} of {t} updates ({s / t:.4f})", flush=True)
         same, total, rel = same + s, total + t, rel + r
-    print(f"agreement {same / total:.4f} over {total} updates; median relative score difference {np.median(rel):.2e}; "
-          f"bf16 scoring {'allowed (>= 0.99)' if same / total >= 0.99 else 'not allowed (< 0.99): the scoring pass stays fp32'}")
+    print(
+        f"agreement {same / total:.4f} over {total} updates; median relative score difference {np.median(rel):.2e}; "
+        f"bf16 scoring {'allowed (>= 0.99)' if same / total >= 0.99 else 'not allowed (< 0.99): the scoring pass stays fp32'}"
+    )
 
 
 if __name__ == "__main__":

@@ -49,18 +49,30 @@ def klperbench_runs(args, out: Path) -> list[float]:
         print(f"resuming {sweep}", flush=True)
         cmd = [exe, f"resume={sweep}"]
     else:
-        cmd = [exe, "-m", f"env={args.env}", f"agent={args.agent}", "buffer=uniform",
-               f"seed=0-{args.seeds - 1}", f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
-               f"train.eval_every={args.eval_every}", f"train.eval_episodes={args.eval_episodes}", "log.progress=lines",
-               "train.checkpoint_every=10000", "hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}",
-               f"hydra.sweep.dir={sweep}"]
+        cmd = [
+            exe,
+            "-m",
+            f"env={args.env}",
+            f"agent={args.agent}",
+            "buffer=uniform",
+            f"seed=0-{args.seeds - 1}",
+            f"train.total_steps={args.steps}",
+            f"train.start_steps={args.start}",
+            f"train.eval_every={args.eval_every}",
+            f"train.eval_episodes={args.eval_episodes}",
+            "log.progress=lines",
+            "train.checkpoint_every=10000",
+            "hydra/launcher=joblib",
+            f"hydra.launcher.n_jobs={args.jobs}",
+            f"hydra.sweep.dir={sweep}",
+        ]
     run_cli(cmd)  # a bad --env: the command line's message, and its exit status
     return [final_return(d, args.last) for d in sorted(sweep.glob("*_seed*"))]
 
 
 def final_return(run_dir: Path, last: int) -> float:
     """The mean of a run's last `last` evaluation returns, as klperbench-report's final return."""
-    from klperbench.logging.table import read_eval_table
+    from klperbench.recording.table import read_eval_table
 
     return float(np.mean([row["return_mean"] for row in read_eval_table(run_dir / "eval.csv")][-last:]))
 
@@ -73,17 +85,27 @@ def sb3_run(args, seed: int, out: Path) -> float:
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from klperbench.compose import compose
+    from klperbench.cli.compose import compose
     from klperbench.envs import make_env
-    from klperbench.evaluation import evaluate
-    from klperbench.logging.table import EvalTable
     from klperbench.member import derived_seeds
+    from klperbench.recording.table import EvalTable
+    from klperbench.run.evaluation import evaluate
 
     torch.set_num_threads(1)
     name = f"sb3_{args.agent}"
-    cfg = compose([f"env={args.env}", f"agent={args.agent}", "buffer=uniform", f"seed={seed}", f"agent.name={name}",
-                   f"train.total_steps={args.steps}", f"train.start_steps={args.start}",
-                   f"train.eval_every={args.eval_every}", f"train.eval_episodes={args.eval_episodes}"])
+    cfg = compose(
+        [
+            f"env={args.env}",
+            f"agent={args.agent}",
+            "buffer=uniform",
+            f"seed={seed}",
+            f"agent.name={name}",
+            f"train.total_steps={args.steps}",
+            f"train.start_steps={args.start}",
+            f"train.eval_every={args.eval_every}",
+            f"train.eval_episodes={args.eval_episodes}",
+        ]
+    )
     run_dir = out / "sb3" / f"{seed}_{name}_uniform_{args.env}_seed{seed}"
     status = run_dir / "status.json"
     if status.exists() and json.loads(status.read_text()).get("status") == "finished":  # done by an earlier, interrupted call
@@ -102,17 +124,63 @@ def sb3_run(args, seed: int, out: Path) -> float:
     # sigma 0.1 there is klperbench's 0.1 x the action scale in the env's units.
     noise = NormalActionNoise(np.zeros_like(scale), 0.1 * np.ones_like(scale))
     if args.agent == "sac":
-        model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=1_000_000, learning_starts=args.start, batch_size=256,
-                    tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto", target_entropy="auto",
-                    policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
+        model = SAC(
+            "MlpPolicy",
+            env,
+            learning_rate=3e-4,
+            buffer_size=1_000_000,
+            learning_starts=args.start,
+            batch_size=256,
+            tau=0.005,
+            gamma=0.99,
+            train_freq=1,
+            gradient_steps=1,
+            ent_coef="auto",
+            target_entropy="auto",
+            policy_kwargs={"net_arch": [256, 256]},
+            seed=seed,
+            device="cpu",
+            verbose=0,
+        )
     elif args.agent == "td3":
-        model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000, learning_starts=args.start, batch_size=256,
-                    tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_delay=2, target_policy_noise=0.2,
-                    target_noise_clip=0.5, action_noise=noise, policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
+        model = TD3(
+            "MlpPolicy",
+            env,
+            learning_rate=1e-3,
+            buffer_size=1_000_000,
+            learning_starts=args.start,
+            batch_size=256,
+            tau=0.005,
+            gamma=0.99,
+            train_freq=1,
+            gradient_steps=1,
+            policy_delay=2,
+            target_policy_noise=0.2,
+            target_noise_clip=0.5,
+            action_noise=noise,
+            policy_kwargs={"net_arch": [256, 256]},
+            seed=seed,
+            device="cpu",
+            verbose=0,
+        )
     else:
-        model = DDPG("MlpPolicy", env, learning_rate=1e-4, buffer_size=1_000_000, learning_starts=args.start, batch_size=64,
-                     tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, action_noise=noise,
-                     policy_kwargs={"net_arch": [400, 300]}, seed=seed, device="cpu", verbose=0)
+        model = DDPG(
+            "MlpPolicy",
+            env,
+            learning_rate=1e-4,
+            buffer_size=1_000_000,
+            learning_starts=args.start,
+            batch_size=64,
+            tau=0.005,
+            gamma=0.99,
+            train_freq=1,
+            gradient_steps=1,
+            action_noise=noise,
+            policy_kwargs={"net_arch": [400, 300]},
+            seed=seed,
+            device="cpu",
+            verbose=0,
+        )
         for optimizer, lr in ((model.actor.optimizer, 1e-4), (model.critic.optimizer, 3e-4)):
             for group in optimizer.param_groups:
                 group["lr"] = lr
@@ -157,13 +225,15 @@ def parity_verdict(ours: np.ndarray, theirs: np.ndarray, margin: float) -> str:
     s = compare.pooled_std(ours, theirs)
     mdd = compare.minimum_detectable_difference(s, ours.size, theirs.size)
     need = compare.seeds_needed(s, margin * ref)
-    verdict = ("EQUIVALENT" if p < 0.05 else "NOT SHOWN EQUIVALENT (the seeds cannot tell; this is not a difference either)")
-    return (f"difference of means klperbench - SB3: {d:.1f} [{lo:.1f}, {hi:.1f}] (Welch 95% t-interval), "
-            f"{100 * d / ref:+.1f}% [{100 * lo / ref:+.1f}%, {100 * hi / ref:+.1f}%] of SB3's mean\n"
-            f"TOST at 5%, margin +-{100 * margin:.0f}% of SB3's mean (+-{margin * ref:.1f}): p = {p:.3f}, {verdict}; "
-            f"90% interval [{100 * lo90 / ref:+.1f}%, {100 * hi90 / ref:+.1f}%]\n"
-            f"at {ours.size} + {theirs.size} seeds a two-sided 5% test detects {mdd:.1f} ({100 * mdd / ref:.1f}% of SB3's mean) "
-            f"with 80% power; a {100 * margin:.0f}% difference needs about {need} seeds per side (pooled std {s:.1f})")
+    verdict = "EQUIVALENT" if p < 0.05 else "NOT SHOWN EQUIVALENT (the seeds cannot tell; this is not a difference either)"
+    return (
+        f"difference of means klperbench - SB3: {d:.1f} [{lo:.1f}, {hi:.1f}] (Welch 95% t-interval), "
+        f"{100 * d / ref:+.1f}% [{100 * lo / ref:+.1f}%, {100 * hi / ref:+.1f}%] of SB3's mean\n"
+        f"TOST at 5%, margin +-{100 * margin:.0f}% of SB3's mean (+-{margin * ref:.1f}): p = {p:.3f}, {verdict}; "
+        f"90% interval [{100 * lo90 / ref:+.1f}%, {100 * hi90 / ref:+.1f}%]\n"
+        f"at {ours.size} + {theirs.size} seeds a two-sided 5% test detects {mdd:.1f} ({100 * mdd / ref:.1f}% of SB3's mean) "
+        f"with 80% power; a {100 * margin:.0f}% difference needs about {need} seeds per side (pooled std {s:.1f})"
+    )
 
 
 def main() -> None:
@@ -178,8 +248,9 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=2, help="runs at once (one torch thread each)")
     p.add_argument("--out", type=Path, default=ROOT / "outputs" / "parity_sb3")
     p.add_argument("--last", type=int, default=3, help="final return: the mean of the last LAST evaluations (default 3)")
-    p.add_argument("--margin", type=float, default=0.10,
-                   help="equivalence margin of the TOST, as a fraction of SB3's mean final return (default 0.10)")
+    p.add_argument(
+        "--margin", type=float, default=0.10, help="equivalence margin of the TOST, as a fraction of SB3's mean final return (default 0.10)"
+    )
     args = p.parse_args()
     if not 0 < args.margin < 1:
         p.error(f"--margin must be in (0, 1) (a fraction of SB3's mean), got {args.margin}")
@@ -204,10 +275,14 @@ def main() -> None:
     for name, raw, norm in ((f"klperbench {agent}", x, nx), (f"stable-baselines3 {agent}", y, ny)):
         iqm, ci_lo, ci_hi = stats.iqm_with_ci(norm, reps=5000)
         back = lambda v: lo + v * (hi - lo)  # noqa: E731
-        print(f"| {name} | {raw.size} | {raw.mean():.1f} | {raw.std(ddof=1):.1f} | {back(iqm):.1f} [{back(ci_lo):.1f}, {back(ci_hi):.1f}] |")
+        print(
+            f"| {name} | {raw.size} | {raw.mean():.1f} | {raw.std(ddof=1):.1f} | {back(iqm):.1f} [{back(ci_lo):.1f}, {back(ci_hi):.1f}] |"
+        )
     prob, p_lo, p_hi = stats.probability_of_improvement_with_ci(x, y, reps=5000)
-    print(f"P(klperbench > SB3) = {prob:.2f} [{p_lo:.2f}, {p_hi:.2f}]; runs: klperbench {np.round(ours, 1).tolist()}, "
-          f"SB3 {np.round(theirs, 1).tolist()}")
+    print(
+        f"P(klperbench > SB3) = {prob:.2f} [{p_lo:.2f}, {p_hi:.2f}]; runs: klperbench {np.round(ours, 1).tolist()}, "
+        f"SB3 {np.round(theirs, 1).tolist()}"
+    )
     print(parity_verdict(x[:, 0], y[:, 0], args.margin))
     print(f"curves: klperbench-report {args.out / 'klperbench'} {args.out / 'sb3'}")
 

@@ -68,26 +68,37 @@ def plan(effect: float, spreads: dict[str, float], comparisons: int = 3, alpha: 
     endpoint_std = math.sqrt(sum(s * s for s in spreads.values())) / len(spreads)
     uniform_endpoint = sum(normalised_mean(t, TD3_AT_1M[t][0]) for t in spreads) / len(spreads)
     primary = seeds_needed(endpoint_std, effect * uniform_endpoint, alpha=level, power=power)
-    per_task = {t: seeds_needed(spreads[t], effect * abs(normalised_mean(t, TD3_AT_1M[t][0])), alpha=alpha / (comparisons * len(spreads)),
-                                power=power) for t in spreads}
+    per_task = {
+        t: seeds_needed(
+            spreads[t], effect * abs(normalised_mean(t, TD3_AT_1M[t][0])), alpha=alpha / (comparisons * len(spreads)), power=power
+        )
+        for t in spreads
+    }
     return {"level": level, "endpoint_std": endpoint_std, "uniform_endpoint": uniform_endpoint, "primary": primary, "per_task": per_task}
 
 
 def cost_lines(seeds: int, steps: int = 1_000_000) -> list[str]:
     runs = seeds * len(ARMS) * len(TASKS)
     total = runs * steps
-    return [f"{runs} runs ({len(TASKS)} tasks x {len(ARMS)} arms x {seeds} seeds) x {steps:,} steps = {total / 1e6:,.0f}M env steps",
-            f"  2 cores, ensemble launcher, fp32, about {TWO_CORES_STEPS_PER_S:.0f} steps/s: {total / TWO_CORES_STEPS_PER_S / 86400:,.1f} days",
-            f"  SLURM, one job per core at about {ONE_CORE_STEPS_PER_S:.0f} steps/s: {steps / ONE_CORE_STEPS_PER_S / 3600:.1f} h per job, "
-            f"{total / ONE_CORE_STEPS_PER_S / 3600:,.0f} core-hours; on 100 cores {total / ONE_CORE_STEPS_PER_S / 3600 / 100:,.0f} h",
-            "  one GPU: not measured (no GPU has been lent to this project); `device=cuda` runs but its speed is unknown"]
+    return [
+        f"{runs} runs ({len(TASKS)} tasks x {len(ARMS)} arms x {seeds} seeds) x {steps:,} steps = {total / 1e6:,.0f}M env steps",
+        f"  2 cores, ensemble launcher, fp32, about {TWO_CORES_STEPS_PER_S:.0f} steps/s: {total / TWO_CORES_STEPS_PER_S / 86400:,.1f} days",
+        f"  SLURM, one job per core at about {ONE_CORE_STEPS_PER_S:.0f} steps/s: {steps / ONE_CORE_STEPS_PER_S / 3600:.1f} h per job, "
+        f"{total / ONE_CORE_STEPS_PER_S / 3600:,.0f} core-hours; on 100 cores {total / ONE_CORE_STEPS_PER_S / 3600 / 100:,.0f} h",
+        "  one GPU: not measured (no GPU has been lent to this project); `device=cuda` runs but its speed is unknown",
+    ]
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--effect", type=float, default=0.10, help="the difference worth detecting, a fraction of uniform's (default 0.10)")
-    p.add_argument("--spread", action="append", default=[], metavar="TASK=STD",
-                   help="a task's std over seeds in return units (from a pilot), replacing the stated assumption")
+    p.add_argument(
+        "--spread",
+        action="append",
+        default=[],
+        metavar="TASK=STD",
+        help="a task's std over seeds in return units (from a pilot), replacing the stated assumption",
+    )
     args = p.parse_args()
     if not 0 < args.effect < 1:
         p.error(f"--effect must be in (0, 1), got {args.effect}")
@@ -108,13 +119,19 @@ def main() -> None:
     for t in TASKS:
         source = "a pilot (--spread)" if any(i.startswith(f"{t}=") for i in args.spread) else TD3_AT_1M[t][2]
         print(f"  {t:18s} std {raw[t]:8.2f} = {spreads[t]:.3f} normalised   ({source})")
-    print(f"primary endpoint: mean normalised final return over the 6 tasks; uniform's about {result['uniform_endpoint']:.3f}, "
-          f"its std over seeds about {result['endpoint_std']:.4f}")
-    print(f"effect: {100 * args.effect:.0f}% of uniform's = {args.effect * result['uniform_endpoint']:.3f}; Welch test at "
-          f"{result['level']:.4f} (Holm's first step over 3 comparisons), 80% power")
+    print(
+        f"primary endpoint: mean normalised final return over the 6 tasks; uniform's about {result['uniform_endpoint']:.3f}, "
+        f"its std over seeds about {result['endpoint_std']:.4f}"
+    )
+    print(
+        f"effect: {100 * args.effect:.0f}% of uniform's = {args.effect * result['uniform_endpoint']:.3f}; Welch test at "
+        f"{result['level']:.4f} (Holm's first step over 3 comparisons), 80% power"
+    )
     print(f"seeds per arm for the primary endpoint: {result['primary']}")
-    print("seeds per arm for the same effect per task (Bonferroni over 18 tests): "
-          + ", ".join(f"{t} {n}" for t, n in result["per_task"].items()))
+    print(
+        "seeds per arm for the same effect per task (Bonferroni over 18 tests): "
+        + ", ".join(f"{t} {n}" for t, n in result["per_task"].items())
+    )
     seeds = max(result["primary"], 10)  # at least 10: the per-task estimates stay readable
     print(f"plan: {seeds} seeds per arm (the primary endpoint's {result['primary']}, at least 10)")
     for line in cost_lines(seeds):

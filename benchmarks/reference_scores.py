@@ -27,7 +27,10 @@ OUT = ROOT / "klperbench" / "report" / "reference_scores.yaml"
 GYM = "Gymnasium 1.4's registered reward_threshold (the return at which the task counts as solved)"
 DMC = "the maximum: dm-control rewards lie in [0, 1] per step over a 1,000-step episode"
 REFERENCES = {
-    "hopper": (3800.0, GYM), "halfcheetah": (4800.0, GYM), "inverted_pendulum": (950.0, GYM), "reacher": (-3.75, GYM),
+    "hopper": (3800.0, GYM),
+    "halfcheetah": (4800.0, GYM),
+    "inverted_pendulum": (950.0, GYM),
+    "reacher": (-3.75, GYM),
     "lunarlander": (200.0, GYM),
     "walker2d": (4592.3, "D4RL's expert reference return for Walker2d (Fu et al. 2020); Gymnasium registers no threshold"),
     "pendulum": (0.0, "the maximum: Pendulum's reward is at most 0, reached upright at rest"),
@@ -36,8 +39,20 @@ REFERENCES = {
     "point-maze": (300.0, "the maximum: the dense reward exp(-distance) is at most 1 per step over 300 steps"),
     "ant-maze": (700.0, "the maximum: the dense reward exp(-distance) is at most 1 per step over 700 steps"),
 }
-DMC_TASKS = ("ball_in_cup-catch", "cartpole-swingup", "cheetah-run", "finger-spin", "hopper-hop", "hopper-stand",
-             "humanoid-walk", "quadruped-run", "reacher-easy", "reacher-hard", "walker-run", "walker-walk")
+DMC_TASKS = (
+    "ball_in_cup-catch",
+    "cartpole-swingup",
+    "cheetah-run",
+    "finger-spin",
+    "hopper-hop",
+    "hopper-stand",
+    "humanoid-walk",
+    "quadruped-run",
+    "reacher-easy",
+    "reacher-hard",
+    "walker-run",
+    "walker-walk",
+)
 
 
 def tasks() -> list[str]:
@@ -46,7 +61,7 @@ def tasks() -> list[str]:
 
 
 def random_return(task: str, episodes: int) -> float:
-    from klperbench.compose import compose
+    from klperbench.cli.compose import compose
     from klperbench.envs import make_env
 
     env = make_env(compose([f"env={task}"]).env, seed=0)
@@ -79,9 +94,11 @@ def main() -> None:
         table[task] = {"random": round(rnd, 3), "reference": ref, "reference_source": source}
         print(f"  {task:20s} random {rnd:10.2f}   reference {ref}", flush=True)
     if args.write:
-        header = ("# Fixed per-task normalisation of klperbench-report: (return - random) / (reference - random).\n"
-                  f"# Written by benchmarks/reference_scores.py ({args.episodes} random-policy episodes per task,\n"
-                  "# seeds 0, 1, ...); reference: null where no published reference or known maximum exists.\n")
+        header = (
+            "# Fixed per-task normalisation of klperbench-report: (return - random) / (reference - random).\n"
+            f"# Written by benchmarks/reference_scores.py ({args.episodes} random-policy episodes per task,\n"
+            "# seeds 0, 1, ...); reference: null where no published reference or known maximum exists.\n"
+        )
         OUT.write_text(header + yaml.safe_dump(table, sort_keys=True, width=120))
         print(f"wrote {OUT}", file=sys.stderr)
 

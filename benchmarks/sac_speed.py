@@ -29,13 +29,23 @@ FLUSH = 500
 
 
 def klperbench_sac(env_name: str, strategy: str, steps: int, start: int, seed: int, threads: int) -> float:
-    from klperbench.compose import compose
-    from klperbench.logging.read import read_recording
-    from klperbench.train import Trainer
+    from klperbench.cli.compose import compose
+    from klperbench.recording.read import read_recording
+    from klperbench.run.train import Trainer
 
-    overrides = [f"env={env_name}", "agent=sac", f"buffer={strategy}", f"train.total_steps={start + steps}",
-                 f"train.start_steps={start}", f"train.eval_every={start + steps}", "train.eval_episodes=1",
-                 f"log.flush_every={FLUSH}", "log.progress=none", f"seed={seed}", f"threads={threads}"]
+    overrides = [
+        f"env={env_name}",
+        "agent=sac",
+        f"buffer={strategy}",
+        f"train.total_steps={start + steps}",
+        f"train.start_steps={start}",
+        f"train.eval_every={start + steps}",
+        "train.eval_episodes=1",
+        f"log.flush_every={FLUSH}",
+        "log.progress=none",
+        f"seed={seed}",
+        f"threads={threads}",
+    ]
     deterministic, fill = torch.are_deterministic_algorithms_enabled(), torch.utils.deterministic.fill_uninitialized_memory
     try:
         with tempfile.TemporaryDirectory() as d:
@@ -54,9 +64,23 @@ def sb3_sac(env_id: str, steps: int, start: int, seed: int) -> float:
     from stable_baselines3.common.callbacks import BaseCallback
 
     env = gym.make(env_id)
-    model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=start + steps, learning_starts=start, batch_size=256,
-                tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto", policy_kwargs={"net_arch": [256, 256]},
-                seed=seed, device="cpu", verbose=0)
+    model = SAC(
+        "MlpPolicy",
+        env,
+        learning_rate=3e-4,
+        buffer_size=start + steps,
+        learning_starts=start,
+        batch_size=256,
+        tau=0.005,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        ent_coef="auto",
+        policy_kwargs={"net_arch": [256, 256]},
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
     marks = {}
 
     class Clock(BaseCallback):
@@ -84,15 +108,20 @@ def main() -> None:
     from machine import cpu_model
 
     env_id = checked_compose([f"env={args.env}", "agent=sac"], "--env").env.id
-    arms = {f"klperbench SAC, {s}": (lambda r, s=s: klperbench_sac(args.env, s, args.steps, args.start, r, args.threads))
-            for s in ("uniform", "klper")}
+    arms = {
+        f"klperbench SAC, {s}": (lambda r, s=s: klperbench_sac(args.env, s, args.steps, args.start, r, args.threads))
+        for s in ("uniform", "klper")
+    }
     try:
         import stable_baselines3  # noqa: F401
-    except ImportError:
-        raise SystemExit("stable-baselines3 is not installed: pip install -e '.[bench]'")
+    except ImportError as e:
+        raise SystemExit("stable-baselines3 is not installed: pip install -e '.[bench]'") from e
     arms["stable-baselines3 SAC"] = lambda r: sb3_sac(env_id, args.steps, args.start, r)
-    print(f"CPU: {cpu_model()}; {env_id}, {args.start} random + {args.steps} training steps, {args.threads} thread(s), "
-          f"median of {args.repeats} alternated rounds", flush=True)
+    print(
+        f"CPU: {cpu_model()}; {env_id}, {args.start} random + {args.steps} training steps, {args.threads} thread(s), "
+        f"median of {args.repeats} alternated rounds",
+        flush=True,
+    )
     figures = {name: [] for name in arms}
     for r in range(args.repeats):
         for name, arm in arms.items():
@@ -106,7 +135,8 @@ def main() -> None:
     print("|---|---|---|---|")
     for name, value in median.items():
         print(f"| {name} | {value:.1f} | {', '.join(f'{v:.1f}' for v in figures[name])} | {value / ref:.2f}x |")
-    print(f"per round, klperbench SAC uniform / SB3: {', '.join(f'{a / b:.2f}' for a, b in zip(figures['klperbench SAC, uniform'], figures['stable-baselines3 SAC']))}")
+    rounds = zip(figures["klperbench SAC, uniform"], figures["stable-baselines3 SAC"])
+    print(f"per round, klperbench SAC uniform / SB3: {', '.join(f'{a / b:.2f}' for a, b in rounds)}")
     print(f"KLPER/uniform (SAC): {median['klperbench SAC, klper'] / median['klperbench SAC, uniform']:.2f}")
 
 

@@ -14,7 +14,8 @@ Arms, each a whole run in this process, alternated over `--repeats` rounds, the 
     sb3          stable-baselines3's TD3 with the same hyperparameters
 The figure is training-phase env steps per second: `--steps` steps after `--start` random ones,
 timed from the first update to the last for every arm (klperbench: the flush windows of 500 steps
-that tile the training phase, their recorded durations summed, the final evaluation outside them). Ratios are printed against the minimal loop and against SB3
+that tile the training phase, their recorded durations summed, the final evaluation outside them).
+Ratios are printed against the minimal loop and against SB3
 (both fp32), and KLPER/uniform and PER/uniform within each precision (KLPER with bf16 scoring
 against fp32 uniform).
 """
@@ -45,7 +46,10 @@ def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
     m, l = env.observation_space.shape[0], env.action_space.shape[0]
     scale = torch.as_tensor(env.action_space.high, dtype=torch.float32)
     torch.manual_seed(seed)
-    mlp = lambda i, o, out=None: nn.Sequential(nn.Linear(i, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, o), *([out] if out else []))  # noqa: E731
+
+    def mlp(i, o, out=None):
+        return nn.Sequential(nn.Linear(i, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, o), *([out] if out else []))
+
     actor, q1, q2 = mlp(m, l, nn.Tanh()), mlp(m + l, 1), mlp(m + l, 1)
     actor_t, q1_t, q2_t = (copy.deepcopy(n) for n in (actor, q1, q2))
     opt_a = Adam(list(actor.parameters()), 1e-3)  # klperbench's: torch's fused kernel without torch.optim's Python
@@ -89,16 +93,28 @@ def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def klperbench_run(env_name: str, strategy: str, steps: int, start: int, seed: int, precision: str = "fp32",
-                   extra: tuple = (), threads: int = 1) -> float:
-    from klperbench.compose import compose
-    from klperbench.logging.read import read_recording
-    from klperbench.train import Trainer
+def klperbench_run(
+    env_name: str, strategy: str, steps: int, start: int, seed: int, precision: str = "fp32", extra: tuple = (), threads: int = 1
+) -> float:
+    from klperbench.cli.compose import compose
+    from klperbench.recording.read import read_recording
+    from klperbench.run.train import Trainer
 
     # 500 steps past the window: the run's last step evaluates, which the other arms' windows do not hold
-    overrides = [f"env={env_name}", f"buffer={strategy}", f"train.total_steps={start + steps + 500}", f"train.start_steps={start}",
-                 f"train.eval_every={start + steps + 500}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
-                 f"seed={seed}", f"precision={precision}", f"threads={threads}", *extra]  # the Trainer sets torch's threads
+    overrides = [
+        f"env={env_name}",
+        f"buffer={strategy}",
+        f"train.total_steps={start + steps + 500}",
+        f"train.start_steps={start}",
+        f"train.eval_every={start + steps + 500}",
+        "train.eval_episodes=1",
+        "log.flush_every=500",
+        "log.progress=none",
+        f"seed={seed}",
+        f"precision={precision}",
+        f"threads={threads}",
+        *extra,
+    ]  # the Trainer sets torch's threads
     deterministic, fill = torch.are_deterministic_algorithms_enabled(), torch.utils.deterministic.fill_uninitialized_memory
     try:
         with tempfile.TemporaryDirectory() as d:
@@ -121,10 +137,26 @@ def sb3(env_id: str, steps: int, start: int, seed: int) -> float:
 
     env = gym.make(env_id)
     scale = env.action_space.high
-    model = TD3("MlpPolicy", env, learning_rate=1e-3, buffer_size=start + steps, learning_starts=start, batch_size=256,
-                tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, policy_delay=2, target_policy_noise=0.2,
-                target_noise_clip=0.5, action_noise=NormalActionNoise(np.zeros_like(scale), 0.1 * np.ones_like(scale)),  # SB3's normalised units
-                policy_kwargs={"net_arch": [256, 256]}, seed=seed, device="cpu", verbose=0)
+    model = TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=1e-3,
+        buffer_size=start + steps,
+        learning_starts=start,
+        batch_size=256,
+        tau=0.005,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        policy_delay=2,
+        target_policy_noise=0.2,
+        target_noise_clip=0.5,
+        action_noise=NormalActionNoise(np.zeros_like(scale), 0.1 * np.ones_like(scale)),  # SB3's normalised units
+        policy_kwargs={"net_arch": [256, 256]},
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
     marks = {}
 
     class Clock(BaseCallback):
@@ -157,39 +189,47 @@ def main() -> None:
     p.add_argument("--no-bf16", action="store_true", help="skip the precision=bf16 arms")
     args = p.parse_args()
     if args.start % 500 or args.steps % 500 or args.steps < 500:
-        p.error(f"--start and --steps must be multiples of 500 (klperbench's flush windows tile the training phase), "
-                f"got {args.start} and {args.steps}")
+        p.error(
+            f"--start and --steps must be multiples of 500 (klperbench's flush windows tile the training phase), "
+            f"got {args.start} and {args.steps}"
+        )
     sys.path.insert(0, str(Path(__file__).parent))
+    from configs import checked_compose
     from machine import cpu_model
 
-    from configs import checked_compose
-
-    from klperbench.validation import cpu_has_bf16
+    from klperbench.hardware import cpu_has_bf16
 
     torch.set_num_threads(args.threads)
     env_id = checked_compose([f"env={args.env}"], "--env").env.id
     # klperbench flushes subnormal floats to zero (train.py); the minimal loop runs so too, so that the
     # ratio measures the loop's overhead, and once more as a plain script runs (subnormals kept) to show
     # what the flush is worth. SB3 runs as it ships (subnormals kept).
-    arms = {"minimal TD3 loop": lambda s: flushing(True, lambda: minimal(env_id, args.steps, args.start, s)),
-            "minimal TD3 loop, subnormals kept": lambda s: flushing(False, lambda: minimal(env_id, args.steps, args.start, s))}
+    arms = {
+        "minimal TD3 loop": lambda s: flushing(True, lambda: minimal(env_id, args.steps, args.start, s)),
+        "minimal TD3 loop, subnormals kept": lambda s: flushing(False, lambda: minimal(env_id, args.steps, args.start, s)),
+    }
     precisions = ["fp32"] + (["bf16"] if cpu_has_bf16() and not args.no_bf16 else [])
     for precision in precisions:
         for strategy in ("uniform", "per", "klper"):
             arms[arm_name(strategy, precision)] = lambda s, strategy=strategy, precision=precision: klperbench_run(
-                args.env, strategy, args.steps, args.start, s, precision, threads=args.threads)
+                args.env, strategy, args.steps, args.start, s, precision, threads=args.threads
+            )
     scored = "klperbench klper, scoring_precision=bf16"
     if "bf16" in precisions:
-        arms[scored] = lambda s: klperbench_run(args.env, "klper", args.steps, args.start, s, "fp32", ("scoring_precision=bf16",),
-                                                 threads=args.threads)
+        arms[scored] = lambda s: klperbench_run(
+            args.env, "klper", args.steps, args.start, s, "fp32", ("scoring_precision=bf16",), threads=args.threads
+        )
     try:
         import stable_baselines3  # noqa: F401
 
         arms["stable-baselines3 TD3"] = lambda s: flushing(False, lambda: sb3(env_id, args.steps, args.start, s))
     except ImportError:
         print("stable-baselines3 not installed (pip install -e '.[bench]'): its arm is skipped")
-    print(f"CPU: {cpu_model()}; {env_id}, {args.start} random + {args.steps} training steps, {args.threads} thread(s), "
-          f"median of {args.repeats} alternated rounds", flush=True)
+    print(
+        f"CPU: {cpu_model()}; {env_id}, {args.start} random + {args.steps} training steps, {args.threads} thread(s), "
+        f"median of {args.repeats} alternated rounds",
+        flush=True,
+    )
     figures = {name: [] for name in arms}
     for r in range(args.repeats):
         for name, arm in arms.items():
@@ -204,8 +244,10 @@ def main() -> None:
         print(f"| {name} | {value:.1f} | {', '.join(f'{v:.0f}' for v in figures[name])} | {value / floor:.2f}x | {vs_sb3} |")
     for precision in precisions:
         u = median[arm_name("uniform", precision)]
-        print(f"{precision}: KLPER/uniform {median[arm_name('klper', precision)] / u:.2f}, "
-              f"PER/uniform {median[arm_name('per', precision)] / u:.2f}")
+        print(
+            f"{precision}: KLPER/uniform {median[arm_name('klper', precision)] / u:.2f}, "
+            f"PER/uniform {median[arm_name('per', precision)] / u:.2f}"
+        )
     if scored in median:
         print(f"fp32, scoring_precision=bf16: KLPER/uniform {median[scored] / median[arm_name('uniform', 'fp32')]:.2f}")
     if len(precisions) == 1:

@@ -24,7 +24,6 @@ from torch import nn
 
 from klperbench.agents.stack import stacked_mlp
 
-
 KINDS = [nn.Linear, nn.ReLU, nn.Linear, nn.ReLU, nn.Linear]
 
 
@@ -62,7 +61,7 @@ def main() -> None:
     sys.path.insert(0, str(Path(__file__).parent))
     from machine import cpu_model
 
-    from klperbench.validation import cpu_has_bf16
+    from klperbench.hardware import cpu_has_bf16
 
     torch.set_num_threads(args.threads)
     precisions = [False, True] if cpu_has_bf16() else [False]

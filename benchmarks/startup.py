@@ -24,8 +24,17 @@ import tempfile
 import time
 from pathlib import Path
 
-TINY = ["env=inverted_pendulum", "train.total_steps=600", "train.start_steps=200", "train.eval_every=300",
-        "train.eval_episodes=2", "agent.batch_size=32", "buffer.capacity=5000", "log.progress=none", "threads=1"]
+TINY = [
+    "env=inverted_pendulum",
+    "train.total_steps=600",
+    "train.start_steps=200",
+    "train.eval_every=300",
+    "train.eval_episodes=2",
+    "agent.batch_size=32",
+    "buffer.capacity=5000",
+    "log.progress=none",
+    "threads=1",
+]
 
 
 def arms(folder: Path) -> dict[str, tuple[list[str], int]]:

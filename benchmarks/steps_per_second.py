@@ -23,14 +23,21 @@ import torch
 
 
 def training_throughput(strategy: str, steps: int, start: int, threads: int, seed: int) -> float:
-    from klperbench.compose import compose
-    from klperbench.logging.read import read_recording
-    from klperbench.train import Trainer
+    from klperbench.cli.compose import compose
+    from klperbench.recording.read import read_recording
+    from klperbench.run.train import Trainer
 
     overrides = [  # 500 steps past the window: the last step evaluates, outside it
-        "env=hopper", f"buffer={strategy}", f"train.total_steps={start + steps + 500}", f"train.start_steps={start}",
-        f"train.eval_every={start + steps + 500}", "train.eval_episodes=1", "log.flush_every=500", "log.progress=none",
-        f"threads={threads}", f"seed={seed}",
+        "env=hopper",
+        f"buffer={strategy}",
+        f"train.total_steps={start + steps + 500}",
+        f"train.start_steps={start}",
+        f"train.eval_every={start + steps + 500}",
+        "train.eval_episodes=1",
+        "log.flush_every=500",
+        "log.progress=none",
+        f"threads={threads}",
+        f"seed={seed}",
     ]
     if strategy == "klper":
         overrides.append("buffer.n_candidates=8")
@@ -142,11 +149,15 @@ def main() -> None:
         print(f"| {strategy}{' (N=8)' if strategy == 'klper' else ''} | {sps:.1f} | {sps / results['uniform']:.2f}x |")
 
     vec, loop = sumtree_benchmark()
-    print(f"\nsum tree at 1M capacity, sample(256) + update(256): vectorised {vec:.0f} calls/s, "
-          f"per-sample loop {loop:.0f} calls/s ({vec / loop:.1f}x)")
+    print(
+        f"\nsum tree at 1M capacity, sample(256) + update(256): vectorised {vec:.0f} calls/s, "
+        f"per-sample loop {loop:.0f} calls/s ({vec / loop:.1f}x)"
+    )
     batched, looped = klper_scoring_benchmark()
-    print(f"KLPER selection, N=8, b=256, Hopper sizes: batched {batched:.0f} selections/s, "
-          f"loop over candidates with torch.distributions {looped:.0f}/s ({batched / looped:.1f}x)")
+    print(
+        f"KLPER selection, N=8, b=256, Hopper sizes: batched {batched:.0f} selections/s, "
+        f"loop over candidates with torch.distributions {looped:.0f}/s ({batched / looped:.1f}x)"
+    )
 
 
 if __name__ == "__main__":

@@ -49,8 +49,13 @@ def batch(k: int, b: int):
     from klperbench.replay.storage import Transitions
 
     g = torch.Generator().manual_seed(k)
-    return Transitions(torch.randn(k, b, OBS, generator=g), torch.rand(k, b, ACT, generator=g) * 2 - 1, torch.randn(k, b, generator=g),
-                       torch.randn(k, b, OBS, generator=g), (torch.rand(k, b, generator=g) < 0.05).float())
+    return Transitions(
+        torch.randn(k, b, OBS, generator=g),
+        torch.rand(k, b, ACT, generator=g) * 2 - 1,
+        torch.randn(k, b, generator=g),
+        torch.randn(k, b, OBS, generator=g),
+        (torch.rand(k, b, generator=g) < 0.05).float(),
+    )
 
 
 def median_ms(fn, rounds: int, n: int) -> list[float]:
@@ -73,11 +78,10 @@ def main() -> None:
     if min(args.members) < 1:
         p.error("--members must be >= 1")
     torch.set_num_threads(1)
+    from machine import cpu_model
     from torch.utils.flop_counter import FlopCounterMode
 
-    from machine import cpu_model
-
-    from klperbench.validation import cpu_has_bf16
+    from klperbench.hardware import cpu_has_bf16
 
     precisions = ["fp32"] + (["bf16"] if cpu_has_bf16() else [])
     print(f"CPU: {cpu_model()}; one thread; {args.repeats} rounds, medians")
@@ -94,8 +98,8 @@ def main() -> None:
                 x, w = torch.randn(k, b, 256), torch.randn(k, 256, 256)
                 if precision == "bf16":
                     x, w = x.bfloat16(), w.bfloat16()
-                update = lambda: cls.update_stack(st, data, None)  # noqa: E731
-                plain = lambda: torch.bmm(x, w)  # noqa: E731
+                update = lambda cls=cls, st=st, data=data: cls.update_stack(st, data, None)  # noqa: E731
+                plain = lambda x=x, w=w: torch.bmm(x, w)  # noqa: E731
                 upd, mm = [], []
                 for _ in range(args.repeats):  # alternated: the same window of the machine's speed for both
                     upd += median_ms(update, 1, 10)
@@ -103,8 +107,11 @@ def main() -> None:
                 u, m = statistics.median(upd), statistics.median(mm)
                 peak = 2 * k * b * 256 * 256 / (m * 1e-3) / 1e9
                 achieved = flops / (u * 1e-3) / 1e9
-                print(f"| {name} | {k} | {precision} | {flops / 1e9:.3f} | {u:.2f} | {achieved:.1f} | {peak:.1f} | {100 * achieved / peak:.0f}% |",
-                      flush=True)
+                print(
+                    f"| {name} | {k} | {precision} | {flops / 1e9:.3f} | {u:.2f} | {achieved:.1f} | {peak:.1f} | "
+                    f"{100 * achieved / peak:.0f}% |",
+                    flush=True,
+                )
     if "bf16" not in precisions:
         print("bf16: not measured (this CPU has no bf16 instructions)")
 

@@ -24,7 +24,7 @@ device: cpu
 hydra:
   callbacks:
     sweep_report:  # the end-of-sweep summary of jobs that did not finish (klperbench/sweep.py)
-      _target_: klperbench.sweep.SweepReport
+      _target_: klperbench.launch.sweep.SweepReport
   job:
     name: klperbench
     chdir: false

@@ -17,8 +17,7 @@ def library_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             return "not installed"
 
-    return {"klperbench": __version__, "python": platform.python_version(), **{d: version(d) for d in LIBRARIES},
-            **plugin_versions()}
+    return {"klperbench": __version__, "python": platform.python_version(), **{d: version(d) for d in LIBRARIES}, **plugin_versions()}
 
 
 def plugin_versions() -> dict[str, str]:

@@ -1,14 +1,15 @@
 """Typed schema of a run, stored in Hydra's ConfigStore; conf/config.yaml builds on it. The bottom
 of the configuration layers: it imports no klperbench module above the components (envs, replay).
 
-Public keys: train.total_steps, train.start_steps, train.eval_every, train.eval_episodes,
-agent.batch_size, buffer.capacity, buffer.n_candidates, buffer.sigma, seed, device, threads, precision, scoring_precision.
+The public keys (those a user is expected to set) are listed once, in PUBLIC_KEYS below, and rendered
+into `klperbench --help` and the README's table (tests/test_cli.py checks both).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import II, MISSING, OmegaConf
@@ -51,27 +52,66 @@ class RunConfig:
     defaults: list[Any] = field(default_factory=lambda: ["_self_"])
     seed: int = 0
     device: str = "cpu"  # cpu, cuda or auto
-    # torch threads. 1 by default for every run: TD3's 256-wide layers gain ~10% from a second thread
-    # on an idle 2-core machine (93 -> 102 steps/s, Hopper-v5) and lose ~7x when other work shares the
-    # cores (13.7 vs 95.7 steps/s measured). null: torch's default (one per core).
-    threads: Optional[int] = 1
+    # torch threads. 1 by default for every run: TD3's 256-wide layers gain little from a second thread
+    # on an idle 2-core machine and lose several-fold when other work shares the cores (measured:
+    # benchmarks/README.md, "Threads"). null: torch's default (one per core).
+    threads: int | None = 1
     # fp32, or bf16: autocast on the update's forward passes (weights, Adam state and the KL scores
-    # stay fp32/float64). Off by default until learning parity is shown (README, "Ensembles"). fp64: every
+    # stay fp32/float64). Off by default until learning parity is shown (docs/ensembles.md). fp64: every
     # network in float64, the verification mode (an ensemble member equals its solo run).
     precision: str = "fp32"
     # The precision of the policy passes that only rank candidates (KLPER's scoring pass over its N*b
     # states; a strategy's SampleContext.policy): null = `precision`. bf16 under precision=fp32 picks
     # the candidate fp32 scoring picks in 99.8% of updates at about a third of the pass's cost, while
-    # every pass that trains stays fp32 (README, "Ensembles"); needs bf16 instructions, as precision=bf16.
-    scoring_precision: Optional[str] = None
+    # every pass that trains stays fp32 (docs/ensembles.md); needs bf16 instructions, as precision=bf16.
+    scoring_precision: str | None = None
     deterministic: bool = True  # torch.use_deterministic_algorithms (same seed, same run)
     # A run directory (or a sweep directory) to continue: its own overrides are used, see cli.py
-    resume: Optional[str] = None
+    resume: str | None = None
     agent: Any = MISSING
     buffer: Any = MISSING
     env: EnvConfig = MISSING
     train: TrainConfig = field(default_factory=TrainConfig)
     log: LogConfig = field(default_factory=LogConfig)
+
+
+PUBLIC_KEYS: tuple[tuple[str, str], ...] = (
+    ("seed", "the run's seed; under -m, seed=A-B (inclusive) or A,B,C"),
+    ("device", "cpu, cuda, cuda:N or auto"),
+    ("threads", "torch threads per run: 1 by default (on a shared 2-core machine a second thread loses several-fold); null: one per core"),
+    ("train.total_steps", "environment steps (1e6 works)"),
+    ("train.start_steps", "uniform random actions before the first update"),
+    ("train.eval_every", "environment steps between evaluations"),
+    ("train.eval_episodes", "episodes per evaluation"),
+    ("train.checkpoint_every", "environment steps between checkpoints (0: off)"),
+    ("train.checkpoint_every_minutes", "minutes between checkpoints, whichever comes first"),
+    ("train.checkpoint_keep", "checkpoints kept"),
+    ("agent.batch_size", "transitions per update"),
+    ("buffer.capacity", "transitions the replay buffer holds"),
+    ("buffer.n_candidates", "KLPER's candidate batches per update (N)"),
+    ("buffer.sigma", "KLPER's reference N(0, sigma I) for A_dot = pi(s) - a: sigma is a variance per action dimension"),
+    ("precision", "fp32 (default); bf16: forward passes under autocast (bf16 instructions or a GPU); fp64: verification"),
+    ("scoring_precision", "unset: as precision; bf16: KLPER's scoring pass alone in bf16"),
+    ("resume", "a run directory, or a sweep directory, to continue from its newest checkpoints"),
+    ("hydra.launcher.max_members", "under hydra/launcher=ensemble: runs per group at most"),
+    ("hydra.launcher.groups_at_once", "under hydra/launcher=ensemble: groups training at once"),
+)
+
+
+def public_keys_text(indent: str = "  ") -> str:
+    """PUBLIC_KEYS for `klperbench --help`: one key a line."""
+    width = max(len(k) for k, _ in PUBLIC_KEYS)
+    return "\n".join(f"{indent}{k.ljust(width)}  {what}" for k, what in PUBLIC_KEYS)
+
+
+def public_keys_markdown() -> str:
+    """PUBLIC_KEYS as the README's table."""
+    return "\n".join(["| key | what it sets |", "|---|---|", *(f"| `{k}` | {what} |" for k, what in PUBLIC_KEYS)])
+
+
+def top_level_keys() -> list[str]:
+    """The keys a command line sets at the top: RunConfig's fields and the config groups it composes."""
+    return [f.name for f in dataclasses.fields(RunConfig) if f.name != "defaults"] + ["experiment", "klper_reference", "budget"]
 
 
 def scoring_precision(run: Any) -> str:
@@ -116,8 +156,10 @@ def klper_default(key: str, agent_name: str):
             discover()
     defaults = AGENT_KLPER_DEFAULTS.get(str(agent_name))
     if not defaults or key not in defaults:
-        raise ConfigError(f"agent {agent_name!r} declares no KLPER default for {key} (its class attribute klper_defaults): "
-                          "set buffer.n_candidates and buffer.sigma")
+        raise ConfigError(
+            f"agent {agent_name!r} declares no KLPER default for {key} (its class attribute klper_defaults): "
+            "set buffer.n_candidates and buffer.sigma"
+        )
     return defaults[key]
 
 

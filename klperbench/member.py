@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from klperbench import checkpoint
 from klperbench.agents.base import ActionSpec, UpdateResult, full
 from klperbench.agents.stack import autocast
 from klperbench.config import RunConfig, scoring_precision
 from klperbench.envs import make_env, random_state, set_random_state
+from klperbench.errors import CheckpointError
 from klperbench.replay.base import SampleContext, Strategy
 from klperbench.replay.kl import isotropic_variance
 from klperbench.replay.storage import Storage, Transitions, stack_transitions
@@ -84,8 +84,16 @@ class Member:
     def context(self, step: int) -> SampleContext:
         """What the strategy may know at env step `step` (replay/base.py); its policy runs in the run's
         scoring precision (bf16 autocast where that is bf16: `policy`)."""
-        return SampleContext(self.policy, self.agent.exploration_std, self.diag_var, step, self.run.train.total_steps,
-                             self.action_scale, getattr(self.agent, "td_errors", None), self.run.train.start_steps)
+        return SampleContext(
+            self.policy,
+            self.agent.exploration_std,
+            self.diag_var,
+            step,
+            self.run.train.total_steps,
+            self.action_scale,
+            getattr(self.agent, "td_errors", None),
+            self.run.train.start_steps,
+        )
 
     @property
     def policy(self):
@@ -144,7 +152,7 @@ class Member:
         for action in episode.actions:
             obs = self.env.step(action)[0]
         if not np.array_equal(np.asarray(obs, dtype=np.float32), episode.obs):
-            raise checkpoint.CheckpointError(
+            raise CheckpointError(
                 f"replaying the {len(episode.actions)} actions of the episode in progress at step {step} did not "
                 f"reproduce its observation: env {self.run.env.name!r} is not deterministic given its seed, so this "
                 "run cannot be resumed exactly; delete its checkpoints/ to start over"
@@ -187,8 +195,10 @@ def checked_loss(strategy, errors: torch.Tensor) -> torch.Tensor:
     out = strategy.critic_loss(errors)
     if not isinstance(out, torch.Tensor) or out.shape != errors.shape[1:]:
         shape = tuple(out.shape) if isinstance(out, torch.Tensor) else type(out).__name__
-        raise CriticLossError(f"buffer={name}: critic_loss returned {shape} for TD errors of shape {tuple(errors.shape)}; "
-                              f"it must return one loss per sample, shape {tuple(errors.shape[1:])}")
+        raise CriticLossError(
+            f"buffer={name}: critic_loss returned {shape} for TD errors of shape {tuple(errors.shape)}; "
+            f"it must return one loss per sample, shape {tuple(errors.shape[1:])}"
+        )
     if not torch.isfinite(out).all():
         raise CriticLossError(f"buffer={name}: critic_loss returned a NaN or inf")
     return out
@@ -233,8 +243,9 @@ class StackedTraining:
     def td_errors(self, rows: dict[int, Transitions]) -> dict[int, torch.Tensor]:
         """The listed members' critics' TD errors on their rows (LaBER's scores), batched over members."""
         device, n = self.stack.device, len(self.members)
-        return td_errors_by_shape(rows, lambda t, ks: self.cls.td_errors_stack(
-            self.stack, t, None if len(ks) == n else torch.tensor(ks, device=device)))
+        return td_errors_by_shape(
+            rows, lambda t, ks: self.cls.td_errors_stack(self.stack, t, None if len(ks) == n else torch.tensor(ks, device=device))
+        )
 
     def update(self, data: list, weights: list) -> UpdateResult:
         failed: dict = {}
@@ -288,13 +299,18 @@ class OneByOne:
         results = []
         for k, (m, d, w) in enumerate(zip(self.members, data, weights)):
             per_sample = critic_loss_of([m.strategy], failed)  # an agent without custom_losses never gets one (preflight)
-            results.append(m.agent.update(d, w) if per_sample is None else
-                           m.agent.update(d, w, lambda e, f=per_sample: f(e.unsqueeze(0))[0]))
+            results.append(
+                m.agent.update(d, w) if per_sample is None else m.agent.update(d, w, lambda e, f=per_sample: f(e.unsqueeze(0))[0])
+            )
             if 0 in failed:
                 failed[k] = failed.pop(0)
         keys = set.intersection(*(set(r.metrics) for r in results))
-        return UpdateResult(torch.stack([r.td_error for r in results]), {k: torch.stack([r.metrics[k] for r in results]) for k in keys},
-                            torch.stack(before), failed)
+        return UpdateResult(
+            torch.stack([r.td_error for r in results]),
+            {k: torch.stack([r.metrics[k] for r in results]) for k in keys},
+            torch.stack(before),
+            failed,
+        )
 
     def rank(self, states: dict[int, torch.Tensor], scoring: str) -> dict[int, torch.Tensor]:
         with torch.no_grad():

@@ -163,7 +163,7 @@ def register_configs() -> None:
         return
     store_schemas()
     cs = ConfigStore.instance()
-    for kind, (group, option) in GROUPS.items():
+    for kind, (_group, option) in GROUPS.items():
         base = StrategyConfig if kind == "strategies" else AgentConfig
         for name, entry in entries[kind].items():
             if entry.error:
@@ -175,8 +175,10 @@ def register_configs() -> None:
 
 def option_configs() -> dict[str, dict[str, type]]:
     """The Config dataclass of every usable entry, by option group: {"buffer": {"per": ...}, "agent": {...}}."""
-    return {GROUPS[kind][1]: {n: e.cls.Config for n, e in found.items() if e.cls is not None and not e.error}
-            for kind, found in discover().items()}
+    return {
+        GROUPS[kind][1]: {n: e.cls.Config for n, e in found.items() if e.cls is not None and not e.error}
+        for kind, found in discover().items()
+    }
 
 
 AGENT_DISCOVERY[:] = [discover]

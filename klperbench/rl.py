@@ -109,10 +109,20 @@ def sample(g: Group, step: int, failures: dict) -> list:
                 proposals[k] = p
     scores = policy_actions(g, {k: p.states for k, p in proposals.items() if p.states is not None})
     scores.update(g.training.td_errors({k: p.transitions for k, p in proposals.items() if p.transitions is not None}))
-    return [None if m in failures else
-            attempt(failures, m, lambda m=m, k=k: m.strategy.choose(proposals[k], scores[k], contexts[k]) if k in proposals
-                    else m.strategy.sample(m.run.agent.batch_size, contexts[k]))
-            for k, m in enumerate(g.members)]
+    return [
+        None
+        if m in failures
+        else attempt(
+            failures,
+            m,
+            lambda m=m, k=k: (
+                m.strategy.choose(proposals[k], scores[k], contexts[k])
+                if k in proposals
+                else m.strategy.sample(m.run.agent.batch_size, contexts[k])
+            ),
+        )
+        for k, m in enumerate(g.members)
+    ]
 
 
 def attempt(failures: dict, m: Member, work):
@@ -136,8 +146,11 @@ def learn(g: Group, step: int) -> dict[Member, StepResult]:
     A member whose strategy or storage raises leaves the group first; the others update without it."""
     failures: dict = {}
     batches = dict(zip(list(g.members), sample(g, step, failures)))
-    data = {m: attempt(failures, m, lambda m=m, b=b: b.data if b.data is not None else m.storage.get(b.indices))
-            for m, b in batches.items() if m not in failures}
+    data = {
+        m: attempt(failures, m, lambda m=m, b=b: b.data if b.data is not None else m.storage.get(b.indices))
+        for m, b in batches.items()
+        if m not in failures
+    }
     for m in failures:
         g.remove(m)
     members = list(g.members)

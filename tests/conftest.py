@@ -1,4 +1,6 @@
+import inspect
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -33,9 +35,9 @@ def klperbench_cli(args, cwd, env=None, timeout=600):
 def fake_cpu(monkeypatch, flags: str, cap: str | None, vendor: str = "GenuineIntel") -> None:
     """Make klperbench see a CPU of this vendor with these /proc/cpuinfo flags and this ONEDNN_MAX_CPU_ISA
     cap (None: unset)."""
-    from klperbench import validation
+    from klperbench import hardware
 
-    monkeypatch.setattr(validation, "cpu_flags", lambda: f"vendor_id\t: {vendor}\nflags\t\t: fpu sse2 {flags}\n")
+    monkeypatch.setattr(hardware, "cpu_flags", lambda: f"vendor_id\t: {vendor}\nflags\t\t: fpu sse2 {flags}\n")
     monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
     if cap is None:
         monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
@@ -45,6 +47,45 @@ def fake_cpu(monkeypatch, flags: str, cap: str | None, vendor: str = "GenuineInt
 
 @pytest.fixture
 def compose():
-    from klperbench.compose import compose as _compose
+    from klperbench.cli.compose import compose as _compose
 
     return _compose
+
+
+# -- the test tiers ------------------------------------------------------------------------------
+# `python -m pytest -q` runs everything (the README's and CI's command); `-m "not slow"` is the fast
+# tier for a developer's loop. A test is slow when it starts a process or trains: its body, one of the
+# module's helpers it calls, or one of its fixtures runs a subprocess (the command line as a user types
+# it, a cluster, the viewer, a pip install) or a Trainer. The rule reads the source, so a new test is
+# in the right tier without a mark; `@pytest.mark.slow` still marks a test by hand.
+SLOW_CALLS = re.compile(
+    r"\b(klperbench_cli|run_in_session|subprocess\.(run|Popen|check_call|check_output)|Popen|Trainer|run_group|run_all|"
+    r"train\.run|_start|pip)\s*\("
+)
+
+
+def _source(obj) -> str:
+    try:
+        return inspect.getsource(obj)
+    except (OSError, TypeError):
+        return ""
+
+
+def _starts_work(item) -> bool:
+    module = item.module
+    helpers = {
+        name
+        for name, fn in vars(module).items()
+        if inspect.isfunction(fn) and fn.__module__ == module.__name__ and not name.startswith("test_") and SLOW_CALLS.search(_source(fn))
+    }
+    calls_helper = re.compile(r"\b(" + "|".join(map(re.escape, sorted(helpers))) + r")\s*\(") if helpers else None
+    sources = [_source(item.function)]
+    for defs in item._fixtureinfo.name2fixturedefs.values():
+        sources += [_source(d.func) for d in defs]
+    return any(SLOW_CALLS.search(s) or (calls_helper and calls_helper.search(s)) for s in sources)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if isinstance(item, pytest.Function) and "slow" not in item.keywords and _starts_work(item):
+            item.add_marker(pytest.mark.slow)

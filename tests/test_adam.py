@@ -7,10 +7,9 @@ import sys
 import numpy as np
 import pytest
 import torch
+from conftest import TINY
 
 from klperbench.agents.adam import Adam
-
-from conftest import TINY
 
 
 def _pair(dtype, weight_decay, **torch_options):
@@ -18,7 +17,12 @@ def _pair(dtype, weight_decay, **torch_options):
     g = torch.Generator().manual_seed(0)
     ours = [torch.randn(3, 4, 5, generator=g, dtype=dtype).requires_grad_(), torch.randn(3, 5, generator=g, dtype=dtype).requires_grad_()]
     theirs = [p.detach().clone().requires_grad_() for p in ours]
-    return ours, theirs, Adam(ours, lr=3e-3, weight_decay=weight_decay), torch.optim.Adam(theirs, lr=3e-3, weight_decay=weight_decay, **torch_options)
+    return (
+        ours,
+        theirs,
+        Adam(ours, lr=3e-3, weight_decay=weight_decay),
+        torch.optim.Adam(theirs, lr=3e-3, weight_decay=weight_decay, **torch_options),
+    )
 
 
 def _steps(ours, theirs, opt, ref, n=5):
@@ -105,10 +109,12 @@ def test_zero_grad_hooks_and_parameters_without_gradient():
 def test_a_run_never_imports_torch_dynamo():
     """torch.optim and torch.use_deterministic_algorithms would import torch._dynamo (2 s of start-up
     on a 2-core VM); a training run needs neither."""
-    code = ("import sys, tempfile\nfrom klperbench.compose import compose\nfrom klperbench.train import Trainer\n"
-            f"Trainer(compose({[*TINY, 'train.total_steps=300', 'buffer=klper']!r}), tempfile.mkdtemp() + '/run').run()\n"
-            "import torch\nassert torch.are_deterministic_algorithms_enabled() and torch.is_deterministic_algorithms_warn_only_enabled()\n"
-            "print(sorted(m for m in sys.modules if m.startswith(('torch._dynamo', 'torch._inductor'))))\n")
+    code = (
+        "import sys, tempfile\nfrom klperbench.cli.compose import compose\nfrom klperbench.run.train import Trainer\n"
+        f"Trainer(compose({[*TINY, 'train.total_steps=300', 'buffer=klper']!r}), tempfile.mkdtemp() + '/run').run()\n"
+        "import torch\nassert torch.are_deterministic_algorithms_enabled() and torch.is_deterministic_algorithms_warn_only_enabled()\n"
+        "print(sorted(m for m in sys.modules if m.startswith(('torch._dynamo', 'torch._inductor'))))\n"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.strip().splitlines()[-1] == "[]"

@@ -12,7 +12,6 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import ROOT, TINY, klperbench_cli
 
 # one pytest-xdist worker for the module, so the plugin is installed once (module fixture)
@@ -42,8 +41,11 @@ def agent_plugin(tmp_path_factory):
         (src / path).parent.mkdir(parents=True, exist_ok=True)
         (src / path).write_text(body)
     site = tmp_path_factory.mktemp("site")
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site), str(src)],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site), str(src)],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     return {"PYTHONPATH": str(site)}
 
@@ -63,7 +65,7 @@ def test_the_agent_plugin_is_listed_and_trains_solo_and_in_fp64(agent_plugin, tm
         r = klperbench_cli(["agent=plain_ddpg", "buffer=per", *TINY, f"hydra.run.dir=run{i}", *extra], cwd=tmp_path, env=agent_plugin)
         assert r.returncode == 0, r.stderr[-3000:]
         assert finished(tmp_path / f"run{i}")["env_step"] == 600
-    from klperbench.logging.read import read_recording
+    from klperbench.recording.read import read_recording
 
     scalars = read_recording(tmp_path / "run0" / "recording.rrd").scalars
     assert {"loss/critic", "loss/actor", "kl/trained_batch", "offpolicy/trained_batch"} <= set(scalars)
@@ -73,27 +75,58 @@ def test_the_agent_plugin_is_listed_and_trains_solo_and_in_fp64(agent_plugin, tm
 def test_agent_plugin_members_train_one_by_one_in_an_ensemble_with_klper(agent_plugin, tmp_path):
     """Two seeds under the ensemble launcher: one group, its members acted for, ranked and updated
     one after the other; KLPER with the N and sigma the user set (the plugin declares none)."""
-    r = klperbench_cli(["-m", "agent=plain_ddpg", "buffer=klper", "buffer.n_candidates=3", "buffer.sigma=0.1", "seed=0,1",
-                        "hydra/launcher=ensemble", "hydra.launcher.max_members=2", *TINY], cwd=tmp_path, env=agent_plugin)
+    r = klperbench_cli(
+        [
+            "-m",
+            "agent=plain_ddpg",
+            "buffer=klper",
+            "buffer.n_candidates=3",
+            "buffer.sigma=0.1",
+            "seed=0,1",
+            "hydra/launcher=ensemble",
+            "hydra.launcher.max_members=2",
+            *TINY,
+        ],
+        cwd=tmp_path,
+        env=agent_plugin,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     runs = sorted(p.parent for p in tmp_path.glob("outputs/multirun/*/*/status.json"))
     assert len(runs) == 2 and all(finished(run)["members_together"] == 2 for run in runs)
 
 
-@pytest.mark.parametrize("args,message", [
-    (["precision=bf16"], "precision=bf16: agent 'plain_ddpg' (my-agent 0.1.0) trains in fp32, fp64 only (its class attribute precisions)"),
-    (["scoring_precision=bf16"], "scoring_precision=bf16: agent 'plain_ddpg' (my-agent 0.1.0) trains in fp32, fp64 only"),
-    (["buffer=klper"], "agent 'plain_ddpg' declares no KLPER default for n_candidates (its class attribute klper_defaults): "
-     "set buffer.n_candidates and buffer.sigma"),
-    (["buffer=klper", "buffer.n_candidates=4"], "agent 'plain_ddpg' declares no KLPER default for sigma"),
-    (["agent.policy_noise=0.2"], "unknown key agent.policy_noise: did you mean agent.expl_noise? agent has name, "
-     "batch_size, start_steps, gamma, tau, hidden, actor_lr, critic_lr, expl_noise"),
-    (["agent.expl_noise=-1"], "agent.expl_noise must be >= 0, got -1.0"),
-    (["buffer=laber"], "buffer=laber scores candidates by the critics' TD errors, which agent 'plain_ddpg' (my-agent 0.1.0) "
-     "does not give (its method td_errors)"),
-    (["buffer=lap"], "buffer=lap trains the critics on its own loss, which agent 'plain_ddpg' (my-agent 0.1.0) does not take "
-     "(its class attribute custom_losses, and update's per_sample argument)"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (
+            ["precision=bf16"],
+            "precision=bf16: agent 'plain_ddpg' (my-agent 0.1.0) trains in fp32, fp64 only (its class attribute precisions)",
+        ),
+        (["scoring_precision=bf16"], "scoring_precision=bf16: agent 'plain_ddpg' (my-agent 0.1.0) trains in fp32, fp64 only"),
+        (
+            ["buffer=klper"],
+            "agent 'plain_ddpg' declares no KLPER default for n_candidates (its class attribute klper_defaults): "
+            "set buffer.n_candidates and buffer.sigma",
+        ),
+        (["buffer=klper", "buffer.n_candidates=4"], "agent 'plain_ddpg' declares no KLPER default for sigma"),
+        (
+            ["agent.policy_noise=0.2"],
+            "unknown key agent.policy_noise: did you mean agent.expl_noise? agent has name, "
+            "batch_size, start_steps, gamma, tau, hidden, actor_lr, critic_lr, expl_noise",
+        ),
+        (["agent.expl_noise=-1"], "agent.expl_noise must be >= 0, got -1.0"),
+        (
+            ["buffer=laber"],
+            "buffer=laber scores candidates by the critics' TD errors, which agent 'plain_ddpg' (my-agent 0.1.0) "
+            "does not give (its method td_errors)",
+        ),
+        (
+            ["buffer=lap"],
+            "buffer=lap trains the critics on its own loss, which agent 'plain_ddpg' (my-agent 0.1.0) does not take "
+            "(its class attribute custom_losses, and update's per_sample argument)",
+        ),
+    ],
+)
 def test_what_the_agent_plugin_does_not_declare_is_refused(agent_plugin, tmp_path, args, message):
     r = klperbench_cli(["agent=plain_ddpg", *TINY, *args], cwd=tmp_path, env=agent_plugin)
     assert r.returncode == 2, r.stderr[-2000:]
@@ -106,17 +139,20 @@ def test_an_agent_without_exploration_std_cannot_take_the_true_noise_reference()
     from omegaconf import OmegaConf
 
     from klperbench.agents.base import Agent
+    from klperbench.cli.preflight import check_agent_supports, declares_exploration_std
     from klperbench.errors import ConfigError
-    from klperbench.preflight import check_agent_supports, declares_exploration_std
     from klperbench.registry import Entry
 
     class Bare(Agent):
         """No exploration_std."""
 
     assert not declares_exploration_std(Bare) and declares_exploration_std(type("Own", (Bare,), {"exploration_std": property(lambda s: 1)}))
-    cfg = OmegaConf.create({"agent": {"name": "bare"}, "buffer": {"name": "klper_true_noise", "reference": "exploration_noise"},
-                            "precision": "fp32"})
-    with pytest.raises(ConfigError, match="needs the agent's exploration_std, which agent 'bare' .* does not declare: use buffer.reference=isotropic"):
+    cfg = OmegaConf.create(
+        {"agent": {"name": "bare"}, "buffer": {"name": "klper_true_noise", "reference": "exploration_noise"}, "precision": "fp32"}
+    )
+    with pytest.raises(
+        ConfigError, match="needs the agent's exploration_std, which agent 'bare' .* does not declare: use buffer.reference=isotropic"
+    ):
         check_agent_supports(Entry("agents", "bare", "m:Bare", "bare 1.0", Bare), cfg)
 
 

@@ -8,8 +8,8 @@ from omegaconf import OmegaConf
 
 from klperbench.agents.adam import Adam
 from klperbench.agents.base import ActionSpec, soft_update, td_target
-from klperbench.agents.stack import member_slice
 from klperbench.agents.ddpg import DDPG, DDPGConfig
+from klperbench.agents.stack import member_slice
 from klperbench.agents.td3 import TD3, TD3Config
 from klperbench.replay.storage import Transitions
 
@@ -39,7 +39,9 @@ def test_td_target_formula():
 
 def test_ddpg_critic_loss_uses_bootstrap_only_when_not_terminated():
     torch.manual_seed(0)
-    agent = DDPG(OmegaConf.structured(DDPGConfig(gamma=GAMMA, hidden=[16, 16])), OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(0))
+    agent = DDPG(
+        OmegaConf.structured(DDPGConfig(gamma=GAMMA, hidden=[16, 16])), OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(0)
+    )
     bt = batch(TERMINATED)
     with torch.no_grad():
         q_next = agent.critic_target(bt.next_obs, agent.actor_target(bt.next_obs))
@@ -71,7 +73,9 @@ def test_td3_target_is_clipped_double_q_with_terminated_mask():
 
 def test_td3_delays_actor_and_target_updates():
     torch.manual_seed(0)
-    agent = TD3(OmegaConf.structured(TD3Config(hidden=[8], policy_delay=2)), OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(0))
+    agent = TD3(
+        OmegaConf.structured(TD3Config(hidden=[8], policy_delay=2)), OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(0)
+    )
     before = [p.clone() for p in agent.actor.parameters()]
     target_before = [p.clone() for p in agent.critic1_target.parameters()]
     agent.update(batch(TERMINATED), None)
@@ -91,7 +95,9 @@ def test_actor_step_follows_dq_da_and_leaves_the_critic_gradient_alone(cls, conf
 
     torch.manual_seed(0)
     extra = {"policy_delay": 1, "policy_noise": 0.0, "noise_clip": 0.0} if cls is TD3 else {}
-    agent = cls(OmegaConf.structured(config(hidden=[8, 8], gamma=GAMMA, **extra)), OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(0))
+    agent = cls(
+        OmegaConf.structured(config(hidden=[8, 8], gamma=GAMMA, **extra)), OBS, SPEC, torch.device("cpu"), torch.Generator().manual_seed(0)
+    )
     critic_name = "critic1" if cls is TD3 else "critic"
     names = ("critic1", "critic2") if cls is TD3 else ("critic",)
     ref = copy.deepcopy(agent)
@@ -156,14 +162,23 @@ class Countdown(gym.Env):
 
 
 def test_loop_stores_terminated_not_truncated(compose, tmp_path):
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
     gym.register(id="KlperbenchTest/Countdown-v0", entry_point=Countdown, max_episode_steps=10)
-    cfg = compose([
-        "env.id=KlperbenchTest/Countdown-v0", "env.name=countdown", "train.total_steps=400", "train.start_steps=399",
-        "train.eval_every=400", "train.eval_episodes=1", "agent.batch_size=8", "buffer=uniform", "buffer.capacity=1000",
-        "log.progress=none",
-    ])
+    cfg = compose(
+        [
+            "env.id=KlperbenchTest/Countdown-v0",
+            "env.name=countdown",
+            "train.total_steps=400",
+            "train.start_steps=399",
+            "train.eval_every=400",
+            "train.eval_episodes=1",
+            "agent.batch_size=8",
+            "buffer=uniform",
+            "buffer.capacity=1000",
+            "log.progress=none",
+        ]
+    )
     trainer = Trainer(cfg, tmp_path)
     trainer.run()
     s = trainer.storage
@@ -180,8 +195,13 @@ def test_ddpg_critic_weight_decay_is_l2_on_the_critic_only():
     """agent.critic_weight_decay (the original DDPG's 1e-2): Adam's L2 term on the critic's parameters;
     default 0 (the KLPER paper, "Our DDPG")."""
     assert DDPGConfig().critic_weight_decay == 0.0
-    agent = DDPG(OmegaConf.structured(DDPGConfig(hidden=[8], critic_weight_decay=1e-2)), OBS, SPEC, torch.device("cpu"),
-                 torch.Generator().manual_seed(0))
+    agent = DDPG(
+        OmegaConf.structured(DDPGConfig(hidden=[8], critic_weight_decay=1e-2)),
+        OBS,
+        SPEC,
+        torch.device("cpu"),
+        torch.Generator().manual_seed(0),
+    )
     assert [g["weight_decay"] for g in agent.optimizers["critic"].param_groups] == [1e-2]
     assert [g["weight_decay"] for g in agent.optimizers["actor"].param_groups] == [0.0]
     # with zero gradient, one Adam step moves each parameter by -lr * sign(w theta) (bias-corrected m/sqrt(v))

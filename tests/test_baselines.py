@@ -119,7 +119,7 @@ def test_pals_expected_gradient_under_uniform_sampling_is_laps_under_its_samplin
     """Theorem 3 of the LAP paper, on a constructed set of TD errors: d/d delta of E_uniform[L_PAL]
     equals E_{i ~ LAP}[d L_Huber / d delta_i], with lambda the set's mean priority."""
     delta = torch.tensor([-5.0, -1.5, -0.7, -0.1, 0.0, 0.3, 0.9, 1.2, 2.0, 8.0], dtype=torch.float64, requires_grad=True)
-    n, alpha = delta.numel(), 0.4
+    alpha = 0.4
     priority = delta.detach().abs().clamp_min(1) ** alpha
     lam = priority.mean()
     (uniform_pal,) = torch.autograd.grad((pal_loss(delta, alpha) / lam).mean(), delta)
@@ -143,8 +143,13 @@ def test_td3_trains_each_critic_on_the_strategys_loss(cls):
     cfg = OmegaConf.structured(TD3Config(hidden=[16], policy_noise=0.0, noise_clip=0.0))
     agent = TD3(cfg, OBS, ActionSpec(-torch.ones(ACT), torch.ones(ACT)), torch.device("cpu"), torch.Generator().manual_seed(0))
     g = torch.Generator().manual_seed(2)
-    bt = Transitions(torch.randn(32, OBS, generator=g), torch.rand(32, ACT, generator=g) * 2 - 1, 5 * torch.randn(32, generator=g),
-                     torch.randn(32, OBS, generator=g), torch.zeros(32))
+    bt = Transitions(
+        torch.randn(32, OBS, generator=g),
+        torch.rand(32, ACT, generator=g) * 2 - 1,
+        5 * torch.randn(32, generator=g),
+        torch.randn(32, OBS, generator=g),
+        torch.zeros(32),
+    )
     strategy = make(cls, filled(50))
     with torch.no_grad():
         a2 = agent.actor_target(bt.next_obs)
@@ -162,12 +167,21 @@ def test_fp64_ensemble_of_the_baselines_reproduces_their_solo_runs(compose, tmp_
     LaBER's weights mean(p) / p_i magnify the batched update's float64 rounding (K members sum in
     another order than one, issue #39), and in 900 its member had left its solo run (an evaluation
     return of 66 against 72 at step 900, equal at 300 and 600)."""
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
     steps = 600
     strategies = [["buffer=lap"], ["buffer=pal"], ["buffer=laber"], ["buffer=ere", "buffer.c_min=100", "buffer.cycle=50"], ["buffer=cer"]]
-    base = ["env=inverted_pendulum", f"train.total_steps={steps}", "train.start_steps=300", "train.eval_every=300",
-            "train.eval_episodes=2", "agent.batch_size=64", "log.progress=none", "precision=fp64", "seed=3"]
+    base = [
+        "env=inverted_pendulum",
+        f"train.total_steps={steps}",
+        "train.start_steps=300",
+        "train.eval_every=300",
+        "train.eval_episodes=2",
+        "agent.batch_size=64",
+        "log.progress=none",
+        "precision=fp64",
+        "seed=3",
+    ]
     solo = [Trainer(compose([*base, *s]), tmp_path / f"solo{i}").run() for i, s in enumerate(strategies)]
     group = Trainer.group([(compose([*base, *s]), tmp_path / f"member{i}") for i, s in enumerate(strategies)]).run_all()
     for s, alone, member in zip(strategies, solo, group):
@@ -180,10 +194,20 @@ def test_fp64_ensemble_of_the_loss_and_scoring_baselines_under_ddpg_and_sac(comp
     """The two hooks the baselines added, under the other agents: the strategy's critic loss (LAP under
     DDPG's one critic, PAL under SAC's twin soft critics) and the critics' TD errors of LaBER's large
     batch (DDPG's Q, SAC's soft target). Each member in float64 equals its solo run."""
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
-    base = ["env=inverted_pendulum", "train.total_steps=600", "train.start_steps=300", "train.eval_every=300",
-            "train.eval_episodes=2", "agent.batch_size=64", "log.progress=none", "precision=fp64", "seed=4", f"agent={agent}"]
+    base = [
+        "env=inverted_pendulum",
+        "train.total_steps=600",
+        "train.start_steps=300",
+        "train.eval_every=300",
+        "train.eval_episodes=2",
+        "agent.batch_size=64",
+        "log.progress=none",
+        "precision=fp64",
+        "seed=4",
+        f"agent={agent}",
+    ]
     solo = [Trainer(compose([*base, f"buffer={s}"]), tmp_path / f"solo_{s}").run() for s in strategies]
     group = Trainer.group([(compose([*base, f"buffer={s}"]), tmp_path / f"member_{s}") for s in strategies]).run_all()
     for s, alone, member in zip(strategies, solo, group):
@@ -192,17 +216,29 @@ def test_fp64_ensemble_of_the_loss_and_scoring_baselines_under_ddpg_and_sac(comp
     assert solo[0].evaluations[-1]["return_mean"] != solo[1].evaluations[-1]["return_mean"]  # they did differ
 
 
-@pytest.mark.parametrize("broken,message", [
-    (lambda self, td: td.pow(2), "buffer=pal: critic_loss returned (2, 64) for TD errors of shape (2, 64); it must return one loss "
-     "per sample, shape (64,)"),
-    (lambda self, td: td.sum(0) * float("nan"), "buffer=pal: critic_loss returned a NaN or inf"),
-])
+@pytest.mark.parametrize(
+    "broken,message",
+    [
+        (
+            lambda self, td: td.pow(2),
+            "buffer=pal: critic_loss returned (2, 64) for TD errors of shape (2, 64); it must return one loss per sample, shape (64,)",
+        ),
+        (lambda self, td: td.sum(0) * float("nan"), "buffer=pal: critic_loss returned a NaN or inf"),
+    ],
+)
 def test_a_strategy_whose_loss_is_broken_fails_its_member_and_the_others_finish(compose, tmp_path, monkeypatch, broken, message):
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
     monkeypatch.setattr(PrioritizedApproximationLoss, "critic_loss", broken)
-    base = ["env=inverted_pendulum", "train.total_steps=600", "train.start_steps=200", "train.eval_every=300",
-            "train.eval_episodes=1", "agent.batch_size=64", "log.progress=none"]
+    base = [
+        "env=inverted_pendulum",
+        "train.total_steps=600",
+        "train.start_steps=200",
+        "train.eval_every=300",
+        "train.eval_episodes=1",
+        "agent.batch_size=64",
+        "log.progress=none",
+    ]
     uniform_alone = Trainer(compose([*base, "buffer=uniform"]), tmp_path / "alone").run()
     results = Trainer.group([(compose([*base, f"buffer={b}"]), tmp_path / b) for b in ("pal", "uniform")]).run_all()
     assert results[0].error is not None and message in str(results[0].error)
@@ -228,8 +264,13 @@ def test_laber_scores_its_large_batch_with_the_critics_td_errors():
     from klperbench.agents.td3 import TD3, TD3Config
 
     torch.manual_seed(0)
-    agent = TD3(OmegaConf.structured(TD3Config(hidden=[16])), OBS, ActionSpec(-torch.ones(ACT), torch.ones(ACT)),
-                torch.device("cpu"), torch.Generator().manual_seed(0))
+    agent = TD3(
+        OmegaConf.structured(TD3Config(hidden=[16])),
+        OBS,
+        ActionSpec(-torch.ones(ACT), torch.ones(ACT)),
+        torch.device("cpu"),
+        torch.Generator().manual_seed(0),
+    )
     storage = filled(300)
     laber = make(LargeBatchReplay, storage, m=4)
     ctx = SampleContext(agent.act, agent.exploration_std, torch.full((ACT,), 0.1, dtype=torch.float64), 0, 100, None, agent.td_errors)
@@ -238,8 +279,10 @@ def test_laber_scores_its_large_batch_with_the_critics_td_errors():
     idx = torch.randint(0, 300, (64,), generator=draws)
     t = storage.get(idx)
     with torch.no_grad():
-        y = t.reward + 0.99 * (1 - t.terminated) * torch.minimum(agent.critic1_target(t.next_obs, agent.actor_target(t.next_obs)),
-                                                                 agent.critic2_target(t.next_obs, agent.actor_target(t.next_obs)))
+        y = t.reward + 0.99 * (1 - t.terminated) * torch.minimum(
+            agent.critic1_target(t.next_obs, agent.actor_target(t.next_obs)),
+            agent.critic2_target(t.next_obs, agent.actor_target(t.next_obs)),
+        )
         td = torch.maximum((agent.critic1(t.obs, t.action) - y).abs(), (agent.critic2(t.obs, t.action) - y).abs())
     chosen, weights = laber_choice(td, 16, draws)
     assert torch.equal(b.indices, idx[chosen])

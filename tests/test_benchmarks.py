@@ -7,26 +7,41 @@ import sys
 
 import pytest
 import torch
-
 from conftest import ROOT, fake_cpu
 
 CASES = [  # script and its arguments, the exit status, what the one line starts with and names
-    (["interleaved_speed.py", "--arms", "uniform,klpr", "--steps", "200"], 1,
-     "--arms klpr: unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper,"),
-    (["interleaved_speed.py", "--arms", "uniform,klper:buffer.n_candidates=0", "--steps", "200", "--processes"], 1,
-     "--arms klper:buffer.n_candidates=0: buffer.n_candidates must be >= 1, got 0"),
-    (["interleaved_speed.py", "--members", "0"], 2,
-     "interleaved_speed.py: error: --members must be >= 1 (the members of each arm's group), got 0"),
+    (
+        ["interleaved_speed.py", "--arms", "uniform,klpr", "--steps", "200"],
+        1,
+        "--arms klpr: unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper,",
+    ),
+    (
+        ["interleaved_speed.py", "--arms", "uniform,klper:buffer.n_candidates=0", "--steps", "200", "--processes"],
+        1,
+        "--arms klper:buffer.n_candidates=0: buffer.n_candidates must be >= 1, got 0",
+    ),
+    (
+        ["interleaved_speed.py", "--members", "0"],
+        2,
+        "interleaved_speed.py: error: --members must be >= 1 (the members of each arm's group), got 0",
+    ),
     (["solo_speed.py", "--env", "hoper"], 1, "--env: unknown env 'hoper': did you mean env=hopper? valid choices:"),
-    (["checkpoint_cost.py", "--strategies", "uniform,pr"], 1,
-     "--strategies pr: unknown buffer 'pr': did you mean buffer=per? valid choices:"),
+    (
+        ["checkpoint_cost.py", "--strategies", "uniform,pr"],
+        1,
+        "--strategies pr: unknown buffer 'pr': did you mean buffer=per? valid choices:",
+    ),
     (["ensemble_speed.py", "--env", "hoper", "--steps", "200"], 1, "--env: unknown env 'hoper': did you mean env=hopper?"),
     (["ensemble_speed.py", "--seeds", "0"], 2, "ensemble_speed.py: error: --seeds must be >= 1, got 0"),
     (["startup.py", "--repeats", "0"], 2, "startup.py: error: --repeats must be >= 1, got 0"),
+    (["private_api_cost.py", "--rounds", "0"], 2, "private_api_cost.py: error: --members and --rounds must be >= 1"),
     (["klper_bf16_agreement.py", "--env", "walker"], 1, "--env: unknown env 'walker': did you mean env=walker2d?"),
     # these run the klperbench command line: its own message, and its exit status
-    (["bf16_parity.py", "--env", "hoper", "--steps", "100", "--start", "50"], 2,
-     "klperbench: error: unknown env 'hoper': did you mean env=hopper?"),
+    (
+        ["bf16_parity.py", "--env", "hoper", "--steps", "100", "--start", "50"],
+        2,
+        "klperbench: error: unknown env 'hoper': did you mean env=hopper?",
+    ),
 ]
 
 
@@ -35,8 +50,9 @@ def test_bad_option_is_one_line_and_a_nonzero_exit(argv, status, message, tmp_pa
     script, *args = argv
     if script == "bf16_parity.py":
         args += ["--out", str(tmp_path / "out")]
-    p = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), *args], cwd=tmp_path,
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / script), *args], cwd=tmp_path, capture_output=True, text=True, timeout=300
+    )
     assert p.returncode == status, p.stderr
     assert "Traceback" not in p.stderr, p.stderr
     last = p.stderr.strip().splitlines()[-1]
@@ -50,10 +66,12 @@ def test_bad_option_is_one_line_and_a_nonzero_exit(argv, status, message, tmp_pa
 def test_preflight_registers_the_strategies_itself(tmp_path):
     """check_command in a fresh process, with nothing registered before it: the registry's buffer and
     agent choices are known (it once said "unknown buffer 'klper': valid choices: " with none)."""
-    code = ("from klperbench.preflight import check_command\n"
-            "from klperbench.errors import ConfigError\n"
-            "print(check_command(['buffer=klper', 'agent=ddpg']))\n"
-            "try:\n    check_command(['buffer=klpr'])\nexcept ConfigError as e:\n    print(e)\n")
+    code = (
+        "from klperbench.cli.preflight import check_command\n"
+        "from klperbench.errors import ConfigError\n"
+        "print(check_command(['buffer=klper', 'agent=ddpg']))\n"
+        "try:\n    check_command(['buffer=klpr'])\nexcept ConfigError as e:\n    print(e)\n"
+    )
     p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     first, second = p.stdout.strip().splitlines()
@@ -61,14 +79,17 @@ def test_preflight_registers_the_strategies_itself(tmp_path):
     assert second.startswith("unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper, klper_max")
 
 
-@pytest.mark.parametrize("flags, cap, kernels", [
-    ("avx512_bf16 amx_tile amx_bf16", None, "AMX"),
-    ("avx512_bf16 amx_tile amx_bf16", "AVX512_CORE_BF16", "avx512_bf16, no AMX"),
-    ("avx512_bf16", None, "avx512_bf16, no AMX"),
-    ("avx2 fma", None, "none, no bf16 instructions"),
-])
+@pytest.mark.parametrize(
+    "flags, cap, kernels",
+    [
+        ("avx512_bf16 amx_tile amx_bf16", None, "AMX"),
+        ("avx512_bf16 amx_tile amx_bf16", "AVX512_CORE_BF16", "avx512_bf16, no AMX"),
+        ("avx512_bf16", None, "avx512_bf16, no AMX"),
+        ("avx2 fma", None, "none, no bf16 instructions"),
+    ],
+)
 def test_the_cpu_line_names_the_bf16_kernels(monkeypatch, flags, cap, kernels):
-    """Every benchmark's CPU line says what bf16 matmuls run on: bf16's gain depends on AMX (README, Speed)."""
+    """Every benchmark's CPU line says what bf16 matmuls run on: bf16's gain depends on AMX (docs/speed.md)."""
     monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
     import machine
 
@@ -76,19 +97,24 @@ def test_the_cpu_line_names_the_bf16_kernels(monkeypatch, flags, cap, kernels):
     assert machine.cpu_model() == f"{machine.cpu_name()} (bf16 matmuls: {kernels})"
 
 
-@pytest.mark.parametrize("cpuinfo, name", [
-    ("processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\nmodel name\t: AMD EPYC\n\n"
-     "processor\t: 1\nvendor_id\t: AuthenticAMD\ncpu family\t: 25\nmodel\t\t: 17\nmodel name\t: other\n",
-     "AMD EPYC (family 26 model 2)"),  # the first processor's fields, not the last ones seen
-    ("processor\t: 0\nmodel name\t: ARMv8 Processor rev 1 (v8l)\nBogoMIPS\t: 50.00\n", "ARMv8 Processor rev 1 (v8l)"),
-])
+@pytest.mark.parametrize(
+    "cpuinfo, name",
+    [
+        (
+            "processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\nmodel name\t: AMD EPYC\n\n"
+            "processor\t: 1\nvendor_id\t: AuthenticAMD\ncpu family\t: 25\nmodel\t\t: 17\nmodel name\t: other\n",
+            "AMD EPYC (family 26 model 2)",
+        ),  # the first processor's fields, not the last ones seen
+        ("processor\t: 0\nmodel name\t: ARMv8 Processor rev 1 (v8l)\nBogoMIPS\t: 50.00\n", "ARMv8 Processor rev 1 (v8l)"),
+    ],
+)
 def test_the_cpu_name_tells_apart_cores_named_alike(monkeypatch, cpuinfo, name):
     """'AMD EPYC' alone is Zen 3, 4 or 5 (family 25 or 26), whose bf16 speeds differ: the name carries
     the x86 family and model where /proc/cpuinfo has them (status.json, every benchmark's CPU line)."""
-    from klperbench import validation
+    from klperbench import hardware
 
-    monkeypatch.setattr(validation, "cpu_flags", lambda: cpuinfo)
-    assert validation.cpu_name() == name
+    monkeypatch.setattr(hardware, "cpu_flags", lambda: cpuinfo)
+    assert hardware.cpu_name() == name
 
 
 @pytest.mark.parametrize("pass_only, members", [(True, 1), (False, 1), (True, 2)])
@@ -102,7 +128,7 @@ def test_the_pass_only_arm_trains_on_the_first_candidate_of_klpers_pass(monkeypa
     import interleaved_speed as il
 
     from klperbench.agents.td3 import TD3
-    from klperbench.compose import compose
+    from klperbench.cli.compose import compose
     from klperbench.replay.klper import KLPER
 
     args = argparse.Namespace(env="pendulum", start=64, steps=12, threads=1, precision="fp32", members=members)
@@ -113,12 +139,9 @@ def test_the_pass_only_arm_trains_on_the_first_candidate_of_klpers_pass(monkeypa
     assert [r.member.seed for r in trainer.runs] == list(range(members))
     proposals, trained, passes = {}, {}, []
     propose, feedback, actor = KLPER.propose, KLPER.update, TD3.act_stack
-    monkeypatch.setattr(KLPER, "propose", lambda s, *a: proposals.setdefault(id(s), []).append(propose(s, *a))
-                        or proposals[id(s)][-1])
-    monkeypatch.setattr(KLPER, "update", lambda s, idx, td: trained.setdefault(id(s), []).append(idx.clone())
-                        or feedback(s, idx, td))
-    monkeypatch.setattr(TD3, "act_stack",
-                        staticmethod(lambda st, obs, m=None: passes.append(obs.shape) or actor(st, obs, m)))
+    monkeypatch.setattr(KLPER, "propose", lambda s, *a: proposals.setdefault(id(s), []).append(propose(s, *a)) or proposals[id(s)][-1])
+    monkeypatch.setattr(KLPER, "update", lambda s, idx, td: trained.setdefault(id(s), []).append(idx.clone()) or feedback(s, idx, td))
+    monkeypatch.setattr(TD3, "act_stack", staticmethod(lambda st, obs, m=None: passes.append(obs.shape) or actor(st, obs, m)))
     il.train_arm(trainer)
     n = 4 if pass_only else 8
     assert len(passes) == 12 and all(shape == (members, n * 256, 3) for shape in passes)  # one pass, all N x b states

@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import TINY, klperbench_cli
-from klperbench.overrides import rewrite_seed_ranges
+
+from klperbench.cli.overrides import rewrite_seed_ranges
 from klperbench.errors import KlperbenchError
-from klperbench.logging.read import read_recording
-from klperbench.logging.table import read_eval_table
+from klperbench.recording.read import read_recording
+from klperbench.recording.table import read_eval_table
 
 
 @pytest.mark.parametrize(
@@ -54,7 +54,7 @@ def test_mission_multirun_three_strategies_two_seeds(tmp_path):
     assert "ensemble launcher: 6 jobs in" in r.stderr + r.stdout and "env steps/s for the sweep" in r.stderr + r.stdout
     dirs = job_dirs(tmp_path)
     # the summary: every line's final return over its seeds, and what to run next
-    summary = r.stdout[r.stdout.index("klperbench: sweep "):].splitlines()
+    summary = r.stdout[r.stdout.index("klperbench: sweep ") :].splitlines()
     assert summary[0].endswith(": 6 of 6 jobs finished")
     assert summary[1] == "final evaluation return, mean ± std over seeds (ddof=1):"
     for row, buffer in zip(summary[2:5], ("klper", "per", "uniform")):
@@ -104,7 +104,9 @@ def test_mission_multirun_three_strategies_two_seeds(tmp_path):
 @pytest.mark.slow
 def test_ablation_sweep_names_each_job(tmp_path):
     # -m between overrides, as users type it: Hydra's parser alone stops at 'unrecognized arguments'
-    r = klperbench_cli(["buffer=klper", "-m", "buffer.n_candidates=1,2", *TINY, "train.total_steps=300", "train.eval_every=300"], cwd=tmp_path)
+    r = klperbench_cli(
+        ["buffer=klper", "-m", "buffer.n_candidates=1,2", *TINY, "train.total_steps=300", "train.eval_every=300"], cwd=tmp_path
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     names = sorted(d.name for d in job_dirs(tmp_path))
     assert names == [
@@ -130,8 +132,11 @@ def test_single_run_reports_its_recording(tmp_path):
     # what the numbers came from: versions as the installed distributions say, the CPU as /proc/cpuinfo does
     from importlib import metadata
 
-    assert status["versions"] == {"klperbench": metadata.version("klperbench"), "python": sys.version.split()[0],
-                                  **{d: metadata.version(d) for d in ("torch", "gymnasium", "mujoco", "hydra-core", "rerun-sdk")}}
+    assert status["versions"] == {
+        "klperbench": metadata.version("klperbench"),
+        "python": sys.version.split()[0],
+        **{d: metadata.version(d) for d in ("torch", "gymnasium", "mujoco", "hydra-core", "rerun-sdk")},
+    }
     info = Path("/proc/cpuinfo").read_text()
     name = re.search(r"^model name\s*: (.*)$", info, re.M).group(1).strip()
     family, model = (re.search(rf"^{key}\s*: (\d+)$", info, re.M) for key in ("cpu family", "model"))
@@ -145,20 +150,42 @@ def test_single_run_reports_its_recording(tmp_path):
 def test_help_lists_groups_and_strategies(tmp_path):
     r = klperbench_cli(["--help"], cwd=tmp_path)
     assert r.returncode == 0
-    for text in ("agent: ddpg, sac, td3", "buffer: cer, ere, klper, klper_max, klper_random, klper_true_noise, laber, lap, pal, per, uniform", "seed=0-4",
-                 "klperbench-tasks"):
+    for text in (
+        "agent: ddpg, sac, td3",
+        "buffer: cer, ere, klper, klper_max, klper_random, klper_true_noise, laber, lap, pal, per, uniform",
+        "seed=0-4",
+        "klperbench-tasks",
+    ):
         assert text in r.stdout, text
     (env_line,) = [line for line in r.stdout.splitlines() if line.startswith("env: ")]
     options = env_line[5:].split(", ")
-    for name in ("hopper", "walker2d", "halfcheetah", "inverted_pendulum", "reacher", "lunarlander", "cheetah-run",
-                 "humanoid-walk", "fetch-reach", "point-maze", "adroit-door", "dmc", "robotics", "gymnasium"):
+    for name in (
+        "hopper",
+        "walker2d",
+        "halfcheetah",
+        "inverted_pendulum",
+        "reacher",
+        "lunarlander",
+        "cheetah-run",
+        "humanoid-walk",
+        "fetch-reach",
+        "point-maze",
+        "adroit-door",
+        "dmc",
+        "robotics",
+        "gymnasium",
+    ):
         assert name in options, name
 
 
 BAD_INPUTS = [
     (["agent=sacc"], "unknown agent 'sacc': did you mean agent=sac? valid choices: ddpg, sac, td3", None),
-    (["agent=sac", "agent.policy_noise=0.1"], "unknown key agent.policy_noise: did you mean agent=td3 (it has policy_noise)? agent has "
-     "name, batch_size, start_steps, gamma, tau, hidden, actor_lr, critic_lr, alpha_lr, alpha, alpha_init, target_entropy", None),
+    (
+        ["agent=sac", "agent.policy_noise=0.1"],
+        "unknown key agent.policy_noise: did you mean agent=td3 (it has policy_noise)? agent has "
+        "name, batch_size, start_steps, gamma, tau, hidden, actor_lr, critic_lr, alpha_lr, alpha, alpha_init, target_entropy",
+        None,
+    ),
     (["buffer=lapp"], "unknown buffer 'lapp': did you mean buffer=lap?", "klper"),
     (["env=ant_maze_huge"], "unknown env 'ant_maze_huge': did you mean env=ant-maze?", "walker2d"),
     (["experiment=paper_td33"], "unknown experiment 'paper_td33': did you mean experiment=paper_td3?", "study_td3"),
@@ -174,18 +201,32 @@ BAD_INPUTS = [
     (["env=gymnasium", "env.id=CartPole-v1"], "Discrete(2)", "Box"),
     (["env.id=Hoper-v5"], "not a registered Gymnasium environment", "Hopper-v5"),  # a typo: named as one, not as a rename
     # another task under a named preset's name would be filed and averaged as that preset's task
-    (["env.id=Walker2d-v5"], "env.id=Walker2d-v5 changes the task of env=inverted_pendulum (id InvertedPendulum-v5), but its "
-     "runs would still be named 'inverted_pendulum' and averaged with inverted_pendulum's in reports; use env=walker2d, "
-     "env=gymnasium env.id=Walker2d-v5 (named by the task itself), or name the task: env.name=NAME", None),
-    (["env=walker-walk", "env.task=run"], "env.task=run changes the task of env=walker-walk (task walk)", "use env=walker-run, "
-     "env=dmc env.domain=walker env.task=run (named by the task itself)"),
-    (["-m", "env.id=InvertedPendulum-v5,Hopper-v5"], "sweep job 1 (env.id=Hopper-v5): env.id=Hopper-v5 changes the task of "
-     "env=inverted_pendulum", "use env=hopper, env=gymnasium env.id=Hopper-v5"),
+    (
+        ["env.id=Walker2d-v5"],
+        "env.id=Walker2d-v5 changes the task of env=inverted_pendulum (id InvertedPendulum-v5), but its "
+        "runs would still be named 'inverted_pendulum' and averaged with inverted_pendulum's in reports; use env=walker2d, "
+        "env=gymnasium env.id=Walker2d-v5 (named by the task itself), or name the task: env.name=NAME",
+        None,
+    ),
+    (
+        ["env=walker-walk", "env.task=run"],
+        "env.task=run changes the task of env=walker-walk (task walk)",
+        "use env=walker-run, env=dmc env.domain=walker env.task=run (named by the task itself)",
+    ),
+    (
+        ["-m", "env.id=InvertedPendulum-v5,Hopper-v5"],
+        "sweep job 1 (env.id=Hopper-v5): env.id=Hopper-v5 changes the task of env=inverted_pendulum",
+        "use env=hopper, env=gymnasium env.id=Hopper-v5",
+    ),
     (["device=tpu"], "device='tpu'", "cpu, cuda"),
     (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper, klper_max", None),
     (["+buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma?", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
-    (["-m", "buffer=klper,per", "--cfg", "job"], "--cfg prints one job's config and cannot be combined with -m", "klperbench buffer=per --cfg job"),
+    (
+        ["-m", "buffer=klper,per", "--cfg", "job"],
+        "--cfg prints one job's config and cannot be combined with -m",
+        "klperbench buffer=per --cfg job",
+    ),
 ]
 
 
@@ -219,9 +260,17 @@ PREFLIGHT = [
     (["+train.batch_size=64"], "unknown key train.batch_size: did you mean agent.batch_size? train has total_steps,", None),
     (["agent.lr=0.1"], "unknown key agent.lr: did you mean agent.actor_lr or agent.critic_lr? agent has name,", None),
     (["train.seed=3"], "unknown key train.seed: did you mean seed?", None),
-    (["buffer.alpha=0.3"], "unknown key buffer.alpha: did you mean buffer=lap or buffer=pal or buffer=per (they have alpha)? buffer has name,", None),
+    (
+        ["buffer.alpha=0.3"],
+        "unknown key buffer.alpha: did you mean buffer=lap or buffer=pal or buffer=per (they have alpha)? buffer has name,",
+        None,
+    ),
     (["agent.critic_weight_decay=0.1"], "did you mean agent=ddpg (it has critic_weight_decay)?", None),
-    (["+buffer.alpha=0.3"], "unknown key buffer.alpha: did you mean buffer=lap or buffer=pal or buffer=per (they have alpha)? buffer has name,", None),  # the schema's path
+    (
+        ["+buffer.alpha=0.3"],
+        "unknown key buffer.alpha: did you mean buffer=lap or buffer=pal or buffer=per (they have alpha)? buffer has name,",
+        None,
+    ),  # the schema's path
     (["+foo=1"], "unknown key foo: the config has seed, device,", None),
     (["seed.x=1"], "seed.x: seed is a value (0), not a config node with keys", None),
     (["agent.hidden.x=3"], "agent.hidden.x: agent.hidden is a list ([", None),
@@ -230,8 +279,11 @@ PREFLIGHT = [
     (["buffer=klper,per"], "Ambiguous value for argument 'buffer=klper,per'", "--multirun"),
     (["x=["], "could not parse the argument 'x=['", None),
     # a budget that never trains
-    (["train.total_steps=300", "train.start_steps=1000"],
-     "train.total_steps=300 is not above train.start_steps=1000: the run would end before its first update", None),
+    (
+        ["train.total_steps=300", "train.start_steps=1000"],
+        "train.total_steps=300 is not above train.start_steps=1000: the run would end before its first update",
+        None,
+    ),
     (["threads=0"], "threads must be >= 1", None),
     (["agent=ddpg", "agent.critic_weight_decay=-1"], "agent.critic_weight_decay must be >= 0, got -1.0", None),
     (["agent.tau=0"], "agent.tau must be in (0, 1], got 0.0", None),
@@ -251,7 +303,11 @@ PREFLIGHT = [
     (["buffer=ere", "buffer.eta_final=2"], "buffer.eta_final must be in (0, 1], got 2.0", None),
     (["buffer=ere", "buffer.c_min=0"], "buffer.c_min must be >= 1, got 0", None),
     (["buffer=ere", "buffer.cycle=0"], "buffer.cycle must be >= 1 (updates per phase), got 0", None),
-    (["agent=sac", "agent.expl_noise=0.2"], "unknown key agent.expl_noise: did you mean agent=ddpg or agent=td3 (they have expl_noise)?", None),
+    (
+        ["agent=sac", "agent.expl_noise=0.2"],
+        "unknown key agent.expl_noise: did you mean agent=ddpg or agent=td3 (they have expl_noise)?",
+        None,
+    ),
     # silent before: a negative smoothing std drew the same noise as a positive one, a negative clip
     # pinned every target action's noise to -c, a negative time limit never ended a truncating task's
     # evaluation, and an empty name filed the run under td3/klper//seed0
@@ -265,15 +321,27 @@ PREFLIGHT = [
     (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),
     # a preset, budget or reference that does not exist: while their groups were `optional` in
     # conf/config.yaml, Hydra skipped the missing option and the command trained the default run
-    (["experiment=paper_td33"], "unknown experiment 'paper_td33': did you mean experiment=paper_td3? "
-     "valid choices: ablation_n, ablation_sigma, baselines_td3, claim_klper, dmc, paper_ddpg, paper_td3, study_td3", None),
+    (
+        ["experiment=paper_td33"],
+        "unknown experiment 'paper_td33': did you mean experiment=paper_td3? "
+        "valid choices: ablation_n, ablation_sigma, baselines_td3, claim_klper, dmc, paper_ddpg, paper_td3, study_td3",
+        None,
+    ),
     (["budget=laptp"], "unknown budget 'laptp': did you mean budget=laptop? valid choices: laptop", None),
-    (["klper_reference=sigma_0.3"], "unknown klper_reference 'sigma_0.3': did you mean klper_reference=sigma_0.5? "
-     "valid choices: control_klper_random, control_uniform, sigma_0.01, sigma_0.04, sigma_0.05, sigma_0.1, sigma_0.2, sigma_0.5, true_noise", None),
+    (
+        ["klper_reference=sigma_0.3"],
+        "unknown klper_reference 'sigma_0.3': did you mean klper_reference=sigma_0.5? "
+        "valid choices: control_klper_random, control_uniform, sigma_0.01, sigma_0.04, sigma_0.05, "
+        "sigma_0.1, sigma_0.2, sigma_0.5, true_noise",
+        None,
+    ),
     (["-m", "experiment=ablation_n,abltion_sigma"], "unknown experiment 'abltion_sigma': did you mean experiment=ablation_sigma?", None),
     # jobs sharing a directory: the second was refused there and the sweep still ended "1 of 1 jobs finished", exit 0
-    (["-m", "seed=0,1", "hydra.sweep.subdir=same"], "hydra.sweep.subdir=same puts sweep jobs 0 and 1 into one directory (same); "
-     "each job needs its own: put ${hydra.job.num} in it", None),
+    (
+        ["-m", "seed=0,1", "hydra.sweep.subdir=same"],
+        "hydra.sweep.subdir=same puts sweep jobs 0 and 1 into one directory (same); each job needs its own: put ${hydra.job.num} in it",
+        None,
+    ),
     (["-m", "seed=0,1", "buffer=klper,per", "hydra.sweep.subdir=s${seed}"], "puts sweep jobs 0 and 1 into one directory (s0)", None),
     # a value swept twice is the same run twice: trained again, counted once in a report
     (["-m", "seed=0,0"], "seed=0,0 sweeps 0 more than once: each repeat is a second job of the same run", "drop the repeat"),
@@ -281,30 +349,70 @@ PREFLIGHT = [
     (["-m", "buffer=klper,per,klper", "seed=0,1"], "buffer=klper,per,klper sweeps klper more than once", None),
     (["precision=fp16"], "precision='fp16'; choose one of fp32, bf16, fp64", None),
     (["scoring_precision=fp64"], "scoring_precision='fp64'; choose one of fp32, bf16 (or leave it unset: the run's precision)", None),
-    (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.max_members=0"],
-     "hydra.launcher.max_members must be an integer >= 1 or null (automatic), got 0", None),
-    (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.groups_at_once=0"],
-     "hydra.launcher.groups_at_once must be an integer >= 1 or null (automatic), got 0", None),
+    (
+        ["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.max_members=0"],
+        "hydra.launcher.max_members must be an integer >= 1 or null (automatic), got 0",
+        None,
+    ),
+    (
+        ["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.groups_at_once=0"],
+        "hydra.launcher.groups_at_once must be an integer >= 1 or null (automatic), got 0",
+        None,
+    ),
     # a launcher option under a launcher that lacks it names the launcher that has it, '+' or not
-    (["-m", "seed=0,1", "hydra/launcher=basic", "hydra.launcher.max_members=8"],
-     "unknown key hydra.launcher.max_members: did you mean hydra/launcher=ensemble (it has max_members)? the basic launcher has no options", None),
-    (["-m", "seed=0,1", "hydra/launcher=basic", "+hydra.launcher.max_members=8"],
-     "unknown key hydra.launcher.max_members: did you mean hydra/launcher=ensemble (it has max_members)? the basic launcher has no options", None),
-    (["-m", "seed=0,1", "hydra/launcher=joblib", "+hydra.launcher.max_members=8"],
-     "did you mean hydra/launcher=ensemble (it has max_members)? the joblib launcher has n_jobs, backend,", None),
-    (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.max_member=8"],
-     "unknown key hydra.launcher.max_member: did you mean hydra.launcher.max_members? the ensemble launcher has max_members, groups_at_once,", None),
+    (
+        ["-m", "seed=0,1", "hydra/launcher=basic", "hydra.launcher.max_members=8"],
+        "unknown key hydra.launcher.max_members: did you mean hydra/launcher=ensemble (it has max_members)? "
+        "the basic launcher has no options",
+        None,
+    ),
+    (
+        ["-m", "seed=0,1", "hydra/launcher=basic", "+hydra.launcher.max_members=8"],
+        "unknown key hydra.launcher.max_members: did you mean hydra/launcher=ensemble (it has max_members)? "
+        "the basic launcher has no options",
+        None,
+    ),
+    (
+        ["-m", "seed=0,1", "hydra/launcher=joblib", "+hydra.launcher.max_members=8"],
+        "did you mean hydra/launcher=ensemble (it has max_members)? the joblib launcher has n_jobs, backend,",
+        None,
+    ),
+    (
+        ["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.max_member=8"],
+        "unknown key hydra.launcher.max_member: did you mean hydra.launcher.max_members? "
+        "the ensemble launcher has max_members, groups_at_once,",
+        None,
+    ),
     (["-m", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.n_jobs=2"], "did you mean hydra/launcher=joblib (it has n_jobs)?", None),
-    (["hydra.sweep.foo=1"], "could not override hydra.sweep.foo: Key 'foo' not in 'SweepDir'; a key Hydra's config does not have yet is added with a leading '+' (+hydra.sweep.foo=1)", None),
+    (
+        ["hydra.sweep.foo=1"],
+        "could not override hydra.sweep.foo: Key 'foo' not in 'SweepDir'; "
+        "a key Hydra's config does not have yet is added with a leading '+' (+hydra.sweep.foo=1)",
+        None,
+    ),
     (["-m", "seed=0,1", "hydra/launcher=ensembel"], "unknown hydra/launcher 'ensembel': did you mean hydra/launcher=ensemble?", None),
-    (["-m", "experiment=paper_td3", "train.start_steps=2000000"], "sweep job 0 (buffer=klper seed=0): train.total_steps=600 is not above", None),
+    (
+        ["-m", "experiment=paper_td3", "train.start_steps=2000000"],
+        "sweep job 0 (buffer=klper seed=0): train.total_steps=600 is not above",
+        None,
+    ),
+    # options that are overrides (Hydra's argparse usage names no override)
+    (
+        ["--resume", "outputs/multirun/x"],
+        "--resume is not an option: resume is a config key, given as resume=outputs/multirun/x (DIR:",
+        None,
+    ),
+    (["--resume"], "given as resume=DIR (DIR: a run directory, or a sweep directory to resume all its jobs)", None),
+    (["--seed=3"], "--seed is not an option: seed is a config key, given as seed=3", None),
+    (["--buffer", "per"], "given as buffer=per", None),
+    (["--fast"], "unknown option --fast: klperbench takes KEY=VALUE overrides", "--multirun"),
 ]
 
 
 @pytest.mark.parametrize("args,message,valid", PREFLIGHT, ids=[" ".join(a) for a, _, _ in PREFLIGHT])
 def test_refused_before_anything_is_written(tmp_path, monkeypatch, capsys, args, message, valid):
     """The same command line, in process (fast): one line, exit 2, no outputs/."""
-    from klperbench.cli import main
+    from klperbench.cli.main import main
 
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as e:
@@ -318,14 +426,24 @@ def test_refused_before_anything_is_written(tmp_path, monkeypatch, capsys, args,
 
 
 def test_scientific_notation_budgets_are_integers():
-    from klperbench.overrides import rewrite_exact_integers
+    from klperbench.cli.overrides import rewrite_exact_integers
 
     assert rewrite_exact_integers(["train.total_steps=1e6", "train.start_steps=2.5e4", "train.eval_every=5E3"]) == [
-        "train.total_steps=1000000", "train.start_steps=25000", "train.eval_every=5000"]
+        "train.total_steps=1000000",
+        "train.start_steps=25000",
+        "train.eval_every=5000",
+    ]
     assert rewrite_exact_integers(["-m", "train.total_steps=1e5,2e5", "agent.critic_lr=1e-3", "x=1.5e0"]) == [
-        "-m", "train.total_steps=100000,200000", "agent.critic_lr=1e-3", "x=1.5e0"]
+        "-m",
+        "train.total_steps=100000,200000",
+        "agent.critic_lr=1e-3",
+        "x=1.5e0",
+    ]
     assert rewrite_exact_integers(["hydra.run.dir=out/1e6", "env.id=Hopper-v5", "seed=range(0,5)"]) == [
-        "hydra.run.dir=out/1e6", "env.id=Hopper-v5", "seed=range(0,5)"]
+        "hydra.run.dir=out/1e6",
+        "env.id=Hopper-v5",
+        "seed=range(0,5)",
+    ]
 
 
 def test_version_names_klperbench_and_its_libraries(tmp_path):
@@ -334,8 +452,10 @@ def test_version_names_klperbench_and_its_libraries(tmp_path):
 
     import klperbench
 
-    want = (f"klperbench {klperbench.__version__} (torch {metadata.version('torch')}, gymnasium {metadata.version('gymnasium')}, "
-            f"mujoco {metadata.version('mujoco')}, hydra-core {metadata.version('hydra-core')}, rerun-sdk {metadata.version('rerun-sdk')})")
+    want = (
+        f"klperbench {klperbench.__version__} (torch {metadata.version('torch')}, gymnasium {metadata.version('gymnasium')}, "
+        f"mujoco {metadata.version('mujoco')}, hydra-core {metadata.version('hydra-core')}, rerun-sdk {metadata.version('rerun-sdk')})"
+    )
     assert klperbench.__version__ == metadata.version("klperbench")
     for args in (["--version"], ["env=pendulum", "--version"]):
         r = klperbench_cli(args, cwd=tmp_path)
@@ -347,7 +467,7 @@ def test_version_names_klperbench_and_its_libraries(tmp_path):
 
 
 def test_flags_go_first_and_overrides_keep_their_order():
-    from klperbench.overrides import flags_first
+    from klperbench.cli.overrides import flags_first
 
     assert flags_first(["env=walker2d", "-m", "seed=0-4", "buffer=per"]) == ["-m", "env=walker2d", "seed=0-4", "buffer=per"]
     assert flags_first(["seed=3", "--cfg", "job", "env=hopper", "--resolve"]) == ["--cfg", "job", "--resolve", "seed=3", "env=hopper"]
@@ -359,7 +479,7 @@ def test_flags_go_first_and_overrides_keep_their_order():
 
 
 def test_flags_after_overrides_reach_hydra(tmp_path, monkeypatch, capsys):
-    from klperbench.cli import main
+    from klperbench.cli.main import main
 
     monkeypatch.chdir(tmp_path)
     main(["seed=3", "--cfg", "job", "env=pendulum"])
@@ -370,7 +490,7 @@ def test_flags_after_overrides_reach_hydra(tmp_path, monkeypatch, capsys):
 @pytest.mark.parametrize("arg,one", [("seed=0-4", "seed=0"), ("seed=3-3", "seed=3"), ("seed=range(2,10,2)", "seed=VALUE")])
 def test_a_seed_sweep_without_m_is_named_as_typed(tmp_path, monkeypatch, capsys, arg, one):
     """Hydra said "Sweep parameters 'seed=range(0,5)' requires --multirun", of an argument nobody typed."""
-    from klperbench.cli import main
+    from klperbench.cli.main import main
 
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as e:
@@ -378,12 +498,13 @@ def test_a_seed_sweep_without_m_is_named_as_typed(tmp_path, monkeypatch, capsys,
     assert e.value.code == 2
     assert capsys.readouterr().err.strip().splitlines() == [
         f"klperbench: error: {arg} is a sweep, one run per value: add -m (klperbench -m {arg} ...) to run them all, "
-        f"or give one value ({one})"]
+        f"or give one value ({one})"
+    ]
     assert not (tmp_path / "outputs").exists()
 
 
 def test_scientific_notation_composes_as_integer(compose):
-    from klperbench.overrides import rewrite_exact_integers
+    from klperbench.cli.overrides import rewrite_exact_integers
 
     cfg = compose(rewrite_exact_integers(["train.total_steps=1e6", "agent.actor_lr=1e3"]))
     assert cfg.train.total_steps == 1_000_000 and isinstance(cfg.train.total_steps, int)
@@ -407,7 +528,9 @@ def test_divergence_stops_the_run_and_keeps_the_record(tmp_path):
 
 @pytest.mark.slow
 def test_seed_range_with_hydra_mode_multirun(tmp_path):
-    r = klperbench_cli(["hydra.mode=MULTIRUN", "buffer=uniform", "seed=0-2", *TINY, "train.total_steps=300", "train.eval_every=300"], cwd=tmp_path)
+    r = klperbench_cli(
+        ["hydra.mode=MULTIRUN", "buffer=uniform", "seed=0-2", *TINY, "train.total_steps=300", "train.eval_every=300"], cwd=tmp_path
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     assert sorted(d.name.split("_seed")[1][0] for d in job_dirs(tmp_path)) == ["0", "1", "2"]
 
@@ -446,12 +569,30 @@ def test_progress_bar_on_a_terminal_and_log_lines_otherwise(tmp_path):
 
 
 def test_near_key_prefers_siblings_then_words_then_the_same_name_elsewhere_then_the_whole_path():
-    from klperbench.validation import key_paths, near_key
+    from klperbench.checks import key_paths, near_key
 
-    tree = {"seed": 0, "agent": {"actor_lr": 1, "critic_lr": 2, "batch_size": 3},
-            "train": {"eval_episodes": 5, "total_steps": 9}, "env": {"kwargs": {}, "name": "x"}, "buffer": {"name": "y"}}
-    assert key_paths(tree) == ["seed", "agent", "agent.actor_lr", "agent.critic_lr", "agent.batch_size", "train",
-                               "train.eval_episodes", "train.total_steps", "env", "env.kwargs", "env.name", "buffer", "buffer.name"]
+    tree = {
+        "seed": 0,
+        "agent": {"actor_lr": 1, "critic_lr": 2, "batch_size": 3},
+        "train": {"eval_episodes": 5, "total_steps": 9},
+        "env": {"kwargs": {}, "name": "x"},
+        "buffer": {"name": "y"},
+    }
+    assert key_paths(tree) == [
+        "seed",
+        "agent",
+        "agent.actor_lr",
+        "agent.critic_lr",
+        "agent.batch_size",
+        "train",
+        "train.eval_episodes",
+        "train.total_steps",
+        "env",
+        "env.kwargs",
+        "env.name",
+        "buffer",
+        "buffer.name",
+    ]
     siblings = lambda key: list(tree[key.partition(".")[0]])  # noqa: E731
     assert near_key("train.totl_steps", siblings("train"), tree) == "did you mean train.total_steps? "  # a close sibling
     assert near_key("agent.lr", siblings("agent"), tree) == "did you mean agent.actor_lr or agent.critic_lr? "  # a word of one
@@ -460,3 +601,54 @@ def test_near_key_prefers_siblings_then_words_then_the_same_name_elsewhere_then_
     assert near_key("eval.episodes", [], tree) == "did you mean train.eval_episodes? "  # the whole path
     assert near_key("agent.zzz", siblings("agent"), tree) == ""  # nothing near: no guess
     assert near_key("agent.xlr", siblings("agent"), tree) == ""  # not its own ancestor (agent: 0.71 alike)
+
+
+def test_resume_of_a_directory_that_is_neither_names_those_below_it_that_would_work(tmp_path, monkeypatch):
+    """resume=outputs: the run and sweep directories below it, newest first (a sweep's own runs left to
+    it), five at most and a count of the rest; none below: said."""
+    import time
+
+    from klperbench.cli.overrides import expand_resume
+
+    monkeypatch.chdir(tmp_path)
+    sweeps = [tmp_path / "outputs" / "multirun" / "2026-01-01" / f"12-00-0{i}" for i in range(7)]
+    for i, sweep in enumerate(sweeps):
+        (sweep / "0_td3_uniform_hopper_seed0" / ".hydra").mkdir(parents=True)
+        (sweep / "0_td3_uniform_hopper_seed0" / ".hydra" / "overrides.yaml").write_text("[]\n")
+        (sweep / "multirun.yaml").write_text("{}\n")
+        os.utime(sweep, (time.time() - 100 + i, time.time() - 100 + i))
+    run = tmp_path / "outputs" / "2026-01-02" / "09-00-00"
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "overrides.yaml").write_text("[]\n")
+    with pytest.raises(KlperbenchError) as e:
+        expand_resume(["resume=outputs"])
+    said = str(e.value)
+    assert "outputs is neither a run directory (no .hydra/overrides.yaml) nor a sweep directory (no multirun.yaml)" in said
+    shown = re.findall(r"resume=(\S+?)(?:,| and|$)", said.split("newest first: ")[1])
+    assert shown == [str(Path("outputs/2026-01-02/09-00-00"))] + [str(s.relative_to(tmp_path)) for s in sweeps[::-1][:4]], said
+    assert said.endswith(" and 3 more") and "seed0" not in said
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(KlperbenchError, match="no run or sweep directory is below it either"):
+        expand_resume(["resume=empty"])
+
+
+def test_the_public_keys_are_listed_once_and_rendered_into_help_and_the_readme(compose):
+    """config.PUBLIC_KEYS is the one list: `--help` renders it, the README's table is its rendering
+    (regenerate with klperbench.config.public_keys_markdown()), and every key exists in the schema."""
+    from klperbench.cli.help_text import help_template
+    from klperbench.config import PUBLIC_KEYS, public_keys_markdown, top_level_keys
+
+    text = help_template()
+    for key, what in PUBLIC_KEYS:
+        assert re.search(rf"^  {re.escape(key)} +{re.escape(what)}$", text, re.M), key
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme.split("<!-- public keys: generated from klperbench.config.PUBLIC_KEYS (tests/test_cli.py) -->\n")[1]
+    assert block.split("\n<!-- end of the public keys -->")[0] == public_keys_markdown()
+    from omegaconf import OmegaConf
+
+    cfg = compose(["buffer=klper"])
+    for key, _ in PUBLIC_KEYS:
+        if not key.startswith("hydra."):
+            parent, _, leaf = key.rpartition(".")
+            assert leaf in (OmegaConf.select(cfg, parent) if parent else cfg), f"{key} is not a key of the composed config"
+    assert {k for k, _ in PUBLIC_KEYS if "." not in k} <= set(top_level_keys())

@@ -4,27 +4,42 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-
 from conftest import TINY, klperbench_cli
+
 from klperbench.agents.base import ActionSpec, Actor
+from klperbench.cli.tasks import config_names
 from klperbench.envs import EnvConfig, make_env
-from klperbench.tasks import config_names
 from klperbench.errors import ConfigError
 
 NAMES = config_names()
 EXPECTED = {  # name: (family, obs size, action size, episode steps) as documented in the README
-    "hopper": ("gymnasium", 11, 3, 1000), "walker2d": ("gymnasium", 17, 6, 1000),
-    "halfcheetah": ("gymnasium", 17, 6, 1000), "inverted_pendulum": ("gymnasium", 4, 1, 1000),
-    "reacher": ("gymnasium", 10, 2, 50), "lunarlander": ("gymnasium", 8, 2, 1000),
+    "hopper": ("gymnasium", 11, 3, 1000),
+    "walker2d": ("gymnasium", 17, 6, 1000),
+    "halfcheetah": ("gymnasium", 17, 6, 1000),
+    "inverted_pendulum": ("gymnasium", 4, 1, 1000),
+    "reacher": ("gymnasium", 10, 2, 50),
+    "lunarlander": ("gymnasium", 8, 2, 1000),
     "pendulum": ("gymnasium", 3, 1, 200),
-    "cheetah-run": ("dmc", 17, 6, 1000), "walker-walk": ("dmc", 24, 6, 1000), "walker-run": ("dmc", 24, 6, 1000),
-    "hopper-stand": ("dmc", 15, 4, 1000), "hopper-hop": ("dmc", 15, 4, 1000), "finger-spin": ("dmc", 9, 2, 1000),
-    "reacher-easy": ("dmc", 6, 2, 1000), "reacher-hard": ("dmc", 6, 2, 1000), "cartpole-swingup": ("dmc", 5, 1, 1000),
-    "ball_in_cup-catch": ("dmc", 8, 2, 1000), "quadruped-run": ("dmc", 78, 12, 1000), "humanoid-walk": ("dmc", 67, 21, 1000),
-    "fetch-reach": ("robotics", 13, 4, 50), "fetch-push": ("robotics", 28, 4, 50),
-    "point-maze": ("robotics", 6, 2, 300), "ant-maze": ("robotics", 107, 8, 700),
-    "adroit-door": ("robotics", 39, 28, 200), "adroit-hammer": ("robotics", 46, 26, 200),
-    "adroit-pen": ("robotics", 45, 24, 200), "adroit-relocate": ("robotics", 39, 30, 200),
+    "cheetah-run": ("dmc", 17, 6, 1000),
+    "walker-walk": ("dmc", 24, 6, 1000),
+    "walker-run": ("dmc", 24, 6, 1000),
+    "hopper-stand": ("dmc", 15, 4, 1000),
+    "hopper-hop": ("dmc", 15, 4, 1000),
+    "finger-spin": ("dmc", 9, 2, 1000),
+    "reacher-easy": ("dmc", 6, 2, 1000),
+    "reacher-hard": ("dmc", 6, 2, 1000),
+    "cartpole-swingup": ("dmc", 5, 1, 1000),
+    "ball_in_cup-catch": ("dmc", 8, 2, 1000),
+    "quadruped-run": ("dmc", 78, 12, 1000),
+    "humanoid-walk": ("dmc", 67, 21, 1000),
+    "fetch-reach": ("robotics", 13, 4, 50),
+    "fetch-push": ("robotics", 28, 4, 50),
+    "point-maze": ("robotics", 6, 2, 300),
+    "ant-maze": ("robotics", 107, 8, 700),
+    "adroit-door": ("robotics", 39, 28, 200),
+    "adroit-hammer": ("robotics", 46, 26, 200),
+    "adroit-pen": ("robotics", 45, 24, 200),
+    "adroit-relocate": ("robotics", 39, 30, 200),
 }
 
 
@@ -133,7 +148,8 @@ def test_fetch_needs_and_gets_the_joint_type_fix(compose):
         (["env=dmc", "env.domain=cheetha", "env.task=run"], "env.domain='cheetha' is not a dm-control suite domain; near matches: cheetah"),
         (["env=dmc", "env.domain=walker", "env.task=jog"], "env.task='jog' is not a task of domain 'walker'"),
         (["env=robotics", "env.id=FetchRechDense-v4"], "near matches: FetchReachDense-v4"),
-        (["env=gymnasium", "env.id=Walker2d-v9"], "near matches: Walker2d-v"),
+        (["env=gymnasium", "env.id=Walker2d-v9"], "near matches: Walker2d-v5, Walker2d-v4"),
+        (["env=gymnasium", "env.id=Hoper-v5"], "near matches: Hopper-v5, Hopper-v4, "),  # not -v3/-v2: they need mujoco-py
         (["env=inverted_pendulum", "env.action_repeat=2"], "only offered for family dmc"),
     ],
 )
@@ -158,12 +174,21 @@ def test_task_listing_command(tmp_path):
 
 @pytest.mark.slow
 def test_multirun_across_families(tmp_path):
-    from klperbench.logging.read import read_recording
-    from klperbench.logging.table import read_eval_table
+    from klperbench.recording.read import read_recording
+    from klperbench.recording.table import read_eval_table
 
     tiny = [a for a in TINY if not a.startswith("env=")]
-    r = klperbench_cli(["-m", "env=inverted_pendulum,cartpole-swingup,fetch-reach", *tiny, "train.total_steps=400",
-                        "train.eval_every=400", "train.eval_episodes=1"], cwd=tmp_path)
+    r = klperbench_cli(
+        [
+            "-m",
+            "env=inverted_pendulum,cartpole-swingup,fetch-reach",
+            *tiny,
+            "train.total_steps=400",
+            "train.eval_every=400",
+            "train.eval_episodes=1",
+        ],
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     dirs = sorted(p.parent for p in tmp_path.glob("outputs/multirun/*/*/status.json"))
     assert [d.name.split("_seed")[0].split("_", 3)[-1] for d in dirs] == ["inverted_pendulum", "cartpole-swingup", "fetch-reach"]
@@ -198,7 +223,6 @@ def test_a_maze_leaves_no_model_file_in_the_temp_dir(compose, name, tmp_path, mo
 
 def conf_env_presets() -> dict[str, dict]:
     import yaml
-
     from conftest import ROOT
 
     return {p.stem: yaml.safe_load(p.read_text()) for p in sorted((ROOT / "conf" / "env").glob("*.yaml"))}
@@ -216,12 +240,14 @@ def test_a_named_preset_made_to_train_another_task_is_caught_with_the_presets_th
     assert renamed_task({**hopper, "id": "Hopper-v4"}, "hopper", presets) == (
         "env.id=Hopper-v4 changes the task of env=hopper (id Hopper-v5), but its runs would still be named 'hopper' and "
         "averaged with hopper's in reports; use env=gymnasium env.id=Hopper-v4 (named by the task itself), or name the task: "
-        "env.name=NAME")
+        "env.name=NAME"
+    )
     walk = dict(presets["walker-walk"])
     said = renamed_task({**walk, "domain": "cheetah", "task": "run"}, "walker-walk", presets)
     assert said.startswith("env.domain=cheetah env.task=run changes the task of env=walker-walk (domain walker, task walk)")
-    assert said.endswith("use env=cheetah-run, env=dmc env.domain=cheetah env.task=run (named by the task itself), or name "
-                         "the task: env.name=NAME")
+    assert said.endswith(
+        "use env=cheetah-run, env=dmc env.domain=cheetah env.task=run (named by the task itself), or name the task: env.name=NAME"
+    )
     said = renamed_task({**presets["fetch-reach"], "id": "FetchPushDense-v4"}, "fetch-reach", presets)
     assert "use env=fetch-push, env=robotics env.id=FetchPushDense-v4 (named by the task itself)" in said
 

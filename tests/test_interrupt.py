@@ -2,7 +2,7 @@
 about itself while it trains.
 
 The signals are sent by the run itself at a chosen step (KLPERBENCH_FAULT=ctrl-c:step@N, see
-klperbench/faults.py) to its own process group; each command runs in a new session, so the group is
+klperbench/run/faults.py) to its own process group; each command runs in a new session, so the group is
 the command's processes alone, as at a terminal.
 """
 
@@ -13,9 +13,9 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import TINY
-from klperbench.logging.table import read_eval_table
+
+from klperbench.recording.table import read_eval_table
 
 RUN = [*TINY, "train.total_steps=1000", "train.checkpoint_every=400"]
 
@@ -26,8 +26,7 @@ def run_in_session(args, cwd, fault=None):
     if fault:
         env["KLPERBENCH_FAULT"] = fault
     exe = Path(sys.executable).with_name("klperbench")
-    return subprocess.run([str(exe), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600,
-                          start_new_session=True)
+    return subprocess.run([str(exe), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600, start_new_session=True)
 
 
 def status_of(run_dir: Path) -> dict:
@@ -40,8 +39,10 @@ def test_ctrl_c_checkpoints_says_how_to_continue_and_resumes(tmp_path):
     r = run_in_session([*RUN, f"hydra.run.dir={run_dir}"], tmp_path, fault="ctrl-c:step@700")
     assert r.returncode == 130, r.stderr[-2000:]
     assert "Ctrl-C: finishing this step and writing a checkpoint (Ctrl-C again to stop at once)" in r.stderr
-    assert (f"stopped by Ctrl-C (SIGINT) after env step 700 with a checkpoint there; to continue, run the same "
-            f"command again or: klperbench resume={run_dir}") in r.stderr
+    assert (
+        f"stopped by Ctrl-C (SIGINT) after env step 700 with a checkpoint there; to continue, run the same "
+        f"command again or: klperbench resume={run_dir}"
+    ) in r.stderr
     assert "Traceback" not in r.stderr
     status = status_of(run_dir)
     assert status["status"] == "preempted" and status["env_step"] == 700
@@ -58,8 +59,10 @@ def test_second_ctrl_c_stops_at_once(tmp_path):
     run_dir = tmp_path / "run"
     r = run_in_session([*RUN, f"hydra.run.dir={run_dir}"], tmp_path, fault="ctrl-c-twice:step@700")
     assert r.returncode == 130, r.stderr[-2000:]
-    assert ("stopped at once; the newest checkpoint is at env step 400: to continue, run the same command again "
-            f"or: klperbench resume={run_dir}") in r.stderr
+    assert (
+        "stopped at once; the newest checkpoint is at env step 400: to continue, run the same command again "
+        f"or: klperbench resume={run_dir}"
+    ) in r.stderr
     assert "Traceback" not in r.stderr
     status = status_of(run_dir)
     assert status["status"] == "failed" and "second Ctrl-C" in status["error"]
@@ -70,12 +73,21 @@ def test_second_ctrl_c_stops_at_once(tmp_path):
 def test_ctrl_c_stops_a_sweep_and_resume_finishes_it(tmp_path):
     sweep = tmp_path / "sweep"
     # the basic launcher: one job after another (the ensemble launcher's Ctrl-C is tests/test_ensemble.py's)
-    r = run_in_session(["-m", "buffer=uniform,per", *RUN, "hydra/launcher=basic", f"hydra.sweep.dir={sweep}"], tmp_path,
-                       fault="ctrl-c:step@700/in=_uniform_")
+    r = run_in_session(
+        ["-m", "buffer=uniform,per", *RUN, "hydra/launcher=basic", f"hydra.sweep.dir={sweep}"],
+        tmp_path,
+        fault="ctrl-c:step@700/in=_uniform_",
+    )
     assert r.returncode == 130, r.stderr[-3000:]
     (job,) = [d for d in sweep.iterdir() if d.is_dir()]  # the sweep stopped: the second job never began
     assert "_uniform_" in job.name and status_of(job)["status"] == "preempted"
     assert f"klperbench resume={sweep}" in r.stderr
+    # what to do next first: the resume command, then the report of what finished
+    assert (
+        r.stderr.index(f"klperbench resume={sweep}")
+        < r.stderr.index("report of the finished jobs so far")
+        < r.stderr.index(f"klperbench-report {sweep}")
+    )
     again = run_in_session([f"resume={sweep}"], tmp_path)
     assert again.returncode == 0, again.stderr[-3000:]
     jobs = sorted(d for d in sweep.iterdir() if (d / "status.json").exists())

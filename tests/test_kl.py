@@ -40,7 +40,9 @@ def test_closed_form_diagonal_reference(l):
     mu = torch.randn(l, generator=gen, dtype=torch.float64)
     cov = random_spd(l, gen)
     var = torch.rand(l, generator=gen, dtype=torch.float64) + 0.01
-    ref = torch.distributions.kl_divergence(MultivariateNormal(mu, cov), MultivariateNormal(torch.zeros(l, dtype=torch.float64), torch.diag(var)))
+    ref = torch.distributions.kl_divergence(
+        MultivariateNormal(mu, cov), MultivariateNormal(torch.zeros(l, dtype=torch.float64), torch.diag(var))
+    )
     assert gaussian_kl_to_diagonal(mu, cov, var).item() == pytest.approx(ref.item(), rel=1e-9)
 
 
@@ -64,7 +66,8 @@ def test_batched_scores_equal_one_at_a_time():
     for i in range(8):
         x = a_dot[i].double()
         ref = torch.distributions.kl_divergence(
-            MultivariateNormal(x.mean(0), torch.cov(x.T)), MultivariateNormal(torch.zeros(6, dtype=torch.float64), 0.2 * torch.eye(6, dtype=torch.float64))
+            MultivariateNormal(x.mean(0), torch.cov(x.T)),
+            MultivariateNormal(torch.zeros(6, dtype=torch.float64), 0.2 * torch.eye(6, dtype=torch.float64)),
         )
         assert batched[i].item() == pytest.approx(ref.item(), rel=1e-6)
 
@@ -107,13 +110,16 @@ def constructed_batch(std: float) -> torch.Tensor:
     return h * std * (3 / 4) ** 0.5
 
 
-@pytest.mark.parametrize("sigma,expected,chosen_std", [
-    (0.2, [3.07, 1.21, 0.37], 0.3),   # sigma above the batches' variances: the rule picks the WIDEST spread
-    (0.1, [2.10, 0.47, 0.01], 0.3),   # still the widest
-    (0.01, [0.00, 2.42, 8.70], 0.1),  # sigma = the exploration variance: the narrowest, as the paper intends
-])
+@pytest.mark.parametrize(
+    "sigma,expected,chosen_std",
+    [
+        (0.2, [3.07, 1.21, 0.37], 0.3),  # sigma above the batches' variances: the rule picks the WIDEST spread
+        (0.1, [2.10, 0.47, 0.01], 0.3),  # still the widest
+        (0.01, [0.00, 2.42, 8.70], 0.1),  # sigma = the exploration variance: the narrowest, as the paper intends
+    ],
+)
 def test_the_rule_is_not_monotone_in_how_off_policy_a_batch_is(sigma, expected, chosen_std):
-    """README, "What the KL rule prefers": with zero-mean A_dot of std 0.1, 0.2 and 0.3 per dimension
+    """docs/strategies.md, "What the KL rule prefers": with zero-mean A_dot of std 0.1, 0.2 and 0.3 per dimension
     (0.1 is on-policy data's, the exploration noise's), the minimum-KL candidate is the most
     off-policy one whenever sigma is above the batches' variances."""
     stds = (0.1, 0.2, 0.3)

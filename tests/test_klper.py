@@ -88,7 +88,9 @@ def test_select_candidate_rules_on_constructed_scores():
 def test_n_equal_one_trains_on_the_uniform_batches():
     storage = make_storage()
     uniform = Uniform(OmegaConf.structured(KLPERConfig(name="uniform")), storage, torch.Generator().manual_seed(42), seed=0)
-    variants = [cls(cfg(1, cls=cls), storage, torch.Generator().manual_seed(42), seed=0) for cls in (KLPER, KLPERMax, KLPERRandom, KLPERTrueNoise)]
+    variants = [
+        cls(cfg(1, cls=cls), storage, torch.Generator().manual_seed(42), seed=0) for cls in (KLPER, KLPERMax, KLPERRandom, KLPERTrueNoise)
+    ]
     for _ in range(25):
         expected = uniform.sample(64, ctx()).indices
         for v in variants:
@@ -108,7 +110,9 @@ def test_max_trains_on_the_largest_kl_and_random_on_any():
 def test_true_noise_reference_is_the_exploration_variance():
     storage = make_storage()
     s = KLPERTrueNoise(cfg(2, cls=KLPERTrueNoise), storage, torch.Generator().manual_seed(0), seed=0)
-    c = SampleContext(lambda x: torch.zeros(x.shape[0], ACT_DIM), torch.tensor([0.1, 0.3]), torch.full((ACT_DIM,), 0.2, dtype=torch.float64), 0, 1)
+    c = SampleContext(
+        lambda x: torch.zeros(x.shape[0], ACT_DIM), torch.tensor([0.1, 0.3]), torch.full((ACT_DIM,), 0.2, dtype=torch.float64), 0, 1
+    )
     torch.testing.assert_close(s.reference_variance(c), torch.tensor([0.01, 0.09], dtype=torch.float64))
     batch = s.sample(32, c)
     a = storage.field("action")[batch.indices].numpy().astype(np.float64)
@@ -133,7 +137,7 @@ def test_klper_prefers_on_policy_batches_over_uniform():
 
 def test_clipped_actions_give_finite_scores():
     s = Storage(100, OBS_DIM, 1)
-    for i in range(100):
+    for _ in range(100):
         s.add(np.zeros(OBS_DIM), [1.0], 0.0, np.zeros(OBS_DIM), False)  # every action at the bound
     strategy = KLPER(OmegaConf.structured(KLPERConfig(n_candidates=4, sigma=0.1)), s, torch.Generator(), seed=0)
     c = SampleContext(lambda x: torch.ones(x.shape[0], 1), torch.full((1,), 0.1), torch.full((1,), 0.1, dtype=torch.float64), 0, 1)
@@ -207,8 +211,14 @@ def test_candidate_ages_and_warmup_fractions_against_the_insertion_steps():
     for step in range(130):
         i = storage.add(rng.normal(size=OBS_DIM), rng.normal(size=ACT_DIM), 0.0, rng.normal(size=OBS_DIM), False)
         stored_at[i] = step
-    c = SampleContext(lambda s: torch.zeros(s.shape[0], ACT_DIM), torch.full((ACT_DIM,), 0.1),
-                      torch.full((ACT_DIM,), 0.2, dtype=torch.float64), step=129, total_steps=1000, warmup_steps=60)
+    c = SampleContext(
+        lambda s: torch.zeros(s.shape[0], ACT_DIM),
+        torch.full((ACT_DIM,), 0.1),
+        torch.full((ACT_DIM,), 0.2, dtype=torch.float64),
+        step=129,
+        total_steps=1000,
+        warmup_steps=60,
+    )
     strategy = KLPER(cfg(8), storage, torch.Generator().manual_seed(3), seed=0)
     draw = torch.Generator().manual_seed(3)
     batch = strategy.sample(16, c)

@@ -8,16 +8,25 @@ InvertedPendulum-v5, which needed 15-20k steps (over three minutes of CI) to rea
 
 import pytest
 
-from klperbench.train import Trainer
+from klperbench.run.train import Trainer
 
 
 @pytest.mark.slow
 def test_td3_learns_pendulum(compose, tmp_path):
-    cfg = compose([
-        "env=pendulum", "agent=td3", "buffer=klper", "seed=0", "threads=1",
-        "train.total_steps=8000", "train.start_steps=1000", "train.eval_every=1000", "train.eval_episodes=5",
-        "log.progress=none",
-    ])
+    cfg = compose(
+        [
+            "env=pendulum",
+            "agent=td3",
+            "buffer=klper",
+            "seed=0",
+            "threads=1",
+            "train.total_steps=8000",
+            "train.start_steps=1000",
+            "train.eval_every=1000",
+            "train.eval_episodes=5",
+            "log.progress=none",
+        ]
+    )
     result = Trainer(cfg, tmp_path).run()
     returns = [e["return_mean"] for e in result.evaluations]
     assert result.evaluations[0]["env_step"] == 0 and returns[0] < -900  # it starts unable to swing up...
@@ -28,11 +37,20 @@ def test_td3_learns_pendulum(compose, tmp_path):
 def test_sac_learns_pendulum(compose, tmp_path):
     """Measured here (seed 0, threads=1, uniform replay): -1526 untrained, -1048 at 3,000 steps, -345
     at 4,000, -174 at 5,000, -169 at 8,000; with KLPER (seed 0) below -400 by 5,000 steps as well."""
-    cfg = compose([
-        "env=pendulum", "agent=sac", "buffer=klper", "seed=0", "threads=1",
-        "train.total_steps=5000", "train.start_steps=1000", "train.eval_every=1000", "train.eval_episodes=5",
-        "log.progress=none",
-    ])
+    cfg = compose(
+        [
+            "env=pendulum",
+            "agent=sac",
+            "buffer=klper",
+            "seed=0",
+            "threads=1",
+            "train.total_steps=5000",
+            "train.start_steps=1000",
+            "train.eval_every=1000",
+            "train.eval_episodes=5",
+            "log.progress=none",
+        ]
+    )
     result = Trainer(cfg, tmp_path).run()
     returns = [e["return_mean"] for e in result.evaluations]
     assert returns[0] < -900  # the untrained mean action cannot swing up...

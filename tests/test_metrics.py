@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from klperbench.errors import DivergenceError
-from klperbench.logging.metrics import MetricBuffer
+from klperbench.recording.metrics import MetricBuffer
 from klperbench.rl import diagnostics_of
 
 

@@ -1,6 +1,5 @@
 """Sum tree, PER sampling distribution, importance weights and beta schedule against their formulas."""
 
-
 import numpy as np
 import pytest
 import torch
@@ -53,7 +52,7 @@ def test_per_sampling_frequencies_follow_p_alpha():
     """Chi-square goodness of fit of 200k draws against P(i) = p_i^alpha / sum p^alpha (fixed seed)."""
     n, alpha = 50, 0.6
     storage = Storage(64, 1, 1)
-    for i in range(n):
+    for _ in range(n):
         storage.add([0.0], [0.0], 0.0, [0.0], False)
     per = PrioritizedReplay(PERConfig(alpha=alpha, capacity=64), storage, torch.Generator().manual_seed(0), seed=0)
     for i in range(n):
@@ -91,7 +90,7 @@ def test_importance_weights_and_beta_match_formulas():
 
 def test_batch_weights_use_sampled_probabilities():
     storage = Storage(16, 1, 1)
-    for i in range(10):
+    for _ in range(10):
         storage.add([0.0], [0.0], 0.0, [0.0], False)
     per = PrioritizedReplay(PERConfig(capacity=16), storage, torch.Generator().manual_seed(0), seed=3)
     for i in range(10):
@@ -124,7 +123,7 @@ def test_new_transitions_enter_at_running_max_priority():
 
 def test_state_dict_restores_the_same_future_samples():
     storage = Storage(32, 1, 1)
-    for i in range(20):
+    for _ in range(20):
         storage.add([0.0], [0.0], 0.0, [0.0], False)
     per = PrioritizedReplay(PERConfig(capacity=32), storage, torch.Generator(), seed=1)
     for i in range(20):

@@ -5,7 +5,6 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import ROOT, TINY, klperbench_cli
 
 # one pytest-xdist worker for the module: the example plugin is built once (module fixture), in its
@@ -18,9 +17,20 @@ def plugin_site(tmp_path_factory):
     """examples/klperbench-recent installed with pip into its own directory (put on PYTHONPATH)."""
     site = tmp_path_factory.mktemp("site")
     r = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site),
-         str(ROOT / "examples" / "klperbench-recent")],
-        capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "--target",
+            str(site),
+            str(ROOT / "examples" / "klperbench-recent"),
+        ],
+        capture_output=True,
+        text=True,
     )
     assert r.returncode == 0, r.stderr
     return site
@@ -45,8 +55,15 @@ def test_example_plugin_trains_through_the_command_line(plugin_site, tmp_path):
     help_text = klperbench_cli(["--help"], cwd=tmp_path, env=env).stdout
     assert "recent" in help_text and "klperbench-recent 0.1.0" in help_text
     r = klperbench_cli(["-m", "buffer=recent,uniform", "buffer.window=100", *TINY, "train.total_steps=400"], cwd=tmp_path, env=env)
-    # buffer.window does not exist for uniform: the sweep must say so
-    assert r.returncode != 0 and "window" in (r.stderr + r.stdout)
+    # buffer.window does not exist for uniform: the sweep must say so, naming the key, the strategy that has it
+    # and what uniform has
+    # (the words of the arguments alone would not do: "window" is in them)
+    last = r.stderr.strip().splitlines()[-1]
+    assert r.returncode == 2 and last == (
+        "klperbench: error: unknown key buffer.window: did you mean buffer=recent (it has window)? "
+        "buffer has name, capacity, n_candidates, sigma, select, reference, action_units"
+    ), r.stderr[-2000:]
+    assert not (tmp_path / "outputs").exists()  # refused before anything was written
     r = klperbench_cli(["-m", "buffer=recent", "buffer.window=100,250", *TINY, "train.total_steps=400"], cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     runs = sorted(tmp_path.glob("outputs/multirun/*/*/status.json"))
@@ -54,7 +71,7 @@ def test_example_plugin_trains_through_the_command_line(plugin_site, tmp_path):
     assert all('"finished"' in p.read_text() for p in runs)
     # the plugin's version is part of each run's provenance (and so of every report over it)
     assert all(json.loads(p.read_text())["versions"]["plugin klperbench-recent"] == "0.1.0" for p in runs)
-    from klperbench.logging.read import read_recording
+    from klperbench.recording.read import read_recording
 
     windows = sorted(read_recording(p.parent / "recording.rrd").scalars["recent/window"][1].max() for p in runs)
     assert windows == [100.0, 250.0]
@@ -101,8 +118,11 @@ def test_registry_interface_checks():
 @pytest.mark.slow
 def test_a_broken_plugin_fails_only_its_own_sweep_jobs(broken_site, tmp_path):
     sweep = tmp_path / "sweep"
-    r = klperbench_cli(["-m", "buffer=broken,uniform", *TINY, "train.total_steps=300", f"hydra.sweep.dir={sweep}"],
-                       cwd=tmp_path, env={"PYTHONPATH": str(broken_site)})
+    r = klperbench_cli(
+        ["-m", "buffer=broken,uniform", *TINY, "train.total_steps=300", f"hydra.sweep.dir={sweep}"],
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(broken_site)},
+    )
     assert r.returncode == 1
     (broken,) = sweep.glob("0_td3_broken_*")
     (uniform,) = sweep.glob("1_td3_uniform_*")

@@ -1,7 +1,6 @@
 """Experiment presets (conf/experiment) and their laptop form (budget=laptop)."""
 
 import pytest
-
 from conftest import klperbench_cli
 
 PAPER_TASKS = "hopper,walker2d,halfcheetah,inverted_pendulum,reacher,lunarlander"
@@ -17,7 +16,12 @@ def test_paper_grids(compose, preset, agent, batch):
     cfg, params = sweep_params(compose, f"experiment={preset}")
     assert params == {"env": PAPER_TASKS, "buffer": "klper,per,uniform,klper_random,klper_true_noise,klper_max", "seed": "range(0,5)"}
     assert (cfg.agent.name, cfg.agent.batch_size, cfg.train.total_steps, cfg.train.eval_every, cfg.train.eval_episodes) == (
-        agent, batch, 1_000_000, 5000, 5)
+        agent,
+        batch,
+        1_000_000,
+        5000,
+        5,
+    )
 
 
 def test_baselines_preset(compose):
@@ -41,18 +45,32 @@ def test_ablation_presets(compose):
     assert cfg.buffer.name == "klper" and params["buffer.n_candidates"] == "1,2,4,8,16"
     cfg, params = sweep_params(compose, "experiment=ablation_sigma")
     options = params["klper_reference"].split(",")
-    assert options == ["sigma_0.01", "sigma_0.04", "sigma_0.05", "sigma_0.1", "sigma_0.2", "sigma_0.5", "control_uniform",
-                       "control_klper_random"]
+    assert options == [
+        "sigma_0.01",
+        "sigma_0.04",
+        "sigma_0.05",
+        "sigma_0.1",
+        "sigma_0.2",
+        "sigma_0.5",
+        "control_uniform",
+        "control_klper_random",
+    ]
     arms = {o: compose(["experiment=ablation_sigma", f"klper_reference={o}"]).buffer for o in options}
     assert [(b.name, b.get("reference"), b.get("sigma")) for b in arms.values()] == [
-        ("klper", "isotropic", s) for s in (0.01, 0.04, 0.05, 0.1, 0.2, 0.5)] + [("uniform", None, None), ("klper_random", "isotropic", 0.2)]
+        ("klper", "isotropic", s) for s in (0.01, 0.04, 0.05, 0.1, 0.2, 0.5)
+    ] + [("uniform", None, None), ("klper_random", "isotropic", 0.2)]
     # no two arms train the same runs (the true-noise reference was sigma_0.01's at action scale 1)
     assert len({str(dict(b)) for b in arms.values()}) == len(options)
     assert compose(["experiment=ablation_sigma", "klper_reference=true_noise"]).buffer.reference == "exploration_noise"
     cfg, params = sweep_params(compose, "experiment=study_td3")  # docs/study_td3: what it was run with
     assert params == {"env": "halfcheetah,hopper", "buffer": "uniform,per,klper,klper_random,klper_true_noise", "seed": "range(0,3)"}
     assert (cfg.agent.name, cfg.train.total_steps, cfg.train.start_steps, cfg.train.eval_every, cfg.train.eval_episodes) == (
-        "td3", 100_000, 25_000, 5000, 5)
+        "td3",
+        100_000,
+        25_000,
+        5000,
+        5,
+    )
     cfg, params = sweep_params(compose, "experiment=dmc")
     assert params["env"].split(",")[0] == "cheetah-run" and cfg.train.total_steps == 500_000
 
@@ -60,10 +78,24 @@ def test_ablation_presets(compose):
 @pytest.mark.slow
 def test_a_preset_runs_from_the_command_line(tmp_path):
     # the preset's grid, narrowed on the command line (command-line values win over the preset's)
-    r = klperbench_cli(["-m", "experiment=ablation_sigma", "budget=laptop", "env=inverted_pendulum", "seed=0",
-                        "klper_reference=sigma_0.05,control_uniform", "train.total_steps=300", "train.start_steps=100",
-                        "train.eval_every=300", "train.eval_episodes=1", "agent.batch_size=16", "buffer.capacity=1000",
-                        "log.progress=none"], cwd=tmp_path)
+    r = klperbench_cli(
+        [
+            "-m",
+            "experiment=ablation_sigma",
+            "budget=laptop",
+            "env=inverted_pendulum",
+            "seed=0",
+            "klper_reference=sigma_0.05,control_uniform",
+            "train.total_steps=300",
+            "train.start_steps=100",
+            "train.eval_every=300",
+            "train.eval_episodes=1",
+            "agent.batch_size=16",
+            "buffer.capacity=1000",
+            "log.progress=none",
+        ],
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     runs = sorted(tmp_path.glob("outputs/multirun/ablation_sigma/*/*/status.json"))
     assert len(runs) == 2 and all('"finished"' in p.read_text() for p in runs)

@@ -1,7 +1,7 @@
-"""The README's plugin example, built from the README text verbatim, installed and trained with.
+"""The strategy plugin of docs/writing_a_strategy.md, built from that page verbatim, installed and trained with.
 
 Each fenced block whose first line is `# my-replay/<path>` is written to <path>; nothing else is
-added, so a README that leaves out something a stranger needs fails here.
+added, so a page that leaves out something a stranger needs fails here.
 """
 
 import json
@@ -10,7 +10,6 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import ROOT, TINY, klperbench_cli
 
 # one pytest-xdist worker for the module, so the plugin is installed once (module fixture)
@@ -20,7 +19,7 @@ BLOCK = re.compile(r"```(?:toml|python)\n# my-replay/(\S+)\n(.*?)```", re.S)
 
 
 def readme_files() -> dict[str, str]:
-    text = (ROOT / "README.md").read_text()
+    text = (ROOT / "docs" / "writing_a_strategy.md").read_text()
     files = {path: f"# my-replay/{path}\n{body}" for path, body in BLOCK.findall(text)}
     return files
 
@@ -38,7 +37,8 @@ def readme_plugin(tmp_path_factory):
     site = tmp_path_factory.mktemp("site")
     r = subprocess.run(
         [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site), str(src)],
-        capture_output=True, text=True,
+        capture_output=True,
+        text=True,
     )
     assert r.returncode == 0, r.stderr
     return {"PYTHONPATH": str(site)}
@@ -56,12 +56,15 @@ def test_readme_plugin_is_listed_and_trains(readme_plugin, tmp_path):
     assert status["status"] == "finished" and status["env_step"] == 600
 
 
-@pytest.mark.parametrize("args,message", [
-    (["buffer.fraction=0"], "buffer.fraction must be in (0, 1], got 0.0"),
-    (["buffer.fraction=1.5"], "buffer.fraction must be in (0, 1], got 1.5"),
-    (["buffer.fractoin=0.3"], "unknown key buffer.fractoin: did you mean buffer.fraction?"),
-    (["buffer.fraction=abc"], "buffer.fraction=abc: Value 'abc' of type 'str' could not be converted to Float"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["buffer.fraction=0"], "buffer.fraction must be in (0, 1], got 0.0"),
+        (["buffer.fraction=1.5"], "buffer.fraction must be in (0, 1], got 1.5"),
+        (["buffer.fractoin=0.3"], "unknown key buffer.fractoin: did you mean buffer.fraction?"),
+        (["buffer.fraction=abc"], "buffer.fraction=abc: Value 'abc' of type 'str' could not be converted to Float"),
+    ],
+)
 def test_readme_plugin_rejects_bad_parameters(readme_plugin, tmp_path, args, message):
     r = klperbench_cli(["buffer=oldest", *args, *TINY], cwd=tmp_path, env=readme_plugin)
     assert r.returncode == 2, r.stderr[-2000:]

@@ -1,18 +1,18 @@
 """The report on synthetic run directories with known numbers, and end to end on a real sweep."""
 
 import csv
-import re
 import json
+import re
 import struct
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TINY, klperbench_cli
 from omegaconf import OmegaConf
 
-from conftest import TINY, klperbench_cli
-from klperbench.logging.table import EvalTable
+from klperbench.recording.table import EvalTable
 from klperbench.report import stats
 from klperbench.report.build import build
 
@@ -27,7 +27,7 @@ def curve(task, buffer, seed):
 
 
 def make_run(root: Path, name: str, overrides: list[str], returns: list[float], status="finished", steps=STEPS):
-    from klperbench.compose import compose
+    from klperbench.cli.compose import compose
 
     d = root / name
     (d / ".hydra").mkdir(parents=True)
@@ -35,10 +35,27 @@ def make_run(root: Path, name: str, overrides: list[str], returns: list[float], 
     (d / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(compose(["train.start_steps=2000", *overrides])))
     table = EvalTable(d / "eval.csv")
     for s, r in zip(steps, returns):
-        table.append({"env_step": s, "return_mean": r, "return_std": 0.0, "return_min": r, "return_max": r,
-                      "episodes": 5, "length_mean": 100.0, "success_rate": None})
-    (d / "status.json").write_text(json.dumps({"status": status, "versions": {"klperbench": "0.1.0", "torch": "2.13.0"},
-                                               "machine": {"cpu": "AMD EPYC 9R14", "cores": 2, "gpu": None}}))
+        table.append(
+            {
+                "env_step": s,
+                "return_mean": r,
+                "return_std": 0.0,
+                "return_min": r,
+                "return_max": r,
+                "episodes": 5,
+                "length_mean": 100.0,
+                "success_rate": None,
+            }
+        )
+    (d / "status.json").write_text(
+        json.dumps(
+            {
+                "status": status,
+                "versions": {"klperbench": "0.1.0", "torch": "2.13.0"},
+                "machine": {"cpu": "AMD EPYC 9R14", "cores": 2, "gpu": None},
+            }
+        )
+    )
     return d
 
 
@@ -49,7 +66,9 @@ def sweep(tmp_path):
     for task in ("hopper", "inverted_pendulum"):
         for buffer in ("uniform", "per", "klper"):
             for seed in (0, 1, 2):
-                make_run(root, f"{i}_{task}_{buffer}_{seed}", [f"env={task}", f"buffer={buffer}", f"seed={seed}"], curve(task, buffer, seed))
+                make_run(
+                    root, f"{i}_{task}_{buffer}_{seed}", [f"env={task}", f"buffer={buffer}", f"seed={seed}"], curve(task, buffer, seed)
+                )
                 i += 1
     return root
 
@@ -84,8 +103,10 @@ def test_tables_equal_independent_computations(sweep, tmp_path):
             aucs = [np.trapezoid(c[1:], STEPS[1:]) / (STEPS[-1] - STEPS[1]) for c in curves]  # from start_steps 2000 on
             assert float(r["auc_mean"]) == pytest.approx(np.mean(aucs))
     # aggregate: min-max normalised final returns per task, IQM over 3 seeds x 2 tasks
-    finals = {t: np.array([[np.mean(curve(t, b, s)[-3:]) for s in (0, 1, 2)] for b in ("klper", "per", "uniform")])
-              for t in ("hopper", "inverted_pendulum")}
+    finals = {
+        t: np.array([[np.mean(curve(t, b, s)[-3:]) for s in (0, 1, 2)] for b in ("klper", "per", "uniform")])
+        for t in ("hopper", "inverted_pendulum")
+    }
     norm = {t: (v - v.min()) / (v.max() - v.min()) for t, v in finals.items()}
     agg = {a["line"]: a for a in report.aggregate}
     for i, b in enumerate(("klper", "per", "uniform")):
@@ -128,8 +149,12 @@ def test_fixed_normalisation_uses_the_stored_scores_and_a_new_line_changes_no_ot
     minmax_before = {a["line"]: a["iqm"] for a in build([sweep], tmp_path / "r0", reps=50, normalisation="minmax").aggregate}
     table = reference_scores()
     for b in ("klper", "per", "uniform"):
-        m = np.column_stack([[(np.mean(curve(t, b, s)[-3:]) - table[t]["random"]) / (table[t]["reference"] - table[t]["random"])
-                              for s in (0, 1, 2)] for t in ("hopper", "inverted_pendulum")])
+        m = np.column_stack(
+            [
+                [(np.mean(curve(t, b, s)[-3:]) - table[t]["random"]) / (table[t]["reference"] - table[t]["random"]) for s in (0, 1, 2)]
+                for t in ("hopper", "inverted_pendulum")
+            ]
+        )
         assert before[f"td3 {b}"] == pytest.approx(stats.iqm(m))
     for seed in (0, 1, 2):
         make_run(sweep, f"collapse_{seed}", ["env=hopper", "buffer=cer", f"seed={seed}"], [-500.0] * 4)
@@ -190,8 +215,11 @@ def test_a_baseline_compares_every_line_with_it_and_an_unknown_one_is_refused(sw
     assert {(c["x"], c["y"]) for c in report.comparisons} == {("td3 klper", "td3 uniform"), ("td3 per", "td3 uniform")}
     assert {(p["x"], p["y"]) for p in report.improvement} == {("td3 klper", "td3 uniform"), ("td3 per", "td3 uniform")}
     exe = Path(sys.executable).with_name("klperbench-report")
-    r = subprocess.run([str(exe), str(sweep), "-o", str(tmp_path / "other"), "--baseline", "td3 unifrom", "--no-screenshot"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [str(exe), str(sweep), "-o", str(tmp_path / "other"), "--baseline", "td3 unifrom", "--no-screenshot"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2
     assert "--baseline 'td3 unifrom' is not a line of these runs; the lines are: td3 klper, td3 per, td3 uniform" in r.stderr
     assert not (tmp_path / "other").exists()
@@ -207,8 +235,10 @@ def test_three_runs_on_one_task_give_the_sample_range_and_the_report_says_so():
     m = np.array([[1.0], [4.0], [9.0]])
     point, lo, hi = stats.iqm_with_ci(m, reps=4000, seed=1)
     assert (point, lo, hi) == (pytest.approx(m.mean()), 1.0, 9.0)
-    assert interval_note(m) == ("IQM = mean: 3 scores, nothing trimmed; interval = the sample range (min, max), which covers "
-                                "the median with probability 0.75, not 0.95")
+    assert interval_note(m) == (
+        "IQM = mean: 3 scores, nothing trimmed; interval = the sample range (min, max), which covers "
+        "the median with probability 0.75, not 0.95"
+    )
     rng = np.random.default_rng(0)  # the coverage of [min, max] of 3 draws, by simulation
     draws = rng.normal(size=(20_000, 3))
     assert ((draws.min(1) < 0) & (draws.max(1) > 0)).mean() == pytest.approx(0.75, abs=0.01)
@@ -222,8 +252,10 @@ def test_one_seed_a_side_says_why_no_power_can_be_estimated(tmp_path):
     report = build([root], tmp_path / "report", reps=50, seed=0)
     (c,) = report.comparisons
     assert c["seeds_10pct"] is None and np.isnan(c["mdd"]) and np.isnan(c["ci_low"])
-    assert "n/a (needs 2 seeds a side for a spread) / n/a (needs 2 seeds a side for a spread)" in (
-        tmp_path / "report" / "comparisons.md").read_text()
+    assert (
+        "n/a (needs 2 seeds a side for a spread) / n/a (needs 2 seeds a side for a spread)"
+        in (tmp_path / "report" / "comparisons.md").read_text()
+    )
 
 
 def test_lines_that_differ_in_more_than_their_strategy_get_one_caution_naming_what(tmp_path):
@@ -233,8 +265,10 @@ def test_lines_that_differ_in_more_than_their_strategy_get_one_caution_naming_wh
             make_run(root, f"{i}_{seed}", ["env=hopper", f"seed={seed}", *extra], curve("hopper", "uniform", seed))
     report = build([root], tmp_path / "report", reps=50, seed=0)
     cautions = [n for n in report.notes if "as well as in their replay strategy" in n]
-    assert cautions == ["CAUTION: the lines differ in precision as well as in their replay strategy: a difference between "
-                        "two lines that differ in these comes from them too, not from the strategy alone."]
+    assert cautions == [
+        "CAUTION: the lines differ in precision as well as in their replay strategy: a difference between "
+        "two lines that differ in these comes from them too, not from the strategy alone."
+    ]
 
 
 def test_figures_are_valid_images(sweep, tmp_path):
@@ -284,9 +318,11 @@ def test_env_settings_that_differ_within_a_task_are_separate_lines_and_tasks_sta
         make_run(root, f"h_{seed}", ["env=hopper", "buffer=uniform", f"seed={seed}"], [5, 6, 7, 8 + seed])
     report = build([root], tmp_path / "report", reps=50)
     lines = {(l.task, l.label): [r.path.name for r in l.runs] for l in report.lines}
-    assert lines == {("hopper", "td3 uniform"): ["h_0", "h_1"],
-                     ("walker-walk", "td3 uniform env.action_repeat=1"): ["r1_0", "r1_1"],
-                     ("walker-walk", "td3 uniform env.action_repeat=2"): ["r2_0", "r2_1"]}
+    assert lines == {
+        ("hopper", "td3 uniform"): ["h_0", "h_1"],
+        ("walker-walk", "td3 uniform env.action_repeat=1"): ["r1_0", "r1_1"],
+        ("walker-walk", "td3 uniform env.action_repeat=2"): ["r2_0", "r2_1"],
+    }
     rows = {(r["task"], r["line"]): r for r in read_csv(tmp_path / "report" / "results.csv")}
     assert float(rows[("walker-walk", "td3 uniform env.action_repeat=2")]["final_mean"]) == 30.0  # the last 3 evaluations
 
@@ -308,11 +344,13 @@ def test_a_seed_run_twice_counts_once_per_line_and_the_report_names_the_repeat(t
     assert (row["seeds"], row["seed_ids"], float(row["final_mean"])) == ("2", "0 1", 4.0)  # finals 3 and 5
     assert float(row["final_std"]) == pytest.approx(np.std([3, 5], ddof=1))
     repeated = sorted(n for n in report.notes if n.startswith("REPEATED:"))
-    assert repeated == [f"REPEATED: hopper / td3 uniform: seed 0 again in {again / 'uniform_0'}; a seed counts once per line, "
-                        f"so only {first / 'uniform_0'} is in its numbers.",
-                        f"REPEATED: hopper / td3 uniform: seed 0 again in {again / 'uniform_0_unfinished'}; a seed counts once "
-                        f"per line, so only {first / 'uniform_0'} is in its numbers."]
-    from klperbench.sweep import results_table  # a sweep's own summary counts each seed once too
+    assert repeated == [
+        f"REPEATED: hopper / td3 uniform: seed 0 again in {again / 'uniform_0'}; a seed counts once per line, "
+        f"so only {first / 'uniform_0'} is in its numbers.",
+        f"REPEATED: hopper / td3 uniform: seed 0 again in {again / 'uniform_0_unfinished'}; a seed counts once "
+        f"per line, so only {first / 'uniform_0'} is in its numbers.",
+    ]
+    from klperbench.launch.sweep import results_table  # a sweep's own summary counts each seed once too
 
     assert results_table(again)[1].split() == "hopper td3 uniform 100.0 (1 seed, 1 repeated seed(s) not counted)".split()
 
@@ -386,7 +424,8 @@ def test_report_command_errors(tmp_path):
     r = subprocess.run([str(exe), str(tmp_path / "run" / "eval.csv")], capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [
         f"klperbench-report: error: {tmp_path / 'run' / 'eval.csv'} is a file; name a run directory (with .hydra/) "
-        f"or a folder of runs (a sweep): {tmp_path / 'run'}"]
+        f"or a folder of runs (a sweep): {tmp_path / 'run'}"
+    ]
 
 
 def tree(folder: Path) -> dict[str, bytes]:
@@ -408,8 +447,13 @@ def test_the_report_never_replaces_a_folder_of_runs_or_anything_but_a_report(tmp
     (tmp_path / "notes" / "plan.txt").write_text("mine")
     exe = Path(sys.executable).with_name("klperbench-report")
     before = tree(tmp_path)
-    for out, said in ((root / "run_0", "holds the run"), (root, "holds the run"), (tmp_path, "holds the run"),
-                      (tmp_path / "notes", "is a folder but not a klperbench report"), (tmp_path / "notes" / "plan.txt", "is a file")):
+    for out, said in (
+        (root / "run_0", "holds the run"),
+        (root, "holds the run"),
+        (tmp_path, "holds the run"),
+        (tmp_path / "notes", "is a folder but not a klperbench report"),
+        (tmp_path / "notes" / "plan.txt", "is a file"),
+    ):
         r = subprocess.run([str(exe), str(root), "-o", str(out), "--no-screenshot"], capture_output=True, text=True)
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and said in r.stderr, (out, r.stderr)
         assert r.stderr.startswith(f"klperbench-report: error: -o {out.resolve()} "), r.stderr
@@ -436,8 +480,9 @@ def test_end_to_end_multirun_then_report(tmp_path):
     import subprocess
     import sys
 
-    rep = subprocess.run([str(Path(sys.executable).with_name("klperbench-report")), str(sweep), "--no-screenshot"],
-                         capture_output=True, text=True)
+    rep = subprocess.run(
+        [str(Path(sys.executable).with_name("klperbench-report")), str(sweep), "--no-screenshot"], capture_output=True, text=True
+    )
     assert rep.returncode == 0, rep.stderr
     out = sweep / "report"
     assert png_size(out / "curves_inverted_pendulum.png") == (800, 500)
@@ -461,8 +506,9 @@ def test_end_to_end_multirun_then_report(tmp_path):
     (bin_dir / "rerun").chmod(0o755)
     cmds = (out / "rerun_commands.sh").read_text()
     assert [line.startswith("rerun ../") for line in cmds.splitlines() if line.startswith("rerun")] == [True, True]
-    ran = subprocess.run(["sh", str(out / "rerun_commands.sh")], cwd="/", capture_output=True, text=True,
-                         env={"PATH": f"{bin_dir}:/usr/bin:/bin"})
+    ran = subprocess.run(
+        ["sh", str(out / "rerun_commands.sh")], cwd="/", capture_output=True, text=True, env={"PATH": f"{bin_dir}:/usr/bin:/bin"}
+    )
     assert ran.returncode == 0 and ran.stdout.split() == ["ok", "2", "ok", "2"], ran.stdout + ran.stderr
     # nothing on stderr but what matters, and a report others can read
     assert rep.stderr == ""
@@ -492,8 +538,14 @@ def test_corrupt_files_are_named_and_left_out_never_averaged(sweep, tmp_path):
     foreign.write_text("step,reward\n1000,3.0\n")
     report = build([sweep], tmp_path / "report", reps=50)
     notes = "\n".join(report.notes)
-    assert f"INCOMPLETE: 0_hopper_uniform_0 (unreadable eval.csv, evaluated up to step 0: {truncated}, line 2: 3 cells where the header has 8)" in notes
-    assert f"UNREADABLE: {sweep.resolve() / '1_hopper_uniform_1' / '.hydra' / 'config.yaml'} cannot be read: while parsing a flow sequence" in notes
+    assert (
+        f"INCOMPLETE: 0_hopper_uniform_0 (unreadable eval.csv, evaluated up to step 0: {truncated}, line 2: 3 cells where the header has 8)"
+        in notes
+    )
+    assert (
+        f"UNREADABLE: {sweep.resolve() / '1_hopper_uniform_1' / '.hydra' / 'config.yaml'} cannot be read: while parsing a flow sequence"
+        in notes
+    )
     assert f"UNREADABLE: {sweep.resolve() / '2_hopper_uniform_2' / 'recording.rrd'} cannot be read: Not an RRD file" in notes
     assert f"{foreign} is not an eval.csv: its header ['step', 'reward'] has no env_step or return_mean column" in notes
     assert report.notes[0] == "15 of 17 runs finished, in 6 lines (2 tasks); 2 unfinished."  # 18 made, 1 unreadable
@@ -522,8 +574,10 @@ def test_the_report_command_exits_1_when_it_left_damaged_files_out(sweep, tmp_pa
     out, err = capsys.readouterr()
     assert exit_.value.code == 1
     assert "note: UNREADABLE: " in out and "recording.rrd cannot be read: Not an RRD file" in out
-    assert err.splitlines()[-1] == (f"klperbench-report: error: 1 damaged file, each named in a note above and left out of every "
-                                    f"number and figure; the report at {tmp_path / 'report' / 'index.html'} covers the intact runs only")
+    assert err.splitlines()[-1] == (
+        f"klperbench-report: error: 1 damaged file, each named in a note above and left out of every "
+        f"number and figure; the report at {tmp_path / 'report' / 'index.html'} covers the intact runs only"
+    )
     assert (tmp_path / "report" / "index.html").exists()  # written, and the exit says what it lacks
 
 
@@ -537,15 +591,18 @@ def test_a_status_that_is_not_a_json_object_is_damaged_not_a_traceback(sweep, da
     assert not run.finished
 
 
-@pytest.mark.parametrize("content,why", [
-    ("env_step,return_mean\n1000,abc\n", "line 2: could not convert string to float: 'abc'"),
-    ("env_step,return_mean\n1000,\n", "line 2: no return_mean"),
-    ("env_step,return_mean\n1000,1.0,2.0\n", "line 2: 3 cells where the header has 2"),
-    ("env_step,return_mean,return_s", "has return_s, which eval.csv has not"),
-    ("", "its header [] has no env_step or return_mean column"),
-])
+@pytest.mark.parametrize(
+    "content,why",
+    [
+        ("env_step,return_mean\n1000,abc\n", "line 2: could not convert string to float: 'abc'"),
+        ("env_step,return_mean\n1000,\n", "line 2: no return_mean"),
+        ("env_step,return_mean\n1000,1.0,2.0\n", "line 2: 3 cells where the header has 2"),
+        ("env_step,return_mean,return_s", "has return_s, which eval.csv has not"),
+        ("", "its header [] has no env_step or return_mean column"),
+    ],
+)
 def test_an_eval_table_that_is_not_one_is_refused_naming_the_line(tmp_path, content, why):
-    from klperbench.logging.table import read_eval_table
+    from klperbench.recording.table import read_eval_table
 
     path = tmp_path / "eval.csv"
     path.write_text(content)
@@ -554,11 +611,21 @@ def test_an_eval_table_that_is_not_one_is_refused_naming_the_line(tmp_path, cont
 
 
 def test_an_eval_table_reads_back_what_was_written(tmp_path):
-    from klperbench.logging.table import read_eval_table
+    from klperbench.recording.table import read_eval_table
 
     table = EvalTable(tmp_path / "eval.csv")
-    rows = [{"env_step": 0, "return_mean": 0.1 + 0.2, "return_std": 1e-300, "return_min": -3.5, "return_max": 2.0,
-             "episodes": 5, "length_mean": 1000.0, "success_rate": None}]
+    rows = [
+        {
+            "env_step": 0,
+            "return_mean": 0.1 + 0.2,
+            "return_std": 1e-300,
+            "return_min": -3.5,
+            "return_max": 2.0,
+            "episodes": 5,
+            "length_mean": 1000.0,
+            "success_rate": None,
+        }
+    ]
     table.append(rows[0])
     (tmp_path / "eval.csv").write_text((tmp_path / "eval.csv").read_text() + "\n")  # a blank line is no row
     assert read_eval_table(tmp_path / "eval.csv") == rows  # floats bit-exact (repr), '' as None
@@ -582,7 +649,8 @@ def test_provenance_notes_say_what_the_runs_were_trained_with_and_where_they_dif
     ]
     assert provenance_notes([run("a"), run("old", versions=False)]) == [
         "1 of 2 finished runs recorded no versions or machine (trained before klperbench wrote them into status.json).",
-        "Trained with klperbench 0.1.0, torch 2.13.0 on AMD EPYC 9R14, 2 cores."]
+        "Trained with klperbench 0.1.0, torch 2.13.0 on AMD EPYC 9R14, 2 cores.",
+    ]
     assert provenance_notes([]) == []
 
 
@@ -590,6 +658,9 @@ def test_each_line_says_its_precision_versions_and_machine(sweep, tmp_path):
     make_run(sweep, "bf16_0", ["env=hopper", "buffer=uniform", "seed=0", "precision=bf16"], curve("hopper", "uniform", 0))
     build([sweep], tmp_path / "report", reps=50)
     text = (tmp_path / "report" / "provenance.md").read_text()
-    assert "| hopper | td3 uniform precision=fp32 | fp32 (3 runs) | klperbench 0.1.0, torch 2.13.0 (3 runs) | AMD EPYC 9R14, 2 cores (3 runs) |" in text
+    assert (
+        "| hopper | td3 uniform precision=fp32 | fp32 (3 runs) | klperbench 0.1.0, torch 2.13.0 (3 runs) | "
+        "AMD EPYC 9R14, 2 cores (3 runs) |" in text
+    )
     assert "| hopper | td3 uniform precision=bf16 | bf16 (1 run) |" in text
     assert "## What each line was trained with" in (tmp_path / "report" / "index.md").read_text()

@@ -1,7 +1,7 @@
 """Runs that survive: kill-and-resume exactness, preemption signals, refused checkpoints.
 
 Kills are real SIGKILLs, fired by the run itself at chosen points through KLPERBENCH_FAULT
-(klperbench/faults.py), or sent from here. "Exact" means number for number: eval.csv byte for byte and
+(klperbench/run/faults.py), or sent from here. "Exact" means number for number: eval.csv byte for byte and
 every recorded series (losses, KL, priorities, histograms) value for value; only the wall-clock
 series perf/steps_per_second may differ in value (its steps must still match).
 """
@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from conftest import TINY, klperbench_cli
-from klperbench import checkpoint
+
 from klperbench.errors import KlperbenchError
-from klperbench.logging.read import read_recording
-from klperbench.logging.rerun_sink import complete_prefix_length, recording_id
-from klperbench.preemption import EXIT_REQUEUE
+from klperbench.recording.read import read_recording
+from klperbench.recording.rerun_sink import complete_prefix_length, recording_id
+from klperbench.run import checkpoint
+from klperbench.run.preemption import EXIT_REQUEUE
 
 pytestmark = pytest.mark.slow
 
@@ -74,8 +74,16 @@ def references(tmp_path_factory):
 # measure) are part of the state a checkpoint must carry. LAP under DDPG (a sum tree of clipped
 # priorities, the Huber loss) and ERE under SAC (its window's place in the update cycle): the baselines
 # that keep state of their own.
-@pytest.mark.parametrize("buffer,extra", [("per", []), ("klper", []), ("klper", ["agent=sac"]), ("lap", ["agent=ddpg"]),
-                                          ("ere", ["agent=sac", "buffer.c_min=100", "buffer.cycle=50"])])
+@pytest.mark.parametrize(
+    "buffer,extra",
+    [
+        ("per", []),
+        ("klper", []),
+        ("klper", ["agent=sac"]),
+        ("lap", ["agent=ddpg"]),
+        ("ere", ["agent=sac", "buffer.c_min=100", "buffer.cycle=50"]),
+    ],
+)
 def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references, buffer, extra):
     ref = references(buffer, *extra)
     run_dir = tmp_path / "run"
@@ -140,9 +148,11 @@ def test_a_finished_run_whose_status_is_damaged_is_not_trained_over(tmp_path, re
     r = klperbench_cli([f"resume={run_dir}", "train.total_steps=3000"], cwd=tmp_path)
     assert r.returncode == 2, r.stderr[-2000:]
     (line,) = r.stderr.strip().splitlines()
-    assert line == (f"klperbench: error: {run_dir / 'status.json'} cannot be read, but eval.csv reaches the run's last step "
-                    "(1500) and no checkpoint is left: the run had finished, and training again would overwrite its "
-                    'results. Repair status.json (e.g. {"status": "finished"}) or move the directory away')
+    assert line == (
+        f"klperbench: error: {run_dir / 'status.json'} cannot be read, but eval.csv reaches the run's last step "
+        "(1500) and no checkpoint is left: the run had finished, and training again would overwrite its "
+        'results. Repair status.json (e.g. {"status": "finished"}) or move the directory away'
+    )
     assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file() and p.name != ".lock"} == before
 
 
@@ -175,23 +185,29 @@ def test_a_finished_run_with_a_damaged_config_is_refused_not_a_traceback(tmp_pat
     assert r.returncode == 2, r.stderr[-2000:]
     (line,) = r.stderr.strip().splitlines()
     assert line.startswith(f"klperbench: error: {run_dir / 'config.yaml'} cannot be read (while parsing a flow ")
-    assert line.endswith(f"so the finished run in {run_dir} cannot be checked against this config; its results are kept: "
-                         "restore config.yaml or choose a new output directory")
+    assert line.endswith(
+        f"so the finished run in {run_dir} cannot be checked against this config; its results are kept: "
+        "restore config.yaml or choose a new output directory"
+    )
     assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file() and p.name != ".lock"} == before
 
 
-def _start(run_dir: Path, cwd: Path) -> subprocess.Popen:
+def _start(run_dir: Path, cwd: Path, until=None) -> subprocess.Popen:
     exe = Path(sys.executable).with_name("klperbench")
     env = {k: v for k, v in os.environ.items() if k != "KLPERBENCH_FAULT"}
     args = [str(exe), *RUN, "buffer=uniform", f"hydra.run.dir={run_dir}"]
     proc = subprocess.Popen(args, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while time.time() < deadline:  # wait until training is under way (an evaluation after step 0 was written)
+
+    def under_way() -> bool:  # an evaluation after step 0 was written
         table = run_dir / "eval.csv"
-        if table.exists() and len(table.read_text().splitlines()) >= 3:
+        return table.exists() and len(table.read_text().splitlines()) >= 3
+
+    while time.time() < deadline:  # wait until training is under way, or for `until`
+        if (until or under_way)():
             return proc
-        time.sleep(0.05)
-    raise AssertionError("the run never evaluated")
+        time.sleep(0.01)
+    raise AssertionError("the run never got there")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGUSR1], ids=["SIGTERM", "SIGUSR1"])
@@ -219,32 +235,38 @@ def test_preemption_signal_checkpoints_and_exits_for_requeue(tmp_path, reference
     assert_same_run(ref, run_dir)
 
 
-def test_sigkill_at_an_arbitrary_moment_then_resume_gives_the_same_run(tmp_path, references):
+@pytest.mark.parametrize("seed", [0, 1])
+def test_sigkill_at_an_arbitrary_moment_then_resume_gives_the_same_run(tmp_path, references, seed):
+    """Killed at a seeded moment after the first checkpoint (step 400), before the run ends: mid-step,
+    mid-episode or inside a later checkpoint's write; the resume starts from a checkpoint and ends in
+    the uninterrupted run."""
     import random
 
     ref = references("uniform")
     run_dir = tmp_path / "run"
-    delay = random.Random().uniform(0.0, 2.0)  # anywhere from step ~300 on, checkpoint writes included
-    proc = _start(run_dir, tmp_path)
+    delay = random.Random(seed).uniform(0.0, 0.5)  # from step 400 on, within the run (1500 steps)
+    proc = _start(run_dir, tmp_path, until=lambda: checkpoint.manifest(run_dir) is not None)
     time.sleep(delay)
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=60)
     info = checkpoint.manifest(run_dir)
+    assert proc.returncode == -signal.SIGKILL, f"the run ended before the kill {delay:.2f} s after its first checkpoint"
+    assert json.loads((run_dir / "status.json").read_text())["status"] != "finished", delay
     r = klperbench_cli([f"resume={run_dir}"], cwd=tmp_path)
     assert r.returncode == 0, (delay, r.stderr[-2000:])
-    assert (info is None) or f"resumed from env step {info['env_step']}" in r.stdout, delay
+    assert info["env_step"] >= 400 and f"resumed from env step {info['env_step']}" in r.stdout, (delay, r.stdout[-2000:])
     assert_same_run(ref, run_dir)
 
 
 def _checkpointed_run(compose, tmp_path, *extra):
     """An in-process run stopped by a SIGKILL-free route: train 400 steps, checkpoint, stop."""
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
     cfg = compose([*RUN, "buffer=per", "train.total_steps=1500", *extra])
     run_dir = tmp_path / "run"
     trainer = Trainer(cfg, run_dir)
     # Stop right after the first checkpoint by delivering the preemption signal to ourselves there.
-    from klperbench import faults
+    from klperbench.run import faults
 
     original = faults.point
 
@@ -264,7 +286,7 @@ def _checkpointed_run(compose, tmp_path, *extra):
 
 
 def test_checkpoint_of_another_config_or_version_is_refused(compose, tmp_path):
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
     run_dir = _checkpointed_run(compose, tmp_path)
     with pytest.raises(checkpoint.CheckpointError) as e:
@@ -295,12 +317,13 @@ def test_a_key_added_since_the_checkpoint_differs_only_where_it_is_set():
     saved = "seed: 0\nprecision: fp32\n"
     assert checkpoint.config_differences(saved, saved + "scoring_precision: null\n") == []
     assert checkpoint.config_differences(saved, saved + "scoring_precision: bf16\n") == [
-        "scoring_precision: '<absent>' in the checkpoint, 'bf16' now"]
+        "scoring_precision: '<absent>' in the checkpoint, 'bf16' now"
+    ]
     assert checkpoint.config_differences(saved + "old_key: null\n", saved) == ["old_key: None in the checkpoint, '<absent>' now"]
 
 
 def test_corrupt_checkpoints_get_one_clear_message(compose, tmp_path):
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
     run_dir = _checkpointed_run(compose, tmp_path)
     info = checkpoint.manifest(run_dir)
@@ -325,7 +348,9 @@ def test_corrupt_checkpoints_get_one_clear_message(compose, tmp_path):
             return (os.system, ("echo pwned > pwned.txt",))
 
     torch.save({"format": 1, "x": Payload()}, path)
-    checkpoint.write_json_atomic(run_dir / "checkpoints" / "latest.json", {**info, "bytes": path.stat().st_size, "sha256": checkpoint._sha256(path)})
+    checkpoint.write_json_atomic(
+        run_dir / "checkpoints" / "latest.json", {**info, "bytes": path.stat().st_size, "sha256": checkpoint._sha256(path)}
+    )
     message = refused()
     assert "cannot be read safely" in message and not (tmp_path / "pwned.txt").exists() and not Path("pwned.txt").exists()
 
@@ -340,7 +365,7 @@ def test_corrupt_checkpoints_get_one_clear_message(compose, tmp_path):
 
 
 def test_recording_that_lost_rows_is_refused(compose, tmp_path):
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
     run_dir = _checkpointed_run(compose, tmp_path)
     rec = run_dir / "recording.rrd"
@@ -381,8 +406,8 @@ def test_complete_prefix_of_a_recording_cut_mid_message(tmp_path, references):
 
 def test_two_processes_never_train_into_one_directory(compose, tmp_path):
     from klperbench.errors import ConfigError
-    from klperbench.rundir import RunLock
-    from klperbench.train import Trainer
+    from klperbench.run.rundir import RunLock
+    from klperbench.run.train import Trainer
 
     with RunLock(tmp_path):
         with pytest.raises(ConfigError, match=f"another klperbench process \\(pid {os.getpid()}\\) is training in"):
@@ -403,14 +428,17 @@ def test_bad_resume_arguments(tmp_path, arg, message):
     assert message in r.stderr and "Traceback" not in r.stderr
 
 
-@pytest.mark.parametrize("file, content, why", [
-    (".hydra/overrides.yaml", "{a: 1}\n", "that is not a list of overrides (KEY=VALUE strings): {'a': 1}"),
-    (".hydra/overrides.yaml", "- seed=0\n- [1, 2]\n", "that is not a list of overrides"),
-    ("multirun.yaml", "hydra: [\n", "while parsing a flow node"),
-    ("multirun.yaml", "hydra:\n  overrides: {}\n", "Missing key task"),
-])
+@pytest.mark.parametrize(
+    "file, content, why",
+    [
+        (".hydra/overrides.yaml", "{a: 1}\n", "that is not a list of overrides (KEY=VALUE strings): {'a': 1}"),
+        (".hydra/overrides.yaml", "- seed=0\n- [1, 2]\n", "that is not a list of overrides"),
+        ("multirun.yaml", "hydra: [\n", "while parsing a flow node"),
+        ("multirun.yaml", "hydra:\n  overrides: {}\n", "Missing key task"),
+    ],
+)
 def test_resume_of_a_directory_whose_saved_command_is_damaged_names_the_file(tmp_path, file, content, why):
-    from klperbench.overrides import expand_resume
+    from klperbench.cli.overrides import expand_resume
 
     (tmp_path / "d" / ".hydra").mkdir(parents=True)
     (tmp_path / "d" / file).write_text(content)
@@ -422,14 +450,16 @@ def test_resume_of_a_directory_whose_saved_command_is_damaged_names_the_file(tmp
 
 def test_a_sweep_counts_a_finished_run_with_damaged_results_as_not_finished(tmp_path):
     """The sweep's own path (finished_status in the driver, the summary) says what a single run says."""
-    from klperbench.rundir import finished_status, write_status
-    from klperbench.sweep import summarize
+    from klperbench.launch.sweep import summarize
+    from klperbench.run.rundir import finished_status, write_status
 
     run_dir = tmp_path / "sweep" / "0_td3_uniform_pendulum_seed0"
     (run_dir / ".hydra").mkdir(parents=True)
     write_status(run_dir, status="finished")
     (run_dir / "eval.csv").write_text("env_step,return_mean\n0,1.0\n1000,")
-    with pytest.raises(checkpoint.CheckpointError, match=r"is marked finished but its results cannot be read \(.*eval\.csv, line 3: no return_mean\)"):
+    with pytest.raises(
+        checkpoint.CheckpointError, match=r"is marked finished but its results cannot be read \(.*eval\.csv, line 3: no return_mean\)"
+    ):
         finished_status(run_dir, "seed: 0\n")
     summary = summarize(tmp_path / "sweep")
     (job,) = summary.jobs

@@ -4,12 +4,12 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import TINY, klperbench_cli
-from klperbench.logging.read import read_recording
-from klperbench.logging.rerun_sink import recording_id
-from klperbench.logging.table import read_eval_table
-from klperbench.train import Trainer
+
+from klperbench.recording.read import read_recording
+from klperbench.recording.rerun_sink import recording_id
+from klperbench.recording.table import read_eval_table
+from klperbench.run.train import Trainer
 
 BUDGET = [*TINY, "train.total_steps=900", "train.eval_every=300", "train.eval_episodes=3", "threads=1"]
 
@@ -80,15 +80,27 @@ def test_schema_types_are_enforced(compose):
 
 @pytest.mark.slow
 def test_joblib_launcher_runs_jobs_in_parallel_with_one_thread_each(tmp_path):
-    r = klperbench_cli(["-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "buffer=uniform,klper", *TINY,
-                        "train.total_steps=400", "train.eval_every=400"], cwd=tmp_path)
+    r = klperbench_cli(
+        [
+            "-m",
+            "hydra/launcher=joblib",
+            "hydra.launcher.n_jobs=2",
+            "buffer=uniform,klper",
+            *TINY,
+            "train.total_steps=400",
+            "train.eval_every=400",
+        ],
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     statuses = [json.loads(p.read_text()) for p in tmp_path.glob("outputs/multirun/*/*/status.json")]
     assert len(statuses) == 2
     assert all(s["status"] == "finished" and s["torch_threads"] == 1 for s in statuses)
     # a plain sweep gives the same numbers as the parallel one
-    r = klperbench_cli(["-m", "buffer=uniform,klper", *TINY, "train.total_steps=400", "train.eval_every=400", "threads=1",
-                        "hydra.sweep.dir=plain"], cwd=tmp_path)
+    r = klperbench_cli(
+        ["-m", "buffer=uniform,klper", *TINY, "train.total_steps=400", "train.eval_every=400", "threads=1", "hydra.sweep.dir=plain"],
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     for name in ("0_td3_uniform", "1_td3_klper"):
         (par,) = tmp_path.glob(f"outputs/multirun/*/{name}*/recording.rrd")
@@ -99,7 +111,13 @@ def test_joblib_launcher_runs_jobs_in_parallel_with_one_thread_each(tmp_path):
 def test_default_experiment_is_td3_klper_on_hopper(compose):
     cfg = compose([])
     assert (cfg.agent.name, cfg.buffer.name, cfg.env.id, cfg.train.total_steps, cfg.seed, cfg.device) == (
-        "td3", "klper", "Hopper-v5", 1_000_000, 0, "cpu")
+        "td3",
+        "klper",
+        "Hopper-v5",
+        1_000_000,
+        0,
+        "cpu",
+    )
     assert (cfg.train.eval_every, cfg.train.eval_episodes, cfg.buffer.capacity) == (5000, 5, 1_000_000)
 
 
@@ -111,8 +129,8 @@ def test_a_trainer_flushes_subnormal_floats(tmp_path):
 
     code = (
         "import sys, torch\n"
-        "from klperbench.compose import compose\n"
-        "from klperbench.train import Trainer\n"
+        "from klperbench.cli.compose import compose\n"
+        "from klperbench.run.train import Trainer\n"
         "before = (torch.tensor([1e-30]) * 1e-10).item()\n"
         "Trainer(compose(sys.argv[2:]), sys.argv[1])\n"
         "print(before, (torch.tensor([1e-30]) * 1e-10).item())\n"

@@ -23,8 +23,13 @@ GAMMA = 0.9
 
 def make(seed=0, spec=None, dtype=torch.float64, **cfg):
     torch.manual_seed(seed)
-    agent = SAC(OmegaConf.structured(SACConfig(hidden=[16, 16], gamma=GAMMA, **cfg)), OBS,
-                spec or ActionSpec(-torch.ones(ACT), torch.ones(ACT)), torch.device("cpu"), torch.Generator().manual_seed(seed))
+    agent = SAC(
+        OmegaConf.structured(SACConfig(hidden=[16, 16], gamma=GAMMA, **cfg)),
+        OBS,
+        spec or ActionSpec(-torch.ones(ACT), torch.ones(ACT)),
+        torch.device("cpu"),
+        torch.Generator().manual_seed(seed),
+    )
     if dtype is torch.float64:
         agent.to_dtype(torch.float64)
     return agent
@@ -32,9 +37,13 @@ def make(seed=0, spec=None, dtype=torch.float64, **cfg):
 
 def batch(seed=0, dtype=torch.float64):
     g = torch.Generator().manual_seed(100 + seed)
-    return Transitions(torch.randn(B, OBS, generator=g, dtype=dtype), torch.rand(B, ACT, generator=g, dtype=dtype) * 2 - 1,
-                       torch.randn(B, generator=g, dtype=dtype), torch.randn(B, OBS, generator=g, dtype=dtype),
-                       torch.tensor([1, 0, 0, 1, 0, 0, 0, 1], dtype=dtype))
+    return Transitions(
+        torch.randn(B, OBS, generator=g, dtype=dtype),
+        torch.rand(B, ACT, generator=g, dtype=dtype) * 2 - 1,
+        torch.randn(B, generator=g, dtype=dtype),
+        torch.randn(B, OBS, generator=g, dtype=dtype),
+        torch.tensor([1, 0, 0, 1, 0, 0, 0, 1], dtype=dtype),
+    )
 
 
 def test_log_probability_is_the_tanh_gaussian_density():
@@ -44,8 +53,7 @@ def test_log_probability_is_the_tanh_gaussian_density():
     mu, log_std = torch.randn(500, 3, generator=g, dtype=torch.float64), torch.randn(500, 3, generator=g, dtype=torch.float64) * 0.5
     eps = torch.randn(500, 3, generator=g, dtype=torch.float64)
     a, logp = squashed_sample(mu, log_std, eps)
-    dist = torch.distributions.TransformedDistribution(torch.distributions.Normal(mu, log_std.exp()),
-                                                       [torch.distributions.TanhTransform()])
+    dist = torch.distributions.TransformedDistribution(torch.distributions.Normal(mu, log_std.exp()), [torch.distributions.TanhTransform()])
     torch.testing.assert_close(a, torch.tanh(mu + log_std.exp() * eps))
     u = mu + log_std.exp() * eps
     textbook = torch.distributions.Normal(mu, log_std.exp()).log_prob(u) - torch.log(1 - torch.tanh(u) ** 2)
@@ -56,10 +64,12 @@ def test_log_probability_is_the_tanh_gaussian_density():
     _, far = squashed_sample(torch.tensor([[40.0]]), torch.tensor([[0.0]]), torch.tensor([[0.0]]))
     assert torch.isfinite(far).all()
     for m, s in ((0.3, 0.5), (-1.2, 0.1), (2.0, 1.5)):
+
         def density(x, m=m, s=s):
             u = math.atanh(x)
             _, lp = squashed_sample(torch.tensor([[m]]), torch.tensor([[math.log(s)]]), torch.tensor([[(u - m) / s]]))
             return math.exp(lp.item())
+
         assert integrate.quad(density, -1, 1, limit=200, points=[math.tanh(m)])[0] == pytest.approx(1.0, abs=1e-6)
 
 
@@ -84,8 +94,11 @@ def reference_update(agent, bt, weights, eps, eps_next):
     actor, q1, q2 = copy.deepcopy(agent.actor), copy.deepcopy(agent.critic1), copy.deepcopy(agent.critic2)
     q1t, q2t = copy.deepcopy(agent.critic1_target), copy.deepcopy(agent.critic2_target)
     log_alpha = torch.nn.Parameter(agent.modules_to_save["log_alpha"].log_alpha.detach().clone())
-    opt = {"actor": torch.optim.Adam(actor.parameters(), lr=3e-4), "critic": torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=3e-4),
-           "alpha": torch.optim.Adam([log_alpha], lr=3e-4)}
+    opt = {
+        "actor": torch.optim.Adam(actor.parameters(), lr=3e-4),
+        "critic": torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=3e-4),
+        "alpha": torch.optim.Adam([log_alpha], lr=3e-4),
+    }
 
     def sample(s, e):
         mu, log_std = actor(s)
@@ -115,8 +128,11 @@ def reference_update(agent, bt, weights, eps, eps_next):
         for t, s in ((q1t, q1), (q2t, q2)):
             for pt, ps in zip(t.parameters(), s.parameters()):
                 pt.mul_(1 - 0.005).add_(0.005 * ps)
-    return {"actor": actor, "critic1": q1, "critic2": q2, "critic1_target": q1t, "critic2_target": q2t}, log_alpha, {
-        "loss/critic": critic_loss.item(), "loss/actor": actor_loss.item(), "alpha": alpha.item(), "entropy": -logp.mean().item()}
+    return (
+        {"actor": actor, "critic1": q1, "critic2": q2, "critic1_target": q1t, "critic2_target": q2t},
+        log_alpha,
+        {"loss/critic": critic_loss.item(), "loss/actor": actor_loss.item(), "alpha": alpha.item(), "entropy": -logp.mean().item()},
+    )
 
 
 def test_one_update_is_the_papers_equations():
@@ -173,8 +189,9 @@ def test_mean_action_exploration_and_spread_in_the_action_box():
     spread = policy_spread(mu, log_std, spec.scale.view(1, -1))
     a_dot = (agent.act(obs) - agent.explore(obs)).unsqueeze(0)
     assert offpolicy_measure(a_dot, spread).item() == pytest.approx(1.0, abs=0.05)
-    torch.testing.assert_close(agent.exploration_std.float(), policy_spread(*agent.actor(obs[:256]), spec.scale.view(1, -1)).float(),
-                               rtol=0.05, atol=0)  # the spread on the (pre-update) batch, close to the updated policy's
+    torch.testing.assert_close(
+        agent.exploration_std.float(), policy_spread(*agent.actor(obs[:256]), spec.scale.view(1, -1)).float(), rtol=0.05, atol=0
+    )  # the spread on the (pre-update) batch, close to the updated policy's
 
 
 def storage_of(agent, n=400, seed=0):

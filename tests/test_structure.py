@@ -11,9 +11,9 @@ import torch
 from klperbench.agents.base import AgentConfig, DeterministicConfig
 from klperbench.agents.ddpg import DDPGConfig
 from klperbench.agents.td3 import TD3Config
+from klperbench.errors import ConfigError
 from klperbench.replay.base import SampleContext
 from klperbench.replay.kl import kl_score, mean_term, offpolicy_measure, trained_batch_diagnostics
-from klperbench.errors import ConfigError
 from klperbench.replay.klper import KLPER, KLPERConfig
 from klperbench.replay.storage import Storage
 from klperbench.rl import diagnose
@@ -34,14 +34,15 @@ def test_an_agent_without_klper_defaults_gets_no_other_agents_values(monkeypatch
     assert config.klper_default("sigma", "ddpg") == 0.1  # each agent's own declaration
     monkeypatch.setitem(config.AGENT_KLPER_DEFAULTS, "plain", None)
     for key in ("n_candidates", "sigma"):
-        with pytest.raises(ConfigError, match=f"agent 'plain' declares no KLPER default for {key} .*set buffer.n_candidates and buffer.sigma"):
+        with pytest.raises(
+            ConfigError, match=f"agent 'plain' declares no KLPER default for {key} .*set buffer.n_candidates and buffer.sigma"
+        ):
             config.klper_default(key, "plain")
 
 
 def test_shared_agent_fields_are_declared_once():
     def defaults(cls):
-        return {f.name: f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-                for f in dataclasses.fields(cls)}
+        return {f.name: f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default for f in dataclasses.fields(cls)}
 
     base = defaults(AgentConfig)
     assert set(base) == {"name", "batch_size", "start_steps", "gamma", "tau", "hidden", "actor_lr", "critic_lr"}
@@ -55,7 +56,7 @@ def test_shared_agent_fields_are_declared_once():
 
 
 def test_components_receive_typed_configs(compose, tmp_path):
-    from klperbench.train import Trainer
+    from klperbench.run.train import Trainer
 
     trainer = Trainer(compose(["env=pendulum", "buffer=klper", "buffer.capacity=1000", "agent.batch_size=8"]), tmp_path)
     try:
@@ -95,7 +96,7 @@ def test_klper_hands_over_the_trained_rows_gathered_once():
 
 def test_offpolicy_measure_grows_with_the_mismatch_where_kl_does_not():
     """On-policy data (A_dot = -exploration noise) measures about 1; drifted data more, though the KL
-    rule against sigma = 0.2 prefers it (README, "What the KL rule prefers")."""
+    rule against sigma = 0.2 prefers it (docs/strategies.md, "What the KL rule prefers")."""
     g = torch.Generator().manual_seed(0)
     on_policy = 0.1 * torch.randn(1, 4096, 3, generator=g, dtype=torch.float64)
     drifted = 0.3 * torch.randn(1, 4096, 3, generator=g, dtype=torch.float64)

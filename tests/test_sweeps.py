@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import TINY, klperbench_cli
 
 pytestmark = pytest.mark.slow
@@ -41,9 +40,12 @@ def test_failed_and_killed_jobs_do_not_take_the_sweep_down(tmp_path, launcher):
     for ok in ("0", "3"):  # the others ran to the end and kept everything
         assert status(jobs[ok])["status"] == "finished"
         assert [line.split(",")[0] for line in (jobs[ok] / "eval.csv").read_text().splitlines()] == ["env_step", "0", "300", "600"]
-    assert status(jobs["1"])["status"] == "failed" and status(jobs["1"])["error"] == "killed by SIGKILL; its newest checkpoint is at env step 200"
+    assert (
+        status(jobs["1"])["status"] == "failed"
+        and status(jobs["1"])["error"] == "killed by SIGKILL; its newest checkpoint is at env step 200"
+    )
     assert status(jobs["2"])["status"] == "failed" and "'CartPole-v1' has action space Discrete(2)" in status(jobs["2"])["error"]
-    summary = r.stderr[r.stderr.index("klperbench: sweep "):]
+    summary = r.stderr[r.stderr.index("klperbench: sweep ") :]
     assert f"klperbench: sweep {sweep}: 2 of 4 jobs finished, 2 did not:" in summary
     assert f"  {jobs['1'].name}: failed: killed by SIGKILL" in summary
     assert f"  {jobs['2'].name}: failed: ConfigError: env 'CartPole-v1' has action space Discrete(2)" in summary
@@ -76,8 +78,12 @@ def basic_sweep(tmp_path_factory):
     [
         ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"],
         # a local Ray instance bound to loopback, no dashboard, two CPUs
-        ["hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=2", "+hydra.launcher.ray.init.include_dashboard=false",
-         "+hydra.launcher.ray.init._node_ip_address=127.0.0.1"],
+        [
+            "hydra/launcher=ray",
+            "+hydra.launcher.ray.init.num_cpus=2",
+            "+hydra.launcher.ray.init.include_dashboard=false",
+            "+hydra.launcher.ray.init._node_ip_address=127.0.0.1",
+        ],
     ],
     ids=["submitit_local", "ray"],
 )
@@ -106,7 +112,7 @@ def test_submitit_requeues_a_preempted_job_which_resumes_exactly(tmp_path):
     while time.time() < deadline:  # the submitit job process, once its training has evaluated once
         tables = list(sweep.glob("0_*/eval.csv"))
         if tables and len(tables[0].read_text().splitlines()) >= 3:  # header, step 0, the first scheduled one
-            found = subprocess.run(["pgrep", "-f", "submitit.core._submit"], capture_output=True, text=True).stdout.split()
+            found = subprocess.run(["pgrep", "-f", f"submitit.core._submit {sweep}/"], capture_output=True, text=True).stdout.split()
             if found:
                 job_pid = int(found[0])
                 break
@@ -124,13 +130,16 @@ def test_submitit_requeues_a_preempted_job_which_resumes_exactly(tmp_path):
 
 
 def test_a_launcher_whose_extra_is_missing_names_the_extra(monkeypatch):
-    from klperbench import cli
+    from klperbench.cli import main as cli
     from klperbench.errors import KlperbenchError
 
     cli.check_launcher_extra(["hydra/launcher=ray", "hydra/launcher=submitit_local"])  # installed: no error
     monkeypatch.setattr(cli, "_missing", lambda module: True)
     for launcher, extra in (("ray", "ray"), ("submitit_slurm", "slurm"), ("slurm", "slurm")):
-        with pytest.raises(KlperbenchError, match=rf"hydra/launcher={launcher} needs klperbench's optional extra '{extra}': pip install 'klperbench\[{extra}\]'"):
+        with pytest.raises(
+            KlperbenchError,
+            match=rf"hydra/launcher={launcher} needs klperbench's optional extra '{extra}': pip install 'klperbench\[{extra}\]'",
+        ):
             cli.check_launcher_extra([f"hydra/launcher={launcher}"])
     cli.check_launcher_extra(["hydra/launcher=joblib"])
 
@@ -156,7 +165,8 @@ def test_a_sweep_run_again_into_its_directory_with_another_config_is_refused(tmp
     (line,) = r.stderr.strip().splitlines()
     assert line.startswith("klperbench: error: sweep job 0 (") and line.endswith(
         f"{job} holds a finished run of a different config: train.total_steps: 300 in the checkpoint, 600 now. "
-        "Choose a new output directory for this one")
+        "Choose a new output directory for this one"
+    )
     assert {p.relative_to(sweep): p.read_bytes() for p in sweep.rglob("*") if p.is_file() and p.name != ".lock"} == before
     r = klperbench_cli([f"resume={sweep}"], cwd=tmp_path)  # the same sweep again: its finished job is skipped
     assert r.returncode == 0 and "already finished" in r.stdout, r.stderr[-2000:]

@@ -2,15 +2,15 @@
 views on screen (read back from the screenshot with tesseract OCR)."""
 
 import shutil
-from pathlib import Path
 import subprocess
+import sys
+from pathlib import Path
 
 import pytest
+from conftest import TINY, klperbench_cli
 
 from klperbench.report import viewer
-from klperbench.train import Trainer
-
-from conftest import TINY
+from klperbench.run.train import Trainer
 
 WHY_NOT = viewer.available() or (None if shutil.which("tesseract") else "tesseract (Debian package tesseract-ocr) is not installed")
 
@@ -31,8 +31,13 @@ def test_web_viewer_shows_the_stored_blueprint(compose, tmp_path):
     # OCR of a frame caught mid-layout misreads titles: look again until all three read, up to 6 minutes.
     # Measured on a 2-core Zen 3 VM: 42 s for the whole test alone, 68 s beside one busy core, 82-173 s
     # in the suite (beside a sweep's or Ray's processes), when 3 minutes was the limit.
-    png = viewer.screenshot([result.recording], tmp_path / "viewer.png", settle_s=20, timeout_s=360,
-                            ready=lambda png: all(title in _ocr(png) for title in TITLES))
+    png = viewer.screenshot(
+        [result.recording],
+        tmp_path / "viewer.png",
+        settle_s=20,
+        timeout_s=360,
+        ready=lambda png: all(title in _ocr(png) for title in TITLES),
+    )
     assert png.stat().st_size > 20_000
     text = _ocr(png)
     for title in TITLES:
@@ -56,8 +61,11 @@ class _FakePlaywright:
         fake = self
 
         class Page:
-            def goto(self, url, **kw): pass
-            def wait_for_timeout(self, ms): pass
+            def goto(self, url, **kw):
+                pass
+
+            def wait_for_timeout(self, ms):
+                pass
 
             def screenshot(self, path, timeout):
                 fake.timeouts_ms.append(timeout)
@@ -67,13 +75,20 @@ class _FakePlaywright:
                 Path(path).write_text(str(fake.shots))
 
         class Browser:
-            def new_page(self, **kw): return Page()
-            def close(self): pass
+            def new_page(self, **kw):
+                return Page()
+
+            def close(self):
+                pass
 
         class Context:
             chromium = type("Chromium", (), {"launch": lambda self, **kw: Browser()})()
-            def __enter__(self): return self
-            def __exit__(self, *exc): return False
+
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                return False
 
         return Context()
 
@@ -92,8 +107,7 @@ def _fake_playwright(monkeypatch, stalls: int) -> _FakePlaywright:
 def test_a_screenshot_that_times_out_counts_as_not_ready_and_is_taken_again(monkeypatch, tmp_path):
     fake = _fake_playwright(monkeypatch, stalls=2)
     png = tmp_path / "viewer.png"
-    viewer._capture("http://x", png, (800, 600), settle_s=0, ready=lambda p: p.read_text() == "4",
-                    timeout_s=60, poll_s=0)
+    viewer._capture("http://x", png, (800, 600), settle_s=0, ready=lambda p: p.read_text() == "4", timeout_s=60, poll_s=0)
     assert fake.shots == 4 and png.read_text() == "4"
     # each shot may wait for a frame for what is left of the time, never less than Playwright's 30 s
     assert all(30_000 <= t <= 60_000 for t in fake.timeouts_ms), fake.timeouts_ms
@@ -104,3 +118,20 @@ def test_a_viewer_that_never_draws_a_frame_is_an_error_naming_the_wait(monkeypat
     with pytest.raises(TimeoutError, match=r"drew no frame to screenshot within 5 s"):
         viewer._capture("http://x", tmp_path / "viewer.png", (800, 600), settle_s=0, ready=None, timeout_s=5, poll_s=10)
     assert not (tmp_path / "viewer.png").exists()
+
+
+@pytest.mark.skipif(WHY_NOT is not None, reason=f"no headless viewer here: {WHY_NOT}")
+def test_the_report_takes_a_viewer_screenshot_by_default(tmp_path):
+    """`klperbench-report RUN` as typed (no --no-screenshot): the report holds viewer.png, a real
+    screenshot, shown in index.md and index.html under the run it shows."""
+    run = tmp_path / "run"
+    r = klperbench_cli([*TINY, "buffer=uniform", f"hydra.run.dir={run}"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    exe = Path(sys.executable).with_name("klperbench-report")
+    r = subprocess.run([str(exe), str(run), "-o", str(tmp_path / "report")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    png = tmp_path / "report" / "viewer.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    md = (tmp_path / "report" / "index.md").read_text()
+    assert f"### The Rerun viewer on {run.name}" in md and "![viewer](viewer.png)" in md
+    assert '<img src="viewer.png"' in (tmp_path / "report" / "index.html").read_text()

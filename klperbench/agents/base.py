@@ -24,6 +24,7 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
+from klperbench import private_apis
 from klperbench.agents.adam import Adam
 from klperbench.agents.stack import Stack
 from klperbench.errors import ConfigError
@@ -67,7 +68,7 @@ class ActionSpec:
     def center(self) -> torch.Tensor:
         return (self.high + self.low) / 2
 
-    def to(self, device) -> "ActionSpec":
+    def to(self, device) -> ActionSpec:
         return ActionSpec(self.low.to(device), self.high.to(device))
 
 
@@ -150,7 +151,7 @@ def optimizer_step(optimizer: Adam, losses: torch.Tensor) -> None:
 @torch.no_grad()
 def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: float) -> None:
     """theta' <- tau * theta + (1 - tau) * theta' (Lillicrap et al., 2016), over parameter lists."""
-    torch._foreach_lerp_(target, source, tau)
+    private_apis.lerp_(target, source, tau)
 
 
 def td_target(reward, terminated, next_q, gamma: float) -> torch.Tensor:
@@ -265,12 +266,20 @@ class ActorCritic(Agent):
     @classmethod
     def check_config(cls, cfg: Any) -> None:
         """The shared hyperparameters' ranges (AgentConfig's fields)."""
-        check_ranges([
-            (0 <= cfg.gamma <= 1, f"agent.gamma must be in [0, 1], got {cfg.gamma}"),
-            (0 < cfg.tau <= 1, f"agent.tau must be in (0, 1], got {cfg.tau}"),
-            (cfg.actor_lr > 0 and cfg.critic_lr > 0, f"agent.actor_lr and agent.critic_lr must be > 0, got {cfg.actor_lr}, {cfg.critic_lr}"),
-            (len(cfg.hidden) >= 1 and all(h >= 1 for h in cfg.hidden), f"agent.hidden must list layer sizes >= 1, got {list(cfg.hidden)}"),
-        ])
+        check_ranges(
+            [
+                (0 <= cfg.gamma <= 1, f"agent.gamma must be in [0, 1], got {cfg.gamma}"),
+                (0 < cfg.tau <= 1, f"agent.tau must be in (0, 1], got {cfg.tau}"),
+                (
+                    cfg.actor_lr > 0 and cfg.critic_lr > 0,
+                    f"agent.actor_lr and agent.critic_lr must be > 0, got {cfg.actor_lr}, {cfg.critic_lr}",
+                ),
+                (
+                    len(cfg.hidden) >= 1 and all(h >= 1 for h in cfg.hidden),
+                    f"agent.hidden must list layer sizes >= 1, got {list(cfg.hidden)}",
+                ),
+            ]
+        )
 
     def _setup(self, cfg, spec: ActionSpec, device: torch.device, generator: torch.Generator) -> None:
         self.cfg = cfg

@@ -70,8 +70,10 @@ class DDPG(DeterministicActorCritic):
         self.critic = Critic(obs_dim, action_dim, hidden).to(device)
         self.critic_target = copy.deepcopy(self.critic)
         self.modules_to_save = {
-            "actor": self.actor, "actor_target": self.actor_target,
-            "critic": self.critic, "critic_target": self.critic_target,
+            "actor": self.actor,
+            "actor_target": self.actor_target,
+            "critic": self.critic,
+            "critic_target": self.critic_target,
         }
         self._stack_up({"actor": (["actor"], cfg.actor_lr, 0.0), "critic": (["critic"], cfg.critic_lr, cfg.critic_weight_decay)})
 

@@ -30,7 +30,6 @@ import copy
 import math
 from dataclasses import dataclass
 from functools import cache
-from typing import Optional
 
 import numpy as np
 import torch
@@ -71,9 +70,9 @@ class SACConfig(AgentConfig):
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
     alpha_lr: float = 3e-4  # Adam on log alpha
-    alpha: Optional[float] = None  # a fixed temperature; None: learned (Eq. 18)
+    alpha: float | None = None  # a fixed temperature; None: learned (Eq. 18)
     alpha_init: float = 1.0  # the learned temperature's first value
-    target_entropy: Optional[float] = None  # H_target; None: -|A| (the paper's heuristic)
+    target_entropy: float | None = None  # H_target; None: -|A| (the paper's heuristic)
 
 
 class GaussianActor(nn.Module):
@@ -155,11 +154,13 @@ class SAC(ActorCritic):
     @classmethod
     def check_config(cls, cfg) -> None:
         super().check_config(cfg)
-        check_ranges([
-            (cfg.alpha_lr > 0, f"agent.alpha_lr must be > 0, got {cfg.alpha_lr}"),
-            (cfg.alpha is None or cfg.alpha >= 0, f"agent.alpha (a fixed temperature) must be >= 0 or null (learned), got {cfg.alpha}"),
-            (cfg.alpha_init > 0, f"agent.alpha_init must be > 0 (its log is learned), got {cfg.alpha_init}"),
-        ])
+        check_ranges(
+            [
+                (cfg.alpha_lr > 0, f"agent.alpha_lr must be > 0, got {cfg.alpha_lr}"),
+                (cfg.alpha is None or cfg.alpha >= 0, f"agent.alpha (a fixed temperature) must be >= 0 or null (learned), got {cfg.alpha}"),
+                (cfg.alpha_init > 0, f"agent.alpha_init must be > 0 (its log is learned), got {cfg.alpha_init}"),
+            ]
+        )
 
     def __init__(self, cfg: SACConfig, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
         self._setup(cfg, spec, device, generator)
@@ -170,8 +171,11 @@ class SAC(ActorCritic):
         self.critic1_target = copy.deepcopy(self.critic1)
         self.critic2_target = copy.deepcopy(self.critic2)
         self.modules_to_save = {
-            "actor": self.actor, "critic1": self.critic1, "critic2": self.critic2,
-            "critic1_target": self.critic1_target, "critic2_target": self.critic2_target,
+            "actor": self.actor,
+            "critic1": self.critic1,
+            "critic2": self.critic2,
+            "critic1_target": self.critic1_target,
+            "critic2_target": self.critic2_target,
         }
         optimizers = {"actor": (["actor"], cfg.actor_lr, 0.0), "critic": (["critic1", "critic2"], cfg.critic_lr, 0.0)}
         if cfg.alpha is None:

@@ -19,12 +19,12 @@ depend on which members trained together.
 from __future__ import annotations
 
 import copy
-import functools
 from contextlib import nullcontext
 
 import torch
 from torch import nn
 
+from klperbench import private_apis
 from klperbench.agents.adam import Adam
 
 PRECISIONS = ("fp32", "bf16", "fp64")
@@ -38,7 +38,7 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, 
     Under bf16 autocast (precision=bf16) the last Linear runs in the weights' precision: a Q value
     rounded to bf16 (8 significant bits: a spacing of 1 at Q = 150) drowns the per-step reward that
     TD learning regresses on, and TD3 on Hopper-v5 then collapses to a saturated policy at once
-    (README, "Ensembles"); the hidden layers, where the matmul time is, stay in bf16. `fp32_head=False`
+    (docs/ensembles.md); the hidden layers, where the matmul time is, stay in bf16. `fp32_head=False`
     leaves the last Linear to autocast too (bf16 output), for passes that only rank candidates
     (`StackedModule.ranking`)."""
     i, last = 0, len(params) - 2  # params are the Linears' (weight, bias) pairs: the last one's weight
@@ -55,7 +55,7 @@ def stacked_mlp(kinds: list[type], params: list[torch.Tensor], x: torch.Tensor, 
         elif kind in (nn.ReLU, nn.Tanh):
             # In place on the matmul's output (whose backward does not need it; ReLU's and Tanh's use
             # their own output, so a second activation in a row may not overwrite it): a new (K, n, 256)
-            # tensor per activation was a pass over fresh memory, 3.5x slower than in place at K = 8
+            # tensor per activation was a pass over fresh memory, several times slower than in place
             # (benchmarks/README.md).
             if ours:
                 x = torch.relu_(x) if kind is nn.ReLU else torch.tanh_(x)
@@ -72,11 +72,11 @@ def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) ->
     stored W where the layer is narrow, `stack_parameter`), bias (K, out) -> (K, n, out).
 
     A one-output layer (a critic's Q head) is a product and a sum over `in`, for any K: the batched
-    matmul with one output column took 5-6x as long, forward and backward (K = 8, 256 states: 1.10
-    against 0.36 ms; AMD EPYC, MKL), and MKL computes that column for one member (K = 1) in another
+    matmul with one output column took several times as long, forward and backward (benchmarks/README.md),
+    and MKL computes that column for one member (K = 1) in another
     order than for several, so a member's Q values, and its whole run, depended on its group's size
-    (issue 39). The product and sum give member k the same bits whatever K (tests/test_ensemble.py); a
-    solo run pays about 0.03 ms per head (0.13 against 0.10 ms). A pass under autocast (a one-action
+    (issue 39). The product and sum give member k the same bits whatever K (tests/test_stack.py); a
+    solo run pays a few hundredths of a millisecond per head. A pass under autocast (a one-action
     actor's bf16 ranking pass) keeps the matmul, which accumulates in fp32 where the product would
     round every term to bf16."""
     if weight.shape[-1] == 1 and not torch.is_autocast_enabled(x.device.type):
@@ -87,18 +87,9 @@ def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) ->
 ACTIVATIONS = {nn.ReLU: "relu", nn.Tanh: "tanh"}  # the layers oneDNN fuses into the Linear before them
 
 
-@functools.cache
 def linear_pointwise():
-    """oneDNN's linear with a fused activation, torch.ops.mkldnn._linear_pointwise (the kernel
-    torch.compile emits for Linear + ReLU on CPUs; no autograd), or None where this torch lacks it or
-    this CPU's oneDNN has no bf16 kernels: without AVX-512 (an AVX2-only AMD EPYC, measured) it cannot
-    create the bf16 primitive at all, and the ranking pass runs unfused under autocast instead."""
-    try:
-        if not (torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()):
-            return None
-        return torch.ops.mkldnn._linear_pointwise
-    except (AttributeError, RuntimeError):
-        return None
+    """oneDNN's fused linear + activation, or None (private_apis.linear_pointwise)."""
+    return private_apis.linear_pointwise()
 
 
 def fused_layers(kinds: list[type]) -> list[str] | None:
@@ -113,8 +104,9 @@ def fused_layers(kinds: list[type]) -> list[str] | None:
     return out
 
 
-def fused_ranking_mlp(activations: list[str], params: list[torch.Tensor], x: torch.Tensor,
-                      members: list[int] | None = None) -> torch.Tensor:
+def fused_ranking_mlp(
+    activations: list[str], params: list[torch.Tensor], x: torch.Tensor, members: list[int] | None = None
+) -> torch.Tensor:
     """`stacked_mlp` with fp32_head=False under bf16 autocast, without gradients (KLPER's scoring
     pass on a CPU): per member, each Linear and its activation as one oneDNN call in bf16. A ReLU is
     applied to the float32 accumulator before its one rounding to bf16, so the values equal autocast's
@@ -144,8 +136,7 @@ def bf16_without_grad(x: torch.Tensor) -> bool:
     """Whether a pass on x runs under bf16 autocast with gradients off (the update's targets, KLPER's
     scoring pass): the passes that can use a module's cached bf16 weights (`StackedModule.bf16_params`)."""
     kind = x.device.type
-    return (not torch.is_grad_enabled() and torch.is_autocast_enabled(kind)
-            and torch.get_autocast_dtype(kind) == torch.bfloat16)
+    return not torch.is_grad_enabled() and torch.is_autocast_enabled(kind) and torch.get_autocast_dtype(kind) == torch.bfloat16
 
 
 def autocast(precision: str, device: torch.device):
@@ -169,8 +160,8 @@ def stack_parameter(per_member: list[torch.Tensor]) -> tuple[torch.Tensor, bool]
 
     A narrow layer (out < NARROW: an actor's action head) is stacked as W, (K, out, in), as nn.Linear
     stores it, and multiplied through the transposed view (`StackedModule.oriented`): with W^T stored,
-    the batched matmul with 3-8 output columns ran 2.3-3.9x slower forward (2,048 states, 3 outputs:
-    0.73 against 0.19 ms; AMD EPYC, MKL), from 16 outputs up the two layouts are level. Its gradient's
+    the batched matmul with 3-8 output columns ran several times slower forward (benchmarks/README.md),
+    from 16 outputs up the two layouts are level. Its gradient's
     transposing copy is as small as the layer."""
     if per_member[0].dim() != 2 or per_member[0].shape[0] < NARROW:  # a bias, or a narrow layer's W
         return torch.stack(per_member).requires_grad_(True), False
@@ -204,14 +195,15 @@ class StackedModule:
                 p.data = member_slice(stacked.data, k, transposed)  # the member's parameter now lives in the stack
             self.params.append(stacked)
             self.transposed.append(transposed)
-        self.buffers = {name: torch.stack([dict(m.named_buffers())[name] for m in modules]).unsqueeze(-2)
-                        for name, _ in self.template.named_buffers()}  # (K, 1, ...): broadcast over the batch
+        self.buffers = {
+            name: torch.stack([dict(m.named_buffers())[name] for m in modules]).unsqueeze(-2) for name, _ in self.template.named_buffers()
+        }  # (K, 1, ...): broadcast over the batch
 
     def __call__(self, *inputs: torch.Tensor) -> torch.Tensor:
         dtype = self.params[0].dtype  # float64 under precision=fp64; data arrive as float32
         return self.template.stacked_forward(self, *(x if x.dtype == dtype else x.to(dtype) for x in inputs))
 
-    def subset(self, members: torch.Tensor) -> "StackedModule":
+    def subset(self, members: torch.Tensor) -> StackedModule:
         """The same module for some members only, for forward passes: each pass takes their slices of
         the parameters it uses (`pass_params`), so a bf16 pass copies no fp32 weights."""
         view = copy.copy(self)
@@ -219,7 +211,7 @@ class StackedModule:
         view.members = members.tolist()
         return view
 
-    def frozen(self) -> "StackedModule":
+    def frozen(self) -> StackedModule:
         """The same networks with their parameters detached: a backward pass reaches the inputs only.
         The actor's loss -Q1(s, pi(s)) needs dQ1/da, not dQ1/dtheta (which the next critic step's
         zero_grad would discard), so this skips one weight-gradient matmul per critic layer."""
@@ -227,7 +219,7 @@ class StackedModule:
         view.params = [p.detach() for p in self.params]
         return view
 
-    def ranking(self) -> "StackedModule":
+    def ranking(self) -> StackedModule:
         """The same networks with the last Linear under autocast too (bf16 output under precision=bf16):
         for KLPER's scoring pass, whose candidates' ranking under a whole-bf16 actor agrees with fp32
         in 99.8% of updates (benchmarks/klper_bf16_agreement.py, benchmarks/README.md). No training pass uses it."""
@@ -336,8 +328,13 @@ class Stack:
     # -- one member's optimizer state, in a per-member Adam's layout -----------------------------------
     def optimizer_state(self, agent, name: str) -> dict:
         k, full, transposed = agent.stack_index, self.optimizers[name].state_dict(), self.transposed[name]
-        state = {i: {key: (member_slice(v, k, transposed[i]).clone(memory_format=torch.contiguous_format) if v.dim() > 0 else v.clone()) for key, v in s.items()}
-                 for i, s in full["state"].items()}
+        state = {
+            i: {
+                key: (member_slice(v, k, transposed[i]).clone(memory_format=torch.contiguous_format) if v.dim() > 0 else v.clone())
+                for key, v in s.items()
+            }
+            for i, s in full["state"].items()
+        }
         return {"state": state, "param_groups": copy.deepcopy(full["param_groups"])}
 
     def load_optimizer_state(self, agent, name: str, member_state: dict) -> None:

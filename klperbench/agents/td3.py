@@ -52,11 +52,13 @@ class TD3(DeterministicActorCritic):
     @classmethod
     def check_config(cls, cfg) -> None:
         super().check_config(cfg)
-        check_ranges([
-            (cfg.policy_delay >= 1, f"agent.policy_delay must be >= 1, got {cfg.policy_delay}"),
-            (cfg.policy_noise >= 0, f"agent.policy_noise must be >= 0 (a standard deviation), got {cfg.policy_noise}"),
-            (cfg.noise_clip >= 0, f"agent.noise_clip must be >= 0 (the smoothing noise is clipped to [-c, c]), got {cfg.noise_clip}"),
-        ])
+        check_ranges(
+            [
+                (cfg.policy_delay >= 1, f"agent.policy_delay must be >= 1, got {cfg.policy_delay}"),
+                (cfg.policy_noise >= 0, f"agent.policy_noise must be >= 0 (a standard deviation), got {cfg.policy_noise}"),
+                (cfg.noise_clip >= 0, f"agent.noise_clip must be >= 0 (the smoothing noise is clipped to [-c, c]), got {cfg.noise_clip}"),
+            ]
+        )
 
     def __init__(self, cfg: TD3Config, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
         self._setup(cfg, spec, device, generator)
@@ -69,9 +71,12 @@ class TD3(DeterministicActorCritic):
         self.critic1_target = copy.deepcopy(self.critic1)
         self.critic2_target = copy.deepcopy(self.critic2)
         self.modules_to_save = {
-            "actor": self.actor, "actor_target": self.actor_target,
-            "critic1": self.critic1, "critic2": self.critic2,
-            "critic1_target": self.critic1_target, "critic2_target": self.critic2_target,
+            "actor": self.actor,
+            "actor_target": self.actor_target,
+            "critic1": self.critic1,
+            "critic2": self.critic2,
+            "critic1_target": self.critic1_target,
+            "critic2_target": self.critic2_target,
         }
         self._stack_up({"actor": (["actor"], cfg.actor_lr, 0.0), "critic": (["critic1", "critic2"], cfg.critic_lr, 0.0)})
         self._smooth_std = (cfg.policy_noise * self.spec.scale).float()

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -26,12 +26,12 @@ from klperbench.errors import ConfigError
 class EnvConfig:
     name: str = "hopper"  # the config option's name, used in run directory names
     family: str = "gymnasium"  # gymnasium, dmc or robotics
-    id: Optional[str] = "Hopper-v5"  # gymnasium and robotics
-    domain: Optional[str] = None  # dmc
-    task: Optional[str] = None  # dmc
+    id: str | None = "Hopper-v5"  # gymnasium and robotics
+    domain: str | None = None  # dmc
+    task: str | None = None  # dmc
     kwargs: dict[str, Any] = field(default_factory=dict)  # passed to gymnasium.make
-    max_episode_steps: Optional[int] = None  # None: the task's own time limit
-    start_steps: Optional[int] = None  # None: the agent's; set where a task needs its own
+    max_episode_steps: int | None = None  # None: the task's own time limit
+    start_steps: int | None = None  # None: the agent's; set where a task needs its own
     action_repeat: int = 1  # dmc only: apply each action this many times (off by default)
     # robotics only: dict-observation keys concatenated, in this order, into the flat observation
     obs_keys: list[str] = field(default_factory=lambda: ["observation", "desired_goal"])
@@ -61,6 +61,12 @@ def route_mujoco_warnings() -> None:
     mujoco.set_mju_user_warning(warn)
 
 
+def makeable_ids() -> list[str]:
+    """The registered Gymnasium ids this install can make: without the MuJoCo -v2/-v3 ids, whose
+    entry point is a stub raising that they need mujoco-py (which Gymnasium 1.x no longer supports)."""
+    return sorted(k for k, spec in gym.registry.items() if not getattr(spec.entry_point, "__name__", "").startswith("_raise"))
+
+
 def _make_gymnasium(cfg: EnvConfig, kwargs: dict) -> gym.Env:
     if not cfg.id:
         raise ConfigError("env.id is required for family gymnasium (e.g. env.id=Hopper-v5)")
@@ -68,7 +74,7 @@ def _make_gymnasium(cfg: EnvConfig, kwargs: dict) -> gym.Env:
         return gym.make(cfg.id, **kwargs)
     except gym.error.Error as e:
         if cfg.id not in gym.registry:
-            near = ", ".join(near_matches(cfg.id, sorted(gym.registry.keys())))
+            near = ", ".join(near_matches(cfg.id, makeable_ids()))
             raise ConfigError(f"env.id={cfg.id!r} is not a registered Gymnasium environment; near matches: {near}") from None
         raise ConfigError(f"env.id={cfg.id!r} could not be made: {e}") from None
     except TypeError as e:
@@ -119,9 +125,7 @@ def make_env(cfg: EnvConfig, seed: int | None = None) -> gym.Env:
     if not isinstance(env.action_space, gym.spaces.Box):
         space = env.action_space
         env.close()
-        raise ConfigError(
-            f"env {where!r} has action space {space}; klperbench's agents (TD3, DDPG) need a continuous Box action space"
-        )
+        raise ConfigError(f"env {where!r} has action space {space}; klperbench's agents (TD3, DDPG) need a continuous Box action space")
     if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
         space = env.observation_space
         env.close()

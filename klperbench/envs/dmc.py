@@ -50,12 +50,15 @@ def _check_task(domain: str, task: str) -> None:
     domains = sorted({d for d, _ in tasks})
     if domain not in domains:
         near = difflib.get_close_matches(domain, domains, n=5, cutoff=0.4) or domains
-        raise ConfigError(f"env.domain={domain!r} is not a dm-control suite domain; near matches: {', '.join(near)} "
-                          f"(all domains: {', '.join(domains)})")
+        raise ConfigError(
+            f"env.domain={domain!r} is not a dm-control suite domain; near matches: {', '.join(near)} (all domains: {', '.join(domains)})"
+        )
     in_domain = [t for d, t in tasks if d == domain]
     near = difflib.get_close_matches(task, in_domain, n=5, cutoff=0.3) or in_domain
-    raise ConfigError(f"env.task={task!r} is not a task of domain {domain!r}; near matches: {', '.join(near)} "
-                      f"(all tasks of {domain}: {', '.join(in_domain)})")
+    raise ConfigError(
+        f"env.task={task!r} is not a task of domain {domain!r}; near matches: {', '.join(near)} "
+        f"(all tasks of {domain}: {', '.join(in_domain)})"
+    )
 
 
 class DMCEnv(gym.Env):

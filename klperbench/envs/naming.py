@@ -41,8 +41,11 @@ def renamed_task(env: dict, choice: str, presets: dict[str, dict]) -> str | None
         return None
     asked = " ".join(f"env.{k}={env.get(k)}" for k in changed)
     was = ", ".join(f"{k} {preset[k]}" for k in changed)
-    same = [n for n, p in sorted(presets.items()) if not names_itself(p) and p.get("family") == env.get("family")
-            and all(p.get(k) == env.get(k) for k in IDENTITY)]
+    same = [
+        n
+        for n, p in sorted(presets.items())
+        if not names_itself(p) and p.get("family") == env.get("family") and all(p.get(k) == env.get(k) for k in IDENTITY)
+    ]
     generic = [n for n, p in sorted(presets.items()) if names_itself(p) and p.get("family") == env.get("family")]
     ways = [f"env={n}" for n in same]
     if generic:
@@ -50,5 +53,7 @@ def renamed_task(env: dict, choice: str, presets: dict[str, dict]) -> str | None
         task = " ".join(f"env.{k}={env.get(k)}" for k in keys)
         ways.append(f"env={generic[0]} {task} (named by the task itself)")
     ways.append("or name the task: env.name=NAME")
-    return (f"{asked} changes the task of env={choice} ({was}), but its runs would still be named '{preset['name']}' "
-            f"and averaged with {choice}'s in reports; use {', '.join(ways)}")
+    return (
+        f"{asked} changes the task of env={choice} ({was}), but its runs would still be named '{preset['name']}' "
+        f"and averaged with {choice}'s in reports; use {', '.join(ways)}"
+    )

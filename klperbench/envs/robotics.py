@@ -70,8 +70,9 @@ class FlattenGoal(gym.ObservationWrapper):
         space = env.observation_space
         missing = [k for k in keys if k not in space.spaces]
         if missing:
-            raise ConfigError(f"env.obs_keys: {missing} not in the observation of {env.spec.id if env.spec else env}; "
-                              f"it has {list(space.spaces)}")
+            raise ConfigError(
+                f"env.obs_keys: {missing} not in the observation of {env.spec.id if env.spec else env}; it has {list(space.spaces)}"
+            )
         self.keys = list(keys)
         size = sum(int(np.prod(space.spaces[k].shape)) for k in keys)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
@@ -110,8 +111,9 @@ def make_robotics(cfg, kwargs: dict) -> gym.Env:
         raise ConfigError("family robotics needs env.id (e.g. env.id=FetchReachDense-v4)")
     if cfg.id not in gym.registry:
         robotics_ids = [k for k, v in gym.registry.items() if "gymnasium_robotics" in str(v.entry_point)]
-        raise ConfigError(f"env.id={cfg.id!r} is not a gymnasium-robotics task; near matches: "
-                          f"{', '.join(near_matches(cfg.id, robotics_ids))}")
+        raise ConfigError(
+            f"env.id={cfg.id!r} is not a gymnasium-robotics task; near matches: {', '.join(near_matches(cfg.id, robotics_ids))}"
+        )
     try:
         env = gym.make(cfg.id, **kwargs)
     except TypeError as e:

@@ -101,8 +101,7 @@ def offpolicy_measure(a_dot: torch.Tensor, exploration_std: torch.Tensor) -> tor
     return (a_dot.double() ** 2 / exploration_std.double() ** 2).mean(dim=(-2, -1))
 
 
-def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor,
-                              exploration_std: torch.Tensor | None) -> dict[str, torch.Tensor]:
+def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, exploration_std: torch.Tensor | None) -> dict[str, torch.Tensor]:
     """The diagnostics of the batches an update trains on, for K members at once: A_dot (K, b, l) =
     policy(S) - A (Eq. 10) with the actor before the update, as KLPER scores its candidates. kappa
     under N(0, diag(ref_var)) (the paper's Figs. 2 and 4), its mean and spread terms, and the

@@ -31,10 +31,10 @@ from klperbench.errors import ConfigError
 from klperbench.replay.base import Batch, Histogram, Proposal, SampleContext, Series, Strategy, StrategyConfig, uniform_indices
 from klperbench.replay.kl import kl_score, offpolicy_measure
 
-
 SELECTIONS = ("min", "max", "random")
 REFERENCES = ("isotropic", "exploration_noise")
 ACTION_UNITS = ("raw", "normalized")
+
 
 @dataclass
 class KLPERConfig(StrategyConfig):
@@ -176,8 +176,12 @@ def candidate_ages(storage, idx: torch.Tensor, chosen: torch.Tensor, ctx: Sample
     ages = storage.ages(idx).double()  # the row stored at env step s has age ctx.step - s
     warm = (ctx.step - ages < ctx.warmup_steps).double()
     age, warmup = ages.mean(1), warm.mean(1)
-    return {"klper/age/selected": age[chosen], "klper/age/median": true_median(age),
-            "klper/warmup/selected": warmup[chosen], "klper/warmup/median": true_median(warmup)}
+    return {
+        "klper/age/selected": age[chosen],
+        "klper/age/median": true_median(age),
+        "klper/warmup/selected": warmup[chosen],
+        "klper/warmup/median": true_median(warmup),
+    }
 
 
 class KLPERTrueNoise(KLPER):

@@ -70,6 +70,13 @@ class LargeBatchReplay(Strategy):
         idx, b, rows = proposal.payload["idx"], proposal.payload["b"], proposal.transitions
         chosen, weights = laber_choice(td_errors.detach().abs(), b, self.generator)
         data = type(rows)(*(getattr(rows, f.name).index_select(0, chosen) for f in fields(rows)))  # gathered once
-        return Batch(indices=idx.index_select(0, chosen), weights=weights, data=data,
-                     info={"laber/priority_mean": td_errors.detach().abs().mean().double(),
-                           "laber/weight_min": weights.min().double(), "laber/weight_max": weights.max().double()})
+        return Batch(
+            indices=idx.index_select(0, chosen),
+            weights=weights,
+            data=data,
+            info={
+                "laber/priority_mean": td_errors.detach().abs().mean().double(),
+                "laber/weight_min": weights.min().double(),
+                "laber/weight_max": weights.max().double(),
+            },
+        )

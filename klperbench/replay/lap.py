@@ -87,8 +87,10 @@ class LossAdjustedPER(Strategy):
 
     def sample(self, batch_size: int, ctx: SampleContext) -> Batch:
         idx = self.tree.sample(batch_size, self.rng, len(self.storage))
-        return Batch(indices=torch.from_numpy(idx).to(self.storage.device),
-                     info={"lap/priority_max": torch.tensor(self.max_priority), "lap/priority_total": torch.tensor(self.tree.total)})
+        return Batch(
+            indices=torch.from_numpy(idx).to(self.storage.device),
+            info={"lap/priority_max": torch.tensor(self.max_priority), "lap/priority_total": torch.tensor(self.tree.total)},
+        )
 
     def update(self, indices: torch.Tensor, td_error: torch.Tensor) -> None:
         p = lap_priority(td_error.detach().double(), self.cfg.alpha).cpu().numpy()
@@ -99,8 +101,12 @@ class LossAdjustedPER(Strategy):
         return huber(td).sum(0)
 
     def state_dict(self) -> dict:
-        return {**super().state_dict(), "tree": torch.from_numpy(self.tree.tree.copy()), "max_priority": self.max_priority,
-                "rng": self.rng.bit_generator.state}
+        return {
+            **super().state_dict(),
+            "tree": torch.from_numpy(self.tree.tree.copy()),
+            "max_priority": self.max_priority,
+            "rng": self.rng.bit_generator.state,
+        }
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)

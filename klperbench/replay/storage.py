@@ -57,8 +57,7 @@ class Storage:
         on_cpu = self.device.type == "cpu"
         # Host tensors (pinned when a device copy exists) whose numpy views take each step's arrays.
         self._host = {
-            k: torch.zeros(s, dtype=torch.float32, pin_memory=not on_cpu and torch.cuda.is_available())
-            for k, s in shapes.items()
+            k: torch.zeros(s, dtype=torch.float32, pin_memory=not on_cpu and torch.cuda.is_available()) for k, s in shapes.items()
         }
         self._host_np = {k: t.numpy() for k, t in self._host.items()}
         self._data = self._host if on_cpu else {k: t.to(self.device) for k, t in self._host.items()}

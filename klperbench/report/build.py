@@ -32,9 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from klperbench.report import compare, normalise, plots, stats, viewer
 from klperbench.errors import RecordingError
-from klperbench.logging.read import read_recording
+from klperbench.recording.read import read_recording
+from klperbench.report import compare, normalise, plots, stats, viewer
 from klperbench.report.collect import DAMAGED, Line, Run, find_runs, group, label_of
 from klperbench.report.folder import check_out, mark
 from klperbench.report.provenance import line_provenance, provenance_notes
@@ -131,20 +131,22 @@ def results_rows(lines: list[Line], last: int = 3) -> list[dict]:
         finals = np.array([final_return(r, last) for r in done])
         aucs = np.array([auc_after_warmup(r) for r in done])
         low, high = mean_interval(finals)
-        rows.append({
-            "task": line.task,
-            "line": line.label,
-            "seeds": len(done),
-            "seed_ids": " ".join(str(r.seed) for r in done),
-            "incomplete": len(line.incomplete),
-            "final_mean": float(finals.mean()) if finals.size else float("nan"),
-            "final_std": sample_std(finals),
-            "final_ci_low": low,
-            "final_ci_high": high,
-            "auc_mean": float(aucs.mean()) if aucs.size else float("nan"),
-            "auc_std": sample_std(aucs),
-            "steps": int(max(r.steps[-1] for r in done)) if done else 0,
-        })
+        rows.append(
+            {
+                "task": line.task,
+                "line": line.label,
+                "seeds": len(done),
+                "seed_ids": " ".join(str(r.seed) for r in done),
+                "incomplete": len(line.incomplete),
+                "final_mean": float(finals.mean()) if finals.size else float("nan"),
+                "final_std": sample_std(finals),
+                "final_ci_low": low,
+                "final_ci_high": high,
+                "auc_mean": float(aucs.mean()) if aucs.size else float("nan"),
+                "auc_std": sample_std(aucs),
+                "steps": int(max(r.steps[-1] for r in done)) if done else 0,
+            }
+        )
     return rows
 
 
@@ -152,7 +154,7 @@ def pairs(labels: list[str], baseline: str | None) -> list[tuple[str, str]]:
     """(X, Y) to compare: each line against `baseline`, or every pair once (P(Y > X) = 1 - P(X > Y))."""
     if baseline is not None:
         return [(lab, baseline) for lab in labels if lab != baseline]
-    return [(x, y) for i, x in enumerate(labels) for y in labels[i + 1:]]
+    return [(x, y) for i, x in enumerate(labels) for y in labels[i + 1 :]]
 
 
 def comparison_rows(lines: list[Line], last: int, baseline: str | None) -> list[dict]:
@@ -191,8 +193,10 @@ def score_matrices(lines: list[Line], notes: list[str], last: int = 3, method: s
     notes += said
     flat = [t for t in tasks if t in ranges and not ranges[t][1] > ranges[t][0]]
     for t in flat:
-        notes.append(f"No aggregate score for {t}: all {finals[t].size} of its final returns equal {finals[t][0]:.1f}, so "
-                     "(x - min) / (max - min) is 0/0; it is left out of the IQM and P(X > Y).")
+        notes.append(
+            f"No aggregate score for {t}: all {finals[t].size} of its final returns equal {finals[t][0]:.1f}, so "
+            "(x - min) / (max - min) is 0/0; it is left out of the IQM and P(X > Y)."
+        )
     tasks = [t for t in tasks if t in ranges and t not in flat]
     if not tasks:
         return {}, []
@@ -215,8 +219,16 @@ def score_matrices(lines: list[Line], notes: list[str], last: int = 3, method: s
     return matrices, tasks
 
 
-DIAGNOSTICS = ("kl/trained_batch", "offpolicy/trained_batch", "klper/offpolicy/selected", "klper/offpolicy/median",
-               "klper/age/selected", "klper/age/median", "klper/warmup/selected", "klper/warmup/median")
+DIAGNOSTICS = (
+    "kl/trained_batch",
+    "offpolicy/trained_batch",
+    "klper/offpolicy/selected",
+    "klper/offpolicy/median",
+    "klper/age/selected",
+    "klper/age/median",
+    "klper/warmup/selected",
+    "klper/warmup/median",
+)
 
 
 def diagnostic_curves(line: Line, edges: np.ndarray, report: Report) -> dict[str, list[tuple[np.ndarray, np.ndarray]]]:
@@ -230,8 +242,10 @@ def diagnostic_curves(line: Line, edges: np.ndarray, report: Report) -> dict[str
             scalars = read_recording(r.recording).scalars
         except RecordingError as e:  # its returns (eval.csv) still count; its KL curves cannot be drawn
             report.unreadable_recordings.add(r.recording)
-            report.notes.append(f"UNREADABLE: {e}; this run's KL and off-policy curves, viewer command and "
-                                "screenshot are left out (its returns are from eval.csv).")
+            report.notes.append(
+                f"UNREADABLE: {e}; this run's KL and off-policy curves, viewer command and "
+                "screenshot are left out (its returns are from eval.csv)."
+            )
             continue
         for name in DIAGNOSTICS:
             series = scalars.get(name)
@@ -240,8 +254,16 @@ def diagnostic_curves(line: Line, edges: np.ndarray, report: Report) -> dict[str
     return curves
 
 
-def build(paths: list[Path], out: Path, reps: int = 2000, seed: int = 0, screenshot: bool = False, last: int = 3,
-          baseline: str | None = None, normalisation: str = "fixed") -> Report:
+def build(
+    paths: list[Path],
+    out: Path,
+    reps: int = 2000,
+    seed: int = 0,
+    screenshot: bool = False,
+    last: int = 3,
+    baseline: str | None = None,
+    normalisation: str = "fixed",
+) -> Report:
     unreadable: list[str] = []
     runs = find_runs(paths, unreadable)
     if not runs:
@@ -308,20 +330,42 @@ def _aggregate(report: Report, reps: int, seed: int) -> None:
     report.aggregate_tasks = agg_tasks
     single = [lab for lab, m in matrices.items() if m.shape[0] < 2]
     if single:
-        report.notes.append(f"CAUTION: {', '.join(single)}: one run per task in the aggregate, so no bootstrap "
-                            "interval (n/a) for its IQM or its P(X > Y).")
+        report.notes.append(
+            f"CAUTION: {', '.join(single)}: one run per task in the aggregate, so no bootstrap interval (n/a) for its IQM or its P(X > Y)."
+        )
     for lab, m in matrices.items():
         point, lo, hi = stats.iqm_with_ci(m, reps=reps, seed=seed)
-        report.aggregate.append({"line": lab, "runs": m.shape[0], "tasks": m.shape[1], "iqm": point, "ci_low": lo, "ci_high": hi,
-                                 "mean": float(m.mean()), "note": interval_note(m)})
+        report.aggregate.append(
+            {
+                "line": lab,
+                "runs": m.shape[0],
+                "tasks": m.shape[1],
+                "iqm": point,
+                "ci_low": lo,
+                "ci_high": hi,
+                "mean": float(m.mean()),
+                "note": interval_note(m),
+            }
+        )
     chosen = pairs(sorted(matrices), report.baseline) if report.baseline is None or report.baseline in matrices else []
     for x, y in chosen:
         p, lo, hi = stats.probability_of_improvement_with_ci(matrices[x], matrices[y], reps=reps, seed=seed)
         ex, ey = matrices[x].mean(1), matrices[y].mean(1)  # per seed: the mean normalised score over the tasks
         d, d_lo, d_hi = compare.welch_difference(ex, ey)
-        report.improvement.append({"x": x, "y": y, "p": p, "ci_low": lo, "ci_high": hi, "tasks": len(agg_tasks),
-                                   "difference": d, "difference_low": d_lo, "difference_high": d_hi,
-                                   "welch_p": compare.welch_p_value(ex, ey)})
+        report.improvement.append(
+            {
+                "x": x,
+                "y": y,
+                "p": p,
+                "ci_low": lo,
+                "ci_high": hi,
+                "tasks": len(agg_tasks),
+                "difference": d,
+                "difference_low": d_lo,
+                "difference_high": d_hi,
+                "welch_p": compare.welch_p_value(ex, ey),
+            }
+        )
     for row, adjusted in zip(report.improvement, compare.holm([r["welch_p"] for r in report.improvement])):
         row["holm_p"] = adjusted
 
@@ -338,9 +382,13 @@ def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) 
         fig = plots.curve_figure(task, kl, "KL of the trained batch", f"{task}: KL score of the trained batches (binned per evaluation)")
         report.figures += plots.save(fig, tmp, f"kl_{_slug(task)}")
     offpolicy = {label: d["offpolicy/trained_batch"] for label, d in diagnostics.items()}
-    if any(offpolicy.values()):  # beside the KL: a measure that grows with the mismatch (README, strategies)
-        fig = plots.curve_figure(task, offpolicy, "mean A_dot^2 / exploration variance",
-                                 f"{task}: off-policy measure of the trained batches (1: on-policy; binned per evaluation)")
+    if any(offpolicy.values()):  # beside the KL: a measure that grows with the mismatch (docs/strategies.md)
+        fig = plots.curve_figure(
+            task,
+            offpolicy,
+            "mean A_dot^2 / exploration variance",
+            f"{task}: off-policy measure of the trained batches (1: on-policy; binned per evaluation)",
+        )
         report.figures += plots.save(fig, tmp, f"offpolicy_{_slug(task)}")
     # KLPER-family lines: was the trained candidate more or less off-policy than a typical one, and what
     # else the choice reflects (issue 38's confound): its rows' age and warm-up share
@@ -376,12 +424,30 @@ def choice_difference(selected: list, median: list) -> list[tuple[np.ndarray, np
 
 # (recorded key, figure stem, chosen against median, y label, title, the level of "no difference")
 CHOICE_FIGURES = (
-    ("klper/offpolicy", "klper_choice", choice_ratio, "off-policy measure: chosen / median candidate",
-     "chosen candidate / median of the N (below 1: less off-policy)", 1.0),
-    ("klper/age", "klper_age", choice_ratio, "mean age of the rows: chosen / median candidate",
-     "age of the chosen candidate / median of the N (below 1: newer data)", 1.0),
-    ("klper/warmup", "klper_warmup", choice_difference, "warm-up fraction: chosen - median candidate",
-     "random-action (warm-up) rows, chosen candidate minus the median (below 0: fewer)", 0.0),
+    (
+        "klper/offpolicy",
+        "klper_choice",
+        choice_ratio,
+        "off-policy measure: chosen / median candidate",
+        "chosen candidate / median of the N (below 1: less off-policy)",
+        1.0,
+    ),
+    (
+        "klper/age",
+        "klper_age",
+        choice_ratio,
+        "mean age of the rows: chosen / median candidate",
+        "age of the chosen candidate / median of the N (below 1: newer data)",
+        1.0,
+    ),
+    (
+        "klper/warmup",
+        "klper_warmup",
+        choice_difference,
+        "warm-up fraction: chosen - median candidate",
+        "random-action (warm-up) rows, chosen candidate minus the median (below 0: fewer)",
+        0.0,
+    ),
 )
 
 
@@ -420,8 +486,10 @@ def _ablation(report: Report, task_lines: list[Line], task: str, param: str, out
 def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
     bad = [r for r in runs if not r.finished]
     tasks = len({l.task for l in lines})
-    notes.append(f"{len(runs) - len(bad)} of {len(runs)} runs finished, in {len(lines)} line{'s' * (len(lines) != 1)} "
-                 f"({tasks} task{'s' * (tasks != 1)}); {len(bad)} unfinished.")
+    notes.append(
+        f"{len(runs) - len(bad)} of {len(runs)} runs finished, in {len(lines)} line{'s' * (len(lines) != 1)} "
+        f"({tasks} task{'s' * (tasks != 1)}); {len(bad)} unfinished."
+    )
     for r in bad:
         got = r.evaluations[-1]["env_step"] if r.evaluations else 0
         why = f": {r.error}" if r.error else ""
@@ -429,8 +497,10 @@ def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str])
     for l in lines:
         for r in l.repeats:
             kept = next(k for k in l.runs if k.seed == r.seed)
-            notes.append(f"REPEATED: {l.task} / {l.label}: seed {r.seed} again in {r.path}; a seed counts once per line, "
-                         f"so only {kept.path} is in its numbers.")
+            notes.append(
+                f"REPEATED: {l.task} / {l.label}: seed {r.seed} again in {r.path}; a seed counts once per line, "
+                f"so only {kept.path} is in its numbers."
+            )
     for task in sorted({l.task for l in lines}):
         task_lines = [l for l in lines if l.task == task]
         all_seeds = set().union(*({r.seed for r in l.runs} for l in task_lines))
@@ -447,8 +517,10 @@ def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str])
     keys = {k for l in lines for k in l.settings if not k.startswith(("buffer.", "env."))}
     other = sorted(k for k in keys if len({repr(l.settings.get(k)) for l in lines}) > 1)
     if other:
-        notes.append(f"CAUTION: the lines differ in {', '.join(other)} as well as in their replay strategy: a difference "
-                     "between two lines that differ in these comes from them too, not from the strategy alone.")
+        notes.append(
+            f"CAUTION: the lines differ in {', '.join(other)} as well as in their replay strategy: a difference "
+            "between two lines that differ in these comes from them too, not from the strategy alone."
+        )
     _cautions([r for r in runs if r.finished], [l for l in lines if l.finished], notes)
 
 
@@ -462,9 +534,11 @@ def _cautions(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
         return
     seeds = min(len(l.finished) for l in lines)
     if seeds < FEW_SEEDS:
-        notes.append(f"CAUTION: a line has only {seeds} finished seed(s); below {FEW_SEEDS} per line a percentile bootstrap "
-                     "interval covers well under 95% (at 3 seeds it is the sample range, about 75%), the std is itself "
-                     "uncertain by a factor of about 2, and a comparison detects only large differences (comparisons.md).")
+        notes.append(
+            f"CAUTION: a line has only {seeds} finished seed(s); below {FEW_SEEDS} per line a percentile bootstrap "
+            "interval covers well under 95% (at 3 seeds it is the sample range, about 75%), the std is itself "
+            "uncertain by a factor of about 2, and a comparison detects only large differences (comparisons.md)."
+        )
     episodes = min(int(r.config.get("train.eval_episodes", FEW_EPISODES)) for r in runs)
     if episodes < FEW_EPISODES:
         notes.append(f"CAUTION: evaluations average only {episodes} episode(s); a final return is then one noisy draw.")
@@ -473,8 +547,7 @@ def _cautions(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
         notes.append(f"CAUTION: a run has only {evaluations} evaluation(s); its curve and area under it rest on that many points.")
     budget = min(int(r.steps[-1]) for r in runs)
     if budget < SHORT_BUDGET:
-        notes.append(f"CAUTION: the shortest run trained {budget} steps (the paper: 1,000,000); differences this early "
-                     "need not last.")
+        notes.append(f"CAUTION: the shortest run trained {budget} steps (the paper: 1,000,000); differences this early need not last.")
 
 
 def _fmt(x: float, digits: int = 1) -> str:
@@ -493,12 +566,16 @@ def _write_tables(report: Report, out: Path) -> None:
         w = csv.DictWriter(f, fieldnames=list(report.results[0]))
         w.writeheader()
         w.writerows(report.results)
-    md = ["| task | line | seeds | final return (mean ± std) | mean's 95% t-interval | AUC after warm-up (mean ± std) | steps | incomplete |",
-          "|---|---|---|---|---|---|---|---|"]
+    md = [
+        "| task | line | seeds | final return (mean ± std) | mean's 95% t-interval | AUC after warm-up (mean ± std) | steps | incomplete |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in report.results:
-        md.append(f"| {r['task']} | {r['line']} | {r['seeds']} | {_fmt(r['final_mean'])} ± {_fmt(r['final_std'])} | "
-                  f"[{_fmt(r['final_ci_low'])}, {_fmt(r['final_ci_high'])}] | "
-                  f"{_fmt(r['auc_mean'])} ± {_fmt(r['auc_std'])} | {r['steps']} | {r['incomplete']} |")
+        md.append(
+            f"| {r['task']} | {r['line']} | {r['seeds']} | {_fmt(r['final_mean'])} ± {_fmt(r['final_std'])} | "
+            f"[{_fmt(r['final_ci_low'])}, {_fmt(r['final_ci_high'])}] | "
+            f"{_fmt(r['auc_mean'])} ± {_fmt(r['auc_std'])} | {r['steps']} | {r['incomplete']} |"
+        )
     (out / "results.md").write_text("\n".join(md) + "\n")
     prov = ["| task | line | precision | versions | machine |", "|---|---|---|---|---|"]
     prov += [f"| {r['task']} | {r['line']} | {r['precision']} | {r['versions']} | {r['machine']} |" for r in line_provenance(report.lines)]
@@ -508,11 +585,16 @@ def _write_tables(report: Report, out: Path) -> None:
     for a in report.aggregate:
         agg.append(f"| {a['line']} | {a['runs']} x {a['tasks']} | {a['iqm']:.3f} {_interval(a)} | {a['mean']:.3f} | {a['note'] or '-'} |")
     if report.improvement:
-        agg += ["", "| X | Y | tasks | P(X > Y) [95% CI] | X - Y, mean normalised score [Welch 95% CI] | Welch p | Holm p |",
-                "|---|---|---|---|---|---|---|"]
+        agg += [
+            "",
+            "| X | Y | tasks | P(X > Y) [95% CI] | X - Y, mean normalised score [Welch 95% CI] | Welch p | Holm p |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for p in report.improvement:
-            agg.append(f"| {p['x']} | {p['y']} | {p['tasks']} | {p['p']:.3f} {_interval(p)} | {_fmt(p['difference'], 3)} "
-                       f"[{_fmt(p['difference_low'], 3)}, {_fmt(p['difference_high'], 3)}] | {_fmt(p['welch_p'], 4)} | {_fmt(p['holm_p'], 4)} |")
+            agg.append(
+                f"| {p['x']} | {p['y']} | {p['tasks']} | {p['p']:.3f} {_interval(p)} | {_fmt(p['difference'], 3)} "
+                f"[{_fmt(p['difference_low'], 3)}, {_fmt(p['difference_high'], 3)}] | {_fmt(p['welch_p'], 4)} | {_fmt(p['holm_p'], 4)} |"
+            )
     (out / "aggregate.md").write_text("\n".join(agg) + "\n")
     with open(out / "aggregate.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -521,8 +603,18 @@ def _write_tables(report: Report, out: Path) -> None:
             w.writerow(["iqm", a["line"], "", a["runs"], a["tasks"], a["iqm"], a["ci_low"], a["ci_high"]])
         for p in report.improvement:
             w.writerow(["probability_of_improvement", p["x"], p["y"], "", p["tasks"], p["p"], p["ci_low"], p["ci_high"]])
-            w.writerow(["difference_of_mean_normalised_score", p["x"], p["y"], "", p["tasks"], p["difference"],
-                        p["difference_low"], p["difference_high"]])
+            w.writerow(
+                [
+                    "difference_of_mean_normalised_score",
+                    p["x"],
+                    p["y"],
+                    "",
+                    p["tasks"],
+                    p["difference"],
+                    p["difference_low"],
+                    p["difference_high"],
+                ]
+            )
 
 
 def _seeds(n: int | None) -> str:
@@ -531,29 +623,51 @@ def _seeds(n: int | None) -> str:
 
 def _write_comparisons(report: Report, out: Path) -> None:
     rows = report.comparisons
-    md = ["| task | X | Y | seeds X / Y | X - Y [Welch 95% CI] | % of Y | Hedges' g | P(X > Y) | detectable at these seeds "
-          "(80% power) | seeds per arm for 10% / 20% of Y |", "|---|---|---|---|---|---|---|---|---|---|"]
+    md = [
+        "| task | X | Y | seeds X / Y | X - Y [Welch 95% CI] | % of Y | Hedges' g | P(X > Y) | detectable at these seeds "
+        "(80% power) | seeds per arm for 10% / 20% of Y |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for c in rows:
         ref = c["reference_mean"]
         pct = "n/a" if not ref > 0 else f"{100 * c['difference'] / ref:+.1f}%"
-        md.append(f"| {c['task']} | {c['x']} | {c['y']} | {c['n_x']} / {c['n_y']} | {_fmt(c['difference'])} "
-                  f"[{_fmt(c['ci_low'])}, {_fmt(c['ci_high'])}] | {pct} | {_fmt(c['hedges_g'], 2)} | {c['p']:.2f} | "
-                  f"{_fmt(c['mdd'])} | {_seeds(c['seeds_10pct'])} / {_seeds(c['seeds_20pct'])} |")
+        md.append(
+            f"| {c['task']} | {c['x']} | {c['y']} | {c['n_x']} / {c['n_y']} | {_fmt(c['difference'])} "
+            f"[{_fmt(c['ci_low'])}, {_fmt(c['ci_high'])}] | {pct} | {_fmt(c['hedges_g'], 2)} | {c['p']:.2f} | "
+            f"{_fmt(c['mdd'])} | {_seeds(c['seeds_10pct'])} / {_seeds(c['seeds_20pct'])} |"
+        )
     (out / "comparisons.md").write_text("\n".join(md) + "\n" if rows else "No two lines share a task: nothing to compare.\n")
-    fields = ["task", "x", "y", "n_x", "n_y", "difference", "ci_low", "ci_high", "hedges_g", "p", "mdd", "pooled_std",
-              "seeds_10pct", "seeds_20pct", "reference_mean"]
+    fields = [
+        "task",
+        "x",
+        "y",
+        "n_x",
+        "n_y",
+        "difference",
+        "ci_low",
+        "ci_high",
+        "hedges_g",
+        "p",
+        "mdd",
+        "pooled_std",
+        "seeds_10pct",
+        "seeds_20pct",
+        "reference_mean",
+    ]
     with open(out / "comparisons.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         w.writerows({k: c[k] for k in fields} for c in rows)
 
 
-COMPARISONS = ("Each row compares the final returns of two lines on one task: the difference of their means with "
-               "Welch's 95% t-interval (exact for normal returns at any seeds; an interval that holds 0 does not show "
-               "the lines equal, only that these seeds cannot tell them apart), Hedges' g (the difference in pooled "
-               "standard deviations), P(X > Y) (Mann-Whitney), the smallest difference a two-sided Welch test at 5% "
-               "detects with 80% power at these seeds, and the seeds per arm that would detect a difference of 10% or "
-               "20% of Y's mean, both from the pooled spread of these runs (itself uncertain at few seeds). {which}")
+COMPARISONS = (
+    "Each row compares the final returns of two lines on one task: the difference of their means with "
+    "Welch's 95% t-interval (exact for normal returns at any seeds; an interval that holds 0 does not show "
+    "the lines equal, only that these seeds cannot tell them apart), Hedges' g (the difference in pooled "
+    "standard deviations), P(X > Y) (Mann-Whitney), the smallest difference a two-sided Welch test at 5% "
+    "detects with 80% power at these seeds, and the seeds per arm that would detect a difference of 10% or "
+    "20% of Y's mean, both from the pooled spread of these runs (itself uncertain at few seeds). {which}"
+)
 
 
 def _rerun_commands(report: Report) -> list[tuple[str, str]]:
@@ -563,54 +677,76 @@ def _rerun_commands(report: Report) -> list[tuple[str, str]]:
     by_label: dict[str, list[str]] = {}
     for l in report.lines:
         by_label.setdefault(l.label, []).extend(
-            os.path.relpath(r.recording, report.out.resolve()) for r in l.finished if report.viewable(r))
+            os.path.relpath(r.recording, report.out.resolve()) for r in l.finished if report.viewable(r)
+        )
     return [(lab, "rerun " + " ".join(shlex.quote(p) for p in paths)) for lab, paths in by_label.items() if paths]
 
 
-NORMALISATION = ("Final return: the mean of a run's last {last} evaluations. Spreads (±) are sample standard deviations over seeds (ddof=1); n/a for one seed; "
-                 "the curves' shading is the 95% t-interval of the mean over seeds. {scale} IQM: interquartile mean "
-                 "over runs x tasks; intervals: 95% stratified bootstrap (percentile), {reps} resamples. "
-                 "P(X > Y): probability that a run of X beats a run of Y on the same task (Mann-Whitney), averaged over tasks. "
-                 "An IQM over fewer than 4 scores trims nothing and is the mean; the last column says so, and what the interval covers. "
-                 "X - Y: the difference of each seed's mean normalised score over the tasks, with Welch's interval and "
-                 "p-value; Holm p: adjusted over this table's comparisons (familywise 5% where below 0.05).")
+NORMALISATION = (
+    "Final return: the mean of a run's last {last} evaluations. "
+    "Spreads (±) are sample standard deviations over seeds (ddof=1); n/a for one seed; "
+    "the curves' shading is the 95% t-interval of the mean over seeds. {scale} IQM: interquartile mean "
+    "over runs x tasks; intervals: 95% stratified bootstrap (percentile), {reps} resamples. "
+    "P(X > Y): probability that a run of X beats a run of Y on the same task (Mann-Whitney), averaged over tasks. "
+    "An IQM over fewer than 4 scores trims nothing and is the mean; the last column says so, and what the interval covers. "
+    "X - Y: the difference of each seed's mean normalised score over the tasks, with Welch's interval and "
+    "p-value; Holm p: adjusted over this table's comparisons (familywise 5% where below 0.05)."
+)
 
 
 def _write_index(report: Report, out: Path) -> None:
+    """index.md and index.html: the same sections (a heading, its intro, its table file), the figures,
+    the viewer's screenshot and the commands that open each line in the Rerun viewer."""
     commands = _rerun_commands(report)
     (out / "rerun_commands.sh").write_text(
         "#!/bin/sh\n# Open each line's runs side by side in the Rerun viewer; paths are relative to this folder.\n"
-        'cd "$(dirname "$0")" || exit 1\n' + "".join(f"# {lab}\n{cmd}\n" for lab, cmd in commands))
+        'cd "$(dirname "$0")" || exit 1\n' + "".join(f"# {lab}\n{cmd}\n" for lab, cmd in commands)
+    )
+    methods = NORMALISATION.format(reps=report.reps, last=report.last, scale=normalise.describe(report.normalise, report.aggregate_tasks))
+    which = f"Every line against {report.baseline}." if report.baseline else "Every pair of lines once (P(Y > X) = 1 - P(X > Y))."
+    sections = [
+        ("Results per task", None, "results.md"),
+        ("What each line was trained with", None, "provenance.md"),
+        ("Comparisons", COMPARISONS.format(which=which), "comparisons.md"),
+        ("Aggregate", methods, "aggregate.md"),
+    ]
     figs = [f for f in report.figures if f.suffix == ".png"]
+    (out / "index.md").write_text(_index_md(report, out, sections, figs, commands))
+    (out / "index.html").write_text(_index_html(report, out, sections, figs, commands))
+
+
+def _index_md(report: Report, out: Path, sections: list, figs: list[Path], commands: list) -> str:
     md = ["# klperbench report", ""]
     if report.notes:
         md += ["## Completeness", ""] + [f"- {n}" for n in report.notes] + [""]
-    methods = NORMALISATION.format(reps=report.reps, last=report.last, scale=normalise.describe(report.normalise, report.aggregate_tasks))
-    which = f"Every line against {report.baseline}." if report.baseline else "Every pair of lines once (P(Y > X) = 1 - P(X > Y))."
-    md += ["## Results per task", "", (out / "results.md").read_text(), "## What each line was trained with", "",
-           (out / "provenance.md").read_text(), "## Comparisons", "", COMPARISONS.format(which=which), "",
-           (out / "comparisons.md").read_text(), "## Aggregate", "", methods, "", (out / "aggregate.md").read_text(), "## Figures", ""]
-    md += [f"![{f.stem}]({f.name})" for f in figs]
+    for title, intro, table in sections:
+        md += [f"## {title}", ""] + ([intro, ""] if intro else []) + [(out / table).read_text()]
+    md += ["## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
     if report.screenshot:
         md += ["", f"### The Rerun viewer on {report.screenshot[1]}", "", "![viewer](viewer.png)"]
     md += ["", "## Open in the Rerun viewer", "", "```sh"] + [f"# {lab}\n{cmd}" for lab, cmd in commands] + ["```", ""]
-    (out / "index.md").write_text("\n".join(md))
+    return "\n".join(md)
+
+
+def _index_html(report: Report, out: Path, sections: list, figs: list[Path], commands: list) -> str:
     body = ["<h1>klperbench report</h1>"]
     if report.notes:
         body += ["<h2>Completeness</h2><ul>"] + [f"<li>{html.escape(n)}</li>" for n in report.notes] + ["</ul>"]
-    body += ["<h2>Results per task</h2>", _md_table_html(out / "results.md"), "<h2>What each line was trained with</h2>",
-             _md_table_html(out / "provenance.md"), "<h2>Comparisons</h2>",
-             f"<p>{html.escape(COMPARISONS.format(which=which))}</p>", _md_table_html(out / "comparisons.md"), "<h2>Aggregate</h2>",
-             f"<p>{html.escape(methods)}</p>", _md_table_html(out / "aggregate.md"), "<h2>Figures</h2>"]
+    for title, intro, table in sections:
+        body += [f"<h2>{title}</h2>"] + ([f"<p>{html.escape(intro)}</p>"] if intro else []) + [_md_table_html(out / table)]
+    body += ["<h2>Figures</h2>"]
     body += [f'<figure><img src="{f.name}" alt="{f.stem}"><figcaption>{f.stem}</figcaption></figure>' for f in figs]
     if report.screenshot:
-        body.append(f'<figure><img src="viewer.png" alt="Rerun viewer"><figcaption>The Rerun web viewer on '
-                    f'{html.escape(report.screenshot[1])} (its stored layout)</figcaption></figure>')
+        body.append(
+            f'<figure><img src="viewer.png" alt="Rerun viewer"><figcaption>The Rerun web viewer on '
+            f"{html.escape(report.screenshot[1])} (its stored layout)</figcaption></figure>"
+        )
     body += ["<h2>Open in the Rerun viewer</h2>"] + [f"<p>{html.escape(lab)}</p><pre>{html.escape(cmd)}</pre>" for lab, cmd in commands]
-    (out / "index.html").write_text("<!doctype html><html><head><meta charset='utf-8'><title>klperbench report</title>"
-                                    "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
-                                    "td,th{border:1px solid #ccc;padding:3px 6px}img{max-width:100%}</style></head><body>"
-                                    + "\n".join(body) + "</body></html>")
+    return (
+        "<!doctype html><html><head><meta charset='utf-8'><title>klperbench report</title>"
+        "<style>body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse}"
+        "td,th{border:1px solid #ccc;padding:3px 6px}img{max-width:100%}</style></head><body>" + "\n".join(body) + "</body></html>"
+    )
 
 
 def _md_table_html(path: Path) -> str:
@@ -621,6 +757,11 @@ def _md_table_html(path: Path) -> str:
             continue
         cells = [[c.strip() for c in l.strip("|").split("|")] for l in lines if not set(l) <= set("|-")]
         head, *rest = cells
-        out.append("<table><tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in head) + "</tr>" +
-                   "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rest) + "</table>")
+        out.append(
+            "<table><tr>"
+            + "".join(f"<th>{html.escape(c)}</th>" for c in head)
+            + "</tr>"
+            + "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rest)
+            + "</table>"
+        )
     return "\n".join(out)

@@ -11,22 +11,42 @@ from klperbench import version_line
 from klperbench.report.build import ReportArgumentError, build
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="klperbench-report", description="Figures, tables and statistics from klperbench runs.",
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # the version line unwrapped
-    p.add_argument("--version", action="version", version=version_line(), help="print the versions of klperbench and its libraries, and exit")
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="klperbench-report",
+        description="Figures, tables and statistics from klperbench runs.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # the version line unwrapped
+    p.add_argument(
+        "--version", action="version", version=version_line(), help="print the versions of klperbench and its libraries, and exit"
+    )
     p.add_argument("dirs", nargs="+", type=Path, help="sweep directories (outputs/multirun/...) or single run directories")
     p.add_argument("-o", "--out", type=Path, help="report folder (default: <first dir>/report)")
     p.add_argument("--bootstrap", type=int, default=2000, help="bootstrap resamples for the intervals (default 2000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
     p.add_argument("--last", type=int, default=3, help="a run's final return is the mean of its last LAST evaluations (default 3)")
-    p.add_argument("--baseline", metavar="LINE", help="compare every line with this one (a line's label, e.g. 'td3 uniform'); "
-                   "default: every pair of lines")
-    p.add_argument("--normalise", choices=("fixed", "minmax"), default="fixed",
-                   help="the aggregate's per-task scale: fixed random and reference returns stored with klperbench "
-                   "(default), or the range of this report's runs (minmax)")
-    p.add_argument("--no-screenshot", action="store_true",
-                   help="skip the Rerun web-viewer screenshot (it needs Chromium and Playwright, and about a minute)")
+    p.add_argument(
+        "--baseline",
+        metavar="LINE",
+        help="compare every line with this one (a line's label, e.g. 'td3 uniform'); default: every pair of lines",
+    )
+    p.add_argument(
+        "--normalise",
+        choices=("fixed", "minmax"),
+        default="fixed",
+        help="the aggregate's per-task scale: fixed random and reference returns stored with klperbench "
+        "(default), or the range of this report's runs (minmax)",
+    )
+    p.add_argument(
+        "--no-screenshot",
+        action="store_true",
+        help="skip the Rerun web-viewer screenshot (it needs Chromium and Playwright, and about a minute)",
+    )
+    return p
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = parser()
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     out = args.out or args.dirs[0] / "report"
@@ -35,8 +55,16 @@ def main(argv: list[str] | None = None) -> None:
     if args.last < 1:
         p.error(f"--last must be >= 1 (evaluations averaged into the final return), got {args.last}")
     try:
-        report = build(args.dirs, out, reps=args.bootstrap, seed=args.seed, screenshot=not args.no_screenshot,
-                       last=args.last, baseline=args.baseline, normalisation=args.normalise)
+        report = build(
+            args.dirs,
+            out,
+            reps=args.bootstrap,
+            seed=args.seed,
+            screenshot=not args.no_screenshot,
+            last=args.last,
+            baseline=args.baseline,
+            normalisation=args.normalise,
+        )
     except (FileNotFoundError, FileExistsError, ReportArgumentError) as e:
         print(f"klperbench-report: error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
@@ -46,8 +74,11 @@ def main(argv: list[str] | None = None) -> None:
         print(f"  note: {note}")
     if report.damaged:  # a corrupt file is bad input: the report of the intact runs stands, the exit says so
         n = report.damaged
-        print(f"klperbench-report: error: {n} damaged file{'s' * (n != 1)}, each named in a note above and left out of "
-              f"every number and figure; the report at {out / 'index.html'} covers the intact runs only", file=sys.stderr)
+        print(
+            f"klperbench-report: error: {n} damaged file{'s' * (n != 1)}, each named in a note above and left out of "
+            f"every number and figure; the report at {out / 'index.html'} covers the intact runs only",
+            file=sys.stderr,
+        )
         raise SystemExit(1)
 
 

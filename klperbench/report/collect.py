@@ -20,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from klperbench.config import register_resolvers
-from klperbench.logging.table import read_eval_table
+from klperbench.recording.table import read_eval_table
 
 log = logging.getLogger("klperbench")
 
@@ -119,8 +119,10 @@ def find_runs(paths: list[Path], unreadable: list[str] | None = None) -> list[Ru
         if not p.exists():
             raise FileNotFoundError(f"{p} does not exist")
         if not p.is_dir():
-            raise FileNotFoundError(f"{p} is a file; name a run directory (with .hydra/) or a folder of runs (a sweep)"
-                                    + (f": {p.parent}" if (p.parent / ".hydra" / "config.yaml").exists() else ""))
+            raise FileNotFoundError(
+                f"{p} is a file; name a run directory (with .hydra/) or a folder of runs (a sweep)"
+                + (f": {p.parent}" if (p.parent / ".hydra" / "config.yaml").exists() else "")
+            )
         candidates = [p] if (p / ".hydra" / "config.yaml").exists() else sorted(c.parent.parent for c in p.rglob(".hydra/config.yaml"))
         for c in candidates:
             c = c.resolve()

@@ -110,6 +110,7 @@ def seeds_needed(std: float, delta: float, alpha: float = ALPHA, power: float = 
     where the spread is unknown (fewer than two seeds) or delta is not positive."""
     if not (np.isfinite(std) and delta > 0):
         return None
+
     def detectable(n: int) -> bool:
         return minimum_detectable_difference(std, n, n, alpha, power) <= delta
 
@@ -134,7 +135,16 @@ def comparison(x, y, baseline_mean: float | None = None) -> dict:
     d, lo, hi = welch_difference(x, y)
     s = pooled_std(x, y)
     ref = abs(float(y.mean()) if baseline_mean is None else baseline_mean)
-    return {"n_x": x.size, "n_y": y.size, "difference": d, "ci_low": lo, "ci_high": hi, "hedges_g": hedges_g(x, y),
-            "mdd": minimum_detectable_difference(s, x.size, y.size), "pooled_std": s,
-            "seeds_10pct": seeds_needed(s, 0.1 * ref) if ref > 0 else None,
-            "seeds_20pct": seeds_needed(s, 0.2 * ref) if ref > 0 else None, "reference_mean": ref}
+    return {
+        "n_x": x.size,
+        "n_y": y.size,
+        "difference": d,
+        "ci_low": lo,
+        "ci_high": hi,
+        "hedges_g": hedges_g(x, y),
+        "mdd": minimum_detectable_difference(s, x.size, y.size),
+        "pooled_std": s,
+        "seeds_10pct": seeds_needed(s, 0.1 * ref) if ref > 0 else None,
+        "seeds_20pct": seeds_needed(s, 0.2 * ref) if ref > 0 else None,
+        "reference_mean": ref,
+    }

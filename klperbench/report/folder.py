@@ -29,15 +29,19 @@ def check_out(out: Path, run_paths: list[Path]) -> None:
     out = out.resolve()
     holds = [p for p in run_paths if p == out or out in p.parents]
     if holds:
-        raise FileExistsError(f"-o {out} holds the run {holds[0]} being reported; a report replaces its folder whole, so "
-                              f"it would delete the runs: name a new folder (-o {out / 'report'})")
+        raise FileExistsError(
+            f"-o {out} holds the run {holds[0]} being reported; a report replaces its folder whole, so "
+            f"it would delete the runs: name a new folder (-o {out / 'report'})"
+        )
     if not out.exists():
         return
     if not out.is_dir():
         raise FileExistsError(f"-o {out} is a file, not a report folder: name a new folder")
     if any(out.iterdir()) and not is_report(out):
-        raise FileExistsError(f"-o {out} is a folder but not a klperbench report (it has no {MARKER}); a report replaces "
-                              f"its folder whole, so it would delete what is there: name a new folder or an earlier report")
+        raise FileExistsError(
+            f"-o {out} is a folder but not a klperbench report (it has no {MARKER}); a report replaces "
+            f"its folder whole, so it would delete what is there: name a new folder or an earlier report"
+        )
 
 
 def mark(folder: Path) -> None:

@@ -36,20 +36,32 @@ def ranges(method: str, finals: dict[str, np.ndarray]) -> tuple[dict[str, tuple[
             missing.append(t)
         else:
             out[t] = (float(row["random"]), float(row["reference"]))
-    notes = [f"Tasks left out of the aggregate: {', '.join(missing)} (no stored reference return to normalise by; "
-             "--normalise minmax scales each task by the range of this report's runs instead)."] if missing else []
+    notes = (
+        [
+            f"Tasks left out of the aggregate: {', '.join(missing)} (no stored reference return to normalise by; "
+            "--normalise minmax scales each task by the range of this report's runs instead)."
+        ]
+        if missing
+        else []
+    )
     return out, notes
 
 
 def describe(method: str, tasks: list[str]) -> str:
     """One sentence for the report's methods: what 0 and 1 mean, and each reference's source."""
     if method == "minmax":
-        return ("Scores for the aggregate are final returns normalised per task by the range of final returns of all runs "
-                "in this report on that task, (x - min) / (max - min) (--normalise minmax): adding or removing a line "
-                "rescales the others.")
+        return (
+            "Scores for the aggregate are final returns normalised per task by the range of final returns of all runs "
+            "in this report on that task, (x - min) / (max - min) (--normalise minmax): adding or removing a line "
+            "rescales the others."
+        )
     table = reference_scores()
-    refs = "; ".join(f"{t}: random {table[t]['random']:g}, reference {table[t]['reference']:g} ({table[t]['reference_source']})"
-                     for t in tasks if t in table and table[t].get("reference") is not None)
-    return ("Scores for the aggregate are final returns normalised per task by fixed scores stored with klperbench, "
-            "(x - random) / (reference - random): 0 is a uniform-random policy's return, 1 the reference"
-            + (f" ({refs})." if refs else "."))
+    refs = "; ".join(
+        f"{t}: random {table[t]['random']:g}, reference {table[t]['reference']:g} ({table[t]['reference_source']})"
+        for t in tasks
+        if t in table and table[t].get("reference") is not None
+    )
+    return (
+        "Scores for the aggregate are final returns normalised per task by fixed scores stored with klperbench, "
+        "(x - random) / (reference - random): 0 is a uniform-random policy's return, 1 the reference" + (f" ({refs})." if refs else ".")
+    )

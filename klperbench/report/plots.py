@@ -46,7 +46,7 @@ def curve_figure(task: str, series: dict[str, list[tuple[np.ndarray, np.ndarray]
             continue
         steps, mean, half = mean_and_interval(curves)
         few = steps.size <= FEW_POINTS  # a line of a few points is drawn with markers, one point is visible
-        line, = ax.plot(steps, mean, label=f"{label} (n={len(curves)})", marker="o" if few else None, markersize=4)
+        (line,) = ax.plot(steps, mean, label=f"{label} (n={len(curves)})", marker="o" if few else None, markersize=4)
         ax.fill_between(steps, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(ylabel)

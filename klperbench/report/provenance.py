@@ -29,8 +29,10 @@ def provenance_notes(runs: list[Run]) -> list[str]:
     known = [r for r in runs if "versions" in r.provenance]
     notes = []
     if len(known) < len(runs):
-        notes.append(f"{len(runs) - len(known)} of {len(runs)} finished runs recorded no versions or machine "
-                     "(trained before klperbench wrote them into status.json).")
+        notes.append(
+            f"{len(runs) - len(known)} of {len(runs)} finished runs recorded no versions or machine "
+            "(trained before klperbench wrote them into status.json)."
+        )
     if not known:
         return notes
     libraries = list(dict.fromkeys(k for r in known for k in r.provenance["versions"]))
@@ -42,8 +44,10 @@ def provenance_notes(runs: list[Run]) -> list[str]:
     if same or where:
         notes.append(f"Trained{' with ' + ', '.join(same) if same else ''}{where}.")
     if split:
-        notes.append(f"CAUTION: the runs were trained with different versions: {'; '.join(split)}. A difference between "
-                     "lines may then come from the code, not the strategy.")
+        notes.append(
+            f"CAUTION: the runs were trained with different versions: {'; '.join(split)}. A difference between "
+            "lines may then come from the code, not the strategy."
+        )
     if len(machines) > 1:
         notes.append(f"The runs come from {len(machines)} machines: {_counted(machines)}; steps/s compare only within one.")
     return notes
@@ -57,11 +61,22 @@ def line_provenance(lines) -> list[dict]:
         done = line.finished
         if not done:
             continue
-        versions = Counter(", ".join(f"{k} {v}" for k, v in r.provenance.get("versions", {}).items()
-                                     if k in ("klperbench", "torch") or k.startswith("plugin ")) or "not recorded" for r in done)
-        rows.append({"task": line.task, "line": line.label,
-                     "precision": _counted(Counter(str(r.config.get("precision", "fp32")) for r in done)),
-                     "versions": _counted(versions),
-                     "machine": _counted(Counter(_machine(r.provenance["machine"]) if "machine" in r.provenance else "not recorded"
-                                                 for r in done))})
+        versions = Counter(
+            ", ".join(
+                f"{k} {v}" for k, v in r.provenance.get("versions", {}).items() if k in ("klperbench", "torch") or k.startswith("plugin ")
+            )
+            or "not recorded"
+            for r in done
+        )
+        rows.append(
+            {
+                "task": line.task,
+                "line": line.label,
+                "precision": _counted(Counter(str(r.config.get("precision", "fp32")) for r in done)),
+                "versions": _counted(versions),
+                "machine": _counted(
+                    Counter(_machine(r.provenance["machine"]) if "machine" in r.provenance else "not recorded" for r in done)
+                ),
+            }
+        )
     return rows

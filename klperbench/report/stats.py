@@ -38,8 +38,16 @@ def iqm(scores: np.ndarray) -> float:
 def _bootstrap(samples: tuple[np.ndarray, ...], statistic, reps: int, seed: int):
     """scipy.stats.bootstrap over independent samples: each is resampled on its own (with several
     samples, one per task, that is the stratified bootstrap), percentile interval at 95%."""
-    return scipy_stats.bootstrap(samples, statistic, n_resamples=reps, vectorized=False, paired=False,
-                                 confidence_level=0.95, method="percentile", rng=np.random.default_rng(seed))
+    return scipy_stats.bootstrap(
+        samples,
+        statistic,
+        n_resamples=reps,
+        vectorized=False,
+        paired=False,
+        confidence_level=0.95,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+    )
 
 
 def stratified_bootstrap(scores: np.ndarray, statistic, reps: int, seed: int = 0) -> np.ndarray:

@@ -18,13 +18,19 @@ import subprocess
 import sys
 import time
 import urllib.parse
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
-    "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
+    "--no-sandbox",
+    "--use-gl=angle",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
 ]
 
 
@@ -57,8 +63,14 @@ def _wait_for_port(port: int, timeout: float) -> None:
     raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout:.0f} s")
 
 
-def screenshot(recordings: list[Path], png: Path, settle_s: float = 45.0, size=(1600, 1000),
-               ready: Callable[[Path], bool] | None = None, timeout_s: float | None = None) -> Path:
+def screenshot(
+    recordings: list[Path],
+    png: Path,
+    settle_s: float = 45.0,
+    size=(1600, 1000),
+    ready: Callable[[Path], bool] | None = None,
+    timeout_s: float | None = None,
+) -> Path:
     """Serve `recordings` with the web viewer, wait `settle_s` seconds for it to load and lay out the
     stored blueprint, and save a PNG of the page. With `ready` (a test of the saved PNG), look again
     every 10 s until it holds or `timeout_s` (default 3 x settle_s) has passed since the page loaded:
@@ -68,9 +80,10 @@ def screenshot(recordings: list[Path], png: Path, settle_s: float = 45.0, size=(
     # Its own process group: the `rerun` entry point starts the viewer binary as a child, and
     # terminating only the entry point would leave the server running (and spinning a core).
     server = subprocess.Popen(
-        [rerun, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc), "--web-viewer-port", str(web),
-         *[str(r) for r in recordings]],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+        [rerun, "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc), "--web-viewer-port", str(web), *[str(r) for r in recordings]],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
     )
     try:
         _wait_for_port(web, 60)
@@ -84,8 +97,9 @@ def screenshot(recordings: list[Path], png: Path, settle_s: float = 45.0, size=(
     return png
 
 
-def _capture(url: str, png: Path, size, settle_s: float, ready: Callable[[Path], bool] | None,
-             timeout_s: float, poll_s: float = 10.0) -> None:
+def _capture(
+    url: str, png: Path, size, settle_s: float, ready: Callable[[Path], bool] | None, timeout_s: float, poll_s: float = 10.0
+) -> None:
     """Open `url` in headless Chromium and save screenshots to `png` until `ready(png)` holds (once,
     after settle_s, where ready is None) or timeout_s has passed since the page loaded. A screenshot
     waits for the page to draw a frame, which software WebGL on a busy CPU can hold back past

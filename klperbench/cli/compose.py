@@ -1,0 +1,30 @@
+"""`compose(overrides)`: the run config a command line would build, for scripts, notebooks and tests.
+
+    from klperbench.cli.compose import compose
+    cfg = compose(["env=walker2d", "buffer=per", "seed=3"])
+    Trainer(cfg, "outputs/mine").run()
+
+It rewrites the command line's own syntax (seed ranges, 1e6) and registers every strategy and agent
+entry point first, as anything calling `hydra.compose` must.
+"""
+
+from __future__ import annotations
+
+from hydra import compose as hydra_compose
+from hydra import initialize_config_module
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import DictConfig
+
+from klperbench import registry
+from klperbench.cli import help_text
+from klperbench.cli.overrides import rewrite_exact_integers, rewrite_seed_ranges
+
+
+def compose(overrides: list[str] | None = None, return_hydra_config: bool = False) -> DictConfig:
+    help_text.register_resolver()
+    registry.register_configs()
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
+        overrides = rewrite_exact_integers(rewrite_seed_ranges(list(overrides or [])))
+        return hydra_compose(config_name="config", overrides=overrides, return_hydra_config=return_hydra_config)

@@ -1,0 +1,513 @@
+"""Every job of a command composed and checked before Hydra writes anything.
+
+    argv --> compose (as Hydra will) --> the job list (a sweep expanded as Hydra's basic sweeper does:
+    the preset's hydra.sweeper.params, then the command line's overrides) --> for each job: schema
+    keys, numbers, device, the selected strategy's and agent's `check_config`
+
+A problem is raised as one ConfigError naming it, the valid choices and a near match where there is
+one, so a command that cannot run exits 2 without a run or sweep directory. Hydra's own composition
+errors (an unknown option, a key that does not exist, a value of the wrong type) are re-said in the
+same one-line form.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+from hydra import initialize_config_module
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.types import RunMode
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from klperbench import envs, member, private_apis, registry
+from klperbench.agents.base import Agent
+from klperbench.checks import check_numbers, check_precision, check_precision_names, check_schema
+from klperbench.cli.composition_errors import hydra_message, launcher_key_message
+from klperbench.config import klper_default
+from klperbench.envs import naming
+from klperbench.errors import CheckpointError, ConfigError
+from klperbench.hardware import available_memory, resolve_device
+from klperbench.launch.executor import executor
+from klperbench.launch.grouping import groups, processes_at_once, replay_bytes
+from klperbench.run.rundir import finished_status, read_status
+
+# Flags after which Hydra prints or does something other than composing jobs: no preflight.
+_NOT_A_RUN = {
+    "--help",
+    "-h",
+    "--hydra-help",
+    "--info",
+    "-i",
+    "--shell-completion",
+    "-sc",
+    "--version",
+    "--config-path",
+    "-cp",
+    "--config-name",
+    "-cn",
+    "--config-dir",
+    "-cd",
+    "--experimental-rerun",
+}
+_TAKES_VALUE = {"--cfg", "-c", "--package", "-p", "--info", "-i"}
+
+
+def _overrides(argv: list[str]) -> tuple[list[str], bool] | None:
+    """(the overrides, whether -m was given), or None when the command composes no job."""
+    overrides, multirun, skip = [], False, False
+    for arg in argv:
+        if skip:
+            skip = False
+            continue
+        if arg in _NOT_A_RUN:
+            return None
+        if arg in ("-m", "--multirun"):
+            multirun = True
+        elif arg in _TAKES_VALUE:
+            skip = True
+        elif arg.startswith("-"):
+            continue  # --resolve and other flags that take no value
+        else:
+            overrides.append(arg)
+    return overrides, multirun
+
+
+def check_command(argv: list[str]) -> int:
+    """Compose and check every job `argv` would run; returns the number of jobs. Raises ConfigError.
+    A sweep that would leave cores idle (`launcher_advice`) gets a note on stderr, and runs.
+    Registers the strategies and agents first (idempotent): without them every `buffer=` and `agent=`
+    choice would be reported unknown, with no valid choices."""
+    parsed = _overrides(argv)
+    if parsed is None:
+        return 0
+    overrides, multirun = parsed
+    registry.register_configs()
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
+        hydra = GlobalHydra.instance().hydra
+        master, multirun = _master(hydra, overrides, multirun)
+        if not multirun:
+            check_job(master)
+            check_task_name(hydra, master)
+            _say(thread_advice([master]))
+            return 1
+        check_launcher_keys(hydra, overrides, master.hydra.launcher)
+        check_launcher(master.hydra.launcher)
+        check_repeated_values(hydra, master)
+        jobs = sweep_jobs(hydra, master)
+        checked: dict[tuple[str, ...], DictConfig] = {}  # jobs that differ only in the seed compose alike: check one
+        configs = []
+        for number, job in enumerate(jobs):
+            try:
+                configs.append(_check_sweep_job(hydra, master, job, checked))
+            except ConfigError as e:
+                raise ConfigError(f"sweep job {number} ({' '.join(_varying(job, jobs))}): {e}") from None
+        check_job_dirs(master, jobs, configs)
+        check_ensemble_memory(master.hydra.launcher, configs)
+        _say(thread_advice(configs) or launcher_advice(master.hydra.launcher, configs, finished_runs(master)))
+        _say(earlier_sweep_advice(master))
+        return len(jobs)
+
+
+def _say(note: str | None) -> None:
+    if note is not None:
+        print(f"klperbench: note: {note}", file=sys.stderr, flush=True)
+
+
+def thread_advice(configs: list[DictConfig]) -> str | None:
+    """What to say when a job asks for more torch threads than this machine has cores: the threads
+    take turns on the cores and each waits for the slowest (docs/ensembles.md, "Parallel multirun": 2 threads on a
+    shared 2-core machine lost several-fold)."""
+    cores = os.cpu_count() or 1
+    asked = max((int(t) for t in (c.get("threads") for c in configs) if t is not None), default=0)
+    if asked <= cores or all(resolve_device(str(c.device)).type != "cpu" for c in configs):
+        return None
+    return (
+        f"threads={asked} is more than this machine's {cores} cores: torch's threads would share cores and wait "
+        f"for each other; threads={cores} (or threads=null: one per core) uses every core once"
+    )
+
+
+def check_launcher_keys(hydra, overrides: list[str], launcher: DictConfig) -> None:
+    """A key added to hydra.launcher that its launcher does not declare (+hydra.launcher.max_members=8
+    under the basic launcher: Hydra's own error comes later, as a TypeError) is refused, naming the
+    launcher that has it."""
+    schema = OmegaConf.get_type(launcher)
+    if not dataclasses.is_dataclass(schema):
+        return
+    declared = [f.name for f in dataclasses.fields(schema) if f.name != "_target_"]
+    for key in launcher.keys():
+        if str(key) not in (*declared, "_target_"):
+            raise ConfigError(launcher_key_message(str(key), hydra, overrides, declared))
+
+
+def check_launcher(launcher: DictConfig) -> None:
+    """The ensemble launcher's options (hydra/launcher=ensemble, ensemble.py)."""
+    if not str(launcher.get("_target_", "")).endswith(".EnsembleLauncher"):
+        return
+    for key in ("max_members", "groups_at_once"):
+        value = launcher.get(key)
+        if value is not None and (not isinstance(value, int) or value < 1):
+            raise ConfigError(
+                f"hydra.launcher.{key} must be an integer >= 1 or null (automatic), got {value!r} "
+                "(max_members: runs trained together in one process; groups_at_once: such processes at a time)"
+            )
+    if launcher.get("cluster") == "ray":
+        try:
+            executor(launcher, Path("."), 1)  # Ray installed; its init arguments are Ray's to check
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+    elif launcher.get("cluster") is not None:
+        for key, least in (("timeout_min", 1), ("array_parallelism", 1), ("signal_delay_s", 0), ("max_num_timeout", 0)):
+            if not isinstance(launcher.get(key), int) or launcher.get(key) < least:
+                raise ConfigError(f"hydra.launcher.{key} must be an integer >= {least}, got {launcher.get(key)!r}")
+        with tempfile.TemporaryDirectory() as folder:
+            try:
+                executor(launcher, Path(folder), 1)
+            except ValueError as e:
+                raise ConfigError(str(e)) from None
+
+
+def check_ensemble_memory(launcher: DictConfig, configs: list[DictConfig]) -> None:
+    """The ensemble launcher's groups (here, not on a cluster) must fit in memory once their replay
+    storage is full: at most groups_at_once groups at a time, the largest counted. Refused with the
+    max_members that fits, rather than the OOM killer hours into the sweep."""
+    if not str(launcher.get("_target_", "")).endswith(".EnsembleLauncher") or launcher.get("cluster") is not None or not configs:
+        return
+    available = available_memory()
+    if available is None:
+        return
+    configs = [_without_hydra(c) for c in configs]
+    at_once = processes_at_once(launcher.get("groups_at_once"), configs[0])
+    planned = groups([(c, None) for c in configs], launcher.get("max_members"), at_once)
+    need = []
+    for group in planned:
+        cfg = group[0][0]
+        dims = _env_dims(cfg.env)
+        if dims is None:
+            return  # an env that cannot be made is that job's own failure, said when it runs
+        need.append((len(group), replay_bytes(cfg, *dims), cfg.env.name))
+    peak = sorted(need, key=lambda n: n[0] * n[1], reverse=True)[:at_once]
+    total = sum(k * per + PROCESS_BYTES for k, per, _ in peak)
+    if total <= 0.9 * available:
+        return
+    per_member = max(per for _, per, _ in peak)
+    fits = lambda groups_at_once: int((0.9 * available / groups_at_once - PROCESS_BYTES) // per_member)  # noqa: E731
+    if fits(len(peak)) >= 1:
+        hint = f"set hydra.launcher.max_members={fits(len(peak))}"
+    elif fits(1) >= 1:
+        hint = f"set hydra.launcher.groups_at_once=1 hydra.launcher.max_members={fits(1)}"
+    else:
+        hint = f"one run alone needs {per_member / 1e9:.1f} GB: set a smaller buffer.capacity"
+    k, per, env = peak[0]
+    raise ConfigError(
+        f"the ensemble's groups would need about {total / 1e9:.1f} GB once their replay memory is full "
+        f"({len(peak)} group(s) at a time, the largest {k} runs x {per / 1e9:.2f} GB on {env}), "
+        f"more than 90% of the {available / 1e9:.1f} GB available; {hint}"
+    )
+
+
+def launcher_advice(launcher: DictConfig, configs: list[DictConfig], finished: int = 0) -> str | None:
+    """What to say when a CPU sweep under Hydra's basic launcher (the default) would leave cores idle:
+    it trains its jobs one after another, each with `threads` torch threads (1 by default), so on a
+    2-core machine the mission sweep's 15 jobs would take one core for the whole sweep. None where
+    nothing idles: one job left to train (`finished` of them are done and will be skipped: a resumed
+    sweep), one core, or jobs that take every core (threads=null, or >= the cores)."""
+    cores = os.cpu_count() or 1
+    left = len(configs) - finished
+    if str(launcher.get("_target_", "")) != private_apis.BASIC_LAUNCHER or left < 2 or cores < 2:
+        return None
+    threads = [c.get("threads") for c in configs]
+    if any(t is None or int(t) >= cores for t in threads) or any(resolve_device(str(c.device)).type != "cpu" for c in configs):
+        return None
+    used = max(int(t) for t in threads)
+    done = f" (the other {finished} have finished)" if finished else ""
+    return (
+        f"the basic launcher trains these {left} jobs{done} one after another with {used} torch thread(s) "
+        f"each, so the sweep uses {used} of this machine's {cores} cores. hydra/launcher=ensemble trains them in batched "
+        f"groups on every core (its speed against one job per core: benchmarks/README.md); "
+        f"hydra/launcher=joblib hydra.launcher.n_jobs={cores // used} runs {cores // used} jobs at once"
+    )
+
+
+def finished_runs(master: DictConfig) -> int:
+    """How many runs in the sweep's directory have finished (`resume=` a sweep, or a sweep run again
+    into its directory): their jobs are reported and skipped, not trained again."""
+    where = OmegaConf.select(master, "hydra.sweep.dir", throw_on_resolution_failure=False)
+    if where is None or not Path(str(where)).is_dir():
+        return 0
+    return sum((read_status(s.parent) or {}).get("status") == "finished" for s in Path(str(where)).glob("*/status.json"))
+
+
+def _without_hydra(cfg: DictConfig) -> DictConfig:
+    """A job's config as its task function sees it (what ensemble.group_key groups by)."""
+    plain = OmegaConf.to_container(cfg, resolve=False)
+    plain.pop("hydra", None)
+    return OmegaConf.create(plain)
+
+
+PROCESS_BYTES = 500 * 2**20  # a group's process: torch, the simulator, networks and Adam state (measured about 0.4 GB)
+
+
+def _env_dims(env_cfg: DictConfig) -> tuple[int, int] | None:
+    """(obs, action) sizes of a task, made once here; None if it cannot be made (said when it runs).
+    The simulator's own warnings stay quiet: the runs log them."""
+    quiet = logging.getLogger("klperbench.mujoco")
+    was, quiet.disabled = quiet.disabled, True
+    try:
+        from klperbench.envs import make_env
+
+        env = make_env(env_cfg, seed=0)
+        dims = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+        env.close()
+        return dims
+    except Exception:
+        return None
+    finally:
+        quiet.disabled = was
+
+
+def _check_sweep_job(hydra, master: DictConfig, job: list[str], checked: dict) -> DictConfig:
+    seeds = [o.partition("=")[2] for o in job if o.lstrip("+~").startswith("seed=")]
+    if seeds and seeds[-1].lstrip("-").isdigit() and int(seeds[-1]) < 0:
+        raise ConfigError(f"seed must be >= 0, got {seeds[-1]}")
+    key = tuple(o for o in job if not o.lstrip("+~").startswith("seed="))
+    if key in checked:
+        return checked[key]
+    try:
+        cfg = hydra.config_loader.load_sweep_config(master, list(job))
+    except Exception as e:
+        raise ConfigError(hydra_message(e, hydra, job)) from None
+    check_job(cfg)
+    check_task_name(hydra, cfg)
+    checked[key] = cfg
+    return cfg
+
+
+def _master(hydra, overrides: list[str], multirun: bool) -> tuple[DictConfig, bool]:
+    """The command's config composed as Hydra will compose it, and whether it is a multirun: -m, or
+    else hydra.mode=MULTIRUN in the config (a preset's). Hydra learns the mode from a first composition
+    that ignores sweeps; here that one is made only where the run-mode composition does not settle it
+    (it failed, as a sweep without -m does, or its config asks for a multirun)."""
+    if multirun:
+        return _compose(hydra, overrides, RunMode.MULTIRUN), True
+    try:
+        run = _compose(hydra, overrides, RunMode.RUN)
+        if str(run.hydra.mode) != "RunMode.MULTIRUN":
+            return run, False
+    except ConfigError:
+        if str(_compose(hydra, overrides, RunMode.MULTIRUN, validate_sweeps=False).hydra.mode) != "RunMode.MULTIRUN":
+            raise
+    return _compose(hydra, overrides, RunMode.MULTIRUN), True
+
+
+def _compose(hydra, overrides: list[str], mode, validate_sweeps: bool = True) -> DictConfig:
+    try:
+        return hydra.compose_config("config", overrides, run_mode=mode, from_shell=True, validate_sweep_overrides=validate_sweeps)
+    except Exception as e:
+        raise ConfigError(hydra_message(e, hydra, overrides)) from None
+
+
+def _sweep_arguments(hydra, master: DictConfig) -> list:
+    params = master.hydra.sweeper.get("params") or {}
+    arguments = [f"{k}={v}" for k, v in params.items()] + [str(o) for o in master.hydra.overrides.task]
+    return OverridesParser.create(config_loader=hydra.config_loader).parse_overrides(arguments)
+
+
+def sweep_jobs(hydra, master: DictConfig) -> list[list[str]]:
+    """The overrides of each job, in Hydra's basic sweeper's order (its own expansion code)."""
+    return private_apis.sweep_jobs(_sweep_arguments(hydra, master))
+
+
+def check_repeated_values(hydra, master: DictConfig) -> None:
+    """A value swept twice (`seed=0,0`, `seed=0-4,3`, `buffer=klper,per,klper`) makes two jobs of one run:
+    the repeat trains the same numbers again and a report counts it once (report/collect.py)."""
+    for o in _sweep_arguments(hydra, master):
+        values = [str(v) for v in o.sweep_string_iterator()] if o.is_sweep_override() else []
+        repeated = sorted({v for v in values if values.count(v) > 1}, key=values.index)
+        if repeated:
+            raise ConfigError(
+                f"{o.input_line or o.get_key_element()} sweeps {', '.join(repeated)} more than once: each repeat "
+                "is a second job of the same run, trained again and counted once in a report; drop the repeat"
+            )
+
+
+def _job_configs(jobs: list[list[str]], configs: list[DictConfig]):
+    """(number, the job's full config with its seed and hydra.job.num, as its launcher sets them). The
+    configs of jobs that differ only in the seed are one object (`_check_sweep_job`): copied here."""
+    for number, (job, cfg) in enumerate(zip(jobs, configs)):
+        seeds = [o.partition("=")[2] for o in job if o.lstrip("+~").startswith("seed=")]
+        cfg = cfg.copy()
+        with open_dict(cfg):
+            cfg.hydra.job.num = number
+            if seeds:
+                cfg.seed = int(seeds[-1])
+        yield number, cfg
+
+
+def check_job_dirs(master: DictConfig, jobs: list[list[str]], configs: list[DictConfig]) -> None:
+    """Each job needs a directory of its own, and one that holds no finished run of another config. A
+    `hydra.sweep.subdir` that names none of what tells jobs apart (`hydra.sweep.subdir=same`), or a sweep
+    run again into its directory with another budget, made a job refused in its child while the
+    directory's earlier run still said 'finished': the sweep ended 'all finished', exit 0, with the old
+    run's numbers. Checked per job only where the template lacks the job number or the directory exists."""
+    template = str(OmegaConf.to_container(master.hydra.sweep, resolve=False).get("subdir"))
+    distinct = len(jobs) < 2 or "hydra.job.num" in template or "hydra.job.id" in template
+    where = OmegaConf.select(master, "hydra.sweep.dir", throw_on_resolution_failure=False)
+    if distinct and (where is None or not Path(str(where)).is_dir()):
+        return
+    first: dict[str, int] = {}
+    for number, cfg in _job_configs(jobs, configs):
+        subdir = str(cfg.hydra.sweep.subdir)
+        if subdir in first:
+            raise ConfigError(
+                f"hydra.sweep.subdir={template} puts sweep jobs {first[subdir]} and {number} into one directory "
+                f"({subdir}); each job needs its own: put ${{hydra.job.num}} in it, as the default does "
+                "(${hydra.job.num}_${agent.name}_${buffer.name}_...)"
+            )
+        first[subdir] = number
+        run_dir = Path(str(cfg.hydra.sweep.dir)) / subdir
+        if (read_status(run_dir) or {}).get("status") == "finished":
+            try:
+                finished_status(run_dir, OmegaConf.to_yaml(_without_hydra(cfg), resolve=True))
+            except CheckpointError as e:
+                raise ConfigError(f"sweep job {number} ({' '.join(_varying(jobs[number], jobs))}): {e}") from None
+
+
+def earlier_sweep_advice(master: DictConfig) -> str | None:
+    """What to say when the sweep directory holds an earlier sweep of other overrides: Hydra's
+    multirun.yaml will record this command alone, so resume= of the directory replays this sweep's
+    jobs only (the earlier jobs' directories stay, and a report reads them)."""
+    where = OmegaConf.select(master, "hydra.sweep.dir", throw_on_resolution_failure=False)
+    saved = Path(str(where)) / "multirun.yaml" if where is not None else None
+    if saved is None or not saved.is_file():
+        return None
+    try:
+        earlier = [str(o) for o in OmegaConf.load(saved).hydra.overrides.task]
+    except Exception:  # damaged: this sweep's multirun.yaml replaces it, and resume= reads the new one
+        return None
+    now = [str(o) for o in master.hydra.overrides.task]
+    if sorted(earlier) == sorted(now):
+        return None
+    return (
+        f"{where} holds an earlier sweep ({' '.join(earlier) or 'no overrides'}); its multirun.yaml will record "
+        f"this command only, so resume={where} will replay this sweep's jobs, not the earlier ones "
+        "(their directories stay, and klperbench-report reads them); a new hydra.sweep.dir keeps the two apart"
+    )
+
+
+def _varying(job: list[str], jobs: list[list[str]]) -> list[str]:
+    """The overrides of `job` that differ between jobs (what tells it apart), else all of them."""
+    varying = [o for i, o in enumerate(job) if any(len(j) != len(job) or j[i] != o for j in jobs)]
+    return varying or job
+
+
+def check_task_name(hydra, cfg: DictConfig) -> None:
+    """A named env preset made to train another task keeps its name, so its runs would be filed and
+    reported as the preset's task (`env=hopper env.id=Walker2d-v5`): refused (envs/naming.py)."""
+
+    def preset(name: str) -> dict | None:  # as written in conf/env, interpolations unresolved
+        found = hydra.config_loader.repository.load_config(f"env/{name}")
+        return None if found is None else OmegaConf.to_container(found.config, resolve=False)
+
+    choice = str(cfg.hydra.runtime.choices.get("env"))
+    chosen = preset(choice)
+    if chosen is None or naming.names_itself(chosen):
+        return
+    env = OmegaConf.to_container(cfg.env, resolve=True)
+    if not naming.changed_task(env, chosen) or not envs.task_exists(env):
+        return  # the same task; or none at all, which making it names with near matches (env.id=Hoper-v5)
+    presets = {name: preset(name) for name in hydra.config_loader.get_group_options("env")}
+    error = naming.renamed_task(env, choice, presets)
+    if error:
+        raise ConfigError(error)
+
+
+def check_job(cfg: DictConfig) -> None:
+    """Everything about one job's config that can be known without building it."""
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        cfg.pop("hydra", None)
+    entries = registry.discover()
+    agent = entries["agents"].get(str(cfg.agent.name))
+    strategy = entries["strategies"].get(str(cfg.buffer.name))
+    usable = lambda e: e is not None and e.error is None and e.cls is not None  # noqa: E731
+    check_schema(
+        cfg, agent.cls.Config if usable(agent) else None, strategy.cls.Config if usable(strategy) else None, registry.option_configs()
+    )
+    check_numbers(cfg)
+    check_precision_names(str(cfg.precision), cfg.get("scoring_precision"))
+    if usable(agent):  # what the agent cannot do at all comes before what this machine cannot do
+        agent.cls.check_config(OmegaConf.to_object(cfg.agent))  # typed, as the run will hand it over
+        check_agent_supports(agent, cfg)
+    check_precision(str(cfg.precision), resolve_device(str(cfg.device)), cfg.get("scoring_precision"))
+    if usable(strategy) and (usable(agent) or not klper_default_keys(cfg)):  # a broken agent fails its own job
+        check_klper_defaults(cfg)
+        strategy.cls.check_config(OmegaConf.to_object(cfg.buffer))
+
+
+def check_agent_supports(entry: registry.Entry, cfg: DictConfig) -> None:
+    """ConfigError where the run asks an agent for what it does not declare (agents/base.py): a
+    precision outside its `precisions`, or klper_true_noise's reference without an `exploration_std`."""
+    name, supported = str(cfg.agent.name), getattr(entry.cls, "precisions", ("fp32",))
+    for key, value in (("precision", str(cfg.precision)), ("scoring_precision", cfg.get("scoring_precision"))):
+        if value is not None and value not in supported:
+            raise ConfigError(
+                f"{key}={value}: agent {name!r} ({entry.distribution}) trains in {', '.join(supported)} only "
+                "(its class attribute precisions)"
+            )
+    strategy = registry.discover()["strategies"].get(str(cfg.buffer.name))
+    if (
+        strategy is not None
+        and strategy.cls is not None
+        and not getattr(entry.cls, "custom_losses", False)
+        and member.custom_critic_loss(strategy.cls)
+    ):
+        raise ConfigError(
+            f"buffer={cfg.buffer.name} trains the critics on its own loss, which agent {name!r} ({entry.distribution}) "
+            "does not take (its class attribute custom_losses, and update's per_sample argument)"
+        )
+    if (
+        strategy is not None
+        and strategy.cls is not None
+        and getattr(strategy.cls, "needs_td_errors", False)
+        and not callable(getattr(entry.cls, "td_errors", None))
+    ):
+        raise ConfigError(
+            f"buffer={cfg.buffer.name} scores candidates by the critics' TD errors, which agent {name!r} "
+            f"({entry.distribution}) does not give (its method td_errors)"
+        )
+    if cfg.buffer.get("reference") == "exploration_noise" and not declares_exploration_std(entry.cls):
+        raise ConfigError(
+            f"buffer.reference=exploration_noise needs the agent's exploration_std, which agent {name!r} "
+            f"({entry.distribution}) does not declare: use buffer.reference=isotropic"
+        )
+
+
+def declares_exploration_std(cls: type) -> bool:
+    """Whether an agent class has its own `exploration_std` (Agent's default says None: not declared)."""
+    return getattr(cls, "exploration_std", None) not in (None, Agent.exploration_std)
+
+
+def klper_default_keys(cfg: DictConfig) -> list[str]:
+    """The buffer keys that still default to the agent's KLPER value (the resolver kb_klper_default)."""
+    return [
+        key
+        for key in ("n_candidates", "sigma")
+        if key in cfg.buffer
+        and OmegaConf.is_interpolation(cfg.buffer, key)
+        and "kb_klper_default" in str(cfg.buffer._get_node(key)._value())
+    ]
+
+
+def check_klper_defaults(cfg: DictConfig) -> None:
+    """ConfigError naming the keys to set where the agent declares no KLPER defaults (`klper_defaults`)."""
+    for key in klper_default_keys(cfg):
+        klper_default(key, str(cfg.agent.name))

@@ -1,0 +1,129 @@
+"""The private torch and Hydra APIs klperbench uses, each in one place with the public form it falls
+back to where a release removes or renames it (tests/test_private_apis.py fails loudly when one is
+gone, so the fallback is never taken unnoticed, and checks that each fallback gives the same result).
+
+- `torch._fused_adam_`, `torch._foreach_add_`: torch.optim.Adam(fused=True)'s kernel without
+  torch.optim, whose every Optimizer imports torch._dynamo (seconds of a run's start). Fallback:
+  Adam in public tensor ops (`public_adam_`, torch.optim.Adam's single-tensor order).
+- `torch._foreach_lerp_`: one call for all of a network's tensors in the soft update. Fallback:
+  `Tensor.lerp_` per tensor (the same numbers).
+- `torch._C._set_deterministic_algorithms`: spares the import of torch._inductor that
+  `torch.use_deterministic_algorithms` does (seconds). Fallback: `torch.use_deterministic_algorithms`.
+- `torch.ops.mkldnn._linear_pointwise`: Linear + activation as one oneDNN call in KLPER's bf16
+  scoring pass. Fallback: None, and the pass runs unfused under autocast.
+- `hydra._internal...BasicLauncher` (its class path only): recognising Hydra's default launcher in
+  a multirun. Fallback: none needed; the comparison fails and the ensemble hint is not given.
+
+What each costs is measured by benchmarks/private_api_cost.py (benchmarks/README.md). Hydra's
+sweep expansion is klperbench's own over Hydra's public override parser (`sweep_jobs`, checked
+against Hydra's BasicSweeper by the test), and the patterns over Hydra's error text live in
+composition_errors.py, each tried against the text Hydra raises by tests/test_private_apis.py.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+import sys
+from collections import OrderedDict
+
+import torch
+
+BASIC_LAUNCHER = "hydra._internal.core_plugins.basic_launcher.BasicLauncher"  # Hydra's default launcher for -m
+
+
+def has_fused_adam() -> bool:
+    return hasattr(torch, "_fused_adam_") and hasattr(torch, "_foreach_add_")
+
+
+def fused_adam_(params, grads, exp_avgs, exp_avg_sqs, steps, *, lr, beta1, beta2, weight_decay, eps) -> None:
+    """One Adam step (steps already incremented) over these tensor lists: torch's fused kernel, or
+    `public_adam_` where this torch has none."""
+    if has_fused_adam():
+        torch._fused_adam_(
+            params, grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False, lr=lr, beta1=beta1, beta2=beta2,
+            weight_decay=weight_decay, eps=eps, maximize=False,
+        )  # fmt: skip
+        return
+    for p, g, m, v, t in zip(params, grads, exp_avgs, exp_avg_sqs, steps):
+        public_adam_(p, g, m, v, float(t), lr, beta1, beta2, eps, weight_decay)
+
+
+def increment_(steps: list[torch.Tensor]) -> None:
+    if hasattr(torch, "_foreach_add_"):
+        torch._foreach_add_(steps, 1)
+    else:
+        for t in steps:
+            t += 1
+
+
+def public_adam_(p, g, m, v, step: float, lr: float, beta1: float, beta2: float, eps: float, wd: float) -> None:
+    """Kingma & Ba's Algorithm 1 with L2 decay in public tensor ops, in torch.optim.Adam's
+    (single-tensor, non-fused) order: g <- g + wd theta; m, v updated; theta -= lr m_hat / (sqrt(v_hat) + eps)."""
+    if wd:
+        g = g.add(p, alpha=wd)
+    m.lerp_(g, 1 - beta1)
+    v.mul_(beta2).addcmul_(g, g.conj(), value=1 - beta2)
+    bias1, bias2 = 1 - beta1**step, 1 - beta2**step
+    denom = (v.sqrt() / math.sqrt(bias2)).add_(eps)
+    p.addcdiv_(m, denom, value=-lr / bias1)
+
+
+def lerp_(target: list[torch.Tensor], source: list[torch.Tensor], weight: float) -> None:
+    """target <- target + weight (source - target), tensor by tensor."""
+    if hasattr(torch, "_foreach_lerp_"):
+        torch._foreach_lerp_(target, source, weight)
+    else:
+        for t, s in zip(target, source):
+            t.lerp_(s, weight)
+
+
+DETERMINISTIC_SETTER = "_set_deterministic_algorithms"  # in torch._C
+
+
+def set_deterministic(mode: bool) -> None:
+    """torch.use_deterministic_algorithms(mode, warn_only=True) without its import of torch._inductor,
+    which loads all of torch._dynamo (seconds of every run's start; benchmarks/README.md) to set Inductor's
+    own flag. Nothing here compiles with Inductor; where something already imported it, its flag is
+    set as torch would."""
+    setter = getattr(torch._C, DETERMINISTIC_SETTER, None)
+    if setter is None:  # a torch without the private setter: the public call, import and all
+        torch.use_deterministic_algorithms(mode, warn_only=True)
+        return
+    setter(mode, warn_only=True)
+    if "torch._inductor.config" in sys.modules:
+        sys.modules["torch._inductor.config"].deterministic = mode
+
+
+@functools.cache
+def linear_pointwise():
+    """oneDNN's linear with a fused activation, torch.ops.mkldnn._linear_pointwise (the kernel
+    torch.compile emits for Linear + ReLU on CPUs; no autograd), or None where this torch lacks it or
+    this CPU's oneDNN has no bf16 kernels: without AVX-512 (an AVX2-only AMD EPYC, measured) it cannot
+    create the bf16 primitive at all, and the ranking pass runs unfused under autocast instead."""
+    try:
+        if not (torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()):
+            return None
+        return torch.ops.mkldnn._linear_pointwise
+    except (AttributeError, RuntimeError):
+        return None
+
+
+def sweep_jobs(overrides) -> list[list[str]]:
+    """The overrides of each job of a multirun, from Hydra's parsed overrides (public Override
+    methods only), in the order Hydra's basic sweeper makes them: each key once, in the order it was
+    first given, a later value of a key replacing an earlier one; the cartesian product over keys,
+    the last key varying fastest. A range or interval sweep is refused as Hydra refuses it."""
+    final: OrderedDict[str, list[str]] = OrderedDict()
+    for override in overrides:
+        key = override.get_key_element()
+        if not override.is_sweep_override():
+            final[key] = [f"{key}={override.get_value_element_as_str()}"]
+        elif override.is_discrete_sweep():
+            final[key] = [f"{key}={value}" for value in override.sweep_string_iterator()]
+        else:
+            from hydra.errors import HydraException
+
+            raise HydraException(f"BasicSweeper does not support sweep type : {override.value_type.name}")
+    return [list(job) for job in itertools.product(*final.values())]
