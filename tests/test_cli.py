@@ -319,6 +319,14 @@ PREFLIGHT = [
     (["buffer.action_units=percent"], "buffer.action_units='percent'; choose one of raw, normalized", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (["-m", "buffer=uniform,perr"], "sweep job 1 (buffer=perr): unknown buffer 'perr': did you mean buffer=per?", None),
+    # a swept group's key outside the sweep: Hydra sets it in the default buffer (klper) first
+    (
+        ["-m", "buffer=per,lap", "buffer.alpha=0.5"],
+        "under -m, buffer.alpha outside the sweep is set in the default buffer before the sweep picks each job's buffer: "
+        "write ++buffer.alpha=0.5 to set it in each job's buffer",
+        None,
+    ),
+    (["-m", "buffer=per,uniform", "++buffer.alpha=0.5"], "sweep job 1 (buffer=uniform): unknown key buffer.alpha:", "buffer has name, capacity"),
     # a preset, budget or reference that does not exist: while their groups were `optional` in
     # conf/config.yaml, Hydra skipped the missing option and the command trained the default run
     (

@@ -297,7 +297,10 @@ def _master(hydra, overrides: list[str], multirun: bool) -> tuple[DictConfig, bo
     that ignores sweeps; here that one is made only where the run-mode composition does not settle it
     (it failed, as a sweep without -m does, or its config asks for a multirun)."""
     if multirun:
-        return _compose(hydra, overrides, RunMode.MULTIRUN), True
+        try:
+            return _compose(hydra, overrides, RunMode.MULTIRUN), True
+        except ConfigError as e:
+            raise ConfigError(f"{e}{_swept_group_hint(str(e), overrides)}") from None
     try:
         run = _compose(hydra, overrides, RunMode.RUN)
         if str(run.hydra.mode) != "RunMode.MULTIRUN":
@@ -306,6 +309,22 @@ def _master(hydra, overrides: list[str], multirun: bool) -> tuple[DictConfig, bo
         if str(_compose(hydra, overrides, RunMode.MULTIRUN, validate_sweeps=False).hydra.mode) != "RunMode.MULTIRUN":
             raise
     return _compose(hydra, overrides, RunMode.MULTIRUN), True
+
+
+def _swept_group_hint(message: str, overrides: list[str]) -> str:
+    """Under -m Hydra applies a key outside the sweep to the default choice of its group before the sweep
+    picks each job's (`-m buffer=per,uniform buffer.alpha=0.5` sets the default klper's alpha): where
+    the unknown key is of a swept group, say so and give the '++' form, which sets it in each job's
+    choice (and is refused, per job, where that choice has no such key)."""
+    swept = {o.partition("=")[0] for o in overrides if "=" in o and "," in o.partition("=")[2] and "." not in o.partition("=")[0]}
+    for group in swept:
+        bad = next((o for o in overrides if o.startswith(f"{group}.") and message.startswith(f"unknown key {o.partition('=')[0]}:")), None)
+        if bad:
+            return (
+                f"; under -m, {bad.partition('=')[0]} outside the sweep is set in the default {group} before the sweep picks each "
+                f"job's {group}: write ++{bad} to set it in each job's {group}"
+            )
+    return ""
 
 
 def _compose(hydra, overrides: list[str], mode, validate_sweeps: bool = True) -> DictConfig:
