@@ -326,7 +326,11 @@ PREFLIGHT = [
         "write ++buffer.alpha=0.5 to set it in each job's buffer",
         None,
     ),
-    (["-m", "buffer=per,uniform", "++buffer.alpha=0.5"], "sweep job 1 (buffer=uniform): unknown key buffer.alpha:", "buffer has name, capacity"),
+    (
+        ["-m", "buffer=per,uniform", "++buffer.alpha=0.5"],
+        "sweep job 1 (buffer=uniform): unknown key buffer.alpha:",
+        "buffer has name, capacity",
+    ),
     # a preset, budget or reference that does not exist: while their groups were `optional` in
     # conf/config.yaml, Hydra skipped the missing option and the command trained the default run
     (

@@ -65,7 +65,7 @@ def rewrite_seed_ranges(argv: list[str]) -> list[str]:
 
 
 # Hydra's flags that take the next argument as their value (--info only when it names what to show).
-_FLAG_VALUE = {
+FLAG_VALUE = {
     "--cfg",
     "-c",
     "--package",
@@ -81,16 +81,21 @@ _FLAG_VALUE = {
 _INFO_FLAG, _INFO_CHOICES = {"--info", "-i"}, {"all", "config", "defaults", "defaults-tree", "plugins", "searchpath"}
 # Hydra's flags that take no value; with the two sets above, every flag Hydra's parser knows.
 _FLAG_ALONE = {"-m", "--multirun", "-h", "--help", "--hydra-help", "--version", "-r", "--run", "--resolve", "-sc", "--shell-completion"}
+# Flags after which Hydra prints or does something other than composing klperbench's jobs (a config
+# path or name of the user's own, a rerun): the preflight checks no job (cli/preflight.py).
+NOT_A_RUN = (
+    (FLAG_VALUE - {"--cfg", "-c", "--package", "-p"}) | _INFO_FLAG | (_FLAG_ALONE - {"-m", "--multirun", "-r", "--run", "--resolve"})
+)
 
 
 def check_flags(argv: list[str], keys: list[str]) -> None:
     """Every argument that starts with '-' is one of Hydra's flags; anything else gets one message
     before Hydra's argparse usage (which names no override): `--resume DIR` and `--seed=3` are the
     overrides resume=DIR and seed=3 written as options. `keys`: the top-level config keys."""
-    known = _FLAG_VALUE | _INFO_FLAG | _FLAG_ALONE
+    known = FLAG_VALUE | _INFO_FLAG | _FLAG_ALONE
     for i, arg in enumerate(argv):
         flag, eq, value = arg.partition("=")
-        if not arg.startswith("-") or flag in known or (i and argv[i - 1] in _FLAG_VALUE):
+        if not arg.startswith("-") or flag in known or (i and argv[i - 1] in FLAG_VALUE):
             continue
         key = flag.lstrip("-").replace("-", "_")
         if key in keys:
@@ -112,7 +117,7 @@ def flags_first(argv: list[str]) -> list[str]:
     flags, overrides, i = [], [], 0
     while i < len(argv):
         arg = argv[i]
-        takes = arg in _FLAG_VALUE or (arg in _INFO_FLAG and i + 1 < len(argv) and argv[i + 1] in _INFO_CHOICES)
+        takes = arg in FLAG_VALUE or (arg in _INFO_FLAG and i + 1 < len(argv) and argv[i + 1] in _INFO_CHOICES)
         if arg.startswith("-"):
             flags += argv[i : i + 2] if takes else [arg]
             i += 2 if takes else 1

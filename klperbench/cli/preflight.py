@@ -29,6 +29,7 @@ from klperbench import envs, member, private_apis, registry
 from klperbench.agents.base import Agent
 from klperbench.checks import check_numbers, check_precision, check_precision_names, check_schema
 from klperbench.cli.composition_errors import hydra_message, launcher_key_message
+from klperbench.cli.overrides import FLAG_VALUE, NOT_A_RUN
 from klperbench.config import klper_default
 from klperbench.envs import naming
 from klperbench.errors import CheckpointError, ConfigError
@@ -36,26 +37,6 @@ from klperbench.hardware import available_memory, resolve_device
 from klperbench.launch.executor import executor
 from klperbench.launch.grouping import groups, processes_at_once, replay_bytes
 from klperbench.run.rundir import finished_status, read_status
-
-# Flags after which Hydra prints or does something other than composing jobs: no preflight.
-_NOT_A_RUN = {
-    "--help",
-    "-h",
-    "--hydra-help",
-    "--info",
-    "-i",
-    "--shell-completion",
-    "-sc",
-    "--version",
-    "--config-path",
-    "-cp",
-    "--config-name",
-    "-cn",
-    "--config-dir",
-    "-cd",
-    "--experimental-rerun",
-}
-_TAKES_VALUE = {"--cfg", "-c", "--package", "-p", "--info", "-i"}
 
 
 def _overrides(argv: list[str]) -> tuple[list[str], bool] | None:
@@ -65,11 +46,11 @@ def _overrides(argv: list[str]) -> tuple[list[str], bool] | None:
         if skip:
             skip = False
             continue
-        if arg in _NOT_A_RUN:
+        if arg in NOT_A_RUN:
             return None
         if arg in ("-m", "--multirun"):
             multirun = True
-        elif arg in _TAKES_VALUE:
+        elif arg in FLAG_VALUE:  # --cfg job, --package PKG
             skip = True
         elif arg.startswith("-"):
             continue  # --resolve and other flags that take no value
