@@ -124,6 +124,16 @@ def test_tables_equal_independent_computations(sweep, tmp_path):
     welch = scipy_stats.ttest_ind(x.mean(1), y.mean(1), equal_var=False)  # each seed's mean normalised score
     assert row["difference"] == pytest.approx(x.mean() - y.mean()) and row["welch_p"] == pytest.approx(welch.pvalue)
     assert (row["difference_low"], row["difference_high"]) == pytest.approx(tuple(welch.confidence_interval(0.95)))
+    # its power, from the per-seed scores' pooled spread (the formula written out; seeds by counting up)
+    ex, ey = x.mean(1), y.mean(1)
+    s_pooled = np.sqrt(((ex.size - 1) * ex.var(ddof=1) + (ey.size - 1) * ey.var(ddof=1)) / (ex.size + ey.size - 2))
+
+    def mdd(n, m):
+        return (scipy_stats.t.ppf(0.975, n + m - 2) + scipy_stats.t.ppf(0.8, n + m - 2)) * s_pooled * np.sqrt(1 / n + 1 / m)
+
+    assert row["mdd"] == pytest.approx(mdd(3, 3))
+    assert row["seeds_10pct"] == next(n for n in range(2, 10**6) if mdd(n, n) <= 0.1 * abs(ey.mean()))
+    assert row["seeds_20pct"] == next(n for n in range(2, 10**6) if mdd(n, n) <= 0.2 * abs(ey.mean()))
     from klperbench.report.compare import holm
 
     assert [p["holm_p"] for p in report.improvement] == pytest.approx(holm([p["welch_p"] for p in report.improvement]))

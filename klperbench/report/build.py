@@ -351,7 +351,7 @@ def _aggregate(report: Report, reps: int, seed: int) -> None:
     for x, y in chosen:
         p, lo, hi = stats.probability_of_improvement_with_ci(matrices[x], matrices[y], reps=reps, seed=seed)
         ex, ey = matrices[x].mean(1), matrices[y].mean(1)  # per seed: the mean normalised score over the tasks
-        d, d_lo, d_hi = compare.welch_difference(ex, ey)
+        c = compare.comparison(ex, ey)  # the difference, its interval and its power, in mean normalised score
         report.improvement.append(
             {
                 "x": x,
@@ -360,10 +360,13 @@ def _aggregate(report: Report, reps: int, seed: int) -> None:
                 "ci_low": lo,
                 "ci_high": hi,
                 "tasks": len(agg_tasks),
-                "difference": d,
-                "difference_low": d_lo,
-                "difference_high": d_hi,
+                "difference": c["difference"],
+                "difference_low": c["ci_low"],
+                "difference_high": c["ci_high"],
                 "welch_p": compare.welch_p_value(ex, ey),
+                "mdd": c["mdd"],
+                "seeds_10pct": c["seeds_10pct"],
+                "seeds_20pct": c["seeds_20pct"],
             }
         )
     for row, adjusted in zip(report.improvement, compare.holm([r["welch_p"] for r in report.improvement])):
@@ -587,13 +590,15 @@ def _write_tables(report: Report, out: Path) -> None:
     if report.improvement:
         agg += [
             "",
-            "| X | Y | tasks | P(X > Y) [95% CI] | X - Y, mean normalised score [Welch 95% CI] | Welch p | Holm p |",
-            "|---|---|---|---|---|---|---|",
+            "| X | Y | tasks | P(X > Y) [95% CI] | X - Y, mean normalised score [Welch 95% CI] | Welch p | Holm p "
+            "| detectable at these seeds (80% power) | seeds per arm for 10% / 20% of Y |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for p in report.improvement:
             agg.append(
                 f"| {p['x']} | {p['y']} | {p['tasks']} | {p['p']:.3f} {_interval(p)} | {_fmt(p['difference'], 3)} "
-                f"[{_fmt(p['difference_low'], 3)}, {_fmt(p['difference_high'], 3)}] | {_fmt(p['welch_p'], 4)} | {_fmt(p['holm_p'], 4)} |"
+                f"[{_fmt(p['difference_low'], 3)}, {_fmt(p['difference_high'], 3)}] | {_fmt(p['welch_p'], 4)} | {_fmt(p['holm_p'], 4)} "
+                f"| {_fmt(p['mdd'], 3)} | {_seeds(p['seeds_10pct'])} / {_seeds(p['seeds_20pct'])} |"
             )
     (out / "aggregate.md").write_text("\n".join(agg) + "\n")
     with open(out / "aggregate.csv", "w", newline="") as f:
@@ -690,7 +695,10 @@ NORMALISATION = (
     "P(X > Y): probability that a run of X beats a run of Y on the same task (Mann-Whitney), averaged over tasks. "
     "An IQM over fewer than 4 scores trims nothing and is the mean; the last column says so, and what the interval covers. "
     "X - Y: the difference of each seed's mean normalised score over the tasks, with Welch's interval and "
-    "p-value; Holm p: adjusted over this table's comparisons (familywise 5% where below 0.05)."
+    "p-value; Holm p: adjusted over this table's comparisons (familywise 5% where below 0.05). "
+    "Detectable: the difference a two-sided 5% t-test finds with 80% power at these seeds, from the pooled "
+    "spread of the per-seed scores (normal errors, that spread taken as known); seeds per arm for a "
+    "difference of 10% and 20% of Y's mean normalised score, on the same assumptions."
 )
 
 
