@@ -8,16 +8,19 @@ The optimizer steps, the soft updates and the members' generator draws stay eage
 (torch.compiler.disable: the fused Adam kernel mutates its inputs in place, which Inductor refuses,
 and the draws must be each member's own generator's), so Dynamo compiles the forward passes and
 losses between them, and AOTAutograd their backward. Printed: the compile time (the first four
-updates, both branches of the delayed actor update included), then the two update times (median of
-`--repeats` rounds of 10, the arms alternated), and their ratio. One thread, fp32. The CPU is printed
-first.
+updates, both branches of the delayed actor update included) with Inductor's on-disk cache empty
+(a fresh TORCHINDUCTOR_CACHE_DIR) and again with it filled (what a second run on the same machine
+pays), then the two update times (median of `--repeats` rounds of 10, the arms alternated), and
+their ratio. One thread, fp32. The CPU is printed first.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -50,21 +53,25 @@ def main() -> None:
     from machine import cpu_model
     from update_peak import batch, median_ms, stack_of
 
+    os.environ["TORCHINDUCTOR_CACHE_DIR"] = tempfile.mkdtemp(prefix="compile_update_")  # cold: nothing compiled before
     keep_eager()
     mode = None if args.mode == "default" else args.mode
     print(f"CPU: {cpu_model()}; torch {torch.__version__}; one thread; fp32; mode {args.mode}; {args.repeats} rounds, medians")
-    print("| agent | K | compile s (first 4 updates) | eager ms | compiled ms | compiled / eager time |")
-    print("|---|---|---|---|---|---|")
+    print("| agent | K | compile s, cold cache | compile s, warm cache | eager ms | compiled ms | compiled / eager time |")
+    print("|---|---|---|---|---|---|---|")
     for name in args.agents:
         for k in args.members:
             cls, eager_stack, b = stack_of(name, k, "fp32")
             _, compiled_stack, _ = stack_of(name, k, "fp32")
             data = batch(k, b)
-            compiled = torch.compile(cls.update_stack.__func__, mode=mode)
-            t = time.perf_counter()
-            for _ in range(4):
-                compiled(cls, compiled_stack, data, None)
-            compile_s = time.perf_counter() - t
+            compile_s = []
+            for _ in ("cold", "warm"):  # the second after Dynamo forgets its graphs: Inductor's disk cache serves it
+                torch._dynamo.reset()
+                compiled = torch.compile(cls.update_stack.__func__, mode=mode)
+                t = time.perf_counter()
+                for _ in range(4):
+                    compiled(cls, compiled_stack, data, None)
+                compile_s.append(time.perf_counter() - t)
             eager_arm = lambda cls=cls, st=eager_stack, data=data: cls.update_stack(st, data, None)  # noqa: E731
             compiled_arm = lambda cls=cls, st=compiled_stack, data=data, f=compiled: f(cls, st, data, None)  # noqa: E731
             eager_ms, compiled_ms = [], []
@@ -72,8 +79,7 @@ def main() -> None:
                 eager_ms += median_ms(eager_arm, 1, 10)
                 compiled_ms += median_ms(compiled_arm, 1, 10)
             e, c = statistics.median(eager_ms), statistics.median(compiled_ms)
-            print(f"| {name} | {k} | {compile_s:.1f} | {e:.2f} | {c:.2f} | {c / e:.2f} |", flush=True)
-            torch._dynamo.reset()
+            print(f"| {name} | {k} | {compile_s[0]:.1f} | {compile_s[1]:.1f} | {e:.2f} | {c:.2f} | {c / e:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

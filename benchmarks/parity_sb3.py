@@ -78,12 +78,11 @@ def final_return(run_dir: Path, last: int) -> float:
 
 
 def sb3_run(args, seed: int, out: Path) -> float:
-    """One SB3 TD3 or DDPG run, written as a klperbench-shaped run directory; returns its final return."""
+    """One SB3 TD3, DDPG or SAC run, written as a klperbench-shaped run directory; returns its final return."""
     import torch
     from omegaconf import OmegaConf
-    from stable_baselines3 import DDPG, SAC, TD3
+    from sb3_agents import check_ddpg_rates, sb3_model
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.noise import NormalActionNoise
 
     from klperbench.cli.compose import compose
     from klperbench.envs import make_env
@@ -119,72 +118,7 @@ def sb3_run(args, seed: int, out: Path) -> float:
     s_env = derived_seeds(seed, 5)[0]
     env, eval_env = make_env(cfg.env, seed=s_env % 2**31), make_env(cfg.env, seed=(s_env + 1) % 2**31)
     eval_seed = (s_env + 1) % 2**31
-    scale = (env.action_space.high - env.action_space.low) / 2
-    # SB3 adds action noise in its normalised action space [-1, 1] (OffPolicyAlgorithm._sample_action), so
-    # sigma 0.1 there is klperbench's 0.1 x the action scale in the env's units.
-    noise = NormalActionNoise(np.zeros_like(scale), 0.1 * np.ones_like(scale))
-    if args.agent == "sac":
-        model = SAC(
-            "MlpPolicy",
-            env,
-            learning_rate=3e-4,
-            buffer_size=1_000_000,
-            learning_starts=args.start,
-            batch_size=256,
-            tau=0.005,
-            gamma=0.99,
-            train_freq=1,
-            gradient_steps=1,
-            ent_coef="auto",
-            target_entropy="auto",
-            policy_kwargs={"net_arch": [256, 256]},
-            seed=seed,
-            device="cpu",
-            verbose=0,
-        )
-    elif args.agent == "td3":
-        model = TD3(
-            "MlpPolicy",
-            env,
-            learning_rate=1e-3,
-            buffer_size=1_000_000,
-            learning_starts=args.start,
-            batch_size=256,
-            tau=0.005,
-            gamma=0.99,
-            train_freq=1,
-            gradient_steps=1,
-            policy_delay=2,
-            target_policy_noise=0.2,
-            target_noise_clip=0.5,
-            action_noise=noise,
-            policy_kwargs={"net_arch": [256, 256]},
-            seed=seed,
-            device="cpu",
-            verbose=0,
-        )
-    else:
-        model = DDPG(
-            "MlpPolicy",
-            env,
-            learning_rate=1e-4,
-            buffer_size=1_000_000,
-            learning_starts=args.start,
-            batch_size=64,
-            tau=0.005,
-            gamma=0.99,
-            train_freq=1,
-            gradient_steps=1,
-            action_noise=noise,
-            policy_kwargs={"net_arch": [400, 300]},
-            seed=seed,
-            device="cpu",
-            verbose=0,
-        )
-        for optimizer, lr in ((model.actor.optimizer, 1e-4), (model.critic.optimizer, 3e-4)):
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-        model._update_learning_rate = lambda optimizers: None  # keep the two rates (SB3 would set both to one)
+    model = sb3_model(args.agent, env, args.start, 1_000_000, seed)  # the settings in the module doc, as sb3_agents gives them
     table = EvalTable(run_dir / "eval.csv")
 
     class Actor:  # klperbench's evaluate() calls agent.act(obs tensor) -> action tensor
@@ -205,9 +139,8 @@ def sb3_run(args, seed: int, out: Path) -> float:
 
     evaluate_at(0)
     model.learn(total_timesteps=args.steps, callback=Every())
-    if args.agent == "ddpg":  # the two learning rates held through training
-        assert {g["lr"] for g in model.actor.optimizer.param_groups} == {1e-4}, model.actor.optimizer
-        assert {g["lr"] for g in model.critic.optimizer.param_groups} == {3e-4}, model.critic.optimizer
+    if args.agent == "ddpg":
+        check_ddpg_rates(model)
     final = list(np.genfromtxt(run_dir / "eval.csv", delimiter=",", names=True)["return_mean"])[-1]
     (run_dir / "status.json").write_text(json.dumps({"status": "finished", "final_eval_return": float(final)}))
     return final_return(run_dir, args.last)

@@ -8,89 +8,31 @@ SB3, ...), the median reported:
     klperbench   klperbench's Trainer, agent=sac, buffer=uniform (and buffer=klper, N=8), fp32
     sb3          stable-baselines3's SAC: 256-256, Adam 3e-4, batch 256, tau 0.005, ent_coef="auto"
 The figure for every arm is the whole training phase: `--steps` env steps (one update each) after
-`--start` random ones, over the wall time from the first update to the last. klperbench's is the sum
-of its recorded flush intervals inside that phase (perf/steps_per_second, flushes every 500 steps, so
-the flushes' own writing is included); SB3's is a clock read in its callback at the phase's first
-and last step. The CPU model is printed first.
+`--start` random ones, over the wall time from the first update to the last. klperbench's is its
+recorded 500-step flush windows that tile that phase, the final evaluation outside them
+(`timing.training_rate`); SB3's is a clock read in its callback at the phase's first and last step
+(`sb3_agents.training_rate`). The CPU model is printed first.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
-import sys
-import tempfile
-import time
-from pathlib import Path
 
 import torch
-
-FLUSH = 500
+from sb3_agents import sb3_model
+from sb3_agents import training_rate as sb3_training_rate
+from timing import FLUSH, training_rate
 
 
 def klperbench_sac(env_name: str, strategy: str, steps: int, start: int, seed: int, threads: int) -> float:
-    from klperbench.cli.compose import compose
-    from klperbench.recording.read import read_recording
-    from klperbench.run.train import Trainer
-
-    overrides = [
-        f"env={env_name}",
-        "agent=sac",
-        f"buffer={strategy}",
-        f"train.total_steps={start + steps}",
-        f"train.start_steps={start}",
-        f"train.eval_every={start + steps}",
-        "train.eval_episodes=1",
-        f"log.flush_every={FLUSH}",
-        "log.progress=none",
-        f"seed={seed}",
-        f"threads={threads}",
-    ]
-    deterministic, fill = torch.are_deterministic_algorithms_enabled(), torch.utils.deterministic.fill_uninitialized_memory
-    try:
-        with tempfile.TemporaryDirectory() as d:
-            result = Trainer(compose(overrides), d).run()
-            at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
-    finally:  # the Trainer turns torch's deterministic mode on; the SB3 arm runs as it ships
-        torch.use_deterministic_algorithms(deterministic)
-        torch.utils.deterministic.fill_uninitialized_memory = fill
-    inside = (at > start) & (at <= start + steps)  # the flush intervals that end inside the training phase
-    return float(inside.sum() * FLUSH / (FLUSH / sps[inside]).sum())
+    return training_rate([f"env={env_name}", "agent=sac", f"buffer={strategy}", f"seed={seed}", f"threads={threads}"], start, steps)
 
 
 def sb3_sac(env_id: str, steps: int, start: int, seed: int) -> float:
     import gymnasium as gym
-    from stable_baselines3 import SAC
-    from stable_baselines3.common.callbacks import BaseCallback
 
-    env = gym.make(env_id)
-    model = SAC(
-        "MlpPolicy",
-        env,
-        learning_rate=3e-4,
-        buffer_size=start + steps,
-        learning_starts=start,
-        batch_size=256,
-        tau=0.005,
-        gamma=0.99,
-        train_freq=1,
-        gradient_steps=1,
-        ent_coef="auto",
-        policy_kwargs={"net_arch": [256, 256]},
-        seed=seed,
-        device="cpu",
-        verbose=0,
-    )
-    marks = {}
-
-    class Clock(BaseCallback):
-        def _on_step(self) -> bool:
-            if self.num_timesteps in (start, start + steps):
-                marks[self.num_timesteps] = time.perf_counter()
-            return True
-
-    model.learn(total_timesteps=start + steps, callback=Clock())
-    return steps / (marks[start + steps] - marks[start])
+    return sb3_training_rate(sb3_model("sac", gym.make(env_id), start, start + steps, seed), start, steps)
 
 
 def main() -> None:
@@ -103,7 +45,6 @@ def main() -> None:
     args = p.parse_args()
     if args.start % FLUSH or args.steps % FLUSH or args.steps < FLUSH:
         p.error(f"--start and --steps must be multiples of {FLUSH} (klperbench's flush interval here), --steps at least {FLUSH}")
-    sys.path.insert(0, str(Path(__file__).parent))
     from configs import checked_compose
     from machine import cpu_model
 

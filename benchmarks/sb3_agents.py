@@ -1,0 +1,81 @@
+"""stable-baselines3's TD3, DDPG and SAC with klperbench's settings, for the benchmarks that compare with them.
+
+    model = sb3_model("td3", env, start=25_000, buffer_size=1_000_000, seed=0)
+    rate = training_rate(model, start, steps)      # env steps/s over the training phase alone
+
+The settings are klperbench's defaults for each agent (agents/td3.py, ddpg.py, sac.py):
+    td3   256-256, Adam 1e-3, batch 256, tau 0.005, gamma 0.99, policy delay 2, target smoothing
+          0.2 / clip 0.5, exploration N(0, 0.1^2) in SB3's normalised action space [-1, 1]
+          (OffPolicyAlgorithm._sample_action adds it there, so it is klperbench's 0.1 x the action
+          scale in the env's units)
+    ddpg  the KLPER paper's: 400-300, Adam actor 1e-4 / critic 3e-4 (SB3 has one learning rate for
+          both: its schedule is switched off and each optimizer set), batch 64, tau 0.005, the same noise
+    sac   256-256, Adam 3e-4 for actor, critics and temperature, batch 256, tau 0.005, gamma 0.99, the
+          temperature learned towards the target entropy -|A| (ent_coef="auto")
+All: one update per env step after `start` uniform-random steps, on the CPU.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+COMMON = {"tau": 0.005, "gamma": 0.99, "train_freq": 1, "gradient_steps": 1, "device": "cpu", "verbose": 0}
+DDPG_LEARNING_RATES = (1e-4, 3e-4)  # actor, critic
+
+
+def sb3_model(agent: str, env, start: int, buffer_size: int, seed: int):
+    """An SB3 `agent` ("td3", "ddpg" or "sac") on `env` with the settings above."""
+    from stable_baselines3 import DDPG, SAC, TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    dims = env.action_space.shape
+    noise = NormalActionNoise(np.zeros(dims), 0.1 * np.ones(dims))  # SB3's normalised units
+    run = {"learning_starts": start, "buffer_size": buffer_size, "seed": seed, **COMMON}
+    if agent == "td3":
+        kwargs = {"learning_rate": 1e-3, "batch_size": 256, "policy_delay": 2, "target_policy_noise": 0.2, "target_noise_clip": 0.5}
+        return TD3("MlpPolicy", env, action_noise=noise, policy_kwargs={"net_arch": [256, 256]}, **kwargs, **run)
+    if agent == "sac":
+        kwargs = {"learning_rate": 3e-4, "batch_size": 256, "ent_coef": "auto", "target_entropy": "auto"}
+        return SAC("MlpPolicy", env, policy_kwargs={"net_arch": [256, 256]}, **kwargs, **run)
+    if agent == "ddpg":
+        model = DDPG(
+            "MlpPolicy",
+            env,
+            learning_rate=DDPG_LEARNING_RATES[0],
+            batch_size=64,
+            action_noise=noise,
+            policy_kwargs={"net_arch": [400, 300]},
+            **run,
+        )
+        for optimizer, lr in zip((model.actor.optimizer, model.critic.optimizer), DDPG_LEARNING_RATES):
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+        model._update_learning_rate = lambda optimizers: None  # keep the two rates (SB3 would set both to one)
+        return model
+    raise ValueError(f"no SB3 settings for agent {agent!r}: td3, ddpg or sac")
+
+
+def check_ddpg_rates(model) -> None:
+    """The two learning rates held through training (SB3's schedule would have set both to one)."""
+    for optimizer, lr in zip((model.actor.optimizer, model.critic.optimizer), DDPG_LEARNING_RATES):
+        assert {g["lr"] for g in optimizer.param_groups} == {lr}, optimizer
+
+
+def training_rate(model, start: int, steps: int) -> float:
+    """Train `model` for start + steps env steps; its env steps/s over the training phase alone, from
+    the clock read at its first update's step to the one at its last (steps - 1 steps between them),
+    as klperbench's arms are timed."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    marks = {}
+
+    class Clock(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps in (start + 1, start + steps):
+                marks[self.num_timesteps] = time.perf_counter()
+            return True
+
+    model.learn(total_timesteps=start + steps, callback=Clock())
+    return (steps - 1) / (marks[start + steps] - marks[start + 1])

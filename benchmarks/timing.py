@@ -1,0 +1,47 @@
+"""klperbench's training phase timed as every benchmark arm is: one whole run, its rate read from its recording.
+
+    rate = training_rate(["env=hopper", "buffer=uniform", "seed=0"], start=1000, steps=3000)
+
+The run is klperbench's Trainer on the given overrides, with `start` random steps, then `steps`
+training steps and 500 more, whose last step evaluates: so the final evaluation falls outside the
+timed phase, as it does for the SB3 and minimal-loop arms. The rate is over the whole training phase
+(start, start + steps]: the recorded 500-step flush windows that tile it (their own writing included),
+durations summed, i.e. their rates' harmonic mean. torch's deterministic settings, which the Trainer
+turns on, are restored afterwards, so arms run after it (SB3's, a minimal loop) run as they ship.
+"""
+
+from __future__ import annotations
+
+import tempfile
+
+import numpy as np
+import torch
+
+FLUSH = 500  # env steps per flush window
+
+
+def training_rate(overrides: list[str], start: int, steps: int) -> float:
+    """Training-phase env steps per second of one klperbench run (see the module doc)."""
+    from klperbench.cli.compose import compose
+    from klperbench.recording.read import read_recording
+    from klperbench.run.train import Trainer
+
+    timed = [
+        *overrides,
+        f"train.total_steps={start + steps + FLUSH}",
+        f"train.start_steps={start}",
+        f"train.eval_every={start + steps + FLUSH}",
+        "train.eval_episodes=1",
+        f"log.flush_every={FLUSH}",
+        "log.progress=none",
+    ]
+    deterministic, fill = torch.are_deterministic_algorithms_enabled(), torch.utils.deterministic.fill_uninitialized_memory
+    try:
+        with tempfile.TemporaryDirectory() as d:
+            result = Trainer(compose(timed), d).run()
+            at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
+    finally:
+        torch.use_deterministic_algorithms(deterministic)
+        torch.utils.deterministic.fill_uninitialized_memory = fill
+    window = (at > start) & (at <= start + steps)
+    return float(window.sum() / np.sum(1.0 / sps[window]))
