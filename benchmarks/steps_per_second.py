@@ -15,39 +15,16 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import tempfile
 import time
 
 import numpy as np
 import torch
+from timing import training_rate
 
 
 def training_throughput(strategy: str, steps: int, start: int, threads: int, seed: int) -> float:
-    from klperbench.cli.compose import compose
-    from klperbench.recording.read import read_recording
-    from klperbench.run.train import Trainer
-
-    overrides = [  # 500 steps past the window: the last step evaluates, outside it
-        "env=hopper",
-        f"buffer={strategy}",
-        f"train.total_steps={start + steps + 500}",
-        f"train.start_steps={start}",
-        f"train.eval_every={start + steps + 500}",
-        "train.eval_episodes=1",
-        "log.flush_every=500",
-        "log.progress=none",
-        f"threads={threads}",
-        f"seed={seed}",
-    ]
-    if strategy == "klper":
-        overrides.append("buffer.n_candidates=8")
-    with tempfile.TemporaryDirectory() as d:
-        result = Trainer(compose(overrides), d).run()
-        steps_at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
-    # the whole training phase: the 500-step flush windows that tile (start, start + steps], their
-    # durations (500 / recorded rate) summed, so the rate is their harmonic mean
-    window = (steps_at > start) & (steps_at <= start + steps)
-    return float(window.sum() / np.sum(1.0 / sps[window]))
+    extra = ["buffer.n_candidates=8"] if strategy == "klper" else []
+    return training_rate(["env=hopper", f"buffer={strategy}", f"threads={threads}", f"seed={seed}", *extra], start, steps)
 
 
 def sumtree_benchmark(capacity: int = 1_000_000, batch: int = 256, seconds: float = 2.0) -> tuple[float, float]:
