@@ -25,13 +25,13 @@ from __future__ import annotations
 import argparse
 import copy
 import statistics
-import sys
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
+from sb3_agents import sb3_model
+from sb3_agents import training_rate as sb3_training_rate
+from timing import training_rate
 
 
 def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
@@ -96,77 +96,14 @@ def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
 def klperbench_run(
     env_name: str, strategy: str, steps: int, start: int, seed: int, precision: str = "fp32", extra: tuple = (), threads: int = 1
 ) -> float:
-    from klperbench.cli.compose import compose
-    from klperbench.recording.read import read_recording
-    from klperbench.run.train import Trainer
-
-    # 500 steps past the window: the run's last step evaluates, which the other arms' windows do not hold
-    overrides = [
-        f"env={env_name}",
-        f"buffer={strategy}",
-        f"train.total_steps={start + steps + 500}",
-        f"train.start_steps={start}",
-        f"train.eval_every={start + steps + 500}",
-        "train.eval_episodes=1",
-        "log.flush_every=500",
-        "log.progress=none",
-        f"seed={seed}",
-        f"precision={precision}",
-        f"threads={threads}",
-        *extra,
-    ]  # the Trainer sets torch's threads
-    deterministic, fill = torch.are_deterministic_algorithms_enabled(), torch.utils.deterministic.fill_uninitialized_memory
-    try:
-        with tempfile.TemporaryDirectory() as d:
-            result = Trainer(compose(overrides), d).run()
-            at, sps = read_recording(result.recording).scalars["perf/steps_per_second"]
-    finally:  # the Trainer turns torch's deterministic mode on (`deterministic`); the arms after it run as they ship
-        torch.use_deterministic_algorithms(deterministic)
-        torch.utils.deterministic.fill_uninitialized_memory = fill
-    # the whole training phase, as the other arms are timed: every flush window in (start, start + steps]
-    # (500 steps each, its recorded rate 500 / seconds), so the rate is the windows' harmonic mean
-    window = (at > start) & (at <= start + steps)
-    return float(window.sum() / np.sum(1.0 / sps[window]))
+    overrides = [f"env={env_name}", f"buffer={strategy}", f"seed={seed}", f"precision={precision}", f"threads={threads}", *extra]
+    return training_rate(overrides, start, steps)  # the Trainer sets torch's threads
 
 
 def sb3(env_id: str, steps: int, start: int, seed: int) -> float:
     import gymnasium as gym
-    from stable_baselines3 import TD3
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.noise import NormalActionNoise
 
-    env = gym.make(env_id)
-    scale = env.action_space.high
-    model = TD3(
-        "MlpPolicy",
-        env,
-        learning_rate=1e-3,
-        buffer_size=start + steps,
-        learning_starts=start,
-        batch_size=256,
-        tau=0.005,
-        gamma=0.99,
-        train_freq=1,
-        gradient_steps=1,
-        policy_delay=2,
-        target_policy_noise=0.2,
-        target_noise_clip=0.5,
-        action_noise=NormalActionNoise(np.zeros_like(scale), 0.1 * np.ones_like(scale)),  # SB3's normalised units
-        policy_kwargs={"net_arch": [256, 256]},
-        seed=seed,
-        device="cpu",
-        verbose=0,
-    )
-    marks = {}
-
-    class Clock(BaseCallback):
-        def _on_step(self) -> bool:
-            if self.num_timesteps in (start + 1, start + steps):
-                marks[self.num_timesteps] = time.perf_counter()
-            return True
-
-    model.learn(total_timesteps=start + steps, callback=Clock())
-    return (steps - 1) / (marks[start + steps] - marks[start + 1])
+    return sb3_training_rate(sb3_model("td3", gym.make(env_id), start, start + steps, seed), start, steps)
 
 
 def arm_name(strategy: str, precision: str) -> str:
@@ -193,7 +130,6 @@ def main() -> None:
             f"--start and --steps must be multiples of 500 (klperbench's flush windows tile the training phase), "
             f"got {args.start} and {args.steps}"
         )
-    sys.path.insert(0, str(Path(__file__).parent))
     from configs import checked_compose
     from machine import cpu_model
 

@@ -232,3 +232,6 @@ def test_candidate_ages_and_warmup_fractions_against_the_insertion_steps():
     assert info["klper/warmup/selected"].item() == pytest.approx(warm[chosen])
     assert info["klper/warmup/median"].item() == pytest.approx(np.median(warm))
     assert true_median(torch.tensor([1.0, 2.0, 3.0, 10.0])).item() == 2.5  # torch.median: 2.0
+    assert true_median(torch.tensor([3.0, 1.0, 2.0])).item() == 2.0
+    rows = torch.tensor(np.random.default_rng(4).normal(size=(5, 8)))
+    assert true_median(rows).numpy() == pytest.approx(np.median(rows.numpy(), axis=1), abs=0)  # per row, as numpy

@@ -65,6 +65,8 @@ def floored_logdet(cov: torch.Tensor, sync_free: bool = False) -> torch.Tensor:
     which the metric buffer reports as a divergence at its step.
     """
     if not sync_free:  # eigvalsh raises on a NaN (a diverged actor's A_dot): such a batch gets NaN instead
+        if bool(torch.isfinite(cov).all()):  # the usual case, in one check (on the CPU a read costs no wait)
+            return torch.linalg.eigvalsh(cov).clamp_min(EIGENVALUE_FLOOR).log().sum(-1)
         finite = torch.isfinite(cov).all(-1).all(-1)
         safe = torch.where(finite[..., None, None], cov, torch.eye(cov.shape[-1], dtype=cov.dtype))
         logdet = torch.linalg.eigvalsh(safe).clamp_min(EIGENVALUE_FLOOR).log().sum(-1)

@@ -164,9 +164,12 @@ class KLPER(Strategy):
 
 
 def true_median(x: torch.Tensor) -> torch.Tensor:
-    """The median of a 1-D tensor, the mean of the two middle values for even n (torch.median returns
-    the lower one: the 4th of 8 candidates, which would alone put a random pick above it)."""
-    return torch.quantile(x.double(), 0.5).to(x.dtype)
+    """The median over the last axis, the mean of the two middle values for even n (torch.median returns
+    the lower one: the 4th of 8 candidates, which would alone put a random pick above it). One sort of
+    the N values: torch.quantile did the same in about ten times the time, 3 calls of it a third of
+    KLPER's choosing (benchmarks/README.md)."""
+    v, n = x.double().sort(dim=-1).values, x.shape[-1]
+    return ((v[..., (n - 1) // 2] + v[..., n // 2]) / 2).to(x.dtype)
 
 
 def candidate_ages(storage, idx: torch.Tensor, chosen: torch.Tensor, ctx: SampleContext) -> dict[str, torch.Tensor]:
@@ -176,11 +179,12 @@ def candidate_ages(storage, idx: torch.Tensor, chosen: torch.Tensor, ctx: Sample
     ages = storage.ages(idx).double()  # the row stored at env step s has age ctx.step - s
     warm = (ctx.step - ages < ctx.warmup_steps).double()
     age, warmup = ages.mean(1), warm.mean(1)
+    age_median, warmup_median = true_median(torch.stack([age, warmup]))
     return {
         "klper/age/selected": age[chosen],
-        "klper/age/median": true_median(age),
+        "klper/age/median": age_median,
         "klper/warmup/selected": warmup[chosen],
-        "klper/warmup/median": true_median(warmup),
+        "klper/warmup/median": warmup_median,
     }
 
 
