@@ -24,6 +24,23 @@ TINY = [
 ]
 
 
+def fp64_base(total_steps: int, seed: int, *extra: str) -> list[str]:
+    """A short float64 InvertedPendulum run (300 random steps, evaluations every 300): the config of the
+    tests that compare an ensemble member with its solo run, to which only rounding could make a difference."""
+    return [
+        "env=inverted_pendulum",
+        f"train.total_steps={total_steps}",
+        "train.start_steps=300",
+        "train.eval_every=300",
+        "train.eval_episodes=2",
+        "agent.batch_size=64",
+        "log.progress=none",
+        "precision=fp64",
+        f"seed={seed}",
+        *extra,
+    ]
+
+
 def klperbench_cli(args, cwd, env=None, timeout=600):
     """Run the console script as a user would type it; returns the CompletedProcess."""
     exe = Path(sys.executable).with_name("klperbench")

@@ -5,6 +5,7 @@ newest row, PAL's expected gradient equal to LAP's, and a strategy's broken loss
 import numpy as np
 import pytest
 import torch
+from conftest import fp64_base
 from omegaconf import OmegaConf
 from scipy import stats
 
@@ -171,17 +172,7 @@ def test_fp64_ensemble_of_the_baselines_reproduces_their_solo_runs(compose, tmp_
 
     steps = 600
     strategies = [["buffer=lap"], ["buffer=pal"], ["buffer=laber"], ["buffer=ere", "buffer.c_min=100", "buffer.cycle=50"], ["buffer=cer"]]
-    base = [
-        "env=inverted_pendulum",
-        f"train.total_steps={steps}",
-        "train.start_steps=300",
-        "train.eval_every=300",
-        "train.eval_episodes=2",
-        "agent.batch_size=64",
-        "log.progress=none",
-        "precision=fp64",
-        "seed=3",
-    ]
+    base = fp64_base(steps, 3)
     solo = [Trainer(compose([*base, *s]), tmp_path / f"solo{i}").run() for i, s in enumerate(strategies)]
     group = Trainer.group([(compose([*base, *s]), tmp_path / f"member{i}") for i, s in enumerate(strategies)]).run_all()
     for s, alone, member in zip(strategies, solo, group):
@@ -196,18 +187,7 @@ def test_fp64_ensemble_of_the_loss_and_scoring_baselines_under_ddpg_and_sac(comp
     batch (DDPG's Q, SAC's soft target). Each member in float64 equals its solo run."""
     from klperbench.run.train import Trainer
 
-    base = [
-        "env=inverted_pendulum",
-        "train.total_steps=600",
-        "train.start_steps=300",
-        "train.eval_every=300",
-        "train.eval_episodes=2",
-        "agent.batch_size=64",
-        "log.progress=none",
-        "precision=fp64",
-        "seed=4",
-        f"agent={agent}",
-    ]
+    base = fp64_base(600, 4, f"agent={agent}")
     solo = [Trainer(compose([*base, f"buffer={s}"]), tmp_path / f"solo_{s}").run() for s in strategies]
     group = Trainer.group([(compose([*base, f"buffer={s}"]), tmp_path / f"member_{s}") for s in strategies]).run_all()
     for s, alone, member in zip(strategies, solo, group):

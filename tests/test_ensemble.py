@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import TINY, klperbench_cli
+from conftest import TINY, fp64_base, klperbench_cli
 
 
 def recorded_series(run_dir) -> dict:
@@ -64,18 +64,7 @@ def test_fp64_ensemble_reproduces_the_solo_runs(compose, tmp_path, agent):
     the evaluation returns of their solo runs (every random stream is the member's own)."""
     from klperbench.run.train import Trainer
 
-    base = [
-        "env=inverted_pendulum",
-        "train.total_steps=900",
-        "train.start_steps=300",
-        "train.eval_every=300",
-        "train.eval_episodes=2",
-        "agent.batch_size=64",
-        "log.progress=none",
-        "precision=fp64",
-        "seed=2",
-        f"agent={agent}",
-    ]
+    base = fp64_base(900, 2, f"agent={agent}")
     strategies = ["buffer=uniform", "buffer=per", "buffer=klper"]
     solo = [Trainer(compose([*base, s]), tmp_path / f"solo{i}").run() for i, s in enumerate(strategies)]
     group = Trainer.group([(compose([*base, s]), tmp_path / f"member{i}") for i, s in enumerate(strategies)]).run_all()
