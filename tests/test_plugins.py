@@ -55,14 +55,24 @@ def test_example_plugin_trains_through_the_command_line(plugin_site, tmp_path):
     help_text = klperbench_cli(["--help"], cwd=tmp_path, env=env).stdout
     assert "recent" in help_text and "klperbench-recent 0.1.0" in help_text
     r = klperbench_cli(["-m", "buffer=recent,uniform", "buffer.window=100", *TINY, "train.total_steps=400"], cwd=tmp_path, env=env)
-    # buffer.window does not exist for uniform: the sweep must say so, naming the key, the strategy that has it
-    # and what uniform has
+    # Hydra sets a key outside the sweep in the default buffer (klper) before the sweep picks each job's:
+    # the line names the key, the strategy that has it, and the '++' form that sets it in each job's buffer
     # (the words of the arguments alone would not do: "window" is in them)
     last = r.stderr.strip().splitlines()[-1]
     assert r.returncode == 2 and last == (
         "klperbench: error: unknown key buffer.window: did you mean buffer=recent (it has window)? "
-        "buffer has name, capacity, n_candidates, sigma, select, reference, action_units"
+        "buffer has name, capacity, n_candidates, sigma, select, reference, action_units; under -m, buffer.window outside "
+        "the sweep is set in the default buffer before the sweep picks each job's buffer: write ++buffer.window=100 to set "
+        "it in each job's buffer"
     ), r.stderr[-2000:]
+    # in that form, the job whose strategy has no window is refused, naming it and what uniform has
+    r = klperbench_cli(["-m", "buffer=recent,uniform", "++buffer.window=100", *TINY, "train.total_steps=400"], cwd=tmp_path, env=env)
+    last = r.stderr.strip().splitlines()[-1]
+    assert r.returncode == 2 and last.startswith(
+        "klperbench: error: sweep job 1 (buffer=uniform): unknown key buffer.window: did you mean buffer=recent (it has window)? "
+        "buffer has name, capacity"
+    ), r.stderr[-2000:]
+    assert "n_candidates" not in last, last  # uniform's keys, not klper's
     assert not (tmp_path / "outputs").exists()  # refused before anything was written
     r = klperbench_cli(["-m", "buffer=recent", "buffer.window=100,250", *TINY, "train.total_steps=400"], cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
