@@ -5,6 +5,7 @@
     python benchmarks/parity_sb3.py --agent ddpg --steps 50000 --start 10000 --seeds 3   # DDPG at a shorter budget
     python benchmarks/parity_sb3.py --steps 3000 --start 1000 --seeds 2 --eval-every 1000   # a smoke run
     python benchmarks/parity_sb3.py --agent sac --env hopper                # SAC, Hopper-v5 (terminations)
+    python benchmarks/parity_sb3.py --agent sac --env hopper --side sb3 --sb3-seeds 0,2,4 --jobs 1   # one side, some seeds
 
 Both sides use the KLPER paper's TD3 settings: 256-256 networks, Adam lr 1e-3, batch 256, `--start`
 uniform-random steps (25k), exploration noise N(0, (0.1 scale)^2), target smoothing 0.2 / clip 0.5,
@@ -40,7 +41,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def klperbench_runs(args, out: Path) -> list[float]:
+def klperbench_runs(args, out: Path) -> None:
     from configs import run_cli
 
     sweep = out / "klperbench"
@@ -67,7 +68,6 @@ def klperbench_runs(args, out: Path) -> list[float]:
             f"hydra.sweep.dir={sweep}",
         ]
     run_cli(cmd)  # a bad --env: the command line's message, and its exit status
-    return [final_return(d, args.last) for d in sorted(sweep.glob("*_seed*"))]
 
 
 def final_return(run_dir: Path, last: int) -> float:
@@ -146,6 +146,26 @@ def sb3_run(args, seed: int, out: Path) -> float:
     return final_return(run_dir, args.last)
 
 
+def sb3_seeds(p: argparse.ArgumentParser, args) -> list[int]:
+    """`--sb3-seeds` as a list of seeds in 0..SEEDS-1 (all of them when not given)."""
+    if args.sb3_seeds is None:
+        return list(range(args.seeds))
+    try:
+        seeds = [int(s) for s in args.sb3_seeds.split(",")]
+    except ValueError:
+        p.error(f"--sb3-seeds must be comma-separated integers, got {args.sb3_seeds!r}")
+    if not seeds or any(not 0 <= s < args.seeds for s in seeds):
+        p.error(f"--sb3-seeds must lie in 0..{args.seeds - 1} (--seeds {args.seeds}), got {args.sb3_seeds!r}")
+    return seeds
+
+
+def finished_returns(args, side: Path) -> list[float]:
+    """The final returns of a side's finished runs, by seed."""
+    runs = sorted(side.glob("*_seed*"), key=lambda d: int(d.name.rsplit("seed", 1)[1]))
+    done = [d for d in runs if (d / "status.json").exists() and json.loads((d / "status.json").read_text()).get("status") == "finished"]
+    return [final_return(d, args.last) for d in done]
+
+
 def parity_verdict(ours: np.ndarray, theirs: np.ndarray, margin: float) -> str:
     """The difference with its Welch 95% interval, and the TOST of |difference| < margin x |SB3's mean|
     at 5% (equivalent when the 90% interval lies inside the margin), with what the seeds can detect."""
@@ -184,21 +204,38 @@ def main() -> None:
     p.add_argument(
         "--margin", type=float, default=0.10, help="equivalence margin of the TOST, as a fraction of SB3's mean final return (default 0.10)"
     )
+    p.add_argument(
+        "--side",
+        choices=("both", "klperbench", "sb3"),
+        default="both",
+        help="train one side only (two processes, one core each, can share the work); the table needs both sides' runs",
+    )
+    p.add_argument("--sb3-seeds", default=None, help="comma-separated SB3 seeds to train (default: all of 0..SEEDS-1)")
     args = p.parse_args()
     if not 0 < args.margin < 1:
         p.error(f"--margin must be in (0, 1) (a fraction of SB3's mean), got {args.margin}")
     args.start = args.start if args.start is not None else (10_000 if args.agent == "sac" else 25_000)
     if args.seeds < 2:
         p.error("--seeds must be >= 2 (the intervals and P(klperbench > SB3) need two runs a side)")
+    seeds = sb3_seeds(p, args)
 
     from machine import cpu_model
 
     from klperbench.report import stats
 
     print(f"CPU: {cpu_model()}; {args.agent}, {args.env}, {args.seeds} seeds x {args.steps} steps, {args.jobs} runs at once", flush=True)
-    ours = klperbench_runs(args, args.out)
-    with ProcessPoolExecutor(args.jobs) as pool:
-        theirs = list(pool.map(sb3_run, [args] * args.seeds, range(args.seeds), [args.out] * args.seeds))
+    if args.side != "sb3":
+        klperbench_runs(args, args.out)
+    if args.side != "klperbench":
+        with ProcessPoolExecutor(args.jobs) as pool:
+            list(pool.map(sb3_run, [args] * len(seeds), seeds, [args.out] * len(seeds)))
+    ours, theirs = finished_returns(args, args.out / "klperbench"), finished_returns(args, args.out / "sb3")
+    if len(ours) < args.seeds or len(theirs) < args.seeds:
+        print(
+            f"finished so far: klperbench {np.round(ours, 1).tolist()}, SB3 {np.round(theirs, 1).tolist()}; "
+            f"the comparison needs {args.seeds} a side"
+        )
+        return
     x, y = np.array(ours)[:, None], np.array(theirs)[:, None]
     lo, hi = min(x.min(), y.min()), max(x.max(), y.max())
     nx, ny = (x - lo) / (hi - lo), (y - lo) / (hi - lo)  # for the IQM intervals on a common scale
