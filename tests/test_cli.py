@@ -91,6 +91,10 @@ def test_mission_multirun_three_strategies_two_seeds(tmp_path):
         if "_klper_" in d.name:
             assert len(rec.bar_charts["klper/candidate_kl_hist"]) == 8  # 400 updates / 50
             assert "klper/candidate_kl_quantiles/q50" in rec.scalars
+            deferred = ("klper/offpolicy/selected", "klper/offpolicy/median", "klper/age/median", "klper/warmup/selected")
+            for key in ("klper/selected_kl", *deferred):
+                # one per update at its step; all but the first computed at the flushes (KLPER.batched_info)
+                assert rec.scalars[key][0].tolist() == kl_steps.tolist(), key
         if "_per_" in d.name:
             beta = rec.scalars["per/beta"][1]
             assert beta[0] == pytest.approx(0.4 + 0.6 * 200 / 600) and beta[-1] == pytest.approx(0.4 + 0.6 * 599 / 600)

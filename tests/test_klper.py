@@ -200,37 +200,48 @@ def test_bad_action_units():
         KLPER(c, make_storage(10), torch.Generator(), seed=0)
 
 
-def test_candidate_ages_and_warmup_fractions_against_the_insertion_steps():
-    """A 100-row ring written 130 times (one row per env step 0..129): each candidate's mean age and
-    warm-up fraction from the env step each row was stored at, for the chosen and the true median
-    candidate; the median of an even N is the mean of the two middle values, not torch's lower one."""
+def test_candidate_ages_warmup_and_offpolicy_batched_against_the_insertion_steps():
+    """A 100-row ring written one row per env step, sampled at steps 129, 140 and 175 (after one and
+    two wraps): each candidate's mean age and warm-up fraction from the env step each row was stored
+    at, and its off-policy measure from its stored actions, for the chosen and the true median
+    candidate, as KLPER.batched_info computes them for the three updates at once at the flush; the
+    median of an even N is the mean of the two middle values, not torch's lower one."""
     from klperbench.replay.klper import true_median
 
     storage, stored_at = Storage(100, OBS_DIM, ACT_DIM), np.zeros(100, dtype=np.int64)
     rng = np.random.default_rng(2)
-    for step in range(130):
-        i = storage.add(rng.normal(size=OBS_DIM), rng.normal(size=ACT_DIM), 0.0, rng.normal(size=OBS_DIM), False)
-        stored_at[i] = step
-    c = SampleContext(
-        lambda s: torch.zeros(s.shape[0], ACT_DIM),
-        torch.full((ACT_DIM,), 0.1),
-        torch.full((ACT_DIM,), 0.2, dtype=torch.float64),
-        step=129,
-        total_steps=1000,
-        warmup_steps=60,
-    )
     strategy = KLPER(cfg(8), storage, torch.Generator().manual_seed(3), seed=0)
     draw = torch.Generator().manual_seed(3)
-    batch = strategy.sample(16, c)
-    rows = torch.randint(0, len(storage), (8 * 16,), generator=draw).view(8, 16).numpy()  # the candidates drawn
-    age = (129 - stored_at[rows]).mean(1)
-    warm = (stored_at[rows] < 60).mean(1)
-    chosen = int(np.flatnonzero((rows == batch.indices.numpy()).all(1))[0])
-    info = batch.info
-    assert info["klper/age/selected"].item() == pytest.approx(age[chosen])
-    assert info["klper/age/median"].item() == pytest.approx(np.median(age))
-    assert info["klper/warmup/selected"].item() == pytest.approx(warm[chosen])
-    assert info["klper/warmup/median"].item() == pytest.approx(np.median(warm))
+    expected, deferred = [], []
+    for step in range(176):
+        i = storage.add(rng.normal(size=OBS_DIM), rng.normal(size=ACT_DIM), 0.0, rng.normal(size=OBS_DIM), False)
+        stored_at[i] = step
+        if step not in (129, 140, 175):
+            continue
+        c = SampleContext(
+            lambda s: torch.zeros(s.shape[0], ACT_DIM),
+            torch.full((ACT_DIM,), 0.1),
+            torch.full((ACT_DIM,), 0.2, dtype=torch.float64),
+            step=step,
+            total_steps=1000,
+            warmup_steps=60 + step - 129,  # a later warm-up boundary at each draw: the per-update value is used
+        )
+        batch = strategy.sample(16, c)
+        deferred.append(batch.deferred)
+        rows = torch.randint(0, len(storage), (8 * 16,), generator=draw).view(8, 16).numpy()  # the candidates drawn
+        chosen = int(np.flatnonzero((rows == batch.indices.numpy()).all(1))[0])
+        # the policy acts 0, so A_dot = -A: the off-policy measure is each candidate's mean of A^2 / s^2,
+        # s the exploration std 0.1 as the float32 the agent gives
+        offpolicy = (storage.field("action").numpy()[rows].astype(np.float64) ** 2 / float(np.float32(0.1)) ** 2).mean((1, 2))
+        per = {"age": (step - stored_at[rows]).mean(1), "warmup": (stored_at[rows] < c.warmup_steps).mean(1), "offpolicy": offpolicy}
+        selected = {f"klper/{k}/selected": v[chosen] for k, v in per.items()}
+        expected.append(selected | {f"klper/{k}/median": np.median(v) for k, v in per.items()})
+        assert not any(k.startswith(("klper/age", "klper/warmup", "klper/offpolicy")) for k in batch.info)  # computed later
+    info = KLPER.batched_info(deferred)
+    assert set(info) == set(expected[0])
+    for name, values in info.items():
+        assert values.shape == (3,)
+        assert values.numpy() == pytest.approx([e[name] for e in expected], rel=1e-9), name
     assert true_median(torch.tensor([1.0, 2.0, 3.0, 10.0])).item() == 2.5  # torch.median: 2.0
     assert true_median(torch.tensor([3.0, 1.0, 2.0])).item() == 2.0
     rows = torch.tensor(np.random.default_rng(4).normal(size=(5, 8)))

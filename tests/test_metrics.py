@@ -32,7 +32,7 @@ STD = torch.tensor([0.1, 0.2, 0.3])
 def buffer(batch_limit: int) -> tuple[MetricBuffer, Sink]:
     var = torch.full((3,), 0.2, dtype=torch.float64)
     sink = Sink()
-    return MetricBuffer(sink, 50, 20, batched=lambda inputs: diagnostics_of(inputs, var), batch_limit=batch_limit), sink
+    return MetricBuffer(sink, 50, 20, batched={"diagnosis": lambda inputs: diagnostics_of(inputs, var)}, batch_limit=batch_limit), sink
 
 
 def test_batched_diagnostics_equal_the_per_step_formula_at_their_steps():
@@ -41,7 +41,7 @@ def test_batched_diagnostics_equal_the_per_step_formula_at_their_steps():
     metrics, sink = buffer(batch_limit=128)  # two chunks computed on the way, the rest at the flush
     for i, a in enumerate(a_dots):
         metrics.record(i, {"loss/critic": torch.tensor(float(i))})
-        metrics.record_batched(i, a, STD)
+        metrics.record_batched(i, "diagnosis", a, STD)
         if i == 200:
             assert sink.written == {}  # nothing written before the flush, whatever was computed
     metrics.flush()
@@ -63,7 +63,7 @@ def test_a_nan_stops_at_its_step_and_the_values_before_it_are_kept():
     a_dots = [0.3 * torch.randn(64, 3, generator=g) for _ in range(40)]
     a_dots[25][3, 1] = float("nan")
     for i, a in enumerate(a_dots):
-        metrics.record_batched(i, a, STD)
+        metrics.record_batched(i, "diagnosis", a, STD)
     with pytest.raises(DivergenceError, match="at env step 25"):
         metrics.flush()
     steps, kl = sink.written["kl/trained_batch"]

@@ -17,9 +17,11 @@ from klperbench.recording.rerun_sink import QUANTILES, RerunSink
 
 
 class MetricBuffer:
-    """`record` keeps per-step values; `record_batched` keeps the inputs of values that `batched`
-    computes later for many steps in one call (list of input tuples -> {name: (n,) tensor}): at the
-    next flush, or once `batch_limit` steps wait. After a heavy update the CPU runs each small tensor op
+    """`record` keeps per-step values; `record_batched(step, source, *inputs)` keeps the inputs of
+    values that `batched[source]` computes later for many steps in one call (list of input tuples ->
+    {name: (n,) tensor}): at the next flush, or once `batch_limit` steps of a source wait. The loop's
+    sources: "diagnosis" (the trained batch's KL, rl.diagnostics_of) and "strategy" (a strategy's
+    `batched_info` of its `Batch.deferred`). After a heavy update the CPU runs each small tensor op
     several times slower than alone (cold caches), so a statistic of a few dozen small ops per update
     costs far less computed once over a few hundred updates."""
 
@@ -28,15 +30,15 @@ class MetricBuffer:
         sink: RerunSink,
         histogram_every: int,
         histogram_bins: int,
-        batched: Callable[[list[tuple]], dict] | None = None,
+        batched: dict[str, Callable[[list[tuple]], dict]] | None = None,
         batch_limit: int = 256,
     ):
         self.sink = sink
         self.histogram_every = histogram_every
         self.histogram_bins = histogram_bins
-        self.batched, self.batch_limit = batched, batch_limit
+        self.batched, self.batch_limit = batched or {}, batch_limit
         self._series: dict[str, tuple[list[int], list]] = {}
-        self._waiting: tuple[list[int], list[tuple]] = ([], [])  # record_batched's steps and inputs
+        self._waiting: dict[str, tuple[list[int], list[tuple]]] = {}  # record_batched's steps and inputs, by source
         self._computed: dict[str, tuple[list[int], list[torch.Tensor]]] = {}  # batched's (n,) outputs
         self._pooled: dict[str, tuple[list[int], list[torch.Tensor]]] = {}  # a declared histogram's values since its last one
         self._histograms: list[tuple[str, int, torch.Tensor]] = []  # (key, step, pooled values) ready to write
@@ -48,19 +50,19 @@ class MetricBuffer:
             steps.append(step)
             vals.append(value)
 
-    def record_batched(self, step: int, *inputs) -> None:
-        """Inputs at `step` of the values `batched` computes (see the class doc)."""
-        self._waiting[0].append(step)
-        self._waiting[1].append(inputs)
-        if len(self._waiting[0]) >= self.batch_limit:
-            self._compute_batched()
+    def record_batched(self, step: int, source: str, *inputs) -> None:
+        """Inputs at `step` of the values `batched[source]` computes (see the class doc)."""
+        steps, waiting = self._waiting.setdefault(source, ([], []))
+        steps.append(step)
+        waiting.append(inputs)
+        if len(steps) >= self.batch_limit:
+            self._compute_batched(source)
 
-    def _compute_batched(self) -> None:
-        steps, inputs = self._waiting
+    def _compute_batched(self, source: str) -> None:
+        steps, inputs = self._waiting.pop(source, ([], []))
         if not steps:
             return
-        self._waiting = ([], [])
-        for name, values in self.batched(inputs).items():
+        for name, values in self.batched[source](inputs).items():
             at, vals = self._computed.setdefault(name, ([], []))
             at.extend(steps)
             vals.append(values)
@@ -89,7 +91,8 @@ class MetricBuffer:
 
     def flush(self) -> None:
         """Write everything buffered; raise DivergenceError after writing the finite prefix."""
-        self._compute_batched()
+        for source in list(self._waiting):
+            self._compute_batched(source)
         arrays = {
             name: (np.asarray(steps, dtype=np.int64), torch.cat(vals).double().cpu().numpy())
             for name, (steps, vals) in self._computed.items()

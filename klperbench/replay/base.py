@@ -77,6 +77,9 @@ class Batch:
     policy_actions: (b, l) ctx.policy(obs) of the trained rows if the strategy computed it (a strategy
         that scores candidates by the policy's actions, as KLPER does); the loop's KL diagnostic then
         uses it instead of the update's actor pass, so every update has a point.
+    deferred: the inputs of scalar series the strategy computes later, for many updates at once, with
+        its `batched_info` (at the run's next flush): for diagnostics of a few dozen small tensor ops,
+        which cost several times less per update batched (recording/metrics.MetricBuffer). None: none.
     kl: accepted for plugins written against the earlier interface (`Batch(indices, kl=None)`) and
         ignored: the loop computes every trained batch's KL diagnostic itself.
     """
@@ -87,6 +90,7 @@ class Batch:
     kl: InitVar[torch.Tensor | None] = None
     data: Transitions | None = None
     policy_actions: torch.Tensor | None = None
+    deferred: tuple | None = None
 
     def __post_init__(self, kl: torch.Tensor | None) -> None:
         pass  # `kl` is not kept (see the class doc)
@@ -161,6 +165,12 @@ class Strategy:
         """Rerun blueprint views for this strategy's series: the older way to lay them out, still
         honoured beside `diagnostics` (a plugin's views are added to the layout as they are)."""
         return []
+
+    @staticmethod
+    def batched_info(deferred: list[tuple]) -> dict[str, torch.Tensor]:
+        """The series of n updates' `Batch.deferred` inputs, computed at once: {name: (n,) tensor},
+        recorded at those updates' steps as 0-d `info` values would be (default: none)."""
+        return {}
 
     def on_add(self, index: int) -> None:
         """Called after each transition is written at row `index`."""

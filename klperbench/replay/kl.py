@@ -38,21 +38,18 @@ def batch_covariance(a_dot: torch.Tensor, mu: torch.Tensor | None = None) -> tor
 def gaussian_kl_to_diagonal(mu: torch.Tensor, sigma_cov: torch.Tensor, ref_var: torch.Tensor) -> torch.Tensor:
     """Eq. 14 in closed form: KL(N(mu, Sigma) || N(0, diag(ref_var))), batched over leading axes.
 
-    KL = 1/2 [ tr(V^-1 Sigma) + mu^T V^-1 mu - l + ln det V - ln det Sigma ].
+    KL = 1/2 [ tr(V^-1 Sigma) + mu^T V^-1 mu - l + ln det V - ln det Sigma ],
+    with the first two terms summed as one: sum_j (Sigma_jj + mu_j^2) / V_jj.
 
     mu: (..., l); sigma_cov: (..., l, l); ref_var: (l,) or broadcastable, all positive.
     ln det Sigma uses eigenvalues floored at EIGENVALUE_FLOOR, so the result is always finite.
     Computed in float64: the difference of log-determinants loses precision in float32.
     """
-    mu64 = mu.double()
-    cov64 = sigma_cov.double()
+    mu64, cov64 = mu.double(), sigma_cov.double()
     var64 = ref_var.double().expand(mu64.shape[-1:])
-    l = mu64.shape[-1]
-    trace_term = (torch.diagonal(cov64, dim1=-2, dim2=-1) / var64).sum(-1)
-    mean_term = (mu64 * mu64 / var64).sum(-1)
+    quadratic = ((torch.diagonal(cov64, dim1=-2, dim2=-1) + mu64 * mu64) / var64).sum(-1)  # tr(V^-1 Sigma) + mu^T V^-1 mu
     logdet_sigma = floored_logdet(cov64, sync_free=cov64.device.type != "cpu")
-    logdet_ref = var64.log().sum()
-    return 0.5 * (trace_term + mean_term - l + logdet_ref - logdet_sigma)
+    return 0.5 * (quadratic - logdet_sigma + (var64.log().sum() - mu64.shape[-1]))
 
 
 def floored_logdet(cov: torch.Tensor, sync_free: bool = False) -> torch.Tensor:
@@ -103,6 +100,15 @@ def offpolicy_measure(a_dot: torch.Tensor, exploration_std: torch.Tensor) -> tor
     return (a_dot.double() ** 2 / exploration_std.double() ** 2).mean(dim=(-2, -1))
 
 
+def offpolicy_from_moments(mu: torch.Tensor, var: torch.Tensor, b: int, exploration_std: torch.Tensor) -> torch.Tensor:
+    """`offpolicy_measure` from A_dot's moments (Eqs. 11, 12) instead of A_dot itself: the mean of
+    A_dot_ij^2 over the b rows is ((b-1)/b) Sigma_jj + mu_j^2. mu and var (Sigma's diagonal): (..., l);
+    exploration_std: (l,) or broadcasting -> (...,) in float64 (tests/test_structure.py checks it
+    against offpolicy_measure)."""
+    second_moment = var * ((b - 1) / b) + mu * mu
+    return (second_moment / exploration_std.double() ** 2).mean(-1)
+
+
 def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, exploration_std: torch.Tensor | None) -> dict[str, torch.Tensor]:
     """The diagnostics of the batches an update trains on, for K members at once: A_dot (K, b, l) =
     policy(S) - A (Eq. 10) with the actor before the update, as KLPER scores its candidates. kappa
@@ -111,8 +117,8 @@ def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, explor
 
     The loop calls this at each flush, for all updates since the last at once (rl.diagnostics_of).
     All four come from A_dot's float64 moments, computed once (`moments`, as for KLPER's scores): the
-    mean term is mu^T V^-1 mu / 2, and the off-policy measure's mean of A_dot_ij^2 over the batch is
-    ((b-1)/b) Sigma_jj + mu_j^2 (tests/test_structure.py checks them against the functions above).
+    mean term is mu^T V^-1 mu / 2, and the off-policy measure is `offpolicy_from_moments`
+    (tests/test_structure.py checks them against the functions above).
     exploration_std: (l,) or one (K, l) per batch; None (an agent that declares none): no off-policy measure."""
     mu, cov = moments(a_dot)
     var, b = ref_var.double(), a_dot.shape[-2]
@@ -120,8 +126,7 @@ def trained_batch_diagnostics(a_dot: torch.Tensor, ref_var: torch.Tensor, explor
     mean = 0.5 * (mu * mu / var).sum(-1)
     out = {"kl/trained_batch": kl, "kl/trained_batch_mean_term": mean, "kl/trained_batch_spread_term": kl - mean}
     if exploration_std is not None:
-        second_moment = torch.diagonal(cov, dim1=-2, dim2=-1) * ((b - 1) / b) + mu * mu
-        out["offpolicy/trained_batch"] = (second_moment / exploration_std.double() ** 2).mean(-1)
+        out["offpolicy/trained_batch"] = offpolicy_from_moments(mu, torch.diagonal(cov, dim1=-2, dim2=-1), b, exploration_std)
     return out
 
 

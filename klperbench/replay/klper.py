@@ -23,13 +23,15 @@ batches `uniform` draws under the same seed (the same single index draw).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from omegaconf import II
 
 from klperbench.errors import ConfigError
 from klperbench.replay.base import Batch, Histogram, Proposal, SampleContext, Series, Strategy, StrategyConfig, uniform_indices
-from klperbench.replay.kl import kl_score, offpolicy_measure
+from klperbench.replay.kl import gaussian_kl_to_diagonal, moments, offpolicy_from_moments
+from klperbench.replay.storage import ages_in_ring
 
 SELECTIONS = ("min", "max", "random")
 REFERENCES = ("isotropic", "exploration_noise")
@@ -149,18 +151,54 @@ class KLPER(Strategy):
         n, b, idx, states, stored_actions = p["n"], p["b"], p["idx"], proposal.states, p["stored_actions"]
         a_dot = (actions - stored_actions).view(n, b, -1)  # Eq. 10
         ref_var, unit = self.reference_variance(ctx), self.units(ctx)
-        scores = kl_score(a_dot if unit is None else a_dot / unit, ref_var)  # Eq. 14 for all N candidates, (N,)
-        chosen = select_candidate(scores, self.selection, self.generator)
+        mu, cov = moments(a_dot if unit is None else a_dot / unit)  # Eqs. 11 and 12 for all N candidates
+        scores = gaussian_kl_to_diagonal(mu, cov, ref_var)  # Eq. 14, (N,)
+        chosen = int(select_candidate(scores, self.selection, self.generator))  # one read, then views
         indices = idx.view(n, b)[chosen]
         data = self.storage.get(indices, obs=states.view(n, b, -1)[chosen], action=stored_actions.view(n, b, -1)[chosen])
-        info = {"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen]}
-        if ctx.exploration_std is not None:  # an agent that declares none has no off-policy measure
-            offpolicy = offpolicy_measure(a_dot, ctx.exploration_std)  # (N,): was the chosen one more off-policy?
-            info.update({"klper/offpolicy/selected": offpolicy[chosen], "klper/offpolicy/median": true_median(offpolicy)})
-        info.update(candidate_ages(self.storage, idx.view(n, b), chosen, ctx))
+        std = ctx.exploration_std  # None: an agent that declares none has no off-policy measure
+        if std is not None and unit is not None:
+            std = std / unit  # in A_dot's scoring units
+        record = CandidateRecord(
+            idx.view(n, b), self.storage.ptr - 1, self.storage.capacity, ctx.step - ctx.warmup_steps, chosen, mu, cov, std
+        )
         # the chosen rows' policy actions for the loop's KL diagnostic: a copy, since the loop keeps it
         # until a flush, and a view would keep all N candidates' actions alive under it
-        return Batch(indices=indices, info=info, data=data, policy_actions=actions.view(n, b, -1)[chosen].clone())
+        policy_actions = actions.view(n, b, -1)[chosen].clone()
+        info = {"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen]}
+        return Batch(indices=indices, info=info, data=data, policy_actions=policy_actions, deferred=record)
+
+    @staticmethod
+    def batched_info(deferred: list[CandidateRecord]) -> dict[str, torch.Tensor]:
+        """What separates candidates besides their KL, for n updates at once: each candidate's mean age
+        (env steps since its rows were stored), the fraction of its rows stored during the random
+        warm-up (env step < warmup_steps) and its off-policy measure (kl.offpolicy_from_moments), for
+        the chosen candidate and the true median over the N: {name/selected, name/median: (n,)}."""
+        first = deferred[0]
+        rows = torch.stack([d.rows for d in deferred])  # (n, N, b)
+        per_update = lambda values: torch.tensor(values, device=rows.device).view(-1, 1, 1)  # noqa: E731
+        ages = ages_in_ring(rows, per_update([d.newest for d in deferred]), first.capacity).double()
+        warm = ages > per_update([d.since_warmup for d in deferred])  # stored before env step warmup_steps
+        per_candidate = {"klper/age": ages.mean(-1), "klper/warmup": warm.double().mean(-1)}
+        if first.std is not None:
+            mu, cov = torch.stack([d.mu for d in deferred]), torch.stack([d.cov for d in deferred])
+            std = torch.stack([d.std for d in deferred]).unsqueeze(1)  # (n, 1, l)
+            per_candidate["klper/offpolicy"] = offpolicy_from_moments(mu, torch.diagonal(cov, dim1=-2, dim2=-1), rows.shape[-1], std)
+        return chosen_and_median(per_candidate, torch.tensor([d.chosen for d in deferred], device=rows.device))
+
+
+class CandidateRecord(NamedTuple):
+    """One update's inputs of KLPER.batched_info, kept until the flush (a few small tensors, views of
+    what the scoring made)."""
+
+    rows: torch.Tensor  # (N, b) the candidates' storage rows
+    newest: int  # the storage's newest row at the draw
+    capacity: int
+    since_warmup: int  # env step - warmup_steps: a row older than this was stored in the warm-up
+    chosen: int
+    mu: torch.Tensor  # (N, l) A_dot's mean (Eq. 11), in scoring units
+    cov: torch.Tensor  # (N, l, l) its covariance (Eq. 12)
+    std: torch.Tensor | None  # (l,) the exploration std in scoring units; None: no off-policy measure
 
 
 def true_median(x: torch.Tensor) -> torch.Tensor:
@@ -172,20 +210,13 @@ def true_median(x: torch.Tensor) -> torch.Tensor:
     return ((v[..., (n - 1) // 2] + v[..., n // 2]) / 2).to(x.dtype)
 
 
-def candidate_ages(storage, idx: torch.Tensor, chosen: torch.Tensor, ctx: SampleContext) -> dict[str, torch.Tensor]:
-    """What separates candidates besides their off-policy measure: each one's mean age (env steps since
-    its rows were stored) and the fraction of its rows stored during the random warm-up (env step <
-    warmup_steps), for the chosen candidate and the median over the N. idx: (N, b) rows."""
-    ages = storage.ages(idx).double()  # the row stored at env step s has age ctx.step - s
-    warm = (ctx.step - ages < ctx.warmup_steps).double()
-    age, warmup = ages.mean(1), warm.mean(1)
-    age_median, warmup_median = true_median(torch.stack([age, warmup]))
-    return {
-        "klper/age/selected": age[chosen],
-        "klper/age/median": age_median,
-        "klper/warmup/selected": warmup[chosen],
-        "klper/warmup/median": warmup_median,
-    }
+def chosen_and_median(per_candidate: dict[str, torch.Tensor], chosen: torch.Tensor) -> dict[str, torch.Tensor]:
+    """{name/selected, name/median} of per-candidate values (n, N) of n updates: the chosen (n,)
+    candidate's and the true median over the N, all from one stacked sort."""
+    table = torch.stack(list(per_candidate.values()))  # (values, n, N)
+    selected = table.gather(-1, chosen.view(1, -1, 1).expand(table.shape[0], -1, 1)).squeeze(-1)
+    median = true_median(table)
+    return {f"{k}/{which}": v[i] for i, k in enumerate(per_candidate) for which, v in (("selected", selected), ("median", median))}
 
 
 class KLPERTrueNoise(KLPER):

@@ -37,6 +37,14 @@ def stack_transitions(batches: list[Transitions]) -> Transitions:
     return Transitions(*(torch.stack([getattr(b, f) for b in batches]) for f in _FIELDS))
 
 
+def ages_in_ring(indices: torch.Tensor, newest: int | torch.Tensor, capacity: int) -> torch.Tensor:
+    """(newest - i) mod capacity for rows i of a ring whose newest row is `newest` (an int, or a tensor
+    broadcasting against `indices`), with the one wrap added back: int64 `%` took 110 us on 2,048
+    indices, a tenth of KLPER's choosing."""
+    ages = newest - indices
+    return torch.where(ages < 0, ages + capacity, ages)
+
+
 class Storage:
     """Ring buffer of `capacity` transitions; the oldest is overwritten once full."""
 
@@ -116,7 +124,7 @@ class Storage:
     def ages(self, indices: torch.Tensor) -> torch.Tensor:
         """How many rows were added after each of `indices`: 0 for the newest row. With one row per env
         step, a row of age a was stored a env steps before the newest."""
-        return (self.ptr - 1 - indices) % self.capacity
+        return ages_in_ring(indices, self.ptr - 1, self.capacity)
 
     def newest_indices(self, n: int) -> torch.Tensor:
         """Row indices of the `n` most recent transitions, oldest first."""

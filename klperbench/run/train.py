@@ -69,6 +69,11 @@ def use_deterministic_algorithms(mode: bool) -> None:
     private_apis.set_deterministic(mode)
 
 
+def strategy_info(cls: type, inputs: list[tuple]) -> dict:
+    """A strategy's `batched_info` of the `Batch.deferred` inputs its updates recorded (one each)."""
+    return cls.batched_info([deferred for (deferred,) in inputs])
+
+
 class Trainer:
     """Builds the runs' parts from their configs, then `run_all()` trains them; the parts stay
     inspectable. Each run continues from its newest checkpoint (after checking it belongs to its
@@ -221,7 +226,8 @@ class Trainer:
             pending = state["metrics"]
             log.info("%s: resuming from the checkpoint at env step %d (%s)", r.label, first_step, info["file"])
         run = r.run_cfg
-        metrics = MetricBuffer(sink, run.log.histogram_every, run.log.histogram_bins, batched=partial(diagnostics_of, ref_var=m.diag_var))
+        batched = {"diagnosis": partial(diagnostics_of, ref_var=m.diag_var), "strategy": partial(strategy_info, type(m.strategy))}
+        metrics = MetricBuffer(sink, run.log.histogram_every, run.log.histogram_bins, batched=batched)
         if pending is not None:
             metrics.restore_pending(pending, r.device)
         mode = "lines" if len(self.runs) > 1 and run.log.progress in ("auto", "bar") else run.log.progress  # one bar per run is unreadable
@@ -358,7 +364,9 @@ class Trainer:
         if res.values:
             out.metrics.record(step, res.values)
         if res.diagnosis is not None:
-            out.metrics.record_batched(step, *res.diagnosis)
+            out.metrics.record_batched(step, "diagnosis", *res.diagnosis)
+        if res.batch is not None and res.batch.deferred is not None:
+            out.metrics.record_batched(step, "strategy", res.batch.deferred)
         if res.batch is not None:
             for key in out.histograms:
                 if key in res.batch.info:
