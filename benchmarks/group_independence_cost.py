@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import torch
@@ -24,48 +23,14 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-OBS, ACT, B = 11, 3, 256
-
-
-def agents(k: int):
-    from omegaconf import OmegaConf
-
-    from klperbench.agents.base import ActionSpec
-    from klperbench.agents.td3 import TD3, TD3Config
-
-    spec = ActionSpec(-torch.ones(ACT), torch.ones(ACT))
-    out = []
-    for s in range(k):
-        torch.manual_seed(s)
-        out.append(TD3(OmegaConf.structured(TD3Config()), OBS, spec, torch.device("cpu"), torch.Generator().manual_seed(s)))
-    return TD3, out
-
-
-def batch(k: int):
-    from klperbench.replay.storage import Transitions
-
-    g = torch.Generator().manual_seed(k)
-    return Transitions(
-        torch.randn(k, B, OBS, generator=g),
-        torch.rand(k, B, ACT, generator=g) * 2 - 1,
-        torch.randn(k, B, generator=g),
-        torch.randn(k, B, OBS, generator=g),
-        (torch.rand(k, B, generator=g) < 0.05).float(),
-    )
-
-
-def timed(fn, n: int) -> float:
-    fn()
-    t = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return (time.perf_counter() - t) / n * 1e3  # ms
+B = 256  # TD3's batch
 
 
 def adam_arms(k: int):
-    cls, members = agents(k)
-    st = cls.stack_members(members)
-    cls.update_stack(st, batch(k), None)  # gradients and state in place
+    from update_peak import batch, stack_of  # TD3 at Hopper-v5's shapes, as the peak benchmark builds it
+
+    cls, st, b = stack_of("td3", k, "fp32")
+    cls.update_stack(st, batch(k, b), None)  # gradients and state in place
     opt = st.optimizers["critic"]
     arms = {}
     for per_member in (False, True):
@@ -75,7 +40,7 @@ def adam_arms(k: int):
             opt.step()
 
         arms[per_member] = step
-    update = lambda: cls.update_stack(st, batch(k), None)  # noqa: E731
+    update = lambda: cls.update_stack(st, batch(k, b), None)  # noqa: E731
     return arms, update
 
 
@@ -85,6 +50,9 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(1)
     from machine import cpu_model
+    from update_peak import median_ms
+
+    timed = lambda fn, n: median_ms(fn, 1, n)[0]  # noqa: E731  (ms per call after one warm call)
 
     print(f"CPU: {cpu_model()}; one thread; medians over {args.rounds} alternated rounds")
     for k in (1, 8, 15):
