@@ -2,7 +2,7 @@ hydra:
   run:
     dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${agent.name}_${buffer.name}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
   sweep:
-    dir: /work/main/outputs/parity_sac/hopper/klperbench
+    dir: outputs/parity_sac/hopper/klperbench
     subdir: ${hydra.job.num}_${agent.name}_${buffer.name}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
@@ -105,7 +105,7 @@ hydra:
     hydra:
     - hydra/launcher=joblib
     - hydra.launcher.n_jobs=1
-    - hydra.sweep.dir=/work/main/outputs/parity_sac/hopper/klperbench
+    - hydra.sweep.dir=outputs/parity_sac/hopper/klperbench
     - hydra.mode=MULTIRUN
     task:
     - env=hopper
@@ -143,7 +143,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main/benchmarks
+    cwd: /work/main
     config_sources:
     - path: hydra.conf
       schema: pkg
