@@ -151,3 +151,38 @@ def test_the_pass_only_arm_trains_on_the_first_candidate_of_klpers_pass(monkeypa
         assert len(trained[key]) == len(drawn) == 12
         first = [torch.equal(t, p.payload["idx"][:256]) for t, p in zip(trained[key], drawn)]
         assert all(first) if pass_only else not all(first)
+
+
+@pytest.mark.parametrize("agent, k", [("td3", 1), ("sac", 3)])
+def test_the_same_shapes_peak_replays_every_matmul_of_the_update(monkeypatch, agent, k):
+    """update_peak's same-shapes peak: the matmuls recorded from a cycle of updates (TD3's actor steps
+    every second one) are those FlopCounterMode counts over such a cycle (the same FLOPs, forward and
+    backward), and the replay makes each again with its recorded shapes, strides and dtypes (a
+    transposed operand stays transposed), on fresh tensors."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import update_peak as up
+    from torch.utils._python_dispatch import TorchDispatchMode
+    from torch.utils.flop_counter import FlopCounterMode
+
+    cls, st, b = up.stack_of(agent, k, "fp32")
+    data = up.batch(k, b)
+    cycle = lambda: [cls.update_stack(st, data, None) for _ in range(up.CYCLE)]  # noqa: E731  (TD3's critic and actor steps)
+    with FlopCounterMode(display=False) as counter:
+        cycle()
+    calls = up.record_matmuls(cycle)
+    assert {f.overloadpacket.__name__ for f, _, _ in calls} <= set(up.MATMULS) and len(calls) > 10
+    assert any(a[2] != torch.empty(a[1]).stride() for _, args, _ in calls for a in args if isinstance(a, tuple) and a[:1] == ("tensor",))
+
+    seen = []
+
+    class Watch(TorchDispatchMode):
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            if func.overloadpacket.__name__ in up.MATMULS:
+                seen.append((func, [(tuple(a.shape), a.stride(), a.dtype) for a in args if isinstance(a, torch.Tensor)]))
+            return func(*args, **(kwargs or {}))
+
+    replay = up.replay_of(calls)
+    with FlopCounterMode(display=False) as again, Watch():
+        replay()
+    assert again.get_total_flops() == counter.get_total_flops() > 0
+    assert seen == [(f, [a[1:] for a in args if isinstance(a, tuple) and a[:1] == ("tensor",)]) for f, args, _ in calls]

@@ -264,6 +264,8 @@ PREFLIGHT = [
     (["+train.batch_size=64"], "unknown key train.batch_size: did you mean agent.batch_size? train has total_steps,", None),
     (["agent.lr=0.1"], "unknown key agent.lr: did you mean agent.actor_lr or agent.critic_lr? agent has name,", None),
     (["train.seed=3"], "unknown key train.seed: did you mean seed?", None),
+    # an option measured and left out says why (issue 39: torch.compile was slower)
+    (["compile=true"], "unknown key compile: there is no compile option: torch.compile made every update 1.12-1.46x", "seed, device"),
     (
         ["buffer.alpha=0.3"],
         "unknown key buffer.alpha: did you mean buffer=lap or buffer=pal or buffer=per (they have alpha)? buffer has name,",

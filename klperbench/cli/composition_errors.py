@@ -23,6 +23,11 @@ from omegaconf import OmegaConf
 from klperbench import registry
 from klperbench.checks import declared_elsewhere, near_key
 
+# Options that were built, measured and left out: a user who tries one is told why, not only that it is unknown.
+NOT_OPTIONS = {
+    "compile": "there is no compile option: torch.compile made every update 1.12-1.46x slower on the CPUs measured, "
+    "before its compile time (benchmarks/compile_update.py, benchmarks/README.md); ",
+}
 _CANNOT_OVERRIDE = re.compile(r"Could not override '([^']+)'")  # Hydra 1.3's words (tests/test_private_apis.py)
 _MERGING = re.compile(r"^Error merging override (\S+)$")
 _NEEDS_MULTIRUN = re.compile(r"^Sweep parameters '([^=']+)=(.*)' requires --multirun$")
@@ -152,7 +157,7 @@ def _missing_key(key: str, parent: str, node: dict, tree: dict) -> str:
     groups = [g for g in ("agent", "buffer", "env", "experiment", "budget", "klper_reference") if not parent]
     missing = key[len(parent) + 1 :].partition(".")[0] if parent else key.partition(".")[0]
     first = f"{parent}.{missing}" if parent else missing
-    hint = near_key(first, keys + groups, tree) or (near_key(key, [], tree) if first != key else "")
+    hint = NOT_OPTIONS.get(first) or near_key(first, keys + groups, tree) or (near_key(key, [], tree) if first != key else "")
     return (
         f"unknown key {key}: {hint or declared_elsewhere(first, registry.option_configs())}{parent or 'the config'} has {', '.join(keys)}"
     )
