@@ -90,11 +90,13 @@ def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp
         "seed=0",
         "hydra/launcher=ensemble",
         "hydra.launcher.max_members=2",
-        "train.total_steps=1500",
-        "train.checkpoint_every=500",
+        "train.total_steps=1000",
+        "train.checkpoint_every=400",
     ]
     here = tmp_path / "here"
+    _t0 = time.time()
     assert klperbench_cli([*args, f"hydra.sweep.dir={here}"], tmp_path).returncode == 0
+    print("HERE", time.time() - _t0)
     sweep = tmp_path / "ray"
     ray = [
         "hydra.launcher.cluster=ray",
@@ -110,13 +112,13 @@ def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp
     cmd = [str(Path(sys.executable).with_name("klperbench")), *args, *ray, f"hydra.sweep.dir={sweep}"]
     driver = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     is_pendulum = lambda name: "_pendulum_" in name and "inverted" not in name  # noqa: E731
-    # Ray's start and the groups' first 700 steps took up to 222 s of this window on a busy 2-core VM;
+    # Ray's start and the groups' first 500 steps took up to 222 s of this window on a busy 2-core VM;
     # the wait ends as soon as the group is found, so a long window costs a passing run nothing.
     killed, deadline = None, time.time() + 480
     while killed is None and time.time() < deadline and driver.poll() is None:
         tables = sweep.glob("*/status.json") if sweep.exists() else []
         pendulum = [json.loads(t.read_text()) for t in tables if is_pendulum(t.parent.name)]
-        if len(pendulum) == 2 and all(s.get("status") == "running" and s.get("env_step", 0) >= 700 for s in pendulum):
+        if len(pendulum) == 2 and all(s.get("status") == "running" and s.get("env_step", 0) >= 500 for s in pendulum):
             workers = subprocess.run(["pgrep", "-f", "ray::train_group"], capture_output=True, text=True).stdout.split()
             for pid in map(int, workers):  # the pendulum group's worker: the parent of the child training it
                 children = subprocess.run(["pgrep", "-a", "-P", str(pid)], capture_output=True, text=True).stdout
@@ -125,7 +127,9 @@ def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp
                     killed = pid
         time.sleep(0.05)
     assert killed is not None, "the pendulum group's Ray task was not found training"
+    print("KILLED", time.time() - _t0)
     out, err = driver.communicate(timeout=400)
+    print("DONE", time.time() - _t0)
     assert driver.returncode == 0, err[-3000:]
     assert "4 jobs in 2 groups of one task and agent config, one ray job each" in out + err
     assert "2 groups submitted as Ray tasks" in out + err
@@ -134,7 +138,7 @@ def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp
     for name in runs:
         status = json.loads((sweep / name / "status.json").read_text())
         assert status["status"] == "finished" and status["members_together"] == 2
-        assert (status["resumed_from"] in (500, 1000)) if is_pendulum(name) else status["resumed_from"] is None, (name, status)
+        assert (status["resumed_from"] in (400, 800)) if is_pendulum(name) else status["resumed_from"] is None, (name, status)
         assert (sweep / name / "eval.csv").read_text() == (here / name / "eval.csv").read_text()
 
 

@@ -70,24 +70,11 @@ def references(tmp_path_factory):
 # PER and KLPER: the strategies whose sampling keeps more than the storage (PER's sum tree; KLPER's candidate draws).
 # Uniform's resume after a SIGKILL is checked by test_sigkill_at_an_arbitrary_moment_then_resume_gives_the_same_run,
 # and the checkpoint files' crash points below do not depend on the strategy.
-# SAC with KLPER: its temperature, its optimizer and its policy spread (the reference of the off-policy
-# measure) are part of the state a checkpoint must carry. LAP under DDPG (a sum tree of clipped
-# priorities, the Huber loss) and ERE under SAC (its window's place in the update cycle): the baselines
-# that keep state of their own.
-@pytest.mark.parametrize(
-    "buffer,extra",
-    [
-        ("per", []),
-        ("klper", []),
-        ("klper", ["agent=sac"]),
-        ("lap", ["agent=ddpg"]),
-        ("ere", ["agent=sac", "buffer.c_min=100", "buffer.cycle=50"]),
-    ],
-)
-def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references, buffer, extra):
-    ref = references(buffer, *extra)
+@pytest.mark.parametrize("buffer", ["per", "klper"])
+def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references, buffer):
+    ref = references(buffer)
     run_dir = tmp_path / "run"
-    args = [*RUN, f"buffer={buffer}", *extra, f"hydra.run.dir={run_dir}"]
+    args = [*RUN, f"buffer={buffer}", f"hydra.run.dir={run_dir}"]
     env = {"KLPERBENCH_FAULT": KILLS}
     codes, seen = [], []
     for _ in range(6):
@@ -114,6 +101,29 @@ def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references,
     status = json.loads((run_dir / "status.json").read_text())
     assert status["status"] == "finished" and status["resumed_from"] == 800
     assert not (run_dir / "checkpoints").exists()  # a finished run needs no checkpoint
+
+
+# One mid-episode kill each (the crash points above do not depend on agent or strategy): SAC with
+# KLPER (its temperature, its optimizer and its policy spread, the reference of the off-policy measure,
+# are part of the state a checkpoint must carry); LAP under DDPG (a sum tree of clipped priorities, the
+# Huber loss) and ERE under SAC (its window's place in the update cycle): the baselines that keep state
+# of their own.
+@pytest.mark.parametrize(
+    "buffer,extra",
+    [("klper", ["agent=sac"]), ("lap", ["agent=ddpg"]), ("ere", ["agent=sac", "buffer.c_min=100", "buffer.cycle=50"])],
+)
+def test_killed_mid_episode_and_resumed_gives_the_same_run(tmp_path, references, buffer, extra):
+    ref = references(buffer, *extra)
+    run_dir = tmp_path / "run"
+    args = [*RUN, f"buffer={buffer}", *extra, f"hydra.run.dir={run_dir}"]
+    killed = klperbench_cli(args, cwd=tmp_path, env={"KLPERBENCH_FAULT": "step@1000"})
+    assert killed.returncode == -signal.SIGKILL
+    assert checkpoint.manifest(run_dir)["env_step"] == 800
+    r = klperbench_cli(args, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "resumed from env step 800" in r.stdout
+    assert_same_run(ref, run_dir)
+    assert json.loads((run_dir / "status.json").read_text())["resumed_from"] == 800
 
 
 def test_a_finished_run_is_reported_and_not_run_again(tmp_path, references):
