@@ -17,12 +17,11 @@ recorded 500-step flush windows that tile that phase, the final evaluation outsi
 from __future__ import annotations
 
 import argparse
-import statistics
 
 import torch
 from sb3_agents import sb3_model
 from sb3_agents import training_rate as sb3_training_rate
-from timing import FLUSH, training_rate
+from timing import FLUSH, alternated, rate_header, training_rate
 
 
 def klperbench_sac(env_name: str, strategy: str, steps: int, start: int, seed: int, threads: int) -> float:
@@ -58,19 +57,17 @@ def main() -> None:
     except ImportError as e:
         raise SystemExit("stable-baselines3 is not installed: pip install -e '.[bench]'") from e
     arms["stable-baselines3 SAC"] = lambda r: sb3_sac(env_id, args.steps, args.start, r)
-    print(
-        f"CPU: {cpu_model()}; {env_id}, {args.start} random + {args.steps} training steps, {args.threads} thread(s), "
-        f"median of {args.repeats} alternated rounds",
-        flush=True,
-    )
-    figures = {name: [] for name in arms}
-    for r in range(args.repeats):
-        for name, arm in arms.items():
-            torch.set_num_threads(args.threads)
+    print(rate_header(cpu_model(), env_id, args.start, args.steps, args.threads, args.repeats), flush=True)
+
+    def arm_as_sb3_ships(arm):
+        def run(r):
             torch.set_flush_denormal(False)  # SB3 as it ships; klperbench's Trainer sets its own
-            figures[name].append(arm(r))
-            print(f"  round {r}: {name} {figures[name][-1]:.1f} steps/s", flush=True)
-    median = {name: statistics.median(v) for name, v in figures.items()}
+            return arm(r)
+
+        return run
+
+    arms = {name: arm_as_sb3_ships(arm) for name, arm in arms.items()}
+    figures, median = alternated(arms, args.repeats, args.threads, echo=True)
     ref = median["stable-baselines3 SAC"]
     print("| arm | training steps/s (median) | runs | vs SB3 |")
     print("|---|---|---|---|")

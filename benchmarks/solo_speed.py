@@ -24,14 +24,13 @@ from __future__ import annotations
 
 import argparse
 import copy
-import statistics
 import time
 
 import numpy as np
 import torch
 from sb3_agents import sb3_model
 from sb3_agents import training_rate as sb3_training_rate
-from timing import training_rate
+from timing import alternated, rate_header, training_rate
 
 
 def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
@@ -161,17 +160,8 @@ def main() -> None:
         arms["stable-baselines3 TD3"] = lambda s: flushing(False, lambda: sb3(env_id, args.steps, args.start, s))
     except ImportError:
         print("stable-baselines3 not installed (pip install -e '.[bench]'): its arm is skipped")
-    print(
-        f"CPU: {cpu_model()}; {env_id}, {args.start} random + {args.steps} training steps, {args.threads} thread(s), "
-        f"median of {args.repeats} alternated rounds",
-        flush=True,
-    )
-    figures = {name: [] for name in arms}
-    for r in range(args.repeats):
-        for name, arm in arms.items():
-            torch.set_num_threads(args.threads)
-            figures[name].append(arm(r))
-    median = {name: statistics.median(v) for name, v in figures.items()}
+    print(rate_header(cpu_model(), env_id, args.start, args.steps, args.threads, args.repeats), flush=True)
+    figures, median = alternated(arms, args.repeats, args.threads)
     floor, ref = median["minimal TD3 loop"], median.get("stable-baselines3 TD3")
     print("| arm | training steps/s (median) | runs | vs minimal | vs SB3 |")
     print("|---|---|---|---|---|")

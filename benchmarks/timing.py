@@ -12,7 +12,9 @@ turns on, are restored afterwards, so arms run after it (SB3's, a minimal loop) 
 
 from __future__ import annotations
 
+import statistics
 import tempfile
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -45,3 +47,21 @@ def training_rate(overrides: list[str], start: int, steps: int) -> float:
         torch.utils.deterministic.fill_uninitialized_memory = fill
     window = (at > start) & (at <= start + steps)
     return float(window.sum() / np.sum(1.0 / sps[window]))
+
+
+def alternated(arms: dict[str, Callable[[int], float]], repeats: int, threads: int, echo: bool = False):
+    """Each arm once per round, the arms in turn, `repeats` rounds: every arm is timed over the same window
+    of the VM's drifting speed. Returns each arm's figures (one per round) and their medians."""
+    figures = {name: [] for name in arms}
+    for r in range(repeats):
+        for name, arm in arms.items():
+            torch.set_num_threads(threads)
+            figures[name].append(arm(r))
+            if echo:
+                print(f"  round {r}: {name} {figures[name][-1]:.1f} steps/s", flush=True)
+    return figures, {name: statistics.median(v) for name, v in figures.items()}
+
+
+def rate_header(cpu: str, env_id: str, start: int, steps: int, threads: int, repeats: int) -> str:
+    """The first line every rate benchmark prints: the CPU and what was timed."""
+    return f"CPU: {cpu}; {env_id}, {start} random + {steps} training steps, {threads} thread(s), median of {repeats} alternated rounds"
