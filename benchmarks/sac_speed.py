@@ -16,12 +16,10 @@ recorded 500-step flush windows that tile that phase, the final evaluation outsi
 
 from __future__ import annotations
 
-import argparse
-
 import torch
 from sb3_agents import sb3_model
 from sb3_agents import training_rate as sb3_training_rate
-from timing import FLUSH, alternated, rate_header, training_rate
+from timing import alternated, checked_window, rate_arguments, rate_header, training_rate
 
 
 def klperbench_sac(env_name: str, strategy: str, steps: int, start: int, seed: int, threads: int) -> float:
@@ -35,15 +33,9 @@ def sb3_sac(env_id: str, steps: int, start: int, seed: int) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--env", default="hopper", help="klperbench env config name (default hopper = Hopper-v5)")
-    p.add_argument("--steps", type=int, default=3000)
-    p.add_argument("--start", type=int, default=1000)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--threads", type=int, default=1)
+    p = rate_arguments(__doc__.splitlines()[0])
     args = p.parse_args()
-    if args.start % FLUSH or args.steps % FLUSH or args.steps < FLUSH:
-        p.error(f"--start and --steps must be multiples of {FLUSH} (klperbench's flush interval here), --steps at least {FLUSH}")
+    checked_window(p, args)
     from configs import checked_compose
     from machine import cpu_model
 

@@ -22,7 +22,6 @@ against fp32 uniform).
 
 from __future__ import annotations
 
-import argparse
 import copy
 import time
 
@@ -30,7 +29,7 @@ import numpy as np
 import torch
 from sb3_agents import sb3_model
 from sb3_agents import training_rate as sb3_training_rate
-from timing import alternated, rate_header, training_rate
+from timing import alternated, checked_window, rate_arguments, rate_header, training_rate
 
 
 def minimal(env_id: str, steps: int, start: int, seed: int) -> float:
@@ -116,19 +115,10 @@ def flushing(on: bool, arm):
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--env", default="hopper", help="klperbench env config name (default hopper = Hopper-v5)")
-    p.add_argument("--steps", type=int, default=3000)
-    p.add_argument("--start", type=int, default=1000)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--threads", type=int, default=1)
+    p = rate_arguments(__doc__.splitlines()[0])
     p.add_argument("--no-bf16", action="store_true", help="skip the precision=bf16 arms")
     args = p.parse_args()
-    if args.start % 500 or args.steps % 500 or args.steps < 500:
-        p.error(
-            f"--start and --steps must be multiples of 500 (klperbench's flush windows tile the training phase), "
-            f"got {args.start} and {args.steps}"
-        )
+    checked_window(p, args)
     from configs import checked_compose
     from machine import cpu_model
 

@@ -12,6 +12,7 @@ turns on, are restored afterwards, so arms run after it (SB3's, a minimal loop) 
 
 from __future__ import annotations
 
+import argparse
 import statistics
 import tempfile
 from collections.abc import Callable
@@ -65,3 +66,23 @@ def alternated(arms: dict[str, Callable[[int], float]], repeats: int, threads: i
 def rate_header(cpu: str, env_id: str, start: int, steps: int, threads: int, repeats: int) -> str:
     """The first line every rate benchmark prints: the CPU and what was timed."""
     return f"CPU: {cpu}; {env_id}, {start} random + {steps} training steps, {threads} thread(s), median of {repeats} alternated rounds"
+
+
+def rate_arguments(description: str) -> argparse.ArgumentParser:
+    """The options every rate benchmark takes: the task, the timed window and the rounds."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--env", default="hopper", help="klperbench env config name (default hopper = Hopper-v5)")
+    p.add_argument("--steps", type=int, default=3000, help=f"training steps timed (a multiple of {FLUSH})")
+    p.add_argument("--start", type=int, default=1000, help=f"random steps before them (a multiple of {FLUSH})")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=1)
+    return p
+
+
+def checked_window(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse a window klperbench's flush windows do not tile (training_rate reads whole windows)."""
+    if args.start % FLUSH or args.steps % FLUSH or args.steps < FLUSH:
+        p.error(
+            f"--start and --steps must be multiples of {FLUSH} (klperbench's flush windows tile the training "
+            f"phase), --steps at least {FLUSH}; got {args.start} and {args.steps}"
+        )
