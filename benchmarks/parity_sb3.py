@@ -6,6 +6,7 @@
     python benchmarks/parity_sb3.py --steps 3000 --start 1000 --seeds 2 --eval-every 1000   # a smoke run
     python benchmarks/parity_sb3.py --agent sac --env hopper                # SAC, Hopper-v5 (terminations)
     python benchmarks/parity_sb3.py --agent sac --env hopper --side sb3 --sb3-seeds 0,2,4 --jobs 1   # one side, some seeds
+    python benchmarks/parity_sb3.py --seeds 16 --side klperbench --launcher ensemble --jobs 1   # 16 TD3 seeds, one stack
 
 Both sides use the KLPER paper's TD3 settings: 256-256 networks, Adam lr 1e-3, batch 256, `--start`
 uniform-random steps (25k), exploration noise N(0, (0.1 scale)^2), target smoothing 0.2 / clip 0.5,
@@ -63,11 +64,18 @@ def klperbench_runs(args, out: Path) -> None:
             f"train.eval_episodes={args.eval_episodes}",
             "log.progress=lines",
             "train.checkpoint_every=10000",
-            "hydra/launcher=joblib",
-            f"hydra.launcher.n_jobs={args.jobs}",
+            *launcher(args),
             f"hydra.sweep.dir={sweep}",
         ]
     run_cli(cmd)  # a bad --env: the command line's message, and its exit status
+
+
+def launcher(args) -> list[str]:
+    """joblib: one process per run, `--jobs` at once; ensemble: the seeds trained as `--jobs` stacked
+    groups (a member is bit-identical to its solo run, tests/test_ensemble.py), the cheap way to many seeds."""
+    if args.launcher == "joblib":
+        return ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}"]
+    return ["hydra/launcher=ensemble", f"hydra.launcher.groups_at_once={args.jobs}"]
 
 
 def final_return(run_dir: Path, last: int) -> float:
@@ -199,6 +207,12 @@ def main() -> None:
     p.add_argument("--eval-every", type=int, default=5_000)
     p.add_argument("--eval-episodes", type=int, default=5)
     p.add_argument("--jobs", type=int, default=2, help="runs at once (one torch thread each)")
+    p.add_argument(
+        "--launcher",
+        choices=("joblib", "ensemble"),
+        default="joblib",
+        help="klperbench's side: one process per run (joblib) or its seeds stacked in --jobs ensembles",
+    )
     p.add_argument("--out", type=Path, default=ROOT / "outputs" / "parity_sb3")
     p.add_argument("--last", type=int, default=3, help="final return: the mean of the last LAST evaluations (default 3)")
     p.add_argument(
