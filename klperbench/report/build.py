@@ -565,6 +565,17 @@ def _interval(row: dict) -> str:
 
 
 def _write_tables(report: Report, out: Path) -> None:
+    """results.csv/.md (a row per task and line), provenance.md, the comparisons, aggregate.md/.csv."""
+    _write_results(report, out)
+    prov = ["| task | line | precision | versions | machine |", "|---|---|---|---|---|"]
+    prov += [f"| {r['task']} | {r['line']} | {r['precision']} | {r['versions']} | {r['machine']} |" for r in line_provenance(report.lines)]
+    (out / "provenance.md").write_text("\n".join(prov) + "\n")
+    _write_comparisons(report, out)
+    _write_aggregate_md(report, out)
+    _write_aggregate_csv(report, out)
+
+
+def _write_results(report: Report, out: Path) -> None:
     with open(out / "results.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(report.results[0]))
         w.writeheader()
@@ -580,10 +591,9 @@ def _write_tables(report: Report, out: Path) -> None:
             f"{_fmt(r['auc_mean'])} ± {_fmt(r['auc_std'])} | {r['steps']} | {r['incomplete']} |"
         )
     (out / "results.md").write_text("\n".join(md) + "\n")
-    prov = ["| task | line | precision | versions | machine |", "|---|---|---|---|---|"]
-    prov += [f"| {r['task']} | {r['line']} | {r['precision']} | {r['versions']} | {r['machine']} |" for r in line_provenance(report.lines)]
-    (out / "provenance.md").write_text("\n".join(prov) + "\n")
-    _write_comparisons(report, out)
+
+
+def _write_aggregate_md(report: Report, out: Path) -> None:
     agg = ["| line | runs x tasks | IQM [95% CI] | mean | what the interval is |", "|---|---|---|---|---|"]
     for a in report.aggregate:
         agg.append(f"| {a['line']} | {a['runs']} x {a['tasks']} | {a['iqm']:.3f} {_interval(a)} | {a['mean']:.3f} | {a['note'] or '-'} |")
@@ -601,6 +611,9 @@ def _write_tables(report: Report, out: Path) -> None:
                 f"| {_fmt(p['mdd'], 3)} | {_seeds(p['seeds_10pct'])} / {_seeds(p['seeds_20pct'])} |"
             )
     (out / "aggregate.md").write_text("\n".join(agg) + "\n")
+
+
+def _write_aggregate_csv(report: Report, out: Path) -> None:
     with open(out / "aggregate.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["kind", "x", "y", "runs", "tasks", "estimate", "ci_low", "ci_high"])
