@@ -143,33 +143,14 @@ class RerunSink:
         duplicated; the kept rows must number `rows`, the count the checkpoint recorded, so nothing
         is missing either.
         """
-        import pyarrow.compute as pc
-        from rerun.chunk import Chunk, RrdReader
-
         path = Path(path)
         advice = "delete the run's checkpoints/ to start the run over"
         if not path.exists():
             raise CheckpointError(f"{path} is missing, so the run's recording cannot be continued; {advice}")
         prefix = path.with_name(f".{path.name}.prefix")
-        with open(path, "rb") as src, open(prefix, "wb") as dst:
-            left = complete_prefix_length(path)
-            while left > 0:
-                block = src.read(min(left, 1 << 22))
-                dst.write(block)
-                left -= len(block)
-        kept, found = [], 0
+        _copy_bytes(path, prefix, complete_prefix_length(path))
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # "no footer": the file of a run that was killed
-                reader = RrdReader(str(prefix))
-                for chunk in reader.stream(store=reader.recordings()[0]):
-                    if TIMELINE not in chunk.timeline_names:
-                        continue  # properties and the recording name: the new stream sends its own
-                    batch = chunk.to_record_batch()
-                    batch = batch.filter(pc.less_equal(batch.column(TIMELINE), last_step))
-                    if batch.num_rows:
-                        found += batch.num_rows
-                        kept += Chunk.from_record_batch(batch)
+            kept, found = _chunks_up_to(prefix, last_step)
         except Exception as e:  # noqa: BLE001 - one message, whatever the reader raised
             raise CheckpointError(f"{path} could not be read back ({str(e)[:200]}); {advice}") from None
         finally:
@@ -197,3 +178,32 @@ class RerunSink:
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
+
+
+def _copy_bytes(src_path: Path, dst_path: Path, length: int) -> None:
+    """The first `length` bytes of src_path into dst_path, 4 MiB at a time."""
+    with open(src_path, "rb") as src, open(dst_path, "wb") as dst:
+        while length > 0:
+            block = src.read(min(length, 1 << 22))
+            dst.write(block)
+            length -= len(block)
+
+
+def _chunks_up_to(path: Path, last_step: int) -> tuple[list, int]:
+    """The timeline chunks of a recording file cut to rows at env steps <= last_step, and their row count."""
+    import pyarrow.compute as pc
+    from rerun.chunk import Chunk, RrdReader
+
+    kept, found = [], 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "no footer": the file of a run that was killed
+        reader = RrdReader(str(path))
+        for chunk in reader.stream(store=reader.recordings()[0]):
+            if TIMELINE not in chunk.timeline_names:
+                continue  # properties and the recording name: the new stream sends its own
+            batch = chunk.to_record_batch()
+            batch = batch.filter(pc.less_equal(batch.column(TIMELINE), last_step))
+            if batch.num_rows:
+                found += batch.num_rows
+                kept += Chunk.from_record_batch(batch)
+    return kept, found
