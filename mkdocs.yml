@@ -34,6 +34,7 @@ nav:
       - Reports and the viewer: reports.md
       - Bad input: bad_input.md
   - Algorithms:
+      - Agents: agents.md
       - Strategies: strategies.md
       - Hyperparameters: hyperparameters.md
       - Presets and ablations: presets.md
