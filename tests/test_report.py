@@ -318,6 +318,17 @@ def test_runs_with_different_budgets_are_never_averaged(tmp_path):
     assert any("different budgets" in n for n in report.notes)
 
 
+def test_runs_that_differ_only_in_checkpoint_cadence_are_one_line(tmp_path):
+    """Checkpoints never change a run (exact resume), so a sweep checkpointing every 10k steps and
+    runs with the default (stable-baselines3's in parity_sb3.py) are one line, labelled by what differs."""
+    root = tmp_path / "sweep"
+    for seed in (0, 1):
+        make_run(root, f"a{seed}", ["env=hopper", "buffer=uniform", f"seed={seed}", "train.checkpoint_every=10000"], [1, 2, 3, 4])
+        make_run(root, f"b{seed}", ["env=hopper", "buffer=klper", f"seed={seed}", "train.checkpoint_every_minutes=5"], [1, 2, 3, 5])
+    report = build([root], tmp_path / "report", reps=50)
+    assert sorted(l.label for l in report.lines) == ["td3 klper", "td3 uniform"]
+
+
 def test_env_settings_that_differ_within_a_task_are_separate_lines_and_tasks_stay_one_line_each(tmp_path):
     """walker-walk at action_repeat 1 and 2 is two lines, never one average; the env keys that differ
     between tasks (id, domain, family) say which task, and label no line."""
