@@ -150,7 +150,11 @@ def sb3_run(args, seed: int, out: Path) -> float:
     if args.agent == "ddpg":
         check_ddpg_rates(model)
     final = list(np.genfromtxt(run_dir / "eval.csv", delimiter=",", names=True)["return_mean"])[-1]
-    (run_dir / "status.json").write_text(json.dumps({"status": "finished", "final_eval_return": float(final)}))
+    import stable_baselines3
+
+    from klperbench.run.rundir import write_status  # with the versions and the machine, as klperbench's runs
+
+    write_status(run_dir, status="finished", final_eval_return=float(final), stable_baselines3=stable_baselines3.__version__)
     return final_return(run_dir, args.last)
 
 
