@@ -189,7 +189,7 @@ def parity_verdict(ours: np.ndarray, theirs: np.ndarray, margin: float) -> str:
     p = compare.tost_p_value(ours, theirs, margin * ref)
     s = compare.pooled_std(ours, theirs)
     mdd = compare.minimum_detectable_difference(s, ours.size, theirs.size)
-    need = compare.seeds_needed(s, margin * ref)
+    need = compare.seeds_for_equivalence(s, margin * ref)
     verdict = "EQUIVALENT" if p < 0.05 else "NOT SHOWN EQUIVALENT (the seeds cannot tell; this is not a difference either)"
     return (
         f"difference of means klperbench - SB3: {d:.1f} [{lo:.1f}, {hi:.1f}] (Welch 95% t-interval), "
@@ -197,7 +197,8 @@ def parity_verdict(ours: np.ndarray, theirs: np.ndarray, margin: float) -> str:
         f"TOST at 5%, margin +-{100 * margin:.0f}% of SB3's mean (+-{margin * ref:.1f}): p = {p:.3f}, {verdict}; "
         f"90% interval [{100 * lo90 / ref:+.1f}%, {100 * hi90 / ref:+.1f}%]\n"
         f"at {ours.size} + {theirs.size} seeds a two-sided 5% test detects {mdd:.1f} ({100 * mdd / ref:.1f}% of SB3's mean) "
-        f"with 80% power; a {100 * margin:.0f}% difference needs about {need} seeds per side (pooled std {s:.1f})"
+        f"with 80% power; showing equivalence within +-{100 * margin:.0f}% (TOST, 80% power if the true difference is 0) "
+        f"needs about {need} seeds per side (pooled std {s:.1f})"
     )
 
 

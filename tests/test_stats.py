@@ -117,6 +117,30 @@ def test_minimum_detectable_difference_has_its_power_by_simulation():
     assert compare.seeds_needed(float("nan"), 1.0) is None
 
 
+def test_seeds_for_equivalence_give_the_tost_its_power_by_simulation():
+    """At the seeds it gives for a +-1 sigma margin (true difference 0), the Welch TOST at 5% shows
+    equivalence about 80% of the time, and one seed fewer falls short; the seeds that only detect a
+    1 sigma difference (seeds_needed) are too few for it."""
+    from scipy import stats as scipy_stats
+
+    from klperbench.report import compare
+
+    def tost_power(n: int, margin: float, sims: int = 40_000) -> float:
+        rng = np.random.default_rng(n)
+        x, y = rng.standard_normal((sims, n)), rng.standard_normal((sims, n))
+        d, vx, vy = x.mean(1) - y.mean(1), x.var(1, ddof=1) / n, y.var(1, ddof=1) / n
+        se, df = np.sqrt(vx + vy), (vx + vy) ** 2 / ((vx**2 + vy**2) / (n - 1))
+        p = np.maximum(scipy_stats.t.sf((d + margin) / se, df), scipy_stats.t.cdf((d - margin) / se, df))
+        return float((p < 0.05).mean())
+
+    n = compare.seeds_for_equivalence(1.0, 1.0)
+    assert n == 18 and compare.seeds_needed(1.0, 1.0) == 17
+    assert 0.79 <= tost_power(n, 1.0) <= 0.83
+    assert tost_power(n - 1, 1.0) < 0.79
+    assert compare.seeds_for_equivalence(2.0, 2.0) == n  # only margin / std matters
+    assert compare.seeds_for_equivalence(float("nan"), 1.0) is None and compare.seeds_for_equivalence(1.0, 0.0) is None
+
+
 def test_holm_adjusts_as_written_out():
     """Holm: sort p ascending, multiply the k-th smallest by (m - k + 1), keep the running maximum, cap at 1."""
     from klperbench.report import compare

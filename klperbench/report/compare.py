@@ -16,6 +16,10 @@ returns of line X (n values) and line Y (m values).
   (t_{1 - alpha/2, df} + t_{power, df}) s sqrt(1/n + 1/m) with df = n + m - 2, and the seeds needed for
   a difference delta are the smallest n with (t_{1 - alpha/2, 2n-2} + t_{power, 2n-2}) s sqrt(2/n) <= delta.
   An estimate from few seeds is itself noisy: the spread of 3 seeds can be half or twice the truth.
+- Seeds to show equivalence (TOST at alpha within +-margin, with `power` when the true difference is 0;
+  Chow, Shao and Wang, Sample Size Calculations in Clinical Research, 2008, Sec. 3.2): the smallest n
+  with (t_{1 - alpha, 2n-2} + t_{1 - (1 - power)/2, 2n-2}) s sqrt(2/n) <= margin. It is more than the
+  seeds that detect a difference of the same size: both one-sided tests must reject.
 """
 
 from __future__ import annotations
@@ -108,11 +112,25 @@ def minimum_detectable_difference(std: float, n: int, m: int, alpha: float = ALP
 def seeds_needed(std: float, delta: float, alpha: float = ALPHA, power: float = POWER, limit: int = 100_000) -> int | None:
     """The smallest seeds per arm at which `delta` is the minimum detectable difference or more; None
     where the spread is unknown (fewer than two seeds) or delta is not positive."""
+    return _smallest_n(lambda n: minimum_detectable_difference(std, n, n, alpha, power) <= delta, std, delta, limit)
+
+
+def seeds_for_equivalence(std: float, margin: float, alpha: float = ALPHA, power: float = POWER, limit: int = 100_000) -> int | None:
+    """The smallest seeds per arm at which the TOST within +-margin shows equivalence with probability
+    `power` when the true difference is 0 (the module doc); None as for seeds_needed."""
+
+    def shown(n: int) -> bool:
+        df = 2 * n - 2
+        t = scipy_stats.t.ppf(1 - alpha, df) + scipy_stats.t.ppf(1 - (1 - power) / 2, df)
+        return t * std * math.sqrt(2 / n) <= margin
+
+    return _smallest_n(shown, std, margin, limit)
+
+
+def _smallest_n(detectable, std: float, delta: float, limit: int) -> int | None:
+    """The smallest n >= 2 with detectable(n), for a predicate that holds from some n on."""
     if not (np.isfinite(std) and delta > 0):
         return None
-
-    def detectable(n: int) -> bool:
-        return minimum_detectable_difference(std, n, n, alpha, power) <= delta
 
     high = 2
     while not detectable(high):  # MDD falls with n: bracket the answer by doubling, then bisect
