@@ -212,8 +212,16 @@ def test_comparisons_equal_welch_hedges_and_the_power_formula(sweep, tmp_path):
         delta = frac * abs(y.mean())
         n = next(n for n in range(2, 10_000) if (t(0.975, 2 * n - 2) + t(0.8, 2 * n - 2)) * sp * np.sqrt(2 / n) <= delta)
         assert c[key] == n, key
+    margin = 0.1 * abs(y.mean())  # the TOST: both one-sided Welch tests, written out
+    below = scipy_stats.t.sf((d + margin) / np.sqrt(vx + vy), df)
+    above = scipy_stats.t.cdf((d - margin) / np.sqrt(vx + vy), df)
+    assert c["tost_10pct_p"] == pytest.approx(max(below, above))
+    n = next(n for n in range(2, 100_000) if (t(0.95, 2 * n - 2) + t(0.9, 2 * n - 2)) * sp * np.sqrt(2 / n) <= margin)
+    assert c["seeds_equivalence_10pct"] == n
     text = (tmp_path / "report" / "comparisons.md").read_text()
     assert "| hopper | td3 klper | td3 uniform | 3 / 3 |" in text
+    shown = "shown" if max(below, above) < 0.05 else "not shown"
+    assert f"| p = {max(below, above):.3f}, {shown} ({n}) |" in text
     assert "## Comparisons" in (tmp_path / "report" / "index.md").read_text()
 
 

@@ -7,7 +7,8 @@ Output (self-contained; paths inside are relative):
     provenance.md             per line: its precision, klperbench / torch / plugin versions, machines
     comparisons.md, .csv      per task, every pair of lines (or each against --baseline): the difference
                                of means with its Welch interval, Hedges' g, P(X > Y), and the power the
-                               seeds give (minimum detectable difference, seeds for 10% and 20%)
+                               seeds give (minimum detectable difference, seeds for 10% and 20%), and
+                               the TOST within 10% of Y with the seeds it needs
     aggregate.md, aggregate.csv  IQM of normalised final returns with 95% stratified-bootstrap CIs, and
                                P(X > Y) for the same pairs with its interval
     curves_<task>.png/.svg     learning curves, mean with its 95% t-interval over seeds (paper Figs. 1, 3)
@@ -643,8 +644,8 @@ def _write_comparisons(report: Report, out: Path) -> None:
     rows = report.comparisons
     md = [
         "| task | X | Y | seeds X / Y | X - Y [Welch 95% CI] | % of Y | Hedges' g | P(X > Y) | detectable at these seeds "
-        "(80% power) | seeds per arm for 10% / 20% of Y |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "(80% power) | seeds per arm for 10% / 20% of Y | equivalence within 10% of Y: TOST p (seeds per arm to show it) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in rows:
         ref = c["reference_mean"]
@@ -652,7 +653,7 @@ def _write_comparisons(report: Report, out: Path) -> None:
         md.append(
             f"| {c['task']} | {c['x']} | {c['y']} | {c['n_x']} / {c['n_y']} | {_fmt(c['difference'])} "
             f"[{_fmt(c['ci_low'])}, {_fmt(c['ci_high'])}] | {pct} | {_fmt(c['hedges_g'], 2)} | {c['p']:.2f} | "
-            f"{_fmt(c['mdd'])} | {_seeds(c['seeds_10pct'])} / {_seeds(c['seeds_20pct'])} |"
+            f"{_fmt(c['mdd'])} | {_seeds(c['seeds_10pct'])} / {_seeds(c['seeds_20pct'])} | {_equivalence(c)} |"
         )
     (out / "comparisons.md").write_text("\n".join(md) + "\n" if rows else "No two lines share a task: nothing to compare.\n")
     fields = [
@@ -670,6 +671,8 @@ def _write_comparisons(report: Report, out: Path) -> None:
         "pooled_std",
         "seeds_10pct",
         "seeds_20pct",
+        "tost_10pct_p",
+        "seeds_equivalence_10pct",
         "reference_mean",
     ]
     with open(out / "comparisons.csv", "w", newline="") as f:
@@ -678,13 +681,24 @@ def _write_comparisons(report: Report, out: Path) -> None:
         w.writerows({k: c[k] for k in fields} for c in rows)
 
 
+def _equivalence(c: dict) -> str:
+    """'p = 0.087, not shown (17)': the TOST within +-10% of Y's mean and the seeds it would need."""
+    if not np.isfinite(c["tost_10pct_p"]):
+        return "n/a"
+    verdict = "shown" if c["tost_10pct_p"] < 0.05 else "not shown"
+    return f"p = {c['tost_10pct_p']:.3f}, {verdict} ({_seeds(c['seeds_equivalence_10pct'])})"
+
+
 COMPARISONS = (
     "Each row compares the final returns of two lines on one task: the difference of their means with "
     "Welch's 95% t-interval (exact for normal returns at any seeds; an interval that holds 0 does not show "
     "the lines equal, only that these seeds cannot tell them apart), Hedges' g (the difference in pooled "
     "standard deviations), P(X > Y) (Mann-Whitney), the smallest difference a two-sided Welch test at 5% "
     "detects with 80% power at these seeds, and the seeds per arm that would detect a difference of 10% or "
-    "20% of Y's mean, both from the pooled spread of these runs (itself uncertain at few seeds). {which}"
+    "20% of Y's mean, both from the pooled spread of these runs (itself uncertain at few seeds). The last "
+    "column is the test for 'no difference': the TOST of |X - Y| < 10% of Y's mean at 5% (two one-sided "
+    "Welch tests; 'not shown' says the seeds cannot tell, not that the lines differ) and the seeds per arm "
+    "it needs for 80% power when the true difference is 0. {which}"
 )
 
 

@@ -164,5 +164,7 @@ def comparison(x, y, baseline_mean: float | None = None) -> dict:
         "pooled_std": s,
         "seeds_10pct": seeds_needed(s, 0.1 * ref) if ref > 0 else None,
         "seeds_20pct": seeds_needed(s, 0.2 * ref) if ref > 0 else None,
+        "tost_10pct_p": tost_p_value(x, y, 0.1 * ref) if ref > 0 else float("nan"),
+        "seeds_equivalence_10pct": seeds_for_equivalence(s, 0.1 * ref) if ref > 0 else None,
         "reference_mean": ref,
     }
