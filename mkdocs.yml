@@ -23,6 +23,7 @@ validation:
 exclude_docs: |
   parity_sb3/README.md
   parity_sb3_ddpg/README.md
+  parity_sac/README.md
   study_td3/index.md
 nav:
   - Home: index.md
