@@ -5,7 +5,6 @@ newest row, PAL's expected gradient equal to LAP's, and a strategy's broken loss
 import numpy as np
 import pytest
 import torch
-from conftest import fp64_base
 from omegaconf import OmegaConf
 from scipy import stats
 
@@ -162,38 +161,11 @@ def test_td3_trains_each_critic_on_the_strategys_loss(cls):
     assert result.metrics["loss/critic"].item() != pytest.approx(td.pow(2).sum(0).mean().item(), rel=1e-3)
 
 
-def test_fp64_ensemble_of_the_baselines_reproduces_their_solo_runs(compose, tmp_path):
-    """LAP, PAL, LaBER, ERE and CER members of one TD3 ensemble in float64 (each with its own critic
-    loss, scoring pass or sampling) give exactly the evaluation returns of their solo runs. 600 steps:
-    LaBER's weights mean(p) / p_i magnify the batched update's float64 rounding (K members sum in
-    another order than one, issue #39), and in 900 its member had left its solo run (an evaluation
-    return of 66 against 72 at step 900, equal at 300 and 600)."""
-    from klperbench.run.train import Trainer
-
-    steps = 600
-    strategies = [["buffer=lap"], ["buffer=pal"], ["buffer=laber"], ["buffer=ere", "buffer.c_min=100", "buffer.cycle=50"], ["buffer=cer"]]
-    base = fp64_base(steps, 3)
-    solo = [Trainer(compose([*base, *s]), tmp_path / f"solo{i}").run() for i, s in enumerate(strategies)]
-    group = Trainer.group([(compose([*base, *s]), tmp_path / f"member{i}") for i, s in enumerate(strategies)]).run_all()
-    for s, alone, member in zip(strategies, solo, group):
-        assert member.error is None
-        assert [e["return_mean"] for e in member.evaluations] == [e["return_mean"] for e in alone.evaluations], s
-
-
-@pytest.mark.parametrize("agent,strategies", [("ddpg", ["lap", "laber"]), ("sac", ["pal", "laber"])])
-def test_fp64_ensemble_of_the_loss_and_scoring_baselines_under_ddpg_and_sac(compose, tmp_path, agent, strategies):
-    """The two hooks the baselines added, under the other agents: the strategy's critic loss (LAP under
-    DDPG's one critic, PAL under SAC's twin soft critics) and the critics' TD errors of LaBER's large
-    batch (DDPG's Q, SAC's soft target). Each member in float64 equals its solo run."""
-    from klperbench.run.train import Trainer
-
-    base = fp64_base(600, 4, f"agent={agent}")
-    solo = [Trainer(compose([*base, f"buffer={s}"]), tmp_path / f"solo_{s}").run() for s in strategies]
-    group = Trainer.group([(compose([*base, f"buffer={s}"]), tmp_path / f"member_{s}") for s in strategies]).run_all()
-    for s, alone, member in zip(strategies, solo, group):
-        assert member.error is None
-        assert [e["return_mean"] for e in member.evaluations] == [e["return_mean"] for e in alone.evaluations], s
-    assert solo[0].evaluations[-1]["return_mean"] != solo[1].evaluations[-1]["return_mean"]  # they did differ
+# Ensembles of the baselines: tests/test_ensemble.py holds every strategy's member to its solo run
+# bit for bit in fp32, under TD3, DDPG and SAC (LAP's and PAL's losses, LaBER's scoring pass, ERE's
+# and CER's sampling). In float64 a member is not exact for LaBER: its weights mean(p) / p_i magnify
+# the batched update's rounding (K members sum in another order than one, issue #39), and at 900
+# steps its member had left its solo run (an evaluation return of 66 against 72).
 
 
 @pytest.mark.parametrize(

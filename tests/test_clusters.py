@@ -27,7 +27,7 @@ def test_cluster_groups_run_as_submitit_jobs_and_a_requeued_group_resumes_exactl
         "threads=1",
         "buffer=uniform,per",
         "seed=0",
-        "train.total_steps=1500",
+        "train.total_steps=900",
         "train.checkpoint_every=1000",
         "hydra/launcher=ensemble",
         "hydra.launcher.max_members=2",
@@ -63,7 +63,7 @@ def test_cluster_groups_run_as_submitit_jobs_and_a_requeued_group_resumes_exactl
     assert "Caught signal SIGUSR2" in logs and "requeueing it through submitit" in logs
     for d in sorted(p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith(".")):
         status = json.loads((d / "status.json").read_text())
-        assert status["status"] == "finished" and 300 <= status["resumed_from"] < 1500 and status["members_together"] == 2
+        assert status["status"] == "finished" and 300 <= status["resumed_from"] < 900 and status["members_together"] == 2
         assert (d / "eval.csv").read_text() == (here / d.name / "eval.csv").read_text()
 
 

@@ -21,7 +21,7 @@ def recorded_series(run_dir) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("agent", ["td3", "sac"])
+@pytest.mark.parametrize("agent", ["td3", "sac", "ddpg"])
 def test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_1_3_and_8(compose, tmp_path, agent):
     """Issue 39: a member's numbers do not depend on its group. Eight jobs of every kind of strategy
     (its own sampling, loss, scoring pass or nothing) train solo, as one group of 8, and three of them
@@ -58,13 +58,13 @@ def test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_1_3_and_
     assert len({(tmp_path / f"solo_{b}" / "eval.csv").read_text() for b in jobs}) > 1  # the runs did differ
 
 
-@pytest.mark.parametrize("agent", ["td3", "sac"])
-def test_fp64_ensemble_reproduces_the_solo_runs(compose, tmp_path, agent):
-    """uniform, PER and KLPER members of one InvertedPendulum-v5 ensemble, in float64, give exactly
-    the evaluation returns of their solo runs (every random stream is the member's own)."""
+def test_fp64_ensemble_reproduces_the_solo_runs(compose, tmp_path):
+    """uniform, PER and KLPER members of one InvertedPendulum-v5 TD3 ensemble, in float64, give exactly
+    the evaluation returns of their solo runs (every random stream is the member's own). The fp32 test
+    above holds every strategy under every agent to the bit; this one keeps the float64 path honest."""
     from klperbench.run.train import Trainer
 
-    base = fp64_base(900, 2, f"agent={agent}")
+    base = fp64_base(900, 2, "agent=td3")
     strategies = ["buffer=uniform", "buffer=per", "buffer=klper"]
     solo = [Trainer(compose([*base, s]), tmp_path / f"solo{i}").run() for i, s in enumerate(strategies)]
     group = Trainer.group([(compose([*base, s]), tmp_path / f"member{i}") for i, s in enumerate(strategies)]).run_all()

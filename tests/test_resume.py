@@ -67,11 +67,11 @@ def references(tmp_path_factory):
     return get
 
 
-# PER and KLPER: the strategies whose sampling keeps more than the storage (PER's sum tree; KLPER's candidate draws).
-# Uniform's resume after a SIGKILL is checked by test_sigkill_at_an_arbitrary_moment_then_resume_gives_the_same_run,
-# and the checkpoint files' crash points below do not depend on the strategy.
-@pytest.mark.parametrize("buffer", ["per", "klper"])
-def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references, buffer):
+# The checkpoint files' crash points do not depend on the strategy: PER's run (a sum tree kept beside
+# the storage) goes through all three. Uniform's resume after a SIGKILL is checked by
+# test_sigkill_at_an_arbitrary_moment_then_resume_gives_the_same_run, KLPER's below.
+def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references):
+    buffer = "per"
     ref = references(buffer)
     run_dir = tmp_path / "run"
     args = [*RUN, f"buffer={buffer}", f"hydra.run.dir={run_dir}"]
@@ -103,14 +103,19 @@ def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references,
     assert not (run_dir / "checkpoints").exists()  # a finished run needs no checkpoint
 
 
-# One mid-episode kill each (the crash points above do not depend on agent or strategy): SAC with
-# KLPER (its temperature, its optimizer and its policy spread, the reference of the off-policy measure,
-# are part of the state a checkpoint must carry); LAP under DDPG (a sum tree of clipped priorities, the
-# Huber loss) and ERE under SAC (its window's place in the update cycle): the baselines that keep state
-# of their own.
+# One mid-episode kill each (the crash points above do not depend on agent or strategy): KLPER under
+# TD3 (its candidate draws); SAC with KLPER (its temperature, its optimizer and its policy spread, the
+# reference of the off-policy measure, are part of the state a checkpoint must carry); LAP under DDPG
+# (a sum tree of clipped priorities, the Huber loss) and ERE under SAC (its window's place in the
+# update cycle): the baselines that keep state of their own.
 @pytest.mark.parametrize(
     "buffer,extra",
-    [("klper", ["agent=sac"]), ("lap", ["agent=ddpg"]), ("ere", ["agent=sac", "buffer.c_min=100", "buffer.cycle=50"])],
+    [
+        ("klper", []),
+        ("klper", ["agent=sac"]),
+        ("lap", ["agent=ddpg"]),
+        ("ere", ["agent=sac", "buffer.c_min=100", "buffer.cycle=50"]),
+    ],
 )
 def test_killed_mid_episode_and_resumed_gives_the_same_run(tmp_path, references, buffer, extra):
     ref = references(buffer, *extra)

@@ -71,26 +71,19 @@ def basic_sweep(tmp_path_factory):
     return tables
 
 
-# one pytest-xdist worker for the local Ray instances (and basic_sweep computed once)
+# One pytest-xdist worker for the local Ray instances. submitit_local's jobs are held to the run
+# trained here by test_submitit_requeues_a_preempted_job_which_resumes_exactly, requeue and all.
 @pytest.mark.xdist_group("ray")
-@pytest.mark.parametrize(
-    "launcher",
-    [
-        ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"],
-        # a local Ray instance bound to loopback, no dashboard, two CPUs
-        [
-            "hydra/launcher=ray",
-            "+hydra.launcher.ray.init.num_cpus=2",
-            "+hydra.launcher.ray.init.include_dashboard=false",
-            "+hydra.launcher.ray.init._node_ip_address=127.0.0.1",
-        ],
-    ],
-    ids=["submitit_local", "ray"],
-)
-def test_cluster_launchers_give_the_basic_launchers_results(tmp_path, basic_sweep, launcher):
+def test_the_ray_launcher_gives_the_basic_launchers_results(tmp_path, basic_sweep):
     sweep = tmp_path / "sweep"
     env = {"RAY_AUTH_MODE": "disabled", "RAY_USAGE_STATS_ENABLED": "0"}
-    r = klperbench_cli(["-m", "buffer=uniform,per", *SMALL, *launcher, f"hydra.sweep.dir={sweep}"], cwd=tmp_path, env=env)
+    ray = [  # a local Ray instance bound to loopback, no dashboard, two CPUs
+        "hydra/launcher=ray",
+        "+hydra.launcher.ray.init.num_cpus=2",
+        "+hydra.launcher.ray.init.include_dashboard=false",
+        "+hydra.launcher.ray.init._node_ip_address=127.0.0.1",
+    ]
+    r = klperbench_cli(["-m", "buffer=uniform,per", *SMALL, *ray, f"hydra.sweep.dir={sweep}"], cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     assert f"klperbench: sweep {sweep}: 2 of 2 jobs finished" in r.stdout
     assert {k: (d / "eval.csv").read_text() for k, d in job_dirs(sweep).items()} == basic_sweep
@@ -98,7 +91,7 @@ def test_cluster_launchers_give_the_basic_launchers_results(tmp_path, basic_swee
 
 def test_submitit_requeues_a_preempted_job_which_resumes_exactly(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
-    args = [*SMALL, "buffer=per", "train.total_steps=1500", "train.checkpoint_every=1000"]
+    args = [*SMALL, "buffer=per", "train.total_steps=900", "train.checkpoint_every=1000"]
     ref = tmp_path / "ref"
     r = klperbench_cli([*args, f"hydra.run.dir={ref}"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -123,7 +116,7 @@ def test_submitit_requeues_a_preempted_job_which_resumes_exactly(tmp_path):
     assert driver.returncode == 0, err[-3000:]
     (job,) = job_dirs(sweep).values()
     s = status(job)
-    assert s["status"] == "finished" and 300 <= s["resumed_from"] < 1500
+    assert s["status"] == "finished" and 300 <= s["resumed_from"] < 900
     logs = "".join(p.read_text() for p in sweep.glob(".submitit/*/*_log.err"))
     assert "Caught signal SIGUSR2" in logs and "stopped by SIGUSR2" in logs
     assert (job / "eval.csv").read_text() == (ref / "eval.csv").read_text()

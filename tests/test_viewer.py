@@ -34,7 +34,7 @@ def test_web_viewer_shows_the_stored_blueprint(compose, tmp_path):
     png = viewer.screenshot(
         [result.recording],
         tmp_path / "viewer.png",
-        settle_s=20,
+        settle_s=10,
         timeout_s=360,
         ready=lambda png: all(title in _ocr(png) for title in TITLES),
     )

@@ -20,12 +20,17 @@ import os
 import uuid
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
 
 from klperbench.errors import CheckpointError
+
+if TYPE_CHECKING:
+    import rerun.blueprint as rrb
+
+# rerun-sdk (with pyarrow) is imported where a recording is written, not with this module: a command
+# that records nothing (a refused one, a sweep's driver, klperbench-tasks) starts about 0.4 s sooner.
 
 TIMELINE = "env_step"
 APPLICATION_ID = "klperbench"
@@ -41,12 +46,16 @@ def recording_id(run_dir: str | Path, config_yaml: str) -> str:
 
 def series_view(origin: str, name: str) -> rrb.TimeSeriesView:
     """A time-series view that shows the whole run, not a window around the time cursor."""
+    import rerun.blueprint as rrb
+
     whole = rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.infinite())
     return rrb.TimeSeriesView(origin=origin, name=name, time_ranges=[whole])
 
 
 def declared_views(diagnostics: list) -> list:
     """Rerun views for a strategy's declared diagnostics (replay/base.py: Series, Histogram)."""
+    import rerun.blueprint as rrb
+
     views = []
     for d in diagnostics:
         if hasattr(d, "quantiles_title"):  # a Histogram
@@ -59,6 +68,8 @@ def declared_views(diagnostics: list) -> list:
 def default_blueprint(strategy_views: list) -> rrb.Blueprint:
     """The layout stored in every recording: returns, losses, KL, then the strategy's own views
     (`Strategy.views()`). auto_views adds a view for any series no view covers (a plugin's, say)."""
+    import rerun.blueprint as rrb
+
     views: list = [
         series_view("/eval", "Evaluation return"),
         series_view("/train", "Training episodes"),
@@ -103,6 +114,8 @@ def complete_prefix_length(path: str | Path) -> int:
 
 class RerunSink:
     def __init__(self, path: str | Path, rec_id: str, name: str, blueprint: rrb.Blueprint):
+        import rerun as rr
+
         self.path = Path(path)
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=rec_id, send_properties=True)
         self.rec.save(str(self.path), default_blueprint=blueprint)
@@ -112,6 +125,8 @@ class RerunSink:
 
     def scalars(self, entity: str, steps: np.ndarray, values: np.ndarray) -> None:
         """One column write of a scalar series."""
+        import rerun as rr
+
         if len(steps) == 0:
             return
         self.rows += len(steps)
@@ -123,6 +138,8 @@ class RerunSink:
 
     def histogram(self, entity: str, step: int, values: np.ndarray, bins: int) -> None:
         """A histogram of `values` as a BarChart whose abscissa is the bin centres."""
+        import rerun as rr
+
         values = values[np.isfinite(values)]
         if values.size == 0:
             return
