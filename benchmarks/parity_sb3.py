@@ -7,6 +7,7 @@
     python benchmarks/parity_sb3.py --agent sac --env hopper                # SAC, Hopper-v5 (terminations)
     python benchmarks/parity_sb3.py --agent sac --env hopper --side sb3 --sb3-seeds 0,2,4 --jobs 1   # one side, some seeds
     python benchmarks/parity_sb3.py --seeds 17 --side klperbench --launcher ensemble --jobs 1   # 17 TD3 seeds, one stack
+    python benchmarks/parity_sb3.py --seeds 17 --side klperbench --jobs 1   # the same, one run at a time (each kept when it ends)
 
 Both sides use the KLPER paper's TD3 settings: 256-256 networks, Adam lr 1e-3, batch 256, `--start`
 uniform-random steps (25k), exploration noise N(0, (0.1 scale)^2), target smoothing 0.2 / clip 0.5,
