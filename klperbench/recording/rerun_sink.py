@@ -30,7 +30,8 @@ if TYPE_CHECKING:
     import rerun.blueprint as rrb
 
 # rerun-sdk (with pyarrow) is imported where a recording is written, not with this module: a command
-# that records nothing (a refused one, a sweep's driver, klperbench-tasks) starts about 0.4 s sooner.
+# that records nothing (a refused one, a sweep's driver, klperbench-tasks) starts sooner (a refused command
+# 3.61 s against 4.53 s on a busy 2-core Zen 3, benchmarks/README.md).
 
 TIMELINE = "env_step"
 APPLICATION_ID = "klperbench"
