@@ -8,6 +8,7 @@
     python benchmarks/parity_sb3.py --agent sac --env hopper --side sb3 --sb3-seeds 0,2,4 --jobs 1   # one side, some seeds
     python benchmarks/parity_sb3.py --seeds 17 --side klperbench --launcher ensemble --jobs 1   # 17 TD3 seeds, one stack
     python benchmarks/parity_sb3.py --seeds 17 --side klperbench --jobs 1   # the same, one run at a time (each kept when it ends)
+    python benchmarks/parity_sb3.py --seeds 17 --side none --out benchmarks/results/parity_td3/halfcheetah   # compare kept runs
 
 Both sides use the KLPER paper's TD3 settings: 256-256 networks, Adam lr 1e-3, batch 256, `--start`
 uniform-random steps (25k), exploration noise N(0, (0.1 scale)^2), target smoothing 0.2 / clip 0.5,
@@ -226,9 +227,10 @@ def main() -> None:
     )
     p.add_argument(
         "--side",
-        choices=("both", "klperbench", "sb3"),
+        choices=("both", "klperbench", "sb3", "none"),
         default="both",
-        help="train one side only (two processes, one core each, can share the work); the table needs both sides' runs",
+        help="train one side only (two processes, one core each, can share the work), or none: compare the finished "
+        "runs in --out; the table needs both sides' runs",
     )
     p.add_argument("--sb3-seeds", default=None, help="comma-separated SB3 seeds to train (default: all of 0..SEEDS-1)")
     args = p.parse_args()
@@ -238,15 +240,18 @@ def main() -> None:
     if args.seeds < 2:
         p.error("--seeds must be >= 2 (the intervals and P(klperbench > SB3) need two runs a side)")
     seeds = sb3_seeds(p, args)
+    if args.side == "none" and not any((args.out / s).is_dir() for s in ("klperbench", "sb3")):
+        p.error(f"--side none compares the runs in --out, and {args.out} has neither klperbench/ nor sb3/")
 
     from machine import cpu_model
 
     from klperbench.report import stats
 
-    print(f"CPU: {cpu_model()}; {args.agent}, {args.env}, {args.seeds} seeds x {args.steps} steps, {args.jobs} runs at once", flush=True)
-    if args.side != "sb3":
+    doing = f"the finished runs in {args.out} compared" if args.side == "none" else f"{args.jobs} runs at once"
+    print(f"CPU: {cpu_model()}; {args.agent}, {args.env}, {args.seeds} seeds x {args.steps} steps, {doing}", flush=True)
+    if args.side in ("both", "klperbench"):
         klperbench_runs(args, args.out)
-    if args.side != "klperbench":
+    if args.side in ("both", "sb3"):
         with ProcessPoolExecutor(args.jobs) as pool:
             list(pool.map(sb3_run, [args] * len(seeds), seeds, [args.out] * len(seeds)))
     ours, theirs = finished_returns(args, args.out / "klperbench"), finished_returns(args, args.out / "sb3")

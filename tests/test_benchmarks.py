@@ -2,10 +2,15 @@
 with one line naming the option, the problem and the valid choices, a non-zero exit, no traceback and
 nothing written. (What the benchmarks measure is in the README and the closing notes, not here.)"""
 
+import csv
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
+import scipy.stats
 import torch
 from conftest import ROOT, fake_cpu
 
@@ -186,3 +191,49 @@ def test_the_same_shapes_peak_replays_every_matmul_of_the_update(monkeypatch, ag
         replay()
     assert again.get_total_flops() == counter.get_total_flops() > 0
     assert seen == [(f, [a[1:] for a in args if isinstance(a, tuple) and a[:1] == ("tensor",)]) for f, args, _ in calls]
+
+
+def _final_return(run: Path) -> float:
+    """The mean of the last 3 evaluation returns, read from eval.csv by hand."""
+    with open(run / "eval.csv") as f:
+        returns = [float(row["return_mean"]) for row in csv.DictReader(f)]
+    return float(np.mean(returns[-3:]))
+
+
+def _with_reps(bootstrap, reps: int):
+    """`bootstrap` (a stats function with a `reps` keyword) always drawing `reps` resamples."""
+    return lambda *args, **kwargs: bootstrap(*args, **{**kwargs, "reps": reps})
+
+
+def test_parity_side_none_compares_kept_runs_and_trains_nothing(tmp_path, monkeypatch, capsys):
+    """`parity_sb3.py --side none` on three kept TD3 runs a side (real HalfCheetah runs of docs/parity.md):
+    typed with one seed too many, what is finished and no comparison; at the seeds there, the Welch
+    difference of the final returns as scipy gives it. Nothing is trained and no file written."""
+    kept = ROOT / "benchmarks" / "results" / "parity_td3" / "halfcheetah"
+    for side, name in (("klperbench", "{s}_td3_uniform_halfcheetah_seed{s}"), ("sb3", "{s}_sb3_td3_uniform_halfcheetah_seed{s}")):
+        for s in range(3):
+            shutil.copytree(kept / side / name.format(s=s), tmp_path / side / name.format(s=s))
+    before = sorted(str(f) for f in tmp_path.rglob("*"))
+    argv = [str(ROOT / "benchmarks" / "parity_sb3.py"), "--side", "none", "--out", str(tmp_path)]
+    short = subprocess.run([sys.executable, *argv, "--seeds", "4"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert short.returncode == 0, short.stderr
+    assert "finished runs in" in short.stdout and "the comparison needs 4 a side" in short.stdout, short.stdout
+    assert "TOST" not in short.stdout
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import parity_sb3
+
+    from klperbench.report import stats
+
+    for name in ("iqm_with_ci", "probability_of_improvement_with_ci"):  # fewer resamples: the Welch line is checked
+        monkeypatch.setattr(stats, name, _with_reps(getattr(stats, name), 200))
+    monkeypatch.setattr(sys, "argv", [*argv, "--seeds", "3"])
+    parity_sb3.main()
+    out = capsys.readouterr().out
+    x = np.array([_final_return(d) for d in sorted((tmp_path / "klperbench").glob("*_seed*"))])
+    y = np.array([_final_return(d) for d in sorted((tmp_path / "sb3").glob("*_seed*"))])
+    vx, vy = x.var(ddof=1) / 3, y.var(ddof=1) / 3
+    df = (vx + vy) ** 2 / (vx**2 / 2 + vy**2 / 2)
+    d, half = x.mean() - y.mean(), scipy.stats.t.ppf(0.975, df) * np.sqrt(vx + vy)
+    assert f"difference of means klperbench - SB3: {d:.1f} [{d - half:.1f}, {d + half:.1f}]" in out, out
+    assert "TOST at 5%, margin +-10%" in out
+    assert sorted(str(f) for f in tmp_path.rglob("*")) == before  # nothing trained, nothing written
