@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import scipy.stats
 
 from klperbench.report import stats
 
@@ -58,6 +59,30 @@ def test_probability_of_improvement_interval():
     x, y = rng.normal(size=(8, 3)), rng.normal(size=(8, 3)) + 0.5
     p, lo, hi = stats.probability_of_improvement_with_ci(x, y, reps=400, seed=0)
     assert lo <= p <= hi and p < 0.5
+
+
+@pytest.mark.parametrize("n, m, tasks, ties", [(3, 3, 1, False), (17, 17, 1, False), (5, 4, 3, True)])
+def test_the_vectorised_bootstraps_give_the_intervals_of_one_statistic_call_per_resample(n, m, tasks, ties):
+    """The IQM and P(X > Y) intervals equal, exactly, scipy.stats.bootstrap's with the plain statistic
+    called once per resample (scipy.stats.trim_mean of the pooled runs; mannwhitneyu's U / (n m) per task)."""
+    rng = np.random.default_rng(n + m + tasks)
+    x, y = rng.normal(size=(n, tasks)), rng.normal(size=(m, tasks))
+    if ties:
+        x, y = np.round(x), np.round(y)
+
+    def per_resample(samples, statistic):
+        ci = scipy.stats.bootstrap(
+            samples, statistic, n_resamples=200, vectorized=False, paired=False, method="percentile", rng=np.random.default_rng(5)
+        ).confidence_interval
+        return float(ci.low), float(ci.high)
+
+    iqm = per_resample(tuple(x.T), lambda *cols: scipy.stats.trim_mean(np.concatenate(cols), 0.25))
+    assert stats.iqm_with_ci(x, reps=200, seed=5)[1:] == iqm
+
+    def u_over_nm(*s):
+        return np.mean([scipy.stats.mannwhitneyu(s[k], s[tasks + k]).statistic / (n * m) for k in range(tasks)])
+
+    assert stats.probability_of_improvement_with_ci(x, y, reps=200, seed=5)[1:] == per_resample((*x.T, *y.T), u_over_nm)
 
 
 def test_area_under_curve_and_normalisation():

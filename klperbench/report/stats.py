@@ -35,14 +35,16 @@ def iqm(scores: np.ndarray) -> float:
     return trimmed_mean(scores, 0.25)
 
 
-def _bootstrap(samples: tuple[np.ndarray, ...], statistic, reps: int, seed: int):
+def _bootstrap(samples: tuple[np.ndarray, ...], statistic, reps: int, seed: int, vectorized: bool = False):
     """scipy.stats.bootstrap over independent samples: each is resampled on its own (with several
-    samples, one per task, that is the stratified bootstrap), percentile interval at 95%."""
+    samples, one per task, that is the stratified bootstrap), percentile interval at 95%. A `vectorized`
+    statistic takes every resample at once along the last axis (`axis=-1`); SciPy draws the same
+    resamples either way, so the interval is the same, thousands of times faster."""
     return scipy_stats.bootstrap(
         samples,
         statistic,
         n_resamples=reps,
-        vectorized=False,
+        vectorized=vectorized,
         paired=False,
         confidence_level=0.95,
         method="percentile",
@@ -63,13 +65,25 @@ def iqm_with_ci(scores: np.ndarray, reps: int = 2000, seed: int = 0) -> tuple[fl
     if np.shape(scores)[0] < 2:
         return iqm(scores), float("nan"), float("nan")
     columns = tuple(np.asarray(scores, dtype=np.float64).T)
-    ci = _bootstrap(columns, lambda *cols: iqm(np.concatenate(cols)), reps, seed).confidence_interval
+    ci = _bootstrap(columns, _iqm_of_resamples, reps, seed, vectorized=True).confidence_interval
     return iqm(scores), float(ci.low), float(ci.high)
+
+
+def _iqm_of_resamples(*columns: np.ndarray, axis: int = -1) -> np.ndarray:
+    """The IQM of each resample: the tasks' resampled runs (..., runs) pooled, trimmed along the last axis."""
+    return scipy_stats.trim_mean(np.concatenate(columns, axis=-1), 0.25, axis=-1)
 
 
 def _mann_whitney_probability(a: np.ndarray, b: np.ndarray) -> float:
     """P(a > b) for one task: the Mann-Whitney U of a over b divided by n m (ties count 1/2)."""
     return float(scipy_stats.mannwhitneyu(a, b, method="asymptotic").statistic) / (a.size * b.size)
+
+
+def _pairwise_probability(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """P(a > b) of each resample, (1 / (n m)) sum_i sum_j S(a_i, b_j) along the last axis, S as in the
+    Mann-Whitney statistic (1 if greater, 1/2 if equal): the same value, for every resample at once."""
+    d = a[..., :, None] - b[..., None, :]
+    return ((d > 0) + 0.5 * (d == 0)).mean(axis=(-2, -1))
 
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
@@ -86,10 +100,10 @@ def probability_of_improvement_with_ci(x, y, reps: int = 2000, seed: int = 0) ->
         return probability_of_improvement(x, y), float("nan"), float("nan")
     tasks = x.shape[1]
 
-    def statistic(*samples):
-        return np.mean([_mann_whitney_probability(samples[t], samples[tasks + t]) for t in range(tasks)])
+    def statistic(*samples, axis=-1):
+        return np.mean([_pairwise_probability(samples[t], samples[tasks + t]) for t in range(tasks)], axis=0)
 
-    ci = _bootstrap((*x.T, *y.T), statistic, reps, seed).confidence_interval
+    ci = _bootstrap((*x.T, *y.T), statistic, reps, seed, vectorized=True).confidence_interval
     return probability_of_improvement(x, y), float(ci.low), float(ci.high)
 
 
