@@ -1,0 +1,10 @@
+- env=halfcheetah
+- agent=td3
+- buffer=uniform
+- seed=15
+- train.total_steps=100000
+- train.start_steps=25000
+- train.eval_every=5000
+- train.eval_episodes=5
+- log.progress=lines
+- train.checkpoint_every=10000
