@@ -24,6 +24,7 @@ exclude_docs: |
   parity_sb3/README.md
   parity_sb3_ddpg/README.md
   parity_sac/README.md
+  parity_td3/README.md
   study_td3/index.md
 nav:
   - Home: index.md

@@ -94,9 +94,7 @@ def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp
         "train.checkpoint_every=400",
     ]
     here = tmp_path / "here"
-    _t0 = time.time()
     assert klperbench_cli([*args, f"hydra.sweep.dir={here}"], tmp_path).returncode == 0
-    print("HERE", time.time() - _t0)
     sweep = tmp_path / "ray"
     ray = [
         "hydra.launcher.cluster=ray",
@@ -127,9 +125,7 @@ def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp
                     killed = pid
         time.sleep(0.05)
     assert killed is not None, "the pendulum group's Ray task was not found training"
-    print("KILLED", time.time() - _t0)
     out, err = driver.communicate(timeout=400)
-    print("DONE", time.time() - _t0)
     assert driver.returncode == 0, err[-3000:]
     assert "4 jobs in 2 groups of one task and agent config, one ray job each" in out + err
     assert "2 groups submitted as Ray tasks" in out + err
