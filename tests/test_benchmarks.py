@@ -42,6 +42,7 @@ CASES = [  # script and its arguments, the exit status, what the one line starts
     (["bootstrap_speed.py", "--reps", "1"], 2, "bootstrap_speed.py: error: --rounds must be >= 1 and --reps >= 2, got 3 and 1"),
     (["compile_update.py", "--members", "0"], 2, "compile_update.py: error: --members and --repeats must be >= 1"),
     (["private_api_cost.py", "--rounds", "0"], 2, "private_api_cost.py: error: --members and --rounds must be >= 1"),
+    (["update_parity_sb3.py", "--updates", "0"], 2, "update_parity_sb3.py: error: --updates and --batch must be >= 1, got 0 and 256"),
     (["klper_bf16_agreement.py", "--env", "walker"], 1, "--env: unknown env 'walker': did you mean env=walker2d?"),
     # these run the klperbench command line: its own message, and its exit status
     (
