@@ -1,10 +1,11 @@
-"""One TD3 update at a time, klperbench's against stable-baselines3's, from the same weights on the same
-batches: do the two implementations compute the same update?
+"""One TD3 (or DDPG) update at a time, klperbench's against stable-baselines3's, from the same weights
+on the same batches: do the two implementations compute the same update?
 
-    python benchmarks/update_parity_sb3.py [--updates 20] [--batch 256] [--dtype float64]
+    python benchmarks/update_parity_sb3.py [--agent td3|ddpg] [--updates 20] [--batch N] [--dtype float64]
 
-Both agents get the parity settings (benchmarks/sb3_agents.py: 256-256, Adam 1e-3 for actor and
-critics, tau 0.005, gamma 0.99, policy delay 2) on HalfCheetah-v5's spaces (17 observations, 6 actions
+Both agents get the parity settings (benchmarks/sb3_agents.py; TD3: 256-256, Adam 1e-3 for actor and
+critics, batch 256, tau 0.005, gamma 0.99, policy delay 2; DDPG: 400-300, Adam 1e-4 / 3e-4, batch 64,
+tau 0.005, one critic, every update) on HalfCheetah-v5's spaces (17 observations, 6 actions
 in [-1, 1]). SB3's networks are loaded with klperbench's initial weights, and both train on the same
 random batches, about 10% of them terminated. The target policy smoothing noise is set to 0 on both
 sides: it is the update's only random draw, and the two libraries draw it from different generators. In float64
@@ -33,11 +34,20 @@ from machine import cpu_model  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
 from klperbench.agents.base import ActionSpec  # noqa: E402
+from klperbench.agents.ddpg import DDPG, DDPGConfig  # noqa: E402
 from klperbench.agents.td3 import TD3, TD3Config  # noqa: E402
 from klperbench.replay.storage import Transitions  # noqa: E402
 
 OBS, ACT = 17, 6  # HalfCheetah-v5
-PAIRS = (("actor", "actor"), ("critic1", "critic.qf0"), ("critic2", "critic.qf1"))
+# each agent: its class, its config (the parity settings, no smoothing noise), and its networks with SB3's names
+AGENTS = {
+    "td3": (
+        TD3,
+        lambda: TD3Config(policy_noise=0.0, noise_clip=0.0),
+        (("actor", "actor"), ("critic1", "critic.qf0"), ("critic2", "critic.qf1")),
+    ),
+    "ddpg": (DDPG, DDPGConfig, (("actor", "actor"), ("critic", "critic.qf0"))),
+}
 
 
 def linears(module: torch.nn.Module) -> list[torch.nn.Linear]:
@@ -53,18 +63,18 @@ def sb3_module(model, path: str, target: bool) -> torch.nn.Module:
     return module
 
 
-def klperbench_agent(dtype: torch.dtype) -> TD3:
-    """klperbench's TD3 with the parity settings (TD3Config's defaults) and no smoothing noise."""
+def klperbench_agent(name: str, dtype: torch.dtype):
+    """klperbench's `name` with the parity settings (its config's defaults) and no smoothing noise."""
+    cls, config, _ = AGENTS[name]
     spec = ActionSpec(-torch.ones(ACT), torch.ones(ACT))
-    cfg = OmegaConf.structured(TD3Config(policy_noise=0.0, noise_clip=0.0))
-    agent = TD3(cfg, OBS, spec, torch.device("cpu"), torch.Generator().manual_seed(0))
+    agent = cls(OmegaConf.structured(config()), OBS, spec, torch.device("cpu"), torch.Generator().manual_seed(0))
     if dtype is torch.float64:
         agent.to_dtype(torch.float64)
     return agent
 
 
-def sb3_twin(agent: TD3, dtype: torch.dtype):
-    """SB3's TD3 with the parity settings, its networks (online and target) holding `agent`'s weights."""
+def sb3_twin(name: str, agent, dtype: torch.dtype):
+    """SB3's `name` with the parity settings, its networks (online and target) holding `agent`'s weights."""
     import gymnasium as gym
     import numpy as np
     from sb3_agents import sb3_model
@@ -72,7 +82,7 @@ def sb3_twin(agent: TD3, dtype: torch.dtype):
 
     env = gym.make("HalfCheetah-v5")
     assert env.observation_space.shape == (OBS,) and env.action_space.shape == (ACT,)
-    model = sb3_model("td3", env, start=0, buffer_size=1000, seed=0)
+    model = sb3_model(name, env, start=0, buffer_size=1000, seed=0)
     model.target_policy_noise, model.target_noise_clip = 0.0, 0.0
     model.set_logger(configure(None, []))
     if dtype is torch.float64:
@@ -83,7 +93,7 @@ def sb3_twin(agent: TD3, dtype: torch.dtype):
         sb3_policies.preprocess_obs = lambda obs, space, normalize_images=True: obs
     assert np.allclose(env.action_space.low, -1) and np.allclose(env.action_space.high, 1)
     with torch.no_grad():
-        for ours, theirs in PAIRS:
+        for ours, theirs in AGENTS[name][2]:
             source = linears(getattr(agent, ours))
             for target in (False, True):
                 dest = linears(sb3_module(model, theirs, target))
@@ -113,11 +123,11 @@ def sb3_update(model, bt: Transitions) -> None:
     model.train(gradient_steps=1, batch_size=bt.obs.shape[0])
 
 
-def largest_differences(agent: TD3, model) -> dict[str, float]:
+def largest_differences(name: str, agent, model) -> dict[str, float]:
     """max |theta_klperbench - theta_sb3| per network, online and target."""
     out = {}
     torch.set_grad_enabled(False)
-    for ours, theirs in PAIRS:
+    for ours, theirs in AGENTS[name][2]:
         for target in (False, True):
             mine = linears(getattr(agent, f"{ours}_target" if target else ours))
             other = linears(sb3_module(model, theirs, target))
@@ -130,11 +140,13 @@ def largest_differences(agent: TD3, model) -> dict[str, float]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--agent", choices=sorted(AGENTS), default="td3")
     p.add_argument("--updates", type=int, default=20, help="updates to compare (default 20: 10 actor steps)")
-    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--batch", type=int, default=None, help="default: the agent's batch size (TD3 256, DDPG 64)")
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     p.add_argument("--tolerance", type=float, default=None, help="largest difference allowed (default 1e-9 in float64, 1e-4 in float32)")
     a = p.parse_args(argv)
+    a.batch = a.batch if a.batch is not None else AGENTS[a.agent][1]().batch_size
     if a.updates < 1 or a.batch < 1:
         p.error(f"--updates and --batch must be >= 1, got {a.updates} and {a.batch}")
     try:
@@ -144,12 +156,12 @@ def main(argv: list[str] | None = None) -> int:
     dtype = torch.float64 if a.dtype == "float64" else torch.float32
     tolerance = a.tolerance if a.tolerance is not None else (1e-9 if dtype is torch.float64 else 1e-4)
     torch.manual_seed(0)
-    agent = klperbench_agent(dtype)
-    model = sb3_twin(agent, dtype)
+    agent = klperbench_agent(a.agent, dtype)
+    model = sb3_twin(a.agent, agent, dtype)
     initial_actor = [m.weight.detach().clone() for m in linears(agent.actor)]
-    start = largest_differences(agent, model)
+    start = largest_differences(a.agent, agent, model)
     assert max(start.values()) == 0.0, start
-    print(f"CPU: {cpu_model()}; TD3, {a.updates} updates of batch {a.batch} in {a.dtype}, smoothing noise 0")
+    print(f"CPU: {cpu_model()}; {a.agent}, {a.updates} updates of batch {a.batch} in {a.dtype}, smoothing noise 0")
     g, worst = torch.Generator().manual_seed(1), 0.0
     print("| update | " + " | ".join(start) + " |")
     print("|---" * (len(start) + 1) + "|")
@@ -157,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         bt = random_batch(g, a.batch, dtype)
         agent.update(bt, None)
         sb3_update(model, bt)
-        d = largest_differences(agent, model)
+        d = largest_differences(a.agent, agent, model)
         worst = max(worst, *d.values())
         print(f"| {u} | " + " | ".join(f"{v:.1e}" for v in d.values()) + " |")
     moved = max(float((m.weight.detach() - w).abs().max()) for m, w in zip(linears(agent.actor), initial_actor))
@@ -165,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     if worst > tolerance:
         print("DIFFERENT: the two updates part beyond rounding", file=sys.stderr)
         return 1
-    print("THE SAME UPDATE: klperbench's TD3 step equals stable-baselines3's to rounding, outside the smoothing noise")
+    print(f"THE SAME UPDATE: klperbench's {a.agent} step equals stable-baselines3's to rounding (smoothing noise 0)")
     return 0
 
 
