@@ -126,15 +126,14 @@ def sb3_update(model, bt: Transitions) -> None:
 def largest_differences(name: str, agent, model) -> dict[str, float]:
     """max |theta_klperbench - theta_sb3| per network, online and target."""
     out = {}
-    torch.set_grad_enabled(False)
-    for ours, theirs in AGENTS[name][2]:
-        for target in (False, True):
-            mine = linears(getattr(agent, f"{ours}_target" if target else ours))
-            other = linears(sb3_module(model, theirs, target))
-            diff = max(float((a.weight - b.weight).abs().max()) for a, b in zip(mine, other))
-            diff = max(diff, max(float((a.bias - b.bias).abs().max()) for a, b in zip(mine, other)))
-            out[ours + ("_target" if target else "")] = diff
-    torch.set_grad_enabled(True)
+    with torch.no_grad():
+        for ours, theirs in AGENTS[name][2]:
+            for target in (False, True):
+                mine = linears(getattr(agent, f"{ours}_target" if target else ours))
+                other = linears(sb3_module(model, theirs, target))
+                diff = max(float((a.weight - b.weight).abs().max()) for a, b in zip(mine, other))
+                diff = max(diff, max(float((a.bias - b.bias).abs().max()) for a, b in zip(mine, other)))
+                out[ours + ("_target" if target else "")] = diff
     return out
 
 

@@ -239,3 +239,33 @@ def test_parity_side_none_compares_kept_runs_and_trains_nothing(tmp_path, monkey
     assert f"difference of means klperbench - SB3: {d:.1f} [{d - half:.1f}, {d + half:.1f}]" in out, out
     assert "TOST at 5%, margin +-10%" in out
     assert sorted(str(f) for f in tmp_path.rglob("*")) == before  # nothing trained, nothing written
+
+
+def test_kl_phases_tables_the_chosen_candidate_against_the_median(monkeypatch, tmp_path):
+    """kl_phases.run_phases on a recording with known KLPER diagnostics (read_recording replaced): per
+    window, the chosen/median ratio and difference of the off-policy measure, the ages, the warm-up
+    fractions, and the most fewer warm-up rows explain, (chosen - median warm-up) * (4/3) / s^2."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import kl_phases
+
+    from klperbench.recording import read
+
+    at = np.arange(0, 100, 10)  # two windows: steps 0-40 and 50-90
+    series = {
+        "klper/offpolicy/selected": at * 0.0 + np.where(at < 50, 9.0, 6.0),
+        "klper/offpolicy/median": at * 0.0 + 10.0,
+        "klper/warmup/selected": np.where(at < 50, 0.5, 0.2),
+        "klper/warmup/median": at * 0.0 + 0.5,
+        "klper/age/selected": at * 1.0,
+        "klper/age/median": at * 2.0,
+    }
+    recording = read.Recording("klperbench", "test", scalars={k: (at, v) for k, v in series.items()})
+    monkeypatch.setattr(read, "read_recording", lambda path: recording)
+    out = kl_phases.run_phases(tmp_path, [0, 50, 100], exploration_std=0.1)
+    assert out["chosen / median candidate"] == pytest.approx([0.9, 0.6])
+    assert out["chosen - median candidate: off-policy measure"] == pytest.approx([-1.0, -4.0])
+    assert out["of which fewer warm-up rows explain at most"] == pytest.approx([0.0, -0.3 * (4 / 3) / 0.01])
+    assert out["age, chosen candidate (env steps)"] == pytest.approx([20.0, 70.0])
+    assert out["age, median candidate (env steps)"] == pytest.approx([40.0, 140.0])
+    assert out["warm-up fraction, chosen candidate"] == pytest.approx([0.5, 0.2])
+    assert "of which fewer warm-up rows explain at most" not in kl_phases.run_phases(tmp_path, [0, 50, 100], None)

@@ -427,6 +427,17 @@ def test_few_points_are_drawn_with_markers():
     assert many.axes[0].lines[0].get_marker() in ("None", None, "")
 
 
+def test_every_figure_title_fits_inside_its_figure():
+    """The report's longest title (the warm-up figure's) drawn at the figure's size stays inside it."""
+    from klperbench.report import build, plots
+
+    longest = max((f"halfcheetah_expert_v5: {title}" for *_, title, _ in build.CHOICE_FIGURES), key=len)
+    fig = plots.curve_figure("t", {"a": [(np.arange(5), np.arange(5.0))]}, "y", longest)
+    fig.canvas.draw()
+    box = fig.axes[0].title.get_window_extent()
+    assert box.x0 >= 0 and box.x1 <= fig.bbox.width, (box, fig.bbox.width)
+
+
 def test_shading_is_the_means_95_percent_t_interval():
     from klperbench.report import plots
 

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -13,6 +14,7 @@ import numpy as np  # noqa: E402
 
 FIGSIZE, DPI = (8, 5), 100  # 800 x 500 pixel PNGs
 FEW_POINTS = 12  # lines with at most this many points get markers
+TITLE_WIDTH = 80  # characters of a title line that fit the figure's width at the default font
 
 
 def save(fig, out: Path, stem: str) -> list[Path]:
@@ -50,7 +52,7 @@ def curve_figure(task: str, series: dict[str, list[tuple[np.ndarray, np.ndarray]
         ax.fill_between(steps, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set_title(textwrap.fill(title, TITLE_WIDTH))  # a long title wraps instead of running off the figure
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
