@@ -102,34 +102,7 @@ def _starts_work(item) -> bool:
     return any(SLOW_CALLS.search(s) or (calls_helper and calls_helper.search(s)) for s in sources)
 
 
-# -- the order tests start in --------------------------------------------------------------------
-# pytest-xdist (--dist loadgroup) hands out the xdist_group units first, then the other tests in
-# collection order, so a long test collected late runs alone at the end while the other worker idles
-# (test_viewer.py, collected last, holds two of the longest). Longest first (LPT scheduling) leaves
-# the short tests for the tail: the tests measured over 40 s on a 2-core Zen 3 (seconds from two CI
-# runs) start first, longest first, then the other slow tests, then the fast ones. A test missing from
-# this list only starts later; nothing depends on it being current.
-LONGEST_FIRST = (
-    "tests/test_learning.py::test_td3_learns_pendulum",  # 110-127 s
-    "tests/test_learning.py::test_sac_learns_pendulum",  # 85-91 s
-    "tests/test_viewer.py::test_web_viewer_shows_the_stored_blueprint",  # 78-104 s
-    "tests/test_sweeps.py::test_submitit_requeues_a_preempted_job_which_resumes_exactly",  # 60-72 s
-    "tests/test_viewer.py::test_the_report_takes_a_viewer_screenshot_by_default",  # 57 s
-    "tests/test_ensemble.py::test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_1_3_and_8",  # 29-49 s x 3
-    "tests/test_clusters.py::test_cluster_groups_run_as_submitit_jobs_and_a_requeued_group_resumes_exactly",  # 47 s
-    "tests/test_sweeps.py::test_failed_and_killed_jobs_do_not_take_the_sweep_down",  # 33-45 s x 2
-    "tests/test_resume.py::test_killed_three_times_and_resumed_gives_the_same_run",  # 45 s
-)
-
-
-def start_rank(item) -> tuple[int, int]:
-    """Sort key of the order tests start in: the listed longest first, in the list's order, then slow, then fast."""
-    listed = next((i for i, prefix in enumerate(LONGEST_FIRST) if item.nodeid.startswith(prefix)), len(LONGEST_FIRST))
-    return listed, 0 if "slow" in item.keywords else 1
-
-
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if isinstance(item, pytest.Function) and "slow" not in item.keywords and _starts_work(item):
             item.add_marker(pytest.mark.slow)
-    items.sort(key=start_rank)  # stable: the order within each rank is the collection order
