@@ -33,6 +33,7 @@ nav:
       - Runs that survive: runs_that_survive.md
       - Clusters: clusters.md
       - Tasks: tasks.md
+      - Goal tasks, HER and n-step returns: goals.md
       - Reports and the viewer: reports.md
       - Bad input: bad_input.md
   - Algorithms:

@@ -9,6 +9,8 @@
     python benchmarks/parity_sb3.py --seeds 17 --side klperbench --launcher ensemble --jobs 1   # 17 TD3 seeds, one stack
     python benchmarks/parity_sb3.py --seeds 17 --side klperbench --jobs 1   # the same, one run at a time (each kept when it ends)
     python benchmarks/parity_sb3.py --seeds 17 --side none --out benchmarks/results/parity_td3/halfcheetah   # compare kept runs
+    python benchmarks/parity_sb3.py --relabel her --env fetch-reach-sparse --steps 10000 --start 1000 --eval-every 1000 --metric success
+        # HER (klperbench relabel=her; SB3 HerReplayBuffer), the success rate compared
 
 Both sides use the KLPER paper's TD3 settings: 256-256 networks, Adam lr 1e-3, batch 256, `--start`
 uniform-random steps (25k), exploration noise N(0, (0.1 scale)^2), target smoothing 0.2 / clip 0.5,
@@ -20,6 +22,12 @@ through time-limit truncation (SB3: handle_timeout_termination=True; klperbench:
 `--agent sac`: klperbench's SAC defaults on both sides (agents/sac.py): 256-256, Adam 3e-4 for actor,
 critics and temperature, batch 256, tau 0.005, gamma 0.99, the temperature learned from 1.0 towards
 the target entropy -|A|, `--start` 10k random steps, no action noise (SB3: ent_coef="auto").
+`--relabel her` (goal tasks, TD3 or SAC): klperbench's relabel=her (future, fraction 0.8) against
+SB3's HerReplayBuffer (future, n_sampled_goal 4: her_ratio 0.8); both networks see the same input,
+achieved_goal, desired_goal and observation concatenated in that order (SB3's MultiInputPolicy
+concatenates the dict's sorted keys; klperbench's env.obs_keys is set to match). What still differs
+is said in docs/goals.md: SB3 relabels exactly int(0.8 b) rows of a batch and samples finished
+episodes only. `--metric success` compares the final success rate instead of the return.
 The evaluation protocol is klperbench's for both: the deterministic actor every `--eval-every` steps
 (and at step 0) over `--eval-episodes` episodes of a separate env reset with seeds eval_seed + i.
 
@@ -35,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -66,10 +75,21 @@ def klperbench_runs(args, out: Path) -> None:
             f"train.eval_episodes={args.eval_episodes}",
             "log.progress=lines",
             "train.checkpoint_every=10000",
+            *her_overrides(args),
             *launcher(args),
             f"hydra.sweep.dir={sweep}",
         ]
     run_cli(cmd)  # a bad --env: the command line's message, and its exit status
+
+
+GOAL_KEYS = ["achieved_goal", "desired_goal", "observation"]  # SB3's MultiInputPolicy input, in its (sorted) order
+
+
+def her_overrides(args) -> list[str]:
+    """klperbench's side of `--relabel her`: HER, and the networks' input SB3's policy has."""
+    if args.relabel != "her":
+        return []
+    return ["relabel=her", f"env.obs_keys=[{','.join(GOAL_KEYS)}]"]
 
 
 def launcher(args) -> list[str]:
@@ -80,11 +100,16 @@ def launcher(args) -> list[str]:
     return ["hydra/launcher=ensemble", f"hydra.launcher.groups_at_once={args.jobs}"]
 
 
+METRIC = {"return": "return_mean", "success": "success_rate"}
+_metric = ["return_mean"]  # the column compared (--metric), set by main
+
+
 def final_return(run_dir: Path, last: int) -> float:
-    """The mean of a run's last `last` evaluation returns, as klperbench-report's final return."""
+    """The mean of a run's last `last` evaluations (the return, or the success rate under --metric
+    success), as klperbench-report's final return."""
     from klperbench.recording.table import read_eval_table
 
-    return float(np.mean([row["return_mean"] for row in read_eval_table(run_dir / "eval.csv")][-last:]))
+    return float(np.mean([row[_metric[0]] for row in read_eval_table(run_dir / "eval.csv")][-last:]))
 
 
 def sb3_run(args, seed: int, out: Path) -> float:
@@ -113,6 +138,7 @@ def sb3_run(args, seed: int, out: Path) -> float:
             f"train.start_steps={args.start}",
             f"train.eval_every={args.eval_every}",
             f"train.eval_episodes={args.eval_episodes}",
+            *her_overrides(args),
         ]
     )
     run_dir = out / "sb3" / f"{seed}_{name}_uniform_{args.env}_seed{seed}"
@@ -128,13 +154,16 @@ def sb3_run(args, seed: int, out: Path) -> float:
     s_env = derived_seeds(seed, 5)[0]
     env, eval_env = make_env(cfg.env, seed=s_env % 2**31), make_env(cfg.env, seed=(s_env + 1) % 2**31)
     eval_seed = (s_env + 1) % 2**31
-    model = sb3_model(args.agent, env, args.start, 1_000_000, seed)  # the settings in the module doc, as sb3_agents gives them
+    as_input = lambda obs: obs  # noqa: E731
+    if args.relabel == "her":  # SB3 trains on the task's dict observation; evaluation splits the flat one back
+        env, as_input = goal_dict_env(cfg.env, env)
+    model = sb3_model(args.agent, env, args.start, 1_000_000, seed, her=args.relabel == "her")  # the module doc's settings
     table = EvalTable(run_dir / "eval.csv")
 
     class Actor:  # klperbench's evaluate() calls agent.act(obs tensor) -> action tensor
         @staticmethod
         def act(obs):
-            return torch.as_tensor(model.predict(obs.numpy(), deterministic=True)[0])
+            return torch.as_tensor(model.predict(as_input(obs.numpy()), deterministic=True)[0])
 
     def evaluate_at(step: int) -> dict:
         row = {"env_step": step, **evaluate(Actor, eval_env, args.eval_episodes, eval_seed, torch.device("cpu"))}
@@ -160,6 +189,21 @@ def sb3_run(args, seed: int, out: Path) -> float:
     return final_return(run_dir, args.last)
 
 
+def goal_dict_env(env_cfg, flat_env):
+    """The goal task with its dict observation (what SB3's HerReplayBuffer needs), made as klperbench
+    makes it minus the flattening, and the function that splits a flat observation (GOAL_KEYS'
+    order) back into that dict."""
+    flatten = flat_env  # klperbench's FlattenGoal, outermost
+    inner = flatten.env
+    sizes = [int(np.prod(inner.observation_space.spaces[k].shape)) for k in GOAL_KEYS]
+    cuts = np.cumsum(sizes)[:-1]
+
+    def as_input(obs: np.ndarray) -> dict:
+        return dict(zip(GOAL_KEYS, np.split(obs, cuts, axis=-1)))
+
+    return inner, as_input
+
+
 def sb3_seeds(p: argparse.ArgumentParser, args) -> list[int]:
     """`--sb3-seeds` as a list of seeds in 0..SEEDS-1 (all of them when not given)."""
     if args.sb3_seeds is None:
@@ -175,7 +219,7 @@ def sb3_seeds(p: argparse.ArgumentParser, args) -> list[int]:
 
 def finished_returns(args, side: Path) -> list[float]:
     """The final returns of a side's finished runs, by seed."""
-    runs = sorted(side.glob("*_seed*"), key=lambda d: int(d.name.rsplit("seed", 1)[1]))
+    runs = sorted(side.glob("*_seed*"), key=lambda d: int(re.search(r"_seed(\d+)", d.name).group(1)))  # a tag may follow
     done = [d for d in runs if (d / "status.json").exists() and json.loads((d / "status.json").read_text()).get("status") == "finished"]
     return [final_return(d, args.last) for d in done]
 
@@ -185,7 +229,7 @@ def parity_verdict(ours: np.ndarray, theirs: np.ndarray, margin: float) -> str:
     at 5% (equivalent when the 90% interval lies inside the margin), with what the seeds can detect."""
     from klperbench.report import compare
 
-    ref = abs(float(theirs.mean()))
+    ref = 1.0 if _metric[0] == "success_rate" else abs(float(theirs.mean()))  # a rate: differences and margin in points
     d, lo, hi = compare.welch_difference(ours, theirs)
     _, lo90, hi90 = compare.welch_difference(ours, theirs, confidence=0.90)
     p = compare.tost_p_value(ours, theirs, margin * ref)
@@ -223,7 +267,11 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=ROOT / "outputs" / "parity_sb3")
     p.add_argument("--last", type=int, default=3, help="final return: the mean of the last LAST evaluations (default 3)")
     p.add_argument(
-        "--margin", type=float, default=0.10, help="equivalence margin of the TOST, as a fraction of SB3's mean final return (default 0.10)"
+        "--margin",
+        type=float,
+        default=0.10,
+        help="equivalence margin of the TOST, as a fraction of SB3's mean final return (default 0.10); under --metric success "
+        "an absolute difference of the success rate (0.10: 10 points)",
     )
     p.add_argument(
         "--side",
@@ -233,7 +281,12 @@ def main() -> None:
         "runs in --out; the table needs both sides' runs",
     )
     p.add_argument("--sb3-seeds", default=None, help="comma-separated SB3 seeds to train (default: all of 0..SEEDS-1)")
+    p.add_argument("--relabel", choices=("none", "her"), default="none", help="her: HER on a goal task (module doc)")
+    p.add_argument("--metric", choices=tuple(METRIC), default="return", help="what is compared: the return, or the success rate")
     args = p.parse_args()
+    _metric[0] = METRIC[args.metric]
+    if args.relabel == "her" and args.agent == "ddpg":
+        p.error("--relabel her covers --agent td3 and sac")
     if not 0 < args.margin < 1:
         p.error(f"--margin must be in (0, 1) (a fraction of SB3's mean), got {args.margin}")
     args.start = args.start if args.start is not None else (10_000 if args.agent == "sac" else 25_000)
@@ -263,6 +316,7 @@ def main() -> None:
         return
     x, y = np.array(ours)[:, None], np.array(theirs)[:, None]
     lo, hi = min(x.min(), y.min()), max(x.max(), y.max())
+    hi = hi if hi > lo else lo + 1.0  # every run alike (all at success 1): no scale to normalise by
     nx, ny = (x - lo) / (hi - lo), (y - lo) / (hi - lo)  # for the IQM intervals on a common scale
     print("| implementation | seeds | final return mean | std (ddof=1) | IQM [95% CI] |")
     print("|---|---|---|---|---|")

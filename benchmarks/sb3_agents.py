@@ -25,20 +25,29 @@ COMMON = {"tau": 0.005, "gamma": 0.99, "train_freq": 1, "gradient_steps": 1, "de
 DDPG_LEARNING_RATES = (1e-4, 3e-4)  # actor, critic
 
 
-def sb3_model(agent: str, env, start: int, buffer_size: int, seed: int):
-    """An SB3 `agent` ("td3", "ddpg" or "sac") on `env` with the settings above."""
-    from stable_baselines3 import DDPG, SAC, TD3
+def sb3_model(agent: str, env, start: int, buffer_size: int, seed: int, her: bool = False):
+    """An SB3 `agent` ("td3", "ddpg" or "sac") on `env` with the settings above. `her`: on a goal task's
+    dict-observation env, HerReplayBuffer with the HER paper's k = 4 "future" goals (her_ratio 0.8) and
+    MultiInputPolicy (its input: achieved_goal, desired_goal, observation, concatenated)."""
+    from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
     from stable_baselines3.common.noise import NormalActionNoise
 
     dims = env.action_space.shape
     noise = NormalActionNoise(np.zeros(dims), 0.1 * np.ones(dims))  # SB3's normalised units
     run = {"learning_starts": start, "buffer_size": buffer_size, "seed": seed, **COMMON}
+    policy = "MlpPolicy"
+    if her:
+        policy = "MultiInputPolicy"
+        run["replay_buffer_class"] = HerReplayBuffer
+        run["replay_buffer_kwargs"] = {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
     if agent == "td3":
         kwargs = {"learning_rate": 1e-3, "batch_size": 256, "policy_delay": 2, "target_policy_noise": 0.2, "target_noise_clip": 0.5}
-        return TD3("MlpPolicy", env, action_noise=noise, policy_kwargs={"net_arch": [256, 256]}, **kwargs, **run)
+        return TD3(policy, env, action_noise=noise, policy_kwargs={"net_arch": [256, 256]}, **kwargs, **run)
     if agent == "sac":
         kwargs = {"learning_rate": 3e-4, "batch_size": 256, "ent_coef": "auto", "target_entropy": "auto"}
-        return SAC("MlpPolicy", env, policy_kwargs={"net_arch": [256, 256]}, **kwargs, **run)
+        return SAC(policy, env, policy_kwargs={"net_arch": [256, 256]}, **kwargs, **run)
+    if her:
+        raise ValueError("the HER parity covers td3 and sac")
     if agent == "ddpg":
         model = DDPG(
             "MlpPolicy",

@@ -4,6 +4,7 @@ defaults:
   - _self_
   - agent: td3
   - buffer: klper
+  - relabel: none  # her: hindsight relabelling on goal tasks (docs/goals.md)
   - env: hopper
   # The three groups below are null (unselected) by default, and not `optional`: Hydra skips an optional
   # group's missing option without a word, so experiment=paper_td33 trained the default run instead of

@@ -79,6 +79,10 @@ def check_numbers(cfg: Any) -> None:
         (t.checkpoint_keep >= 1, f"train.checkpoint_keep must be >= 1, got {t.checkpoint_keep}"),
         (a.batch_size >= 2, f"agent.batch_size must be >= 2 (a covariance needs two samples), got {a.batch_size}"),
         (b.capacity >= 1, f"buffer.capacity must be >= 1, got {b.capacity}"),
+        (
+            isinstance(b.get("n_step", 1), int) and b.get("n_step", 1) >= 1,
+            f"buffer.n_step must be an integer >= 1 (the rewards each target sums; 1: one-step targets), got {b.get('n_step', 1)}",
+        ),
         (a.batch_size <= b.capacity, f"agent.batch_size={a.batch_size} exceeds buffer.capacity={b.capacity}"),
         (cfg.log.flush_every >= 1, f"log.flush_every must be >= 1, got {cfg.log.flush_every}"),
         (cfg.log.histogram_every >= 1, f"log.histogram_every must be >= 1, got {cfg.log.histogram_every}"),
@@ -91,6 +95,16 @@ def check_numbers(cfg: Any) -> None:
     for ok, message in checks:
         if not ok:
             raise ConfigError(message)
+
+
+def check_replay_rows(buffer: Any, agent_cls: type, relabeller_cls: type | None) -> None:
+    """n-step returns need an agent whose target reads Transitions.n_steps (its `n_step_returns`)."""
+    n_step = getattr(buffer, "n_step", 1)
+    if n_step > 1 and not getattr(agent_cls, "n_step_returns", False):
+        raise ConfigError(
+            f"buffer.n_step={n_step}: agent {agent_cls.__name__} does not declare n-step targets (its class attribute "
+            "n_step_returns: update and td_errors bootstrap with gamma ** Transitions.n_steps); use buffer.n_step=1"
+        )
 
 
 def env_checks(env: Any) -> list[tuple[bool, str]]:

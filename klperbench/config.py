@@ -16,6 +16,7 @@ from omegaconf import II, MISSING, OmegaConf
 
 from klperbench.envs import EnvConfig
 from klperbench.errors import ConfigError
+from klperbench.replay.relabel import RelabelConfig
 
 
 @dataclass
@@ -70,6 +71,8 @@ class RunConfig:
     resume: str | None = None
     agent: Any = MISSING
     buffer: Any = MISSING
+    # hindsight relabelling of goal tasks' rows (replay/relabel.py): `none`, or `her` (replay/her.py)
+    relabel: Any = MISSING
     env: EnvConfig = MISSING
     train: TrainConfig = field(default_factory=TrainConfig)
     log: LogConfig = field(default_factory=LogConfig)
@@ -90,6 +93,10 @@ PUBLIC_KEYS: tuple[tuple[str, str], ...] = (
     ("buffer.capacity", "transitions the replay buffer holds"),
     ("buffer.n_candidates", "KLPER's candidate batches per update (N)"),
     ("buffer.sigma", "KLPER's reference N(0, sigma I) for A_dot = pi(s) - a: sigma is a variance per action dimension"),
+    ("buffer.n_step", "n-step returns for every strategy: rewards summed over n rows of an episode (1: one-step)"),
+    ("relabel", "none, or her: hindsight relabelling on goal tasks (klperbench-tasks lists them)"),
+    ("relabel.goal_selection", "under relabel=her: future (default), final or episode"),
+    ("relabel.fraction", "under relabel=her: share of sampled rows given an achieved goal (0.8: k = 4)"),
     ("precision", "fp32 (default); bf16: forward passes under autocast (bf16 instructions or a GPU); fp64: verification"),
     ("scoring_precision", "unset: as precision; bf16: KLPER's scoring pass alone in bf16"),
     ("resume", "a run directory, or a sweep directory, to continue from its newest checkpoints"),
@@ -179,14 +186,17 @@ def register_resolvers() -> None:
 register_resolvers()
 
 
-def typed_run(cfg: Any, agent_config: type, strategy_config: type) -> RunConfig:
+def typed_run(cfg: Any, agent_config: type, strategy_config: type, relabel_config: type | None = None) -> RunConfig:
     """The run config as dataclass instances (RunConfig, the agent's and the strategy's Config, EnvConfig),
     interpolations resolved and every value checked against its declared type.
 
     `cfg` may be the composed config or one loaded back from YAML (a sweep job's): it is merged onto
     the schema, so either way components receive the same typed objects.
     """
-    schema = OmegaConf.structured(RunConfig(agent=agent_config(), buffer=strategy_config(), env=EnvConfig()))
+    relabel = (relabel_config or RelabelConfig)()
+    schema = OmegaConf.structured(RunConfig(agent=agent_config(), buffer=strategy_config(), relabel=relabel, env=EnvConfig()))
+    if "relabel" not in cfg:  # a config written before relabelling (a resumed run's): none
+        cfg = OmegaConf.merge(cfg, {"relabel": {"name": "none"}})
     return OmegaConf.to_object(OmegaConf.merge(schema, cfg))
 
 

@@ -17,9 +17,11 @@ from klperbench.agents.base import ActionSpec, UpdateResult, full
 from klperbench.agents.stack import autocast
 from klperbench.config import RunConfig, scoring_precision
 from klperbench.envs import make_env, random_state, set_random_state
-from klperbench.errors import CheckpointError
+from klperbench.envs.goals import goal_spec
+from klperbench.errors import CheckpointError, ConfigError
 from klperbench.replay.base import SampleContext, Strategy
 from klperbench.replay.kl import isotropic_variance
+from klperbench.replay.rows import ReplayRows
 from klperbench.replay.storage import Storage, Transitions, stack_transitions
 
 
@@ -48,10 +50,10 @@ class Member:
     """The parts of one run. `run` is the typed config (RunConfig with the agent's and strategy's
     own Config dataclasses inside); `agent_cls`/`strategy_cls` come from the registry."""
 
-    def __init__(self, run: RunConfig, agent_cls: type, strategy_cls: type, device: torch.device):
+    def __init__(self, run: RunConfig, agent_cls: type, strategy_cls: type, device: torch.device, relabeller_cls: type | None = None):
         self.run, self.device = run, device
         self.seed = seed = run.seed
-        s_env, s_actions, s_agent, s_strategy, s_torch = derived_seeds(seed, 5)
+        s_env, s_actions, s_agent, s_strategy, s_torch, s_relabel = derived_seeds(seed, 6)  # the first 5 as before
         self.env_seed, self.eval_seed = s_env % 2**31, (s_env + 1) % 2**31
         self.env = make_env(run.env, seed=self.env_seed)
         self.eval_env = make_env(run.env, seed=self.eval_seed)
@@ -65,8 +67,10 @@ class Member:
         self.agent = agent_cls(run.agent, self.obs_dim, ActionSpec(low, high), device, torch.Generator(device).manual_seed(s_agent))
         if run.precision == "fp64":
             self.agent.to_dtype(torch.float64)
-        self.storage = Storage(run.buffer.capacity, self.obs_dim, self.action_dim, device)
-        self.strategy = strategy_cls(run.buffer, self.storage, torch.Generator(device).manual_seed(s_strategy), seed)
+        self.goals = goal_spec(self.env)  # None: a task without goals
+        self.storage = Storage(run.buffer.capacity, self.obs_dim, self.action_dim, device, self.goals.goal_dim if self.goals else 0)
+        self.rows = replay_rows(self.storage, run, relabeller_cls, self.goals, torch.Generator().manual_seed(s_relabel))
+        self.strategy = strategy_cls(run.buffer, self.rows, torch.Generator(device).manual_seed(s_strategy), seed)
         self.action_rng = np.random.default_rng(s_actions)  # the uniform-random warm-up actions
         self.diag_var = isotropic_variance(run.log.kl_sigma, self.action_dim, device)  # KL diagnostic reference
         self.label = run_label(run)
@@ -117,6 +121,7 @@ class Member:
             "agent": self.agent.state_dict(),
             "storage": self.storage.state_dict(),
             "strategy": self.strategy.state_dict(),
+            **({"rows": self.rows.state_dict()} if self.rows is not self.storage else {}),
             "actions_rng": self.action_rng.bit_generator.state,
             "episode": {
                 "obs": torch.from_numpy(np.array(e.obs, dtype=np.float32)),
@@ -131,6 +136,8 @@ class Member:
         self.agent.load_state_dict(state["agent"])
         self.storage.load_state_dict(state["storage"])
         self.strategy.load_state_dict(state["strategy"])
+        if self.rows is not self.storage:
+            self.rows.load_state_dict(state.get("rows", {}))
         self.action_rng.bit_generator.state = state["actions_rng"]
         ep = state["episode"]
         self.episode = Episode(ep["obs"].numpy(), ep["start_rng"], list(ep["actions"].numpy()), float(ep["return"]), int(ep["length"]))
@@ -163,6 +170,21 @@ class Member:
         start_rng = random_state(self.env)
         obs, _ = self.env.reset()
         self.episode = Episode(obs, start_rng)
+
+
+def replay_rows(storage: Storage, run: RunConfig, relabeller_cls: type | None, goals, generator: torch.Generator):
+    """What the strategy samples from: the storage itself for one-step rows with their stored goals
+    (nothing added to a run without n-step or relabelling), else ReplayRows over it (replay/rows.py)."""
+    relabel = relabeller_cls is not None and getattr(relabeller_cls, "relabels", True)
+    n_step = int(getattr(run.buffer, "n_step", 1))
+    if not relabel and n_step == 1:
+        return storage
+    if relabel and goals is None:
+        raise ConfigError(
+            f"relabel={run.relabel.name} needs a goal task; {run.env.name!r} has no goals (klperbench-tasks --goals lists them)"
+        )
+    relabeller = relabeller_cls(run.relabel, storage, generator) if relabel else None
+    return ReplayRows(storage, n_step, run.agent.gamma, relabeller, goals if relabel else None)
 
 
 def stackable(agent) -> bool:

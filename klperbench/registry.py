@@ -1,9 +1,10 @@
-"""Entry-point registry of replay strategies and agents.
+"""Entry-point registry of replay strategies, agents and relabellers.
 
 Built-ins and third-party packages register the same way, through the entry-point groups
-`klperbench.strategies` and `klperbench.agents` (see this project's pyproject.toml). An entry point
+`klperbench.strategies`, `klperbench.agents` and `klperbench.relabellers` (see this project's
+pyproject.toml). An entry point
 names a class with a dataclass `Config` attribute; `register_configs()` stores each as the Hydra
-config option `buffer=<name>` / `agent=<name>`, so a pip-installed plugin is selectable, its
+config option `buffer=<name>` / `agent=<name>` / `relabel=<name>`, so a pip-installed plugin is selectable, its
 parameters settable from the command line, and listed by `klperbench --help`.
 
 A plugin that fails to import or does not implement the interface is recorded, not fatal: every other
@@ -28,13 +29,21 @@ from klperbench.config import AGENT_DISCOVERY, AGENT_KLPER_DEFAULTS, store_schem
 from klperbench.errors import PluginError
 from klperbench.replay.base import REQUIRED_METHODS as STRATEGY_METHODS
 from klperbench.replay.base import Strategy, StrategyConfig
+from klperbench.replay.relabel import REQUIRED_METHODS as RELABELLER_METHODS
+from klperbench.replay.relabel import RelabelConfig
 
-GROUPS = {"strategies": ("klperbench.strategies", "buffer"), "agents": ("klperbench.agents", "agent")}
+GROUPS = {
+    "strategies": ("klperbench.strategies", "buffer"),
+    "agents": ("klperbench.agents", "agent"),
+    "relabellers": ("klperbench.relabellers", "relabel"),
+}
+KIND_WORDS = {"strategies": ("strategy", "Replay strategies"), "agents": ("agent", "Agents"), "relabellers": ("relabeller", "Relabellers")}
+BASE_CONFIGS = {"strategies": StrategyConfig, "agents": AgentConfig, "relabellers": RelabelConfig}
 
 
 @dataclass
 class Entry:
-    kind: str  # "strategies" or "agents"
+    kind: str  # "strategies", "agents" or "relabellers"
     name: str
     value: str  # the entry point's "module:attr"
     distribution: str  # "name version" of the package that declared it
@@ -69,14 +78,14 @@ def _check_interface(kind: str, cls: Any) -> str | None:
         return f"{cls.__qualname__} has no dataclass attribute `Config` for its parameters"
     if "name" not in {f.name for f in dataclasses.fields(config)}:
         return f"{cls.__qualname__}.Config has no field `name`"
-    required = STRATEGY_METHODS if kind == "strategies" else AGENT_METHODS
+    required = {"strategies": STRATEGY_METHODS, "agents": AGENT_METHODS, "relabellers": RELABELLER_METHODS}[kind]
     missing = [m for m in required if not callable(getattr(cls, m, None))]
     if missing:
         return f"{cls.__qualname__} lacks the method(s) {', '.join(missing)}"
     if kind == "strategies":
         if "sample" not in {k for c in cls.__mro__ if c is not Strategy for k in vars(c)}:
             return f"{cls.__qualname__} does not implement `sample`"
-    else:
+    elif kind == "agents":
         return _check_agent_declarations(cls)
     return None
 
@@ -164,7 +173,7 @@ def register_configs() -> None:
     store_schemas()
     cs = ConfigStore.instance()
     for kind, (_group, option) in GROUPS.items():
-        base = StrategyConfig if kind == "strategies" else AgentConfig
+        base = BASE_CONFIGS[kind]
         for name, entry in entries[kind].items():
             if entry.error:
                 cs.store(group=option, name=name, node=base(name=name))

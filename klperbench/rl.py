@@ -6,6 +6,7 @@ update of every member. A solo run is a group of one; an ensemble of K steps its
                                                    (SAC: a sample of pi_k(.|s_k))
     s'_k, r_k, terminated_k, truncated_k = env_k.step(a_k)
     storage_k <- (s_k, a_k, r_k, s'_k, terminated_k)  bootstraps through truncated  store
+                 (its episode ends at terminated or truncated; a goal task's achieved goal of s'_k)
     B_k = strategy_k.sample(b, ctx_k)              KLPER: one batched scoring pass  sample
     A_dot_k = pi_k(S_k) - A_k for kappa(B_k) etc.  the pre-update actors, computed   diagnose
                                                    over many updates at each flush
@@ -55,7 +56,8 @@ def store(m: Member, step: int, action: np.ndarray) -> dict:
     metrics when it ended (else an empty dict)."""
     e = m.episode
     next_obs, reward, terminated, truncated, info = m.env.step(action)
-    m.strategy.on_add(m.storage.add(e.obs, action, float(reward), next_obs, bool(terminated)))
+    achieved = m.env.get_wrapper_attr("achieved_goal") if m.goals is not None else None  # of next_obs
+    m.strategy.on_add(m.storage.add(e.obs, action, float(reward), next_obs, bool(terminated), bool(truncated), achieved))
     e.actions.append(action)
     e.episode_return += float(reward)
     e.length += 1
@@ -147,7 +149,7 @@ def learn(g: Group, step: int) -> dict[Member, StepResult]:
     failures: dict = {}
     batches = dict(zip(list(g.members), sample(g, step, failures)))
     data = {
-        m: attempt(failures, m, lambda m=m, b=b: b.data if b.data is not None else m.storage.get(b.indices))
+        m: attempt(failures, m, lambda m=m, b=b: b.data if b.data is not None else m.rows.get(b.indices))
         for m, b in batches.items()
         if m not in failures
     }

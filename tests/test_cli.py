@@ -251,7 +251,11 @@ PREFLIGHT = [
     # Hydra's composition errors, re-said in one line with the valid choices and a near match
     (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper, klper_max", None),
     (["env=hoper"], "did you mean env=hopper?", "walker2d"),
-    (["buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma? buffer has name, capacity, n_candidates, sigma", None),
+    (
+        ["buffer.sigmaa=0.1"],
+        "unknown key buffer.sigmaa: did you mean buffer.sigma? buffer has name, capacity, n_step, n_candidates, sigma",
+        None,
+    ),
     # the key Hydra's own hint would add: refused against the strategy's schema
     (["+buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma?", None),
     (["+train.totl_steps=3"], "unknown key train.totl_steps: did you mean train.total_steps?", None),
@@ -424,6 +428,28 @@ PREFLIGHT = [
     (["--seed=3"], "--seed is not an option: seed is a config key, given as seed=3", None),
     (["--buffer", "per"], "given as buffer=per", None),
     (["--fast"], "unknown option --fast: klperbench takes KEY=VALUE overrides", "--multirun"),
+    # goal relabelling and n-step returns (docs/goals.md)
+    (
+        ["relabel=her"],
+        "relabel=her relabels goals, and env=inverted_pendulum (InvertedPendulum-v5) has none; the goal tasks: ",
+        "env=fetch-reach-sparse",
+    ),
+    (["env=adroit-door", "relabel=her"], "env=adroit-door (AdroitHandDoor-v1) has none", "env=point-maze-sparse"),
+    (["relabel=hr"], "unknown relabel 'hr': did you mean relabel=her? valid choices: her, none", None),
+    (["env=fetch-reach-sparse", "relabel=her", "relabel.fraction=1.5"], "relabel.fraction must be in [0, 1]", None),
+    (
+        ["env=fetch-reach-sparse", "relabel=her", "relabel.goal_selection=past"],
+        "relabel.goal_selection='past' is not a goal selection",
+        "future, final, episode",
+    ),
+    (["env=fetch-reach-sparse", "relabel.fraction=0.5"], "unknown key relabel.fraction: did you mean relabel=her (it has fraction)?", None),
+    (["buffer.n_step=0"], "buffer.n_step must be an integer >= 1", None),
+    (
+        ["buffer=per", "buffer.n_step=-3"],
+        "buffer.n_step must be an integer >= 1 (the rewards each target sums; 1: one-step targets), got -3",
+        None,
+    ),
+    (["-m", "buffer=uniform,per", "buffer.n_step=0"], "sweep job 0 (buffer=uniform): buffer.n_step must be an integer >= 1", None),
 ]
 
 
@@ -664,7 +690,7 @@ def test_the_public_keys_are_listed_once_and_rendered_into_help_and_the_readme(c
     assert block.split("\n<!-- end of the public keys -->")[0] == public_keys_markdown()
     from omegaconf import OmegaConf
 
-    cfg = compose(["buffer=klper"])
+    cfg = compose(["buffer=klper", "env=fetch-reach-sparse", "relabel=her"])
     for key, _ in PUBLIC_KEYS:
         if not key.startswith("hydra."):
             parent, _, leaf = key.rpartition(".")

@@ -36,6 +36,12 @@ EXPECTED = {  # name: (family, obs size, action size, episode steps) as document
     "fetch-push": ("robotics", 28, 4, 50),
     "point-maze": ("robotics", 6, 2, 300),
     "ant-maze": ("robotics", 107, 8, 700),
+    "fetch-reach-sparse": ("robotics", 13, 4, 50),
+    "fetch-push-sparse": ("robotics", 28, 4, 50),
+    "fetch-slide-sparse": ("robotics", 28, 4, 50),
+    "fetch-pick-and-place-sparse": ("robotics", 28, 4, 50),
+    "point-maze-sparse": ("robotics", 6, 2, 300),
+    "ant-maze-sparse": ("robotics", 107, 8, 700),
     "adroit-door": ("robotics", 39, 28, 200),
     "adroit-hammer": ("robotics", 46, 26, 200),
     "adroit-pen": ("robotics", 45, 24, 200),
@@ -170,6 +176,13 @@ def test_task_listing_command(tmp_path):
     assert sorted(lines) == sorted(EXPECTED)
     for name, (family, obs, act, steps) in EXPECTED.items():
         assert lines[name][1] == family and lines[name][3:6] == [str(obs), str(act), str(steps)]
+    goals = {name: line[6] for name, line in lines.items()}
+    assert goals["fetch-reach-sparse"] == goals["fetch-push-sparse"] == goals["fetch-reach"] == "3-d"
+    assert goals["point-maze-sparse"] == goals["ant-maze-sparse"] == "2-d"
+    assert goals["hopper"] == goals["adroit-door"] == goals["cheetah-run"] == "-"
+    r = subprocess.run([str(Path(sys.executable).with_name("klperbench-tasks")), "--goals"], capture_output=True, text=True, cwd=tmp_path)
+    listed = [line.split()[0] for line in r.stdout.splitlines() if line and line.split()[0] in EXPECTED]
+    assert r.returncode == 0 and listed == sorted(n for n, g in goals.items() if g != "-"), r.stdout
 
 
 @pytest.mark.slow

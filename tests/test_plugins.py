@@ -61,7 +61,7 @@ def test_example_plugin_trains_through_the_command_line(plugin_site, tmp_path):
     last = r.stderr.strip().splitlines()[-1]
     assert r.returncode == 2 and last == (
         "klperbench: error: unknown key buffer.window: did you mean buffer=recent (it has window)? "
-        "buffer has name, capacity, n_candidates, sigma, select, reference, action_units; under -m, buffer.window outside "
+        "buffer has name, capacity, n_step, n_candidates, sigma, select, reference, action_units; under -m, buffer.window outside "
         "the sweep is set in the default buffer before the sweep picks each job's buffer: write ++buffer.window=100 to set "
         "it in each job's buffer"
     ), r.stderr[-2000:]

@@ -1,4 +1,4 @@
-# Any gymnasium-robotics task (use a Dense-reward variant for TD3/DDPG without HER):
+# Any gymnasium-robotics task (a sparse goal task with relabel=her, or a Dense-reward variant without):
 #   klperbench env=robotics env.id=FetchSlideDense-v4
 name: ${.id}
 family: robotics

@@ -154,13 +154,17 @@ def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: flo
     private_apis.lerp_(target, source, tau)
 
 
-def td_target(reward, terminated, next_q, gamma: float) -> torch.Tensor:
-    """y = r + gamma * (1 - terminated) * Q'(s', a').
+def td_target(reward, terminated, next_q, gamma: float, n_steps: torch.Tensor | None = None) -> torch.Tensor:
+    """y = r + gamma * (1 - terminated) * Q'(s', a'); for an n-step row (replay/rows.py), whose r sums
+    k = n_steps rewards, y = r + gamma^k (1 - terminated) Q'(s', a'), gamma^k in Q's precision.
 
     Only `terminated` stops bootstrapping; a transition cut by a time limit (`truncated`) is stored
     with terminated = 0 and bootstraps from its real next state (Gymnasium semantics).
     """
-    return reward + gamma * (1.0 - terminated) * next_q
+    if n_steps is None:
+        return reward + gamma * (1.0 - terminated) * next_q
+    discount = torch.pow(torch.tensor(gamma, dtype=next_q.dtype, device=next_q.device), n_steps.to(next_q.dtype))
+    return reward + discount * (1.0 - terminated) * next_q
 
 
 def weighted_mse(pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
@@ -208,6 +212,9 @@ class Agent:
     # Whether `update` takes a strategy's per-sample critic loss (its third argument, `critic_loss`):
     # without it, strategies that change the loss (LAP, PAL) are refused before the run.
     custom_losses: ClassVar[bool] = False
+    # whether update and td_errors read Transitions.n_steps (gamma^k for an n-step row: td_target);
+    # buffer.n_step > 1 is refused for an agent without
+    n_step_returns: ClassVar[bool] = False
 
     def __init__(self, cfg: Any, obs_dim: int, spec: ActionSpec, device: torch.device, generator: torch.Generator):
         raise NotImplementedError
@@ -262,6 +269,7 @@ class ActorCritic(Agent):
 
     precisions = ("fp32", "bf16", "fp64")
     custom_losses = True
+    n_step_returns = True
 
     @classmethod
     def check_config(cls, cfg: Any) -> None:

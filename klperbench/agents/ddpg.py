@@ -86,7 +86,7 @@ class DDPG(DeterministicActorCritic):
 
         with torch.no_grad(), st.autocast():
             q_next = full(st.net("critic_target")(s2, st.net("actor_target")(s2)))
-            y = td_target(r, term, q_next, cfg.gamma)
+            y = td_target(r, term, q_next, cfg.gamma, batch.n_steps)
 
         with st.autocast():
             q = full(critic(s, a))
@@ -114,5 +114,7 @@ class DDPG(DeterministicActorCritic):
         """|Q(s, a) - y|, y = r + gamma (1 - terminated) Q_target(s', pi_target(s')) (LaBER's scores)."""
         actor_t, critic_t, critic = nets(st, ("actor_target", "critic_target", "critic"), members)
         with st.autocast():
-            y = td_target(batch.reward, batch.terminated, full(critic_t(batch.next_obs, actor_t(batch.next_obs))), st.lead.cfg.gamma)
+            y = td_target(
+                batch.reward, batch.terminated, full(critic_t(batch.next_obs, actor_t(batch.next_obs))), st.lead.cfg.gamma, batch.n_steps
+            )
             return (full(critic(batch.obs, batch.action)) - y).abs()

@@ -253,7 +253,7 @@ class SAC(ActorCritic):
             squashed2, logp2 = squashed_sample(full(mu2), full(log_std2), st.noise(mu2.shape, 1.0))
             a2 = center + scale * squashed2
             q_next = full(torch.minimum(st.net("critic1_target")(s2, a2), st.net("critic2_target")(s2, a2)))
-            y = td_target(r, term, q_next - alpha * logp2, cfg.gamma)
+            y = td_target(r, term, q_next - alpha * logp2, cfg.gamma, batch.n_steps)
 
         with st.autocast():
             q1, q2 = full(critic1(s, a)), full(critic2(s, a))
@@ -289,7 +289,7 @@ class SAC(ActorCritic):
             squashed, logp = squashed_sample(full(mu), full(log_std), torch.zeros_like(full(mu)))
             a2 = actor.buffers["center"] + actor.buffers["scale"] * squashed
             soft = full(torch.minimum(q1_t(s2, a2), q2_t(s2, a2))) - alpha * logp
-            y = td_target(batch.reward, batch.terminated, soft, st.lead.cfg.gamma)
+            y = td_target(batch.reward, batch.terminated, soft, st.lead.cfg.gamma, batch.n_steps)
             return torch.maximum((full(q1(s, a)) - y).abs(), (full(q2(s, a)) - y).abs())
 
     def state_dict(self) -> dict:

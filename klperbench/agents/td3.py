@@ -94,7 +94,7 @@ class TD3(DeterministicActorCritic):
             eps = torch.maximum(torch.minimum(st.noise(a.shape, lead._smooth_std), clip), -clip)
             a2 = torch.maximum(torch.minimum(st.net("actor_target")(s2) + eps, high), low)
             q_next = full(torch.minimum(st.net("critic1_target")(s2, a2), st.net("critic2_target")(s2, a2)))
-            y = td_target(r, term, q_next, cfg.gamma)
+            y = td_target(r, term, q_next, cfg.gamma, batch.n_steps)
 
         with st.autocast():
             q1, q2 = full(critic1(s, a)), full(critic2(s, a))
@@ -125,5 +125,5 @@ class TD3(DeterministicActorCritic):
         s, a, s2 = batch.obs, batch.action, batch.next_obs
         with st.autocast():
             a2 = actor_t(s2)
-            y = td_target(batch.reward, batch.terminated, full(torch.minimum(q1_t(s2, a2), q2_t(s2, a2))), st.lead.cfg.gamma)
+            y = td_target(batch.reward, batch.terminated, full(torch.minimum(q1_t(s2, a2), q2_t(s2, a2))), st.lead.cfg.gamma, batch.n_steps)
             return torch.maximum((full(q1(s, a)) - y).abs(), (full(q2(s, a)) - y).abs())

@@ -39,7 +39,7 @@ into its directory under outputs/.
 def _registry_section() -> str:
     lines = []
     for kind, (group, option) in registry.GROUPS.items():
-        title = "Replay strategies" if kind == "strategies" else "Agents"
+        title = registry.KIND_WORDS[kind][1]
         lines.append(f"== {title} ({option}=NAME, entry-point group {group}) ==")
         entries = registry.discover()[kind]
         width = max((len(n) for n in entries), default=0)

@@ -113,7 +113,7 @@ def _missing(module: str) -> bool:
 
 def _warn_broken_plugins() -> None:
     for entry in registry.broken_entries():
-        kind = "strategy" if entry.kind == "strategies" else "agent"
+        kind = registry.KIND_WORDS[entry.kind][0]
         print(f"klperbench: warning: {kind} plugin {entry.name!r} from {entry.distribution} is unusable: {entry.error}", file=sys.stderr)
 
 

@@ -27,7 +27,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from klperbench import envs, member, private_apis, registry
 from klperbench.agents.base import Agent
-from klperbench.checks import check_numbers, check_precision, check_precision_names, check_schema
+from klperbench.checks import check_numbers, check_precision, check_precision_names, check_replay_rows, check_schema
 from klperbench.cli.composition_errors import hydra_message, launcher_key_message
 from klperbench.cli.overrides import FLAG_VALUE, NOT_A_RUN
 from klperbench.config import klper_default
@@ -451,6 +451,22 @@ def check_job(cfg: DictConfig) -> None:
     if usable(strategy) and (usable(agent) or not klper_default_keys(cfg)):  # a broken agent fails its own job
         check_klper_defaults(cfg)
         strategy.cls.check_config(OmegaConf.to_object(cfg.buffer))
+    check_relabelling(cfg, agent.cls if usable(agent) else None, entries["relabellers"].get(str(cfg.relabel.name)))
+
+
+def check_relabelling(cfg: DictConfig, agent_cls: type | None, relabeller: registry.Entry | None) -> None:
+    """relabel=NAME's own values, a goal task under it, and n-step targets the agent can take."""
+    cls = registry.get("relabellers", str(cfg.relabel.name)) if relabeller is None or relabeller.error else relabeller.cls
+    cls.check_config(OmegaConf.to_object(cfg.relabel))
+    if getattr(cls, "relabels", True) and not envs.has_goals(OmegaConf.to_container(cfg.env, resolve=True)):
+        from klperbench.cli.tasks import goal_presets
+
+        raise ConfigError(
+            f"relabel={cfg.relabel.name} relabels goals, and env={cfg.env.name} ({cfg.env.get('id') or cfg.env.get('domain')}) "
+            f"has none; the goal tasks: {', '.join('env=' + n for n in goal_presets())} (klperbench-tasks --goals)"
+        )
+    if agent_cls is not None:
+        check_replay_rows(cfg.buffer, agent_cls, cls)
 
 
 def check_agent_supports(entry: registry.Entry, cfg: DictConfig) -> None:

@@ -3,6 +3,7 @@ length and observation layout, measured by making each one.
 
     klperbench-tasks              a plain table
     klperbench-tasks --markdown   the README's table
+    klperbench-tasks --goals      the goal tasks only (those relabel=her can relabel)
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from importlib import resources
 
 from klperbench import version_line
 from klperbench.cli.compose import compose
-from klperbench.envs import make_env
+from klperbench.envs import has_goals, make_env
+from klperbench.envs.goals import goal_spec
 
 
 @dataclass
@@ -28,6 +30,7 @@ class TaskInfo:
     action_high: float
     episode_steps: int
     layout: str
+    goal_dim: int = 0  # the desired goal's size on a goal task (relabel=her), 0 without goals
 
 
 GENERIC = {
@@ -35,6 +38,20 @@ GENERIC = {
     "dmc": "env=dmc env.domain=<domain> env.task=<task> (any suite task)",
     "robotics": "env=robotics env.id=<any gymnasium-robotics id>",
 }
+
+
+def goal_presets() -> list[str]:
+    """The env presets that are goal tasks, read from their YAML without making them."""
+    import yaml
+
+    folder = resources.files("klperbench.conf").joinpath("env")
+    out = []
+    for name in config_names():
+        env = yaml.safe_load(folder.joinpath(f"{name}.yaml").read_text()) or {}
+        env.setdefault("obs_keys", ["observation", "desired_goal"])
+        if has_goals(env):
+            out.append(name)
+    return out
 
 
 def config_names() -> list[str]:
@@ -79,9 +96,15 @@ def describe(name: str) -> TaskInfo:
             float(env.action_space.high.max()),
             episode_length(env),
             layout,
+            goal_spec(env).goal_dim if goal_spec(env) else 0,
         )
     finally:
         env.close()
+
+
+def goal_text(r: TaskInfo) -> str:
+    """'3-d' for a goal task's desired goal, '-' for a task without goals."""
+    return f"{r.goal_dim}-d" if r.goal_dim else "-"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -92,25 +115,29 @@ def main(argv: list[str] | None = None) -> None:
         "--version", action="version", version=version_line(), help="print the versions of klperbench and its libraries, and exit"
     )
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    p.add_argument("--goals", action="store_true", help="only the goal tasks (relabel=her relabels their goals)")
     args = p.parse_args(argv)
     rows = []
-    for name in config_names():
+    for name in goal_presets() if args.goals else config_names():
         try:
             rows.append(describe(name))
         except Exception as e:  # report a task that cannot be made here instead of hiding it
             print(f"klperbench-tasks: env={name} cannot be made here: {type(e).__name__}: {e}", file=sys.stderr)
     if args.markdown:
-        print("| config (`env=`) | family | task | obs | act | action range | episode steps | observation |")
-        print("|---|---|---|---|---|---|---|---|")
+        print("| config (`env=`) | family | task | obs | act | action range | episode steps | goal | observation |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for r in rows:
             print(
                 f"| `{r.name}` | {r.family} | {r.task} | {r.obs_dim} | {r.action_dim} | "
-                f"[{r.action_low:g}, {r.action_high:g}] | {r.episode_steps} | {r.layout} |"
+                f"[{r.action_low:g}, {r.action_high:g}] | {r.episode_steps} | {goal_text(r)} | {r.layout} |"
             )
     else:
-        print(f"{'env=':20s} {'family':10s} {'task':26s} {'obs':>4s} {'act':>4s} {'steps':>6s}  observation")
+        print(f"{'env=':20s} {'family':10s} {'task':26s} {'obs':>4s} {'act':>4s} {'steps':>6s} {'goal':>5s}  observation")
         for r in rows:
-            print(f"{r.name:20s} {r.family:10s} {r.task:26s} {r.obs_dim:4d} {r.action_dim:4d} {r.episode_steps:6d}  {r.layout}")
+            print(
+                f"{r.name:20s} {r.family:10s} {r.task:26s} {r.obs_dim:4d} {r.action_dim:4d} {r.episode_steps:6d} "
+                f"{goal_text(r):>5s}  {r.layout}"
+            )
     print()
     for family, usage in GENERIC.items():
         print(f"{'' if not args.markdown else '- '}{family}: {usage}")

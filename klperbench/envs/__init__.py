@@ -100,6 +100,16 @@ def task_exists(env: dict) -> bool:
     return bool(env.get("id")) and env["id"] in gym.registry
 
 
+def has_goals(env: dict) -> bool:
+    """Whether the task `env` (a resolved env config) observes goals the replay can relabel: a
+    gymnasium-robotics goal task whose flat observation holds desired_goal (env.obs_keys)."""
+    if env.get("family") != "robotics" or not env.get("id"):
+        return False
+    from klperbench.envs.robotics import is_goal_task
+
+    return "desired_goal" in list(env.get("obs_keys") or []) and is_goal_task(str(env["id"]))
+
+
 def make_env(cfg: EnvConfig, seed: int | None = None) -> gym.Env:
     """Build the task and check that it is one TD3/DDPG can learn: flat Box observations, bounded
     Box actions."""

@@ -1,11 +1,12 @@
-"""gymnasium-robotics goal tasks for TD3/DDPG without HER.
+"""gymnasium-robotics goal tasks, sparse (with hindsight relabelling, `relabel=her`) or dense.
 
-The dense-reward variants are offered (`...Dense-v*`), so the agents learn from the reward alone.
 A dict observation {observation, achieved_goal, desired_goal} is flattened into one float32 vector
 of the keys in `env.obs_keys`, in that order (default: observation, desired_goal; the achieved goal
 is left out because it is a function of the observation: the gripper or object position for Fetch,
 the first two entries of the observation for the mazes). `info["is_success"]` passes through, and
-the training loop logs the success rate beside the return.
+the training loop logs the success rate beside the return. The wrapper keeps the achieved goal of
+the latest observation and the desired goal's place in the flat vector (`goal_spec`, envs/goals.py)
+for the replay's relabelling.
 
 Fetch under mujoco >= 3.17: gymnasium-robotics 1.4.2's `mujoco_utils.set_joint_qpos` (and its three
 siblings) test `model.jnt_type[j] in (mjJNT_HINGE, mjJNT_SLIDE)`; since mujoco 3.17 the enum's
@@ -20,6 +21,8 @@ file once, while the environment is made, so `remove_maze_xml` deletes it right 
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import tempfile
 import types
@@ -27,6 +30,7 @@ import types
 import gymnasium as gym
 import numpy as np
 
+from klperbench.envs.goals import GoalSpec
 from klperbench.envs.naming import near_matches
 from klperbench.envs.spaces import Float32Observation
 from klperbench.errors import ConfigError
@@ -74,10 +78,18 @@ class FlattenGoal(gym.ObservationWrapper):
                 f"env.obs_keys: {missing} not in the observation of {env.spec.id if env.spec else env}; it has {list(space.spaces)}"
             )
         self.keys = list(keys)
-        size = sum(int(np.prod(space.spaces[k].shape)) for k in keys)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
+        sizes = [int(np.prod(space.spaces[k].shape)) for k in keys]
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (sum(sizes),), np.float32)
+        self.goal_spec = None  # GoalSpec where the flat observation holds the desired goal
+        if "desired_goal" in self.keys and "achieved_goal" in space.spaces and hasattr(env.unwrapped, "compute_reward"):
+            start = sum(sizes[: self.keys.index("desired_goal")])
+            dim = sizes[self.keys.index("desired_goal")]
+            self.goal_spec = GoalSpec(slice(start, start + dim), dim, env.unwrapped)
+        self.achieved_goal = None  # of the latest observation (its s' after a step)
 
     def observation(self, observation):
+        if "achieved_goal" in observation:
+            self.achieved_goal = np.asarray(observation["achieved_goal"], dtype=np.float32).ravel()
         return np.concatenate([np.asarray(observation[k], dtype=np.float32).ravel() for k in self.keys])
 
 
@@ -100,6 +112,26 @@ def remove_maze_xml(env: gym.Env) -> None:
             os.remove(path)
         except FileNotFoundError:
             pass
+
+
+def is_goal_task(env_id: str) -> bool:
+    """Whether a gymnasium-robotics id is a goal task (its class a GoalEnv: Fetch, the mazes; not
+    Adroit), found from its entry point without making it."""
+    with contextlib.redirect_stderr(io.StringIO()):  # its import notice (on Adroit's v1 rewards) is the runs' to print
+        import gymnasium_robotics
+    from gymnasium_robotics.core import GoalEnv
+
+    gym.register_envs(gymnasium_robotics)
+    spec = gym.registry.get(env_id)
+    if spec is None:
+        return False
+    entry = spec.entry_point
+    if isinstance(entry, str):
+        module, _, attr = entry.partition(":")
+        import importlib
+
+        entry = getattr(importlib.import_module(module), attr)
+    return isinstance(entry, type) and issubclass(entry, GoalEnv)
 
 
 def make_robotics(cfg, kwargs: dict) -> gym.Env:

@@ -34,6 +34,9 @@ class StrategyConfig:
 
     name: str = "uniform"
     capacity: int = 1_000_000
+    # n-step returns: each sampled row's target sums the rewards of the next n rows of its episode
+    # and bootstraps with gamma^n (replay/rows.py); 1 is the one-step target of every paper here.
+    n_step: int = 1
 
 
 @dataclass

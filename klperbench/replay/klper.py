@@ -141,7 +141,7 @@ class KLPER(Strategy):
         """N candidate batches of b transitions in one index draw: their states, to score."""
         n, b = self.n_candidates, batch_size
         idx = uniform_indices(self.storage, n * b, self.generator)
-        states = self.storage.field("obs").index_select(0, idx)
+        states = self.storage.states(idx)  # under relabel=her, with each candidate row's new goal (replay/rows.py)
         stored_actions = self.storage.field("action").index_select(0, idx)
         return Proposal(states, {"idx": idx, "stored_actions": stored_actions, "n": n, "b": b})
 

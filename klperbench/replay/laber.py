@@ -16,7 +16,7 @@ errors are all zero is drawn from uniformly, with weights 1.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import torch
 
@@ -69,7 +69,7 @@ class LargeBatchReplay(Strategy):
     def choose(self, proposal: Proposal, td_errors: torch.Tensor, ctx: SampleContext) -> Batch:
         idx, b, rows = proposal.payload["idx"], proposal.payload["b"], proposal.transitions
         chosen, weights = laber_choice(td_errors.detach().abs(), b, self.generator)
-        data = type(rows)(*(getattr(rows, f.name).index_select(0, chosen) for f in fields(rows)))  # gathered once
+        data = rows.select(chosen)  # gathered once (and relabelled once, under relabel=her)
         return Batch(
             indices=idx.index_select(0, chosen),
             weights=weights,

@@ -1,4 +1,17 @@
-"""Preallocated FIFO storage of transitions (s, a, r, s', terminated).
+"""Preallocated FIFO storage of transitions (s, a, r, s', terminated), and of the episodes they form.
+
+Beside the five fields every update reads, each row records where it stands in its episode: the
+episode's number (`episode`), the row's step in it (`step`, 0 for the reset's first transition) and,
+once the episode has ended (terminated or truncated), the row of its last transition (`episode_end`;
+-1 while the episode is in progress). Rows of one episode are contiguous in the ring (one env per
+storage), so the rows after row i in its episode are i + 1, ..., episode_end[i] (mod capacity), and
+they are newer than i, never overwritten before it. n-step returns and hindsight relabelling
+(replay/rows.py) read these; the update's five fields are untouched by them.
+
+A goal task (gymnasium-robotics) also keeps, per row, the goal its next state achieved
+(`next_achieved_goal`, the gripper's or object's position for Fetch): the desired goal is a slice
+of the flat observation the agent sees (envs/robotics.py, GoalSpec), so relabelling rewrites that
+slice and recomputes the reward from the achieved goal. Tasks without goals store no goal field.
 
 The tensors are allocated once at full capacity. On the CPU the environment's numpy arrays are
 written straight into a numpy view of the storage tensors (one memcpy per field, no tensor created per
@@ -10,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 
@@ -22,19 +36,32 @@ class Transitions:
     reward: torch.Tensor
     next_obs: torch.Tensor
     terminated: torch.Tensor
+    # The number of rewards summed in `reward` (an n-step return, replay/rows.py): the target bootstraps
+    # with gamma ** n_steps (agents/base.py, td_target). None: one reward, gamma.
+    n_steps: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return self.obs.shape[0]
 
+    def select(self, rows: torch.Tensor) -> Transitions:
+        """The transitions at positions `rows` of this batch (a 1-D long tensor)."""
+        return Transitions(*(None if v is None else v.index_select(0, rows) for v in (getattr(self, f) for f in _ALL)))
+
 
 _FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
+_ALL = (*_FIELDS, "n_steps")
+EPISODE_FIELDS = ("episode", "step", "episode_end")  # int64, on the host (see the module doc)
 
 
 def stack_transitions(batches: list[Transitions]) -> Transitions:
-    """K batches of the same size as one with a leading member axis: fields (K, b, ...) (views for K = 1)."""
+    """K batches of the same size as one with a leading member axis: fields (K, b, ...) (views for K = 1).
+    n_steps is stacked where any member has it (ones for a member without)."""
     if len(batches) == 1:
-        return Transitions(*(getattr(batches[0], f).unsqueeze(0) for f in _FIELDS))
-    return Transitions(*(torch.stack([getattr(b, f) for b in batches]) for f in _FIELDS))
+        return Transitions(*(None if v is None else v.unsqueeze(0) for v in (getattr(batches[0], f) for f in _ALL)))
+    out = [torch.stack([getattr(b, f) for b in batches]) for f in _FIELDS]
+    if any(b.n_steps is not None for b in batches):
+        out.append(torch.stack([b.n_steps if b.n_steps is not None else torch.ones_like(b.reward) for b in batches]))
+    return Transitions(*out)
 
 
 def ages_in_ring(indices: torch.Tensor, newest: int | torch.Tensor, capacity: int) -> torch.Tensor:
@@ -48,7 +75,7 @@ def ages_in_ring(indices: torch.Tensor, newest: int | torch.Tensor, capacity: in
 class Storage:
     """Ring buffer of `capacity` transitions; the oldest is overwritten once full."""
 
-    def __init__(self, capacity: int, obs_dim: int, action_dim: int, device: torch.device | str = "cpu"):
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, device: torch.device | str = "cpu", goal_dim: int = 0):
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
         self.capacity = int(capacity)
@@ -69,14 +96,24 @@ class Storage:
         }
         self._host_np = {k: t.numpy() for k, t in self._host.items()}
         self._data = self._host if on_cpu else {k: t.to(self.device) for k, t in self._host.items()}
+        # Episode bookkeeping and the achieved goals: host only, read by replay/rows.py.
+        self.goal_dim = int(goal_dim)
+        self._episodes = {k: torch.full((capacity,), -1, dtype=torch.int64) for k in EPISODE_FIELDS}
+        if self.goal_dim:
+            self._episodes["next_achieved_goal"] = torch.zeros((capacity, self.goal_dim), dtype=torch.float32)
+        self._episodes_np = {k: t.numpy() for k, t in self._episodes.items()}
+        self.episode_count = 0  # the number of the episode in progress
+        self.episode_step = 0  # its next row's step
         self.ptr = 0  # next row to write
         self.size = 0  # rows holding data
         self._dirty_from = 0  # first row not yet copied to the device (accelerator only)
         self._dirty_count = 0
 
     # -- writing ------------------------------------------------------------------------------
-    def add(self, obs, action, reward: float, next_obs, terminated: bool) -> int:
-        """Store one transition; returns its row index."""
+    def add(self, obs, action, reward: float, next_obs, terminated: bool, truncated: bool = False, next_achieved_goal=None) -> int:
+        """Store one transition; returns its row index. `terminated or truncated` ends its episode
+        (Gymnasium's two flags); only `terminated` is stored for the target, which bootstraps through
+        a truncation. `next_achieved_goal`: the goal s' achieved, for a goal task's storage."""
         i = self.ptr
         h = self._host_np
         h["obs"][i] = obs
@@ -84,6 +121,7 @@ class Storage:
         h["reward"][i] = reward
         h["next_obs"][i] = next_obs
         h["terminated"][i] = float(terminated)
+        self._record_episode(i, terminated or truncated, next_achieved_goal)
         if self._data is not self._host:
             if self._dirty_count == 0:
                 self._dirty_from = i
@@ -91,6 +129,22 @@ class Storage:
         self.ptr = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
         return i
+
+    def _record_episode(self, i: int, ended: bool, next_achieved_goal) -> None:
+        """Row i's episode, step and (once its episode ends) the episode's last row, for all its rows."""
+        e = self._episodes_np
+        e["episode"][i], e["step"][i], e["episode_end"][i] = self.episode_count, self.episode_step, -1
+        if self.goal_dim:
+            if next_achieved_goal is None:
+                raise ValueError("a goal task's storage needs each transition's next_achieved_goal")
+            e["next_achieved_goal"][i] = next_achieved_goal
+        if not ended:
+            self.episode_step += 1
+            return
+        n = min(self.episode_step + 1, self.capacity)  # the episode's rows still stored
+        e["episode_end"][(np.arange(i - n + 1, i + 1)) % self.capacity] = i
+        self.episode_count += 1
+        self.episode_step = 0
 
     def flush(self) -> None:
         """Copy rows written since the last flush to the device (no-op on the CPU)."""
@@ -111,6 +165,30 @@ class Storage:
     def field(self, name: str) -> torch.Tensor:
         """The whole preallocated tensor of one field (rows >= len(self) hold zeros or stale data)."""
         return self._data[name]
+
+    def episode_field(self, name: str) -> torch.Tensor:
+        """The whole host tensor of `episode`, `step`, `episode_end` or `next_achieved_goal` (module doc)."""
+        return self._episodes[name]
+
+    def rows_to_episode_end(self, indices: torch.Tensor) -> torch.Tensor:
+        """How many rows follow each of `indices` (host) in its episode: to its last row once the
+        episode has ended, to the newest row while it is in progress (episode_end = -1)."""
+        end = self._episodes["episode_end"].index_select(0, indices)
+        end = torch.where(end < 0, torch.full_like(end, (self.ptr - 1) % self.capacity), end)
+        return (end - indices) % self.capacity
+
+    def episode_start(self, indices: torch.Tensor) -> torch.Tensor:
+        """The first row of each row's episode still stored: row i - step_i, or, where the ring has
+        overwritten it (it holds a later episode), the oldest row."""
+        start = (indices - self._episodes["step"].index_select(0, indices)) % self.capacity
+        episodes = self._episodes["episode"]
+        kept = episodes.index_select(0, start) == episodes.index_select(0, indices)
+        return torch.where(kept, start, torch.full_like(start, self.ptr % self.capacity))
+
+    def states(self, indices: torch.Tensor) -> torch.Tensor:
+        """The states s of rows `indices`, as the policy scores them (KLPER's candidates; a relabelling
+        view, replay/rows.py, gives them with their new goals)."""
+        return self._data["obs"].index_select(0, indices)
 
     def get(self, indices: torch.Tensor, **gathered: torch.Tensor) -> Transitions:
         """Gather the transitions at `indices` (a 1-D long tensor on the storage's device).
@@ -138,11 +216,15 @@ class Storage:
         A full storage's tensors are saved as they are (a slice would be cloned, since torch.save
         writes a view's whole underlying storage): no second copy of a 1M-row buffer in memory."""
         n = self.size
+        whole = lambda t: t if n == self.capacity else t[:n].clone()  # noqa: E731
         return {
             "capacity": self.capacity,
             "ptr": self.ptr,
             "size": n,
-            **{k: self._host[k] if n == self.capacity else self._host[k][:n].clone() for k in _FIELDS},
+            **{k: whole(self._host[k]) for k in _FIELDS},
+            "episodes": {k: whole(t) for k, t in self._episodes.items()},
+            "episode_count": self.episode_count,
+            "episode_step": self.episode_step,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -155,3 +237,14 @@ class Storage:
                 self._data[k][:n].copy_(state[k])
         self.ptr, self.size = int(state["ptr"]), n
         self._dirty_count = 0
+        # A checkpoint from before episodes were recorded: its rows' episodes are unknown (-1), which
+        # only n-step returns and relabelling read, and neither existed then.
+        episodes = state.get("episodes", {})
+        for k, t in self._episodes.items():
+            if k in episodes:
+                t[:n].copy_(episodes[k])
+            elif k != "next_achieved_goal":
+                t.fill_(-1)
+            else:
+                raise ValueError("this checkpoint's storage holds no achieved goals, which this goal task's storage needs")
+        self.episode_count, self.episode_step = int(state.get("episode_count", 0)), int(state.get("episode_step", 0))

@@ -13,7 +13,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from klperbench import __version__, registry
-from klperbench.checks import check_numbers, check_precision
+from klperbench.checks import check_numbers, check_precision, check_replay_rows
 from klperbench.config import typed_run
 from klperbench.hardware import resolve_device
 from klperbench.member import Member
@@ -60,22 +60,25 @@ class Run:
         check_precision(cfg.precision, self.device, cfg.get("scoring_precision"))
         agent_cls = registry.get("agents", cfg.agent.name)
         strategy_cls = registry.get("strategies", cfg.buffer.name)
-        self.run_cfg = run = typed_run(cfg, agent_cls.Config, strategy_cls.Config)  # RunConfig, TD3Config, KLPERConfig, ...
+        relabeller_cls = registry.get("relabellers", cfg.relabel.name if "relabel" in cfg else "none")
+        self.run_cfg = run = typed_run(cfg, agent_cls.Config, strategy_cls.Config, relabeller_cls.Config)  # RunConfig, TD3Config, ...Config
         agent_cls.check_config(run.agent)
         strategy_cls.check_config(run.buffer)
+        relabeller_cls.check_config(run.relabel)
+        check_replay_rows(run.buffer, agent_cls, relabeller_cls)
         entries = registry.discover()
         self.code_versions = {
             "agent": f"{run.agent.name} from {entries['agents'][run.agent.name].distribution}",
             "strategy": f"{run.buffer.name} from {entries['strategies'][run.buffer.name].distribution}",
         }
         self.config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
-        self.agent_cls, self.strategy_cls = agent_cls, strategy_cls
+        self.agent_cls, self.strategy_cls, self.relabeller_cls = agent_cls, strategy_cls, relabeller_cls
         self.member: Member | None = None
         self.out: Outputs | None = None
         self.result: RunResult | None = None  # set once the run finished, failed or was found finished
 
     def build(self) -> None:
-        self.member = Member(self.run_cfg, self.agent_cls, self.strategy_cls, self.device)
+        self.member = Member(self.run_cfg, self.agent_cls, self.strategy_cls, self.device, self.relabeller_cls)
         self.label = self.member.label
 
     # -- checkpoint state ---------------------------------------------------------------------------
