@@ -346,7 +346,7 @@ PREFLIGHT = [
     (
         ["experiment=paper_td33"],
         "unknown experiment 'paper_td33': did you mean experiment=paper_td3? "
-        "valid choices: ablation_n, ablation_sigma, baselines_td3, claim_klper, dmc, paper_ddpg, paper_td3, study_td3",
+        "valid choices: ablation_n, ablation_sigma, baselines_td3, claim_klper, dmc, goals_td3, paper_ddpg, paper_td3, study_td3",
         None,
     ),
     (["budget=laptp"], "unknown budget 'laptp': did you mean budget=laptop? valid choices: laptop", None),

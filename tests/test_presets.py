@@ -34,6 +34,24 @@ def test_baselines_preset(compose):
         assert compose(["experiment=baselines_td3", f"buffer={buffer}"]).buffer.name == buffer
 
 
+def test_goals_preset(compose):
+    cfg, params = sweep_params(compose, "experiment=goals_td3")
+    assert params == {
+        "env": "fetch-reach-sparse,fetch-push-sparse,point-maze-sparse,ant-maze-sparse",
+        "buffer": "uniform,per,lap,klper",
+        "seed": "range(0,5)",
+    }
+    assert (cfg.agent.name, cfg.relabel.name, cfg.relabel.goal_selection, cfg.relabel.fraction) == ("td3", "her", "future", 0.8)
+    assert (cfg.train.total_steps, cfg.train.start_steps, cfg.train.eval_every, cfg.train.eval_episodes) == (1_000_000, 1000, 10_000, 10)
+    for env in params["env"].split(","):  # every task of the grid is a goal task
+        from klperbench.envs import has_goals
+        from omegaconf import OmegaConf
+
+        assert has_goals(OmegaConf.to_container(compose(["experiment=goals_td3", f"env={env}"]).env, resolve=True)), env
+    cfg, params = sweep_params(compose, "experiment=goals_td3", "budget=laptop")
+    assert (cfg.train.total_steps, params["seed"]) == (20000, "range(0,3)")
+
+
 def test_laptop_budget_shrinks_any_preset(compose):
     cfg, params = sweep_params(compose, "experiment=paper_td3", "budget=laptop")
     assert (cfg.train.total_steps, cfg.train.start_steps, cfg.train.eval_every) == (20000, 1000, 2000)

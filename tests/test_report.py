@@ -26,7 +26,7 @@ def curve(task, buffer, seed):
     return [scale * (i + 1) + bonus + 3.0 * seed for i in range(len(STEPS))]
 
 
-def make_run(root: Path, name: str, overrides: list[str], returns: list[float], status="finished", steps=STEPS):
+def make_run(root: Path, name: str, overrides: list[str], returns: list[float], status="finished", steps=STEPS, success=None):
     from klperbench.cli.compose import compose
 
     d = root / name
@@ -34,7 +34,7 @@ def make_run(root: Path, name: str, overrides: list[str], returns: list[float], 
     # the warm-up ends at step 2000, so the AUC after it spans the last three of STEPS
     (d / ".hydra" / "config.yaml").write_text(OmegaConf.to_yaml(compose(["train.start_steps=2000", *overrides])))
     table = EvalTable(d / "eval.csv")
-    for s, r in zip(steps, returns):
+    for i, (s, r) in enumerate(zip(steps, returns)):
         table.append(
             {
                 "env_step": s,
@@ -44,7 +44,7 @@ def make_run(root: Path, name: str, overrides: list[str], returns: list[float], 
                 "return_max": r,
                 "episodes": 5,
                 "length_mean": 100.0,
-                "success_rate": None,
+                "success_rate": None if success is None else success[i],
             }
         )
     (d / "status.json").write_text(
@@ -704,3 +704,38 @@ def test_each_line_says_its_precision_versions_and_machine(sweep, tmp_path):
     )
     assert "| hopper | td3 uniform precision=bf16 | bf16 (1 run) |" in text
     assert "## What each line was trained with" in (tmp_path / "report" / "index.md").read_text()
+
+
+def test_goal_tasks_get_success_curves_and_comparisons_in_points(tmp_path):
+    """Final success rates (mean of the last 3) and X - Y in points of the rate with Welch's interval,
+    against scipy; the TOST margin is 0.1 absolute; a success figure beside the return's."""
+    from scipy import stats as scipy_stats
+
+    rates = {"uniform": [[0, 0.2, 0.4, 0.6], [0, 0.0, 0.2, 0.4], [0, 0.4, 0.6, 0.8]], "klper": [[0, 0.6, 0.8, 1.0], [0, 0.4, 0.9, 1.0], [0, 0.8, 1.0, 1.0]]}
+    root = tmp_path / "goals"
+    for buffer, runs in rates.items():
+        for seed, success in enumerate(runs):
+            overrides = ["env=fetch-reach-sparse", "relabel=her", f"buffer={buffer}", f"seed={seed}"]
+            make_run(root, f"{buffer}_{seed}", overrides, [-50.0 + 40 * x for x in success], success=success)
+    make_run(root, "hopper_0", ["env=hopper", "buffer=uniform"], [1.0, 2.0, 3.0, 4.0])  # no success rates: no rows
+    report = build([root], tmp_path / "report")
+    finals = {b: np.array([np.mean(r[-3:]) for r in runs]) for b, runs in rates.items()}
+    got = {r["line"]: r for r in report.success}
+    assert sorted(got) == ["td3 klper her", "td3 uniform her"]  # the relabeller in the label; none is not said
+    for b in rates:
+        line = got[f"td3 {b} her"]
+        assert line["mean"] == pytest.approx(finals[b].mean()) and line["std"] == pytest.approx(finals[b].std(ddof=1))
+    (c,) = report.success_comparisons
+    x, y = finals[c["x"].split()[1]], finals[c["y"].split()[1]]
+    welch = scipy_stats.ttest_ind(x, y, equal_var=False)
+    lo, hi = welch.confidence_interval(0.95)
+    assert (c["difference"], c["ci_low"], c["ci_high"]) == pytest.approx((x.mean() - y.mean(), lo, hi))
+    tost = max(
+        scipy_stats.ttest_ind(x + 0.1, y, equal_var=False, alternative="greater").pvalue,
+        scipy_stats.ttest_ind(x - 0.1, y, equal_var=False, alternative="less").pvalue,
+    )
+    assert c["tost_10pct_p"] == pytest.approx(tost)
+    text = (tmp_path / "report" / "index.md").read_text()
+    assert "## Success rates" in text and "points of the rate" in text
+    assert (tmp_path / "report" / "success_fetch-reach-sparse.png").exists()
+    assert not (tmp_path / "report" / "success_hopper.png").exists()

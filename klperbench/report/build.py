@@ -35,7 +35,7 @@ import numpy as np
 
 from klperbench.errors import RecordingError
 from klperbench.recording.read import read_recording
-from klperbench.report import compare, normalise, plots, stats, viewer
+from klperbench.report import compare, normalise, plots, stats, success, viewer
 from klperbench.report.collect import DAMAGED, Line, Run, find_runs, group, label_of
 from klperbench.report.folder import check_out, mark
 from klperbench.report.provenance import line_provenance, provenance_notes
@@ -54,6 +54,8 @@ class Report:
     aggregate: list[dict] = field(default_factory=list)
     improvement: list[dict] = field(default_factory=list)
     comparisons: list[dict] = field(default_factory=list)
+    success: list[dict] = field(default_factory=list)  # goal tasks: final success rates (report/success.py)
+    success_comparisons: list[dict] = field(default_factory=list)
     last: int = 3  # the final return is the mean of a run's last `last` evaluations
     baseline: str | None = None  # compare every line with this one, not every pair
     normalise: str = "fixed"  # the aggregate's per-task scale (normalise.METHODS)
@@ -288,6 +290,8 @@ def build(
 
     report.results = results_rows(lines, last)
     report.comparisons = comparison_rows(lines, last, baseline)
+    report.success = success.success_rows(lines, last)
+    report.success_comparisons = success.success_comparisons(lines, last, lambda labels: pairs(labels, baseline))
     _aggregate(report, reps, seed)
     for task in _progress(sorted({l.task for l in lines}), "figures"):
         task_lines = [l for l in lines if l.task == task and l.finished]
@@ -379,6 +383,10 @@ def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) 
     series = {l.label: [(r.steps, r.returns) for r in l.finished] for l in task_lines}
     fig = plots.curve_figure(task, series, "evaluation return", f"{task}: learning curves")
     report.figures += plots.save(fig, tmp, f"curves_{_slug(task)}")
+    rates = {l.label: [(r.steps, success.successes(r)) for r in l.finished] for l in success.with_success(task_lines)}
+    if rates:
+        fig = plots.curve_figure(task, rates, "evaluation success rate", f"{task}: success rate")
+        report.figures += plots.save(fig, tmp, f"success_{_slug(task)}")
     edges = np.unique(np.concatenate([[0], *[r.steps for l in task_lines for r in l.finished]]))
     diagnostics = {l.label: diagnostic_curves(l, edges, report) for l in task_lines}
     kl = {label: d["kl/trained_batch"] for label, d in diagnostics.items()}
@@ -572,6 +580,8 @@ def _write_tables(report: Report, out: Path) -> None:
     prov += [f"| {r['task']} | {r['line']} | {r['precision']} | {r['versions']} | {r['machine']} |" for r in line_provenance(report.lines)]
     (out / "provenance.md").write_text("\n".join(prov) + "\n")
     _write_comparisons(report, out)
+    if report.success:
+        (out / "success.md").write_text(success.success_markdown(report.success, report.success_comparisons))
     _write_aggregate_md(report, out)
     _write_aggregate_csv(report, out)
 
@@ -743,6 +753,7 @@ def _write_index(report: Report, out: Path) -> None:
         ("Results per task", None, "results.md"),
         ("What each line was trained with", None, "provenance.md"),
         ("Comparisons", COMPARISONS.format(which=which), "comparisons.md"),
+        *([("Success rates", success.SUCCESS.format(last=report.last), "success.md")] if report.success else []),
         ("Aggregate", methods, "aggregate.md"),
     ]
     figs = [f for f in report.figures if f.suffix == ".png"]

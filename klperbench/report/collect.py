@@ -173,12 +173,16 @@ class Line:
 
 
 def label_of(settings: dict[str, Any]) -> str:
-    """'td3 klper' plus the other settings that differ: 'td3 klper n_candidates=4'."""
+    """'td3 klper' plus the other settings that differ: 'td3 klper n_candidates=4'; a relabeller by its
+    name ('td3 klper her'; none is left out)."""
     parts = [str(settings[k]) for k in ("agent.name", "buffer.name") if k in settings]
     for k, v in settings.items():
         if k in ("agent.name", "buffer.name"):
             continue
-        short = k.split(".", 1)[1] if k.startswith(("buffer.", "agent.")) else k
+        if k == "relabel.name":
+            parts += [] if v == "none" else [str(v)]
+            continue
+        short = k.split(".", 1)[1] if k.startswith(("buffer.", "agent.", "relabel.")) else k
         parts.append(f"{short}={v}")
     return " ".join(parts) if parts else "all runs"
 
