@@ -2,6 +2,9 @@
 
 import pytest
 from conftest import klperbench_cli
+from omegaconf import OmegaConf
+
+from klperbench.envs import has_goals
 
 PAPER_TASKS = "hopper,walker2d,halfcheetah,inverted_pendulum,reacher,lunarlander"
 
@@ -44,9 +47,6 @@ def test_goals_preset(compose):
     assert (cfg.agent.name, cfg.relabel.name, cfg.relabel.goal_selection, cfg.relabel.fraction) == ("td3", "her", "future", 0.8)
     assert (cfg.train.total_steps, cfg.train.start_steps, cfg.train.eval_every, cfg.train.eval_episodes) == (1_000_000, 1000, 10_000, 10)
     for env in params["env"].split(","):  # every task of the grid is a goal task
-        from klperbench.envs import has_goals
-        from omegaconf import OmegaConf
-
         assert has_goals(OmegaConf.to_container(compose(["experiment=goals_td3", f"env={env}"]).env, resolve=True)), env
     cfg, params = sweep_params(compose, "experiment=goals_td3", "budget=laptop")
     assert (cfg.train.total_steps, params["seed"]) == (20000, "range(0,3)")

@@ -56,6 +56,15 @@ def test_readme_plugin_is_listed_and_trains(readme_plugin, tmp_path):
     assert status["status"] == "finished" and status["env_step"] == 600
 
 
+@pytest.mark.slow
+def test_readme_plugin_samples_relabelled_rows_under_her(readme_plugin, tmp_path):
+    """A strategy written before relabelling existed (it returns indices) trains on a goal task with HER."""
+    fetch = ["env=fetch-reach-sparse", "relabel=her", "train.total_steps=400", "train.start_steps=200", "train.eval_every=400"]
+    r = klperbench_cli(["buffer=oldest", *fetch, "agent.batch_size=32", "log.progress=none"], cwd=tmp_path, env=readme_plugin)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "keep their stored goals" not in r.stderr + r.stdout
+
+
 @pytest.mark.parametrize(
     "args,message",
     [

@@ -711,7 +711,10 @@ def test_goal_tasks_get_success_curves_and_comparisons_in_points(tmp_path):
     against scipy; the TOST margin is 0.1 absolute; a success figure beside the return's."""
     from scipy import stats as scipy_stats
 
-    rates = {"uniform": [[0, 0.2, 0.4, 0.6], [0, 0.0, 0.2, 0.4], [0, 0.4, 0.6, 0.8]], "klper": [[0, 0.6, 0.8, 1.0], [0, 0.4, 0.9, 1.0], [0, 0.8, 1.0, 1.0]]}
+    rates = {
+        "uniform": [[0, 0.2, 0.4, 0.6], [0, 0.0, 0.2, 0.4], [0, 0.4, 0.6, 0.8]],
+        "klper": [[0, 0.6, 0.8, 1.0], [0, 0.4, 0.9, 1.0], [0, 0.8, 1.0, 1.0]],
+    }
     root = tmp_path / "goals"
     for buffer, runs in rates.items():
         for seed, success in enumerate(runs):

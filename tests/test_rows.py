@@ -253,3 +253,14 @@ def test_goal_spec_rewards_reject_a_reward_of_the_wrong_shape():
     bad = SimpleNamespace(compute_reward=lambda a, d, i: 0.0)
     with pytest.raises(ValueError, match="compute_reward gave shape"):
         GoalSpec(slice(0, 1), 1, bad).rewards(np.zeros((3, 1)), np.zeros((3, 1)))
+
+
+def test_a_strategy_that_hands_back_stored_goals_is_told_once(caplog):
+    s, rows = relabelling_rows()
+    idx = torch.arange(10).repeat(4)
+    with caplog.at_level("WARNING", logger="klperbench.replay"):
+        rows.get(idx, obs=s.field("obs")[idx])  # states read from field("obs"): the stored goals
+        rows.get(idx, obs=s.field("obs")[idx])
+        rows.get(idx)  # relabelled: nothing to say
+    (record,) = caplog.records
+    assert "storage.states(indices) gives them relabelled" in record.getMessage()

@@ -28,11 +28,15 @@ their stored rewards.
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import torch
 
 from klperbench.envs.goals import GoalSpec
 from klperbench.replay.storage import Storage, Transitions
+
+log = logging.getLogger("klperbench.replay")
 
 
 class ReplayRows:
@@ -45,6 +49,7 @@ class ReplayRows:
             raise ValueError("relabelling needs the task's GoalSpec")
         self.storage, self.n_step, self.gamma = storage, int(n_step), float(gamma)
         self.relabeller, self.goals = relabeller, goals
+        self._warned = False
 
     def __getattr__(self, name):  # ptr, capacity, size, device, field, ages, newest_indices, ...
         return getattr(self.storage, name)
@@ -78,9 +83,26 @@ class ReplayRows:
             new = (base.obs[:, sl] != stored).any(1)
             if bool(new.any()):
                 goal = (new.cpu(), base.obs[:, sl].cpu())
+            elif "obs" in gathered and not self._warned:
+                self._warn_stored_goals(len(indices))
         if self.n_step == 1 and goal is None:
             return base
         return self._returns(indices, base, goal)
+
+    def _warn_stored_goals(self, n: int) -> None:
+        """Say once that a strategy passed states with their stored goals where relabelling would have
+        given most of them new ones (fraction x n >= 20 rows expected, all missing: (1 - f)^n < e^-20):
+        it reads states from `field("obs")`, not `states(indices)`, and trains on the stored goals."""
+        fraction = float(getattr(self.relabeller.cfg, "fraction", 0.0))
+        if fraction * n >= 20:
+            self._warned = True
+            log.warning(
+                "the strategy handed back %d rows whose states all keep their stored goals, under relabelling "
+                "(fraction %.2f): it reads states with storage.field('obs'); storage.states(indices) gives them "
+                "relabelled (docs/goals.md)",
+                n,
+                fraction,
+            )
 
     def _returns(self, indices: torch.Tensor, base: Transitions, goal) -> Transitions:
         """R_i, s'_i, terminated_i and k of the module doc, for every row (k = 1 where n = 1)."""

@@ -44,9 +44,7 @@ def success_rows(lines: list, last: int) -> list[dict]:
         finals = np.array([final_success(r, last) for r in line.finished])
         half = float(compare.mean_half_width(finals)) if finals.size >= 2 else float("nan")
         std = float(finals.std(ddof=1)) if finals.size >= 2 else float("nan")
-        rows.append(
-            {"task": line.task, "line": line.label, "seeds": finals.size, "mean": float(finals.mean()), "std": std, "half": half}
-        )
+        rows.append({"task": line.task, "line": line.label, "seeds": finals.size, "mean": float(finals.mean()), "std": std, "half": half})
     return rows
 
 
