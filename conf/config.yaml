@@ -31,12 +31,13 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [agent, buffer, env, seed, device, threads, resume, hydra.launcher.n_jobs]
+        exclude_keys: [agent, buffer, relabel, env, seed, device, threads, resume, hydra.launcher.n_jobs]
+  # a relabeller other than none is named after the strategy: 0_td3_uniform_her_fetch-reach-sparse_seed0
   run:
-    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${agent.name}_${buffer.name}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
+    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${agent.name}_${buffer.name}${kb_relabel:${relabel.name}}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${agent.name}_${buffer.name}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
+    subdir: ${hydra.job.num}_${agent.name}_${buffer.name}${kb_relabel:${relabel.name}}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
   help:
     app_name: klperbench
     template: ${kb_help:}

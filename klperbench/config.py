@@ -132,7 +132,7 @@ def _first_set(*values):
 
 
 def _job_tag(override_dirname: str) -> str:
-    """Resolver kb_tag: '_<overrides>' of the agent/buffer/env keys, for run directory names.
+    """Resolver kb_tag: '_<overrides>' of the agent/buffer/relabel/env keys, for run directory names.
 
     The run's strategy, env and seed are always in the name; overrides of their parameters (an
     ablation's buffer.n_candidates=4, say) are appended so that sweep jobs are told apart by eye.
@@ -143,7 +143,7 @@ def _job_tag(override_dirname: str) -> str:
             parts.append(token)
         else:
             parts[-1] += "," + token  # a comma inside a value, e.g. a list
-    kept = [p for p in parts if p.split("=", 1)[0].lstrip("+~").startswith(("agent.", "buffer.", "env."))]
+    kept = [p for p in parts if p.split("=", 1)[0].lstrip("+~").startswith(("agent.", "buffer.", "env.", "relabel."))]
     tag = ",".join(kept).replace("/", "_")
     return f"_{tag[:96]}" if tag else ""
 
@@ -170,6 +170,11 @@ def klper_default(key: str, agent_name: str):
     return defaults[key]
 
 
+def _relabel_part(name: str) -> str:
+    """Resolver kb_relabel: '_<name>' of a relabeller in run directory names, '' for none."""
+    return "" if str(name) == "none" else f"_{_path_safe(name)}"
+
+
 def _path_safe(name: str) -> str:
     """Resolver kb_safe: a name usable as one path component (env ids may hold '/')."""
     return str(name).replace("/", "_").replace(" ", "_")
@@ -177,7 +182,7 @@ def _path_safe(name: str) -> str:
 
 def register_resolvers() -> None:
     """The resolvers the run config uses (conf/*.yaml and the schema's defaults)."""
-    resolvers = (("kb_first", _first_set), ("kb_tag", _job_tag), ("kb_safe", _path_safe), ("kb_klper_default", klper_default))
+    resolvers = (("kb_first", _first_set), ("kb_tag", _job_tag), ("kb_safe", _path_safe), ("kb_klper_default", klper_default), ("kb_relabel", _relabel_part))
     for name, fn in resolvers:
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, fn)

@@ -3,6 +3,9 @@ the goals it scored, an HER member equals its solo run, a killed HER run resumes
 learns a sparse task that plain replay does not at the same budget."""
 
 import signal
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -131,3 +134,32 @@ def test_a_killed_her_run_resumes_exactly(tmp_path):
     r = klperbench_cli([*args, f"hydra.run.dir={run_dir}"], cwd=tmp_path)
     assert r.returncode == 0 and "resumed from env step 400" in r.stdout, r.stderr[-3000:]
     assert_same_run(ref, run_dir)
+
+
+@pytest.mark.slow
+def test_a_sweep_over_strategies_and_relabelling_then_its_report(tmp_path):
+    """`-m buffer=uniform,klper relabel=none,her env=fetch-reach-sparse` as a user types it: four runs,
+    named by their relabeller, then a report with success rates per line."""
+    fetch = [a for a in FETCH if a != "relabel=her"]
+    r = klperbench_cli(
+        ["-m", "buffer=uniform,klper", "relabel=none,her", *fetch, "train.total_steps=400", "train.eval_every=200"], cwd=tmp_path
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    names = sorted(p.parent.name for p in tmp_path.glob("outputs/multirun/*/*/status.json"))
+    assert [n.split("_", 1)[1].split("_agent.")[0] for n in names] == [
+        "td3_uniform_fetch-reach-sparse_seed0",
+        "td3_uniform_her_fetch-reach-sparse_seed0",
+        "td3_klper_fetch-reach-sparse_seed0",
+        "td3_klper_her_fetch-reach-sparse_seed0",
+    ]
+    (sweep,) = tmp_path.glob("outputs/multirun/*")
+    report = subprocess.run(
+        [str(Path(sys.executable).with_name("klperbench-report")), str(sweep), "--no-screenshot"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert report.returncode == 0, report.stderr[-2000:]
+    success = (sweep / "report" / "success.md").read_text()
+    for label in ("td3 uniform", "td3 uniform her", "td3 klper", "td3 klper her"):
+        assert f"| fetch-reach-sparse | {label} | 1 |" in success, success
