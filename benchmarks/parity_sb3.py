@@ -237,12 +237,13 @@ def parity_verdict(ours: np.ndarray, theirs: np.ndarray, margin: float) -> str:
     mdd = compare.minimum_detectable_difference(s, ours.size, theirs.size)
     need = compare.seeds_for_equivalence(s, margin * ref)
     verdict = "EQUIVALENT" if p < 0.05 else "NOT SHOWN EQUIVALENT (the seeds cannot tell; this is not a difference either)"
+    of = "the success rate's range [0, 1], i.e. points" if _metric[0] == "success_rate" else "SB3's mean"
     return (
-        f"difference of means klperbench - SB3: {d:.1f} [{lo:.1f}, {hi:.1f}] (Welch 95% t-interval), "
-        f"{100 * d / ref:+.1f}% [{100 * lo / ref:+.1f}%, {100 * hi / ref:+.1f}%] of SB3's mean\n"
-        f"TOST at 5%, margin +-{100 * margin:.0f}% of SB3's mean (+-{margin * ref:.1f}): p = {p:.3f}, {verdict}; "
+        f"difference of means klperbench - SB3: {d:.2f} [{lo:.2f}, {hi:.2f}] (Welch 95% t-interval), "
+        f"{100 * d / ref:+.1f}% [{100 * lo / ref:+.1f}%, {100 * hi / ref:+.1f}%] of {of}\n"
+        f"TOST at 5%, margin +-{100 * margin:.0f}% of {of} (+-{margin * ref:.2f}): p = {p:.3f}, {verdict}; "
         f"90% interval [{100 * lo90 / ref:+.1f}%, {100 * hi90 / ref:+.1f}%]\n"
-        f"at {ours.size} + {theirs.size} seeds a two-sided 5% test detects {mdd:.1f} ({100 * mdd / ref:.1f}% of SB3's mean) "
+        f"at {ours.size} + {theirs.size} seeds a two-sided 5% test detects {mdd:.2f} ({100 * mdd / ref:.1f}% of {of}) "
         f"with 80% power; showing equivalence within +-{100 * margin:.0f}% (TOST, 80% power if the true difference is 0) "
         f"needs about {need} seeds per side (pooled std {s:.1f})"
     )
@@ -318,7 +319,7 @@ def main() -> None:
     lo, hi = min(x.min(), y.min()), max(x.max(), y.max())
     hi = hi if hi > lo else lo + 1.0  # every run alike (all at success 1): no scale to normalise by
     nx, ny = (x - lo) / (hi - lo), (y - lo) / (hi - lo)  # for the IQM intervals on a common scale
-    print("| implementation | seeds | final return mean | std (ddof=1) | IQM [95% CI] |")
+    print(f"| implementation | seeds | final {args.metric if args.metric == 'return' else 'success rate'} mean | std (ddof=1) | IQM [95% CI] |")
     print("|---|---|---|---|---|")
     agent = args.agent.upper()
     for name, raw, norm in ((f"klperbench {agent}", x, nx), (f"stable-baselines3 {agent}", y, ny)):

@@ -335,6 +335,12 @@ def test_a_key_added_since_the_checkpoint_differs_only_where_it_is_set():
         "scoring_precision: '<absent>' in the checkpoint, 'bf16' now"
     ]
     assert checkpoint.config_differences(saved + "old_key: null\n", saved) == ["old_key: None in the checkpoint, '<absent>' now"]
+    # n-step returns and relabelling came later: at 1 and none a run computes what it did before them
+    now = saved + "buffer:\n  name: per\n  n_step: 1\nrelabel:\n  name: none\n"
+    assert checkpoint.config_differences(saved + "buffer:\n  name: per\n", now) == []
+    assert checkpoint.config_differences(saved + "buffer:\n  name: per\n", now.replace("n_step: 1", "n_step: 3")) == [
+        "buffer.n_step: '<absent>' in the checkpoint, 3 now"
+    ]
 
 
 def test_corrupt_checkpoints_get_one_clear_message(compose, tmp_path):

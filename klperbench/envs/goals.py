@@ -17,6 +17,7 @@ return one value per row.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,11 +50,13 @@ class GoalSpec:
         return out.astype(np.float32)
 
 
+@functools.lru_cache(maxsize=8)
 def _infos(n: int) -> np.ndarray:
     """The `info` argument of a batched call: one empty dict a row, as stable-baselines3's HER passes
-    its stored infos (gymnasium-robotics' tasks read none)."""
+    its stored infos (gymnasium-robotics' tasks read none); made once per batch size."""
     out = np.empty(n, dtype=object)
     out[:] = [{} for _ in range(n)]
+    out.flags.writeable = False
     return out
 
 

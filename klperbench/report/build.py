@@ -386,6 +386,7 @@ def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) 
     rates = {l.label: [(r.steps, success.successes(r)) for r in l.finished] for l in success.with_success(task_lines)}
     if rates:
         fig = plots.curve_figure(task, rates, "evaluation success rate", f"{task}: success rate")
+        fig.axes[0].set_ylim(-0.05, 1.05)  # the rate's range; a t-band at few seeds reaches past it
         report.figures += plots.save(fig, tmp, f"success_{_slug(task)}")
     edges = np.unique(np.concatenate([[0], *[r.steps for l in task_lines for r in l.finished]]))
     diagnostics = {l.label: diagnostic_curves(l, edges, report) for l in task_lines}

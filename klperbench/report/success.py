@@ -96,5 +96,7 @@ def success_markdown(rows: list[dict], comparisons: list[dict]) -> str:
 SUCCESS = (
     "Goal tasks only. Final success rate: the mean of a run's last {last} evaluations' success rates (the "
     "share of evaluation episodes that end at the goal). X - Y is in points of the rate, with Welch's 95% "
-    "t-interval; the equivalence column is the TOST of |X - Y| < 0.1 at 5%, a margin fixed in advance."
+    "t-interval; the equivalence column is the TOST of |X - Y| < 0.1 at 5%, a margin fixed in advance. "
+    "The t-intervals assume normal rates and are not clipped: at few seeds a bimodal rate (a seed has "
+    "learned the task or not) gives intervals past [0, 1], which say how little these seeds pin down."
 )

@@ -33,6 +33,10 @@ FORMAT = 2  # bump when the dict layout changes; older checkpoints are then refu
 DIRECTORY = "checkpoints"
 MANIFEST = "latest.json"
 
+# Keys added since checkpoints were first written, with the value that computes what a checkpoint
+# without them computed: absent in the checkpoint and at this value now is the run it was.
+ADDED_KEYS = {"buffer.n_step": 1, "relabel.name": "none"}
+
 # Keys that may differ between a checkpoint and the resuming run: they change where and how fast a
 # run goes, or how it reports, not what it computes.
 RESUMABLE_DIFFERENCES = (
@@ -153,7 +157,7 @@ def config_differences(saved_yaml: str, current_yaml: str) -> list[str]:
         if key in RESUMABLE_DIFFERENCES:
             continue
         a, b = saved.get(key, "<absent>"), current.get(key, "<absent>")
-        if a != b and not (a == "<absent>" and b is None):  # a key added since, left unset: the run it was
+        if a != b and not (a == "<absent>" and b == ADDED_KEYS.get(key)):  # a key added since, left unset: the run it was
             out.append(f"{key}: {a!r} in the checkpoint, {b!r} now")
     return out
 
