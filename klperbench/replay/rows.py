@@ -73,7 +73,8 @@ class ReplayRows:
     def get(self, indices: torch.Tensor, **gathered: torch.Tensor) -> Transitions:
         """The rows at `indices`, n-step and relabelled (module doc); `obs` passed in is used as it is,
         with the goal it holds."""
-        if self.relabeller is not None and "obs" not in gathered:
+        given = "obs" in gathered
+        if self.relabeller is not None and not given:
             gathered["obs"] = self.states(indices)
         base = self.storage.get(indices, **gathered)
         goal = None
@@ -83,7 +84,7 @@ class ReplayRows:
             new = (base.obs[:, sl] != stored).any(1)
             if bool(new.any()):
                 goal = (new.cpu(), base.obs[:, sl].cpu())
-            elif "obs" in gathered and not self._warned:
+            elif given and not self._warned:
                 self._warn_stored_goals(len(indices))
         if self.n_step == 1 and goal is None:
             return base
