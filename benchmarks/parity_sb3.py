@@ -100,8 +100,9 @@ def launcher(args) -> list[str]:
     return ["hydra/launcher=ensemble", f"hydra.launcher.groups_at_once={args.jobs}"]
 
 
-METRIC = {"return": "return_mean", "success": "success_rate"}
-_metric = ["return_mean"]  # the column compared (--metric), set by main
+# --metric: (eval.csv column, the runs' evaluations it averages: "last" = the last --last, "all" = every one)
+METRIC = {"return": ("return_mean", "last"), "success": ("success_rate", "last"), "success_auc": ("success_rate", "all")}
+_metric = ["return_mean", "last"]  # set by main
 
 
 def final_return(run_dir: Path, last: int) -> float:
@@ -109,7 +110,8 @@ def final_return(run_dir: Path, last: int) -> float:
     success), as klperbench-report's final return."""
     from klperbench.recording.table import read_eval_table
 
-    return float(np.mean([row[_metric[0]] for row in read_eval_table(run_dir / "eval.csv")][-last:]))
+    values = [row[_metric[0]] for row in read_eval_table(run_dir / "eval.csv")]
+    return float(np.mean(values if _metric[1] == "all" else values[-last:]))
 
 
 def sb3_run(args, seed: int, out: Path) -> float:
@@ -228,6 +230,7 @@ def parity_verdict(ours: np.ndarray, theirs: np.ndarray, margin: float) -> str:
     """The difference with its Welch 95% interval, and the TOST of |difference| < margin x |SB3's mean|
     at 5% (equivalent when the 90% interval lies inside the margin), with what the seeds can detect."""
     from klperbench.report import compare
+    from klperbench.report.compare import pooled_std
 
     ref = 1.0 if _metric[0] == "success_rate" else abs(float(theirs.mean()))  # a rate: differences and margin in points
     d, lo, hi = compare.welch_difference(ours, theirs)
@@ -237,6 +240,8 @@ def parity_verdict(ours: np.ndarray, theirs: np.ndarray, margin: float) -> str:
     mdd = compare.minimum_detectable_difference(s, ours.size, theirs.size)
     need = compare.seeds_for_equivalence(s, margin * ref)
     verdict = "EQUIVALENT" if p < 0.05 else "NOT SHOWN EQUIVALENT (the seeds cannot tell; this is not a difference either)"
+    if not pooled_std(ours, theirs) > 0:  # every run alike (all at success 1): the endpoint cannot tell them apart
+        return f"every run scored {float(ours[0]):.3f}: no spread, so no test applies (a ceiling; compare --metric success_auc)"
     of = "the success rate's range [0, 1], i.e. points" if _metric[0] == "success_rate" else "SB3's mean"
     return (
         f"difference of means klperbench - SB3: {d:.2f} [{lo:.2f}, {hi:.2f}] (Welch 95% t-interval), "
@@ -283,9 +288,15 @@ def main() -> None:
     )
     p.add_argument("--sb3-seeds", default=None, help="comma-separated SB3 seeds to train (default: all of 0..SEEDS-1)")
     p.add_argument("--relabel", choices=("none", "her"), default="none", help="her: HER on a goal task (module doc)")
-    p.add_argument("--metric", choices=tuple(METRIC), default="return", help="what is compared: the return, or the success rate")
+    p.add_argument(
+        "--metric",
+        choices=tuple(METRIC),
+        default="return",
+        help="what is compared: the final return, the final success rate (both the mean of the last --last evaluations), "
+        "or success_auc: the mean success rate over every evaluation (how soon a run learns, where the final rate is at 1)",
+    )
     args = p.parse_args()
-    _metric[0] = METRIC[args.metric]
+    _metric[:] = METRIC[args.metric]
     if args.relabel == "her" and args.agent == "ddpg":
         p.error("--relabel her covers --agent td3 and sac")
     if not 0 < args.margin < 1:
@@ -319,7 +330,8 @@ def main() -> None:
     lo, hi = min(x.min(), y.min()), max(x.max(), y.max())
     hi = hi if hi > lo else lo + 1.0  # every run alike (all at success 1): no scale to normalise by
     nx, ny = (x - lo) / (hi - lo), (y - lo) / (hi - lo)  # for the IQM intervals on a common scale
-    print(f"| implementation | seeds | final {args.metric if args.metric == 'return' else 'success rate'} mean | std (ddof=1) | IQM [95% CI] |")
+    measure = {"return": "final return", "success": "final success rate", "success_auc": "mean success rate"}[args.metric]
+    print(f"| implementation | seeds | {measure} | std (ddof=1) | IQM [95% CI] |")
     print("|---|---|---|---|---|")
     agent = args.agent.upper()
     for name, raw, norm in ((f"klperbench {agent}", x, nx), (f"stable-baselines3 {agent}", y, ny)):

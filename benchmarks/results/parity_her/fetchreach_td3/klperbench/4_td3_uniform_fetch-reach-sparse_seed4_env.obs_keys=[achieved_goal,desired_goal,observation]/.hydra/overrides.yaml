@@ -1,0 +1,12 @@
+- env=fetch-reach-sparse
+- agent=td3
+- buffer=uniform
+- seed=4
+- train.total_steps=10000
+- train.start_steps=1000
+- train.eval_every=1000
+- train.eval_episodes=10
+- log.progress=lines
+- train.checkpoint_every=10000
+- relabel=her
+- env.obs_keys=[achieved_goal,desired_goal,observation]
