@@ -41,6 +41,30 @@ def fp64_base(total_steps: int, seed: int, *extra: str) -> list[str]:
     ]
 
 
+def page_plugin_files(page: Path, package: str) -> dict[str, str]:
+    """A docs page's plugin: each fenced toml or python block whose first line is `# <package>/<path>`,
+    as {path: the block verbatim}; nothing else is added, so a page that leaves out something a
+    stranger needs fails where it is installed."""
+    block = re.compile(rf"```(?:toml|python)\n# {re.escape(package)}/(\S+)\n(.*?)```", re.S)
+    return {path: f"# {package}/{path}\n{body}" for path, body in block.findall(page.read_text())}
+
+
+def install_page_plugin(tmp_path_factory, files: dict[str, str], package: str) -> dict[str, str]:
+    """Write a page's plugin files, pip-install them into a folder of their own; the env that imports it."""
+    src = tmp_path_factory.mktemp(package)
+    for path, body in files.items():
+        (src / path).parent.mkdir(parents=True, exist_ok=True)
+        (src / path).write_text(body)
+    site = tmp_path_factory.mktemp("site")
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site), str(src)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    return {"PYTHONPATH": str(site)}
+
+
 def klperbench_cli(args, cwd, env=None, timeout=600):
     """Run the console script as a user would type it; returns the CompletedProcess."""
     exe = Path(sys.executable).with_name("klperbench")

@@ -7,22 +7,18 @@ so a page that leaves out something a stranger needs fails here.
 """
 
 import json
-import re
-import subprocess
-import sys
 
 import pytest
-from conftest import ROOT, TINY, klperbench_cli
+from conftest import ROOT, TINY, install_page_plugin, klperbench_cli, page_plugin_files
 
 # one pytest-xdist worker for the module, so the plugin is installed once (module fixture)
 pytestmark = pytest.mark.xdist_group("agent_plugin")
 
-BLOCK = re.compile(r"```(?:toml|python)\n# my-agent/(\S+)\n(.*?)```", re.S)
 PAGE = ROOT / "docs" / "writing_an_agent.md"
 
 
 def page_files() -> dict[str, str]:
-    return {path: f"# my-agent/{path}\n{body}" for path, body in BLOCK.findall(PAGE.read_text())}
+    return page_plugin_files(PAGE, "my-agent")
 
 
 def test_the_page_has_the_whole_plugin_and_examples_holds_the_same():
@@ -36,18 +32,7 @@ def test_the_page_has_the_whole_plugin_and_examples_holds_the_same():
 
 @pytest.fixture(scope="module")
 def agent_plugin(tmp_path_factory):
-    src = tmp_path_factory.mktemp("my-agent")
-    for path, body in page_files().items():
-        (src / path).parent.mkdir(parents=True, exist_ok=True)
-        (src / path).write_text(body)
-    site = tmp_path_factory.mktemp("site")
-    r = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site), str(src)],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stderr
-    return {"PYTHONPATH": str(site)}
+    return install_page_plugin(tmp_path_factory, page_files(), "my-agent")
 
 
 def finished(run_dir) -> dict:

@@ -1,16 +1,12 @@
 """The goal-selection plugin of docs/goals.md, built from that page verbatim, installed and trained with."""
 
 import json
-import re
-import subprocess
-import sys
 
 import pytest
-from conftest import ROOT, klperbench_cli
+from conftest import ROOT, install_page_plugin, klperbench_cli, page_plugin_files
 
 pytestmark = pytest.mark.xdist_group("goal_plugin")  # one worker: the plugin is installed once
 
-BLOCK = re.compile(r"```(?:toml|python)\n# my-goals/(\S+)\n(.*?)```", re.S)
 FETCH = [
     "env=fetch-reach-sparse",
     "train.total_steps=400",
@@ -24,8 +20,7 @@ FETCH = [
 
 
 def page_files() -> dict[str, str]:
-    text = (ROOT / "docs" / "goals.md").read_text()
-    return {path: f"# my-goals/{path}\n{body}" for path, body in BLOCK.findall(text)}
+    return page_plugin_files(ROOT / "docs" / "goals.md", "my-goals")
 
 
 def test_the_page_has_the_whole_plugin():
@@ -34,18 +29,7 @@ def test_the_page_has_the_whole_plugin():
 
 @pytest.fixture(scope="module")
 def goal_plugin(tmp_path_factory):
-    src = tmp_path_factory.mktemp("my-goals")
-    for path, body in page_files().items():
-        (src / path).parent.mkdir(parents=True, exist_ok=True)
-        (src / path).write_text(body)
-    site = tmp_path_factory.mktemp("site")
-    r = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site), str(src)],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stderr
-    return {"PYTHONPATH": str(site)}
+    return install_page_plugin(tmp_path_factory, page_files(), "my-goals")
 
 
 def test_its_goals_come_from_the_horizon(goal_plugin, monkeypatch):

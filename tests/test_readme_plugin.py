@@ -5,23 +5,16 @@ added, so a page that leaves out something a stranger needs fails here.
 """
 
 import json
-import re
-import subprocess
-import sys
 
 import pytest
-from conftest import ROOT, TINY, klperbench_cli
+from conftest import ROOT, TINY, install_page_plugin, klperbench_cli, page_plugin_files
 
 # one pytest-xdist worker for the module, so the plugin is installed once (module fixture)
 pytestmark = pytest.mark.xdist_group("readme_plugin")
 
-BLOCK = re.compile(r"```(?:toml|python)\n# my-replay/(\S+)\n(.*?)```", re.S)
-
 
 def readme_files() -> dict[str, str]:
-    text = (ROOT / "docs" / "writing_a_strategy.md").read_text()
-    files = {path: f"# my-replay/{path}\n{body}" for path, body in BLOCK.findall(text)}
-    return files
+    return page_plugin_files(ROOT / "docs" / "writing_a_strategy.md", "my-replay")
 
 
 def test_readme_has_the_whole_plugin():
@@ -30,18 +23,7 @@ def test_readme_has_the_whole_plugin():
 
 @pytest.fixture(scope="module")
 def readme_plugin(tmp_path_factory):
-    src = tmp_path_factory.mktemp("my-replay")
-    for path, body in readme_files().items():
-        (src / path).parent.mkdir(parents=True, exist_ok=True)
-        (src / path).write_text(body)
-    site = tmp_path_factory.mktemp("site")
-    r = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site), str(src)],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stderr
-    return {"PYTHONPATH": str(site)}
+    return install_page_plugin(tmp_path_factory, readme_files(), "my-replay")
 
 
 @pytest.mark.slow
