@@ -1,0 +1,12 @@
+- env=point-maze-sparse
+- agent=td3
+- buffer=uniform
+- seed=1
+- train.total_steps=30000
+- train.start_steps=1000
+- train.eval_every=3000
+- train.eval_episodes=10
+- log.progress=lines
+- train.checkpoint_every=10000
+- relabel=her
+- env.obs_keys=[achieved_goal,desired_goal,observation]
