@@ -243,12 +243,13 @@ def parity_verdict(ours: np.ndarray, theirs: np.ndarray, margin: float) -> str:
     if not pooled_std(ours, theirs) > 0:  # every run alike (all at success 1): the endpoint cannot tell them apart
         return f"every run scored {float(ours[0]):.3f}: no spread, so no test applies (a ceiling; compare --metric success_auc)"
     of = "the success rate's range [0, 1], i.e. points" if _metric[0] == "success_rate" else "SB3's mean"
+    digits = 2 if _metric[0] == "success_rate" else 1  # a rate in [0, 1], a return in its own units
     return (
-        f"difference of means klperbench - SB3: {d:.2f} [{lo:.2f}, {hi:.2f}] (Welch 95% t-interval), "
+        f"difference of means klperbench - SB3: {d:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}] (Welch 95% t-interval), "
         f"{100 * d / ref:+.1f}% [{100 * lo / ref:+.1f}%, {100 * hi / ref:+.1f}%] of {of}\n"
-        f"TOST at 5%, margin +-{100 * margin:.0f}% of {of} (+-{margin * ref:.2f}): p = {p:.3f}, {verdict}; "
+        f"TOST at 5%, margin +-{100 * margin:.0f}% of {of} (+-{margin * ref:.{digits}f}): p = {p:.3f}, {verdict}; "
         f"90% interval [{100 * lo90 / ref:+.1f}%, {100 * hi90 / ref:+.1f}%]\n"
-        f"at {ours.size} + {theirs.size} seeds a two-sided 5% test detects {mdd:.2f} ({100 * mdd / ref:.1f}% of {of}) "
+        f"at {ours.size} + {theirs.size} seeds a two-sided 5% test detects {mdd:.{digits}f} ({100 * mdd / ref:.1f}% of {of}) "
         f"with 80% power; showing equivalence within +-{100 * margin:.0f}% (TOST, 80% power if the true difference is 0) "
         f"needs about {need} seeds per side (pooled std {s:.1f})"
     )

@@ -182,7 +182,13 @@ def _path_safe(name: str) -> str:
 
 def register_resolvers() -> None:
     """The resolvers the run config uses (conf/*.yaml and the schema's defaults)."""
-    resolvers = (("kb_first", _first_set), ("kb_tag", _job_tag), ("kb_safe", _path_safe), ("kb_klper_default", klper_default), ("kb_relabel", _relabel_part))
+    resolvers = (
+        ("kb_first", _first_set),
+        ("kb_tag", _job_tag),
+        ("kb_safe", _path_safe),
+        ("kb_klper_default", klper_default),
+        ("kb_relabel", _relabel_part),
+    )
     for name, fn in resolvers:
         if not OmegaConf.has_resolver(name):
             OmegaConf.register_new_resolver(name, fn)

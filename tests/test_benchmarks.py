@@ -241,6 +241,38 @@ def test_parity_side_none_compares_kept_runs_and_trains_nothing(tmp_path, monkey
     assert sorted(str(f) for f in tmp_path.rglob("*")) == before  # nothing trained, nothing written
 
 
+@pytest.mark.parametrize("metric,evals", [("success", slice(-3, None)), ("success_auc", slice(None))])
+def test_parity_on_success_rates_of_the_kept_her_runs(tmp_path, monkeypatch, capsys, metric, evals):
+    """`parity_sb3.py --relabel her --metric success|success_auc --side none` on the kept FetchReach TD3
+    runs: the difference of the final (last 3) or the mean (every evaluation) success rates as scipy's
+    Welch interval gives it, in points; SAC's final rates, all 1, get no test (a ceiling)."""
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import parity_sb3
+
+    from klperbench.report import stats
+
+    for name in ("iqm_with_ci", "probability_of_improvement_with_ci"):
+        monkeypatch.setattr(stats, name, _with_reps(getattr(stats, name), 200))
+    kept = ROOT / "benchmarks" / "results" / "parity_her" / "fetchreach_td3"
+    base = [str(ROOT / "benchmarks" / "parity_sb3.py"), "--relabel", "her", "--side", "none", "--seeds", "5", "--metric", metric]
+    monkeypatch.setattr(sys, "argv", [*base, "--out", str(kept)])
+    parity_sb3.main()
+    out = capsys.readouterr().out
+
+    def rate(run: Path) -> float:
+        with open(run / "eval.csv") as f:
+            return float(np.mean([float(row["success_rate"]) for row in csv.DictReader(f)][evals]))
+
+    x, y = (np.array([rate(d) for d in (kept / side).glob("*_seed*")]) for side in ("klperbench", "sb3"))
+    lo, hi = scipy.stats.ttest_ind(x, y, equal_var=False).confidence_interval(0.95)
+    assert f"difference of means klperbench - SB3: {x.mean() - y.mean():.2f} [{lo:.2f}, {hi:.2f}]" in out, out
+    assert "margin +-10% of the success rate's range [0, 1], i.e. points (+-0.10)" in out
+    if metric == "success":
+        monkeypatch.setattr(sys, "argv", [*base, "--agent", "sac", "--out", str(kept.with_name("fetchreach_sac"))])
+        parity_sb3.main()
+        assert "every run scored 1.000: no spread, so no test applies" in capsys.readouterr().out
+
+
 def test_kl_phases_tables_the_chosen_candidate_against_the_median(monkeypatch, tmp_path):
     """kl_phases.run_phases on a recording with known KLPER diagnostics (read_recording replaced): per
     window, the chosen/median ratio and difference of the off-policy measure, the ages, the warm-up
