@@ -175,7 +175,7 @@ class Member:
 def replay_rows(storage: Storage, run: RunConfig, relabeller_cls: type | None, goals, generator: torch.Generator):
     """What the strategy samples from: the storage itself for one-step rows with their stored goals
     (nothing added to a run without n-step or relabelling), else ReplayRows over it (replay/rows.py)."""
-    relabel = relabeller_cls is not None and getattr(relabeller_cls, "relabels", True)
+    relabel = relabeller_cls is not None and relabeller_cls.relabels  # a Relabeller subclass (registry)
     n_step = int(getattr(run.buffer, "n_step", 1))
     if not relabel and n_step == 1:
         return storage

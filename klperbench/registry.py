@@ -30,7 +30,7 @@ from klperbench.errors import PluginError
 from klperbench.replay.base import REQUIRED_METHODS as STRATEGY_METHODS
 from klperbench.replay.base import Strategy, StrategyConfig
 from klperbench.replay.relabel import REQUIRED_METHODS as RELABELLER_METHODS
-from klperbench.replay.relabel import RelabelConfig
+from klperbench.replay.relabel import RelabelConfig, Relabeller
 
 GROUPS = {
     "strategies": ("klperbench.strategies", "buffer"),
@@ -87,6 +87,8 @@ def _check_interface(kind: str, cls: Any) -> str | None:
             return f"{cls.__qualname__} does not implement `sample`"
     elif kind == "agents":
         return _check_agent_declarations(cls)
+    elif not issubclass(cls, Relabeller):
+        return f"{cls.__qualname__} does not subclass klperbench.replay.relabel.Relabeller"
     return None
 
 

@@ -123,6 +123,34 @@ def test_registry_interface_checks():
     assert "does not implement `sample`" in registry._check_interface("strategies", NoSample)
     assert registry._check_interface("strategies", registry.get("strategies", "klper")) is None
     assert "not a class" in registry._check_interface("strategies", len)
+    # a relabeller: the interface's methods, and the base class whose `relabels` the run reads
+    from dataclasses import dataclass
+
+    from klperbench.replay.relabel import RelabelConfig
+
+    @dataclass
+    class OwnConfig(RelabelConfig):
+        name: str = "own"
+
+    class NotARelabeller:
+        Config = OwnConfig
+
+        def relabel(self, indices):
+            return indices
+
+        def state_dict(self):
+            return {}
+
+        def load_state_dict(self, state):
+            pass
+
+    class NoRelabel(registry.Relabeller):
+        Config = OwnConfig
+        relabel = None
+
+    assert "does not subclass klperbench.replay.relabel.Relabeller" in registry._check_interface("relabellers", NotARelabeller)
+    assert "lacks the method(s) relabel" in registry._check_interface("relabellers", NoRelabel)
+    assert registry._check_interface("relabellers", registry.get("relabellers", "her")) is None
 
 
 @pytest.mark.slow

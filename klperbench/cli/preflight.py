@@ -458,7 +458,7 @@ def check_relabelling(cfg: DictConfig, agent_cls: type | None, relabeller: regis
     """relabel=NAME's own values, a goal task under it, and n-step targets the agent can take."""
     cls = registry.get("relabellers", str(cfg.relabel.name)) if relabeller is None or relabeller.error else relabeller.cls
     cls.check_config(OmegaConf.to_object(cfg.relabel))
-    if getattr(cls, "relabels", True) and not envs.has_goals(OmegaConf.to_container(cfg.env, resolve=True)):
+    if cls.relabels and not envs.has_goals(OmegaConf.to_container(cfg.env, resolve=True)):
         from klperbench.cli.tasks import goal_presets
 
         raise ConfigError(
