@@ -58,11 +58,13 @@ def test_groups_that_would_not_fit_in_memory_are_refused_with_the_size_that_fits
     from klperbench.launch.grouping import replay_bytes
     from klperbench.replay.storage import Storage
 
-    storage = Storage(1000, 4, 1)  # InvertedPendulum-v5's sizes: what replay_bytes counts is what Storage holds
-    assert replay_bytes(compose(["buffer.capacity=1000", "train.total_steps=5000"]), 4, 1) == sum(
-        t.numel() * t.element_size() for t in storage._host.values()
-    )
-    assert replay_bytes(compose(["buffer.capacity=1000", "train.total_steps=400"]), 4, 1) == 400 * 4 * (2 * 4 + 1 + 2)
+    def held(storage) -> int:  # every tensor the storage allocates: its rows, their episodes, achieved goals
+        return sum(t.numel() * t.element_size() for t in (*storage._host.values(), *storage._episodes.values()))
+
+    # InvertedPendulum-v5's sizes, and FetchReach's (3-d goals): what replay_bytes counts is what Storage holds
+    assert replay_bytes(compose(["buffer.capacity=1000", "train.total_steps=5000"]), 4, 1) == held(Storage(1000, 4, 1))
+    assert replay_bytes(compose(["buffer.capacity=1000", "train.total_steps=5000"]), 13, 4, 3) == held(Storage(1000, 13, 4, goal_dim=3))
+    assert replay_bytes(compose(["buffer.capacity=1000", "train.total_steps=400"]), 4, 1) == 400 * 4 * (2 * 4 + 1 + 2 + 3)
 
     monkeypatch.setattr(preflight, "available_memory", lambda: 4 * 10**9)
     argv = [
@@ -75,14 +77,15 @@ def test_groups_that_would_not_fit_in_memory_are_refused_with_the_size_that_fits
         "buffer.capacity=10000000",
         "hydra.launcher.groups_at_once=1",
     ]
-    # 8 runs x 1e7 rows x 44 bytes = 3.52 GB + one process (0.5 GB) > 90% of 4 GB; (3.6 - 0.52) / 0.44 -> 6 runs fit
+    # 8 runs x 1e7 rows x 56 bytes (44 of transition, 12 of episode bookkeeping) = 4.48 GB + one process
+    # (0.5 GB) > 90% of 4 GB; (3.6 - 0.52) / 0.56 -> 5 runs fit
     with pytest.raises(
         ConfigError,
-        match=r"about 4\.0 GB .* the largest 8 runs x 0\.44 GB on inverted_pendulum.*"
-        r"4\.0 GB available; set hydra\.launcher\.max_members=6$",
+        match=r"about 5\.0 GB .* the largest 8 runs x 0\.56 GB on inverted_pendulum.*"
+        r"4\.0 GB available; set hydra\.launcher\.max_members=5$",
     ):
         preflight.check_command(argv)
-    assert preflight.check_command([*argv, "hydra.launcher.max_members=6"]) == 8
+    assert preflight.check_command([*argv, "hydra.launcher.max_members=5"]) == 8
     assert preflight.check_command([*argv, "hydra.launcher.cluster=local"]) == 8  # a cluster's nodes are not this machine
 
 

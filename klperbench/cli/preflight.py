@@ -237,16 +237,19 @@ def _without_hydra(cfg: DictConfig) -> DictConfig:
 PROCESS_BYTES = 500 * 2**20  # a group's process: torch, the simulator, networks and Adam state (measured about 0.4 GB)
 
 
-def _env_dims(env_cfg: DictConfig) -> tuple[int, int] | None:
-    """(obs, action) sizes of a task, made once here; None if it cannot be made (said when it runs).
+def _env_dims(env_cfg: DictConfig) -> tuple[int, int, int] | None:
+    """(obs, action, goal) sizes of a task (goal 0 without goals), made once here; None if it cannot
+    be made (said when it runs).
     The simulator's own warnings stay quiet: the runs log them."""
     quiet = logging.getLogger("klperbench.mujoco")
     was, quiet.disabled = quiet.disabled, True
     try:
         from klperbench.envs import make_env
+        from klperbench.envs.goals import goal_spec
 
         env = make_env(env_cfg, seed=0)
-        dims = int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+        goals = goal_spec(env)
+        dims = int(env.observation_space.shape[0]), int(env.action_space.shape[0]), goals.goal_dim if goals else 0
         env.close()
         return dims
     except Exception:

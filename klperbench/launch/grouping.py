@@ -59,8 +59,9 @@ def processes_at_once(requested: int | None, cfg: DictConfig) -> int:
     return max(1, (os.cpu_count() or 1) // int(cfg.threads or os.cpu_count() or 1))
 
 
-def replay_bytes(cfg: DictConfig, obs_dim: int, action_dim: int) -> int:
+def replay_bytes(cfg: DictConfig, obs_dim: int, action_dim: int, goal_dim: int = 0) -> int:
     """The replay memory one run holds once full: min(capacity, total_steps) rows of float32 obs,
-    action, reward, next_obs and terminated (replay/storage.py), 4 x (2 obs + action + 2) bytes."""
+    action, reward, next_obs and terminated, the row's episode, step and episode end (int32) and, on
+    a goal task, its achieved goal (float32) (replay/storage.py): 4 x (2 obs + action + 2 + 3 + goal) bytes."""
     rows = min(int(cfg.buffer.capacity), int(cfg.train.total_steps))
-    return rows * 4 * (2 * obs_dim + action_dim + 2)
+    return rows * 4 * (2 * obs_dim + action_dim + 2 + 3 + goal_dim)

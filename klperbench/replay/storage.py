@@ -50,7 +50,7 @@ class Transitions:
 
 _FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
 _ALL = (*_FIELDS, "n_steps")
-EPISODE_FIELDS = ("episode", "step", "episode_end")  # int64, on the host (see the module doc)
+EPISODE_FIELDS = ("episode", "step", "episode_end")  # int32 (12 bytes a row), on the host (see the module doc)
 
 
 def stack_transitions(batches: list[Transitions]) -> Transitions:
@@ -98,7 +98,9 @@ class Storage:
         self._data = self._host if on_cpu else {k: t.to(self.device) for k, t in self._host.items()}
         # Episode bookkeeping and the achieved goals: host only, read by replay/rows.py.
         self.goal_dim = int(goal_dim)
-        self._episodes = {k: torch.full((capacity,), -1, dtype=torch.int64) for k in EPISODE_FIELDS}
+        if capacity >= 2**31:
+            raise ValueError(f"capacity must be < 2**31 (rows are numbered in int32), got {capacity}")
+        self._episodes = {k: torch.full((capacity,), -1, dtype=torch.int32) for k in EPISODE_FIELDS}
         if self.goal_dim:
             self._episodes["next_achieved_goal"] = torch.zeros((capacity, self.goal_dim), dtype=torch.float32)
         self._episodes_np = {k: t.numpy() for k, t in self._episodes.items()}
