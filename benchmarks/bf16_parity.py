@@ -45,7 +45,9 @@ def final_returns(where: Path, env: str, buffer: str, precision: str) -> dict[in
             continue
         if str(cfg.get("precision", "fp32")) != precision:
             raise SystemExit(f"{run}: precision={cfg.get('precision', 'fp32')}, but it was given as the {precision} arm")
-        out[int(cfg.seed)] = float(status["final_eval_return"])
+        out[int(cfg.seed)] = float(
+            status["last_eval"]["return_mean"] if "final_return" in status else status["final_eval_return"]
+        )  # the last evaluation, as published
     return out
 
 

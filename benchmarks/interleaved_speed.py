@@ -175,8 +175,8 @@ def arm_process(overrides: list[list[str]], pass_only: bool, run_dir: Path, slic
     """--processes: one arm's run in this child process. Each turn starts when the parent sends on
     `conn` and ends with (kind, first step, steps, seconds, error): kind "slice", or "done" for the
     last, whose error is the run's exception as text (None for the others and a run that finished)."""
+    from klperbench import faults
     from klperbench.cli.compose import compose
-    from klperbench.run import faults
 
     torch.set_num_threads(threads)
     began = [0.0, 0]
@@ -276,8 +276,8 @@ def main() -> None:
     sys.path.insert(0, str(Path(__file__).parent))
     from machine import cpu_model
 
+    from klperbench import faults
     from klperbench.hardware import cpu_has_bf16
-    from klperbench.run import faults
 
     specs = [s.replace(";", ",") for s in args.arms.split(",") if s]
     if not cpu_has_bf16():

@@ -182,12 +182,14 @@ def sb3_run(args, seed: int, out: Path) -> float:
     model.learn(total_timesteps=args.steps, callback=Every())
     if args.agent == "ddpg":
         check_ddpg_rates(model)
-    final = list(np.genfromtxt(run_dir / "eval.csv", delimiter=",", names=True)["return_mean"])[-1]
+    from klperbench.recording.table import final_return as mean_of_last
+
+    final = mean_of_last(list(np.genfromtxt(run_dir / "eval.csv", delimiter=",", names=True)["return_mean"]))
     import stable_baselines3
 
     from klperbench.run.rundir import write_status  # with the versions and the machine, as klperbench's runs
 
-    write_status(run_dir, status="finished", final_eval_return=float(final), stable_baselines3=stable_baselines3.__version__)
+    write_status(run_dir, status="finished", final_return=float(final), stable_baselines3=stable_baselines3.__version__)
     return final_return(run_dir, args.last)
 
 

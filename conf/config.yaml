@@ -37,7 +37,7 @@ hydra:
     dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${agent.name}_${buffer.name}${kb_relabel:${relabel.name}}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${agent.name}_${buffer.name}${kb_relabel:${relabel.name}}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
+    subdir: ${kb_job_num:${hydra.job.num}}_${agent.name}_${buffer.name}${kb_relabel:${relabel.name}}_${kb_safe:${env.name}}_seed${seed}${kb_tag:${hydra.job.override_dirname}}
   help:
     app_name: klperbench
     template: ${kb_help:}

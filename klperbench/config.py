@@ -8,6 +8,7 @@ into `klperbench --help` and the README's table (tests/test_cli.py checks both).
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -170,6 +171,15 @@ def klper_default(key: str, agent_name: str):
     return defaults[key]
 
 
+JOB_DIGITS = "KLPERBENCH_JOB_DIGITS"  # set by the preflight: the digits of a sweep's largest job number
+
+
+def _job_number(num) -> str:
+    """Resolver kb_job_num: a sweep job's number zero-padded to the sweep's width (00 ... 14), so its
+    directories list in job order; unpadded where the variable is unset (a sweep begun before it)."""
+    return str(num).zfill(int(os.environ.get(JOB_DIGITS) or 1))
+
+
 def _relabel_part(name: str) -> str:
     """Resolver kb_relabel: '_<name>' of a relabeller in run directory names, '' for none."""
     return "" if str(name) == "none" else f"_{_path_safe(name)}"
@@ -188,6 +198,7 @@ def register_resolvers() -> None:
         ("kb_safe", _path_safe),
         ("kb_klper_default", klper_default),
         ("kb_relabel", _relabel_part),
+        ("kb_job_num", _job_number),
     )
     for name, fn in resolvers:
         if not OmegaConf.has_resolver(name):

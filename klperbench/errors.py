@@ -27,3 +27,10 @@ class CheckpointError(KlperbenchError):
 
 class RecordingError(KlperbenchError):
     """A recording (.rrd) that cannot be read: truncated, corrupt, or holding no recording."""
+
+
+class DiskFullError(KlperbenchError):
+    """The disk (or the quota) filled while a run wrote its files: the run stopped, its newest complete
+    checkpoint and the results written before intact, to resume once space is freed."""
+
+    exit_code = 74  # sysexits.h's EX_IOERR: neither bad input (2) nor a bug (1)

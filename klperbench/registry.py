@@ -55,7 +55,7 @@ class Entry:
         if self.error:
             return f"BROKEN: {self.error}"
         doc = inspect.cleandoc(vars(self.cls).get("__doc__") or "")
-        return doc.splitlines()[0] if doc else ""
+        return " ".join(doc.split("\n\n")[0].split())  # the first paragraph, whole: a line cut mid-sentence says less
 
 
 _entries: dict[str, dict[str, Entry]] | None = None

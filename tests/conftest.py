@@ -3,11 +3,17 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# The rates runs measure (klperbench/run/rates.py) go to a file of this session's, not the user's cache:
+# the tests' tiny runs would make every later estimate on this machine wrong, and their commands' work
+# lines would depend on what ran here before.
+os.environ["KLPERBENCH_RATES"] = str(Path(tempfile.mkdtemp(prefix="klperbench-rates-")) / "rates.json")
 
 # A cheap real task and budget for runs that only need the machinery to work end to end.
 TINY = [

@@ -78,6 +78,7 @@ def test_agent_plugin_members_train_one_by_one_in_an_ensemble_with_klper(agent_p
     assert r.returncode == 0, r.stderr[-3000:]
     runs = sorted(p.parent for p in tmp_path.glob("outputs/multirun/*/*/status.json"))
     assert len(runs) == 2 and all(finished(run)["members_together"] == 2 for run in runs)
+    assert "training 2 runs together (plain_ddpg declares no stacked update: one member after the other)" in r.stderr
 
 
 @pytest.mark.parametrize(

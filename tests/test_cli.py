@@ -56,9 +56,11 @@ def test_mission_multirun_three_strategies_two_seeds(tmp_path):
     # the summary: every line's final return over its seeds, and what to run next
     summary = r.stdout[r.stdout.index("klperbench: sweep ") :].splitlines()
     assert summary[0].endswith(": 6 of 6 jobs finished")
-    assert summary[1] == "final evaluation return, mean ± std over seeds (ddof=1):"
+    assert summary[1] == "final return (a run's mean of its last 3 evaluations), mean ± std over seeds (ddof=1):"
     for row, buffer in zip(summary[2:5], ("klper", "per", "uniform")):
-        finals = [read_eval_table(d / "eval.csv")[-1]["return_mean"] for d in dirs if f"_{buffer}_" in d.name]
+        # one definition of the final return: the mean of the last 3 evaluations, as in status.json and the report
+        finals = [np.mean([e["return_mean"] for e in read_eval_table(d / "eval.csv")[-3:]]) for d in dirs if f"_{buffer}_" in d.name]
+        assert finals == [json.loads((d / "status.json").read_text())["final_return"] for d in dirs if f"_{buffer}_" in d.name]
         mean, std = np.mean(finals), np.std(finals, ddof=1)
         assert row.split() == ["inverted_pendulum", "td3", buffer, f"{mean:.1f}", "±", f"{std:.1f}", "(2", "seeds)"], row
     assert summary[5] == f"report (figures, tables, statistics): klperbench-report outputs/multirun/{dirs[0].parent.name}"
@@ -127,9 +129,14 @@ def test_single_run_reports_its_recording(tmp_path):
     (run,) = tmp_path.glob("outputs/runs/*")
     assert "ddpg_klper_true_noise_inverted_pendulum_seed0" in run.name
     last = r.stdout.strip().splitlines()[-1]
-    final = read_eval_table(run / "eval.csv")[-1]
-    assert f"final eval return {final['return_mean']:.2f}" in last
+    rows = read_eval_table(run / "eval.csv")
+    final = rows[-1]
+    mean = np.mean([e["return_mean"] for e in rows])  # steps 0, 300, 600: the last 3
+    assert f"final return {mean:.2f} (mean of the evaluations at steps 0, 300, 600); last evaluation {final['return_mean']:.2f}" in last
     assert last.endswith(f"recording: {run / 'recording.rrd'}")
+    from klperbench.run.rundir import CONFIG_HEADER
+
+    assert (run / "config.yaml").read_text().startswith(CONFIG_HEADER)  # which of the three start_steps trained
     status = json.loads((run / "status.json").read_text())
     assert status["env_step"] == status["total_steps"] == 600 and status["torch_threads"] == 1  # threads defaults to 1
     assert status["last_eval"] == {"env_step": 600, "return_mean": final["return_mean"], "return_std": final["return_std"]}
@@ -603,13 +610,13 @@ def test_progress_bar_on_a_terminal_and_log_lines_otherwise(tmp_path):
     terminal = b"".join(chunks).decode(errors="replace")
     assert proc.returncode == 0, terminal[-2000:]
     assert "600/600" in terminal and "step/s" in terminal  # tqdm's bar
-    assert "steps/s, last eval return" not in terminal  # the log lines do not break the bar...
+    assert "left, last eval return" not in terminal  # the log lines do not break the bar...
     (run,) = tmp_path.glob("outputs/runs/*")
     assert "step 600/600" in (run / "klperbench.log").read_text()  # ...but the run's log file has them
     # not on a terminal: plain log lines with steps, steps/s and the last evaluation
     r = klperbench_cli([*[a for a in TINY if not a.startswith("log.progress")]], cwd=tmp_path)
     assert r.returncode == 0
-    assert "step 600/600" in r.stdout and "steps/s, last eval return" in r.stdout
+    assert "step 600/600" in r.stdout and "left, last eval return" in r.stdout
 
 
 def test_near_key_prefers_siblings_then_words_then_the_same_name_elsewhere_then_the_whole_path():

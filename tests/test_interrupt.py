@@ -2,7 +2,7 @@
 about itself while it trains.
 
 The signals are sent by the run itself at a chosen step (KLPERBENCH_FAULT=ctrl-c:step@N, see
-klperbench/run/faults.py) to its own process group; each command runs in a new session, so the group is
+klperbench/faults.py) to its own process group; each command runs in a new session, so the group is
 the command's processes alone, as at a terminal.
 """
 

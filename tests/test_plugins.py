@@ -153,20 +153,21 @@ def test_registry_interface_checks():
     assert registry._check_interface("relabellers", registry.get("relabellers", "her")) is None
 
 
-@pytest.mark.slow
-def test_a_broken_plugin_fails_only_its_own_sweep_jobs(broken_site, tmp_path):
+@pytest.mark.parametrize("launcher", ["ensemble", "basic"])
+def test_a_sweep_refuses_a_broken_plugin_up_front_as_a_solo_run_does(broken_site, tmp_path, launcher):
+    """Found by the preflight, before any job is written, under every launcher: not hours later by its
+    job, in a group whose other members it would have stopped."""
     sweep = tmp_path / "sweep"
     r = klperbench_cli(
-        ["-m", "buffer=broken,uniform", *TINY, "train.total_steps=300", f"hydra.sweep.dir={sweep}"],
+        ["-m", "buffer=uniform,broken", *TINY, f"hydra/launcher={launcher}", f"hydra.sweep.dir={sweep}"],
         cwd=tmp_path,
         env={"PYTHONPATH": str(broken_site)},
     )
-    assert r.returncode == 1
-    (broken,) = sweep.glob("0_td3_broken_*")
-    (uniform,) = sweep.glob("1_td3_uniform_*")
-    assert json.loads((uniform / "status.json").read_text())["status"] == "finished"
-    assert f"{sweep}: 1 of 2 jobs finished, 1 did not:" in r.stderr
-    assert f"  {broken.name}: failed: PluginError: buffer 'broken' from broken-plugin 0.3" in r.stderr
+    assert r.returncode == 2 and not sweep.exists()
+    assert r.stderr.strip().splitlines()[-1] == (
+        "klperbench: error: sweep job 1 (buffer=broken): buffer 'broken' from broken-plugin 0.3 (no_such_module_xyz:Strategy) "
+        "is broken: importing no_such_module_xyz:Strategy failed: ModuleNotFoundError: No module named 'no_such_module_xyz'"
+    )
 
 
 def test_register_configs_stores_once_per_discovery(monkeypatch):

@@ -146,8 +146,14 @@ def test_tables_equal_independent_computations(sweep, tmp_path):
         "comparison detects only large differences (comparisons.md).",
         "CAUTION: a run has only 4 evaluation(s); its curve and area under it rest on that many points.",
         "CAUTION: the shortest run trained 4000 steps (the paper: 1,000,000); differences this early need not last.",
+        # the window of the final return reaches back to step 2000 = train.start_steps, before the first update
+        "CAUTION: in 18 of 18 finished runs the final return (the mean of the last 3 evaluations) includes an evaluation at or "
+        "before train.start_steps, of a policy that had not trained yet (e.g. 0_hopper_uniform_0, evaluated at steps 2000, "
+        "3000, 4000); evaluate more often (train.eval_every) or train longer, or pass a smaller --last.",
         "Trained with klperbench 0.1.0, torch 2.13.0 on AMD EPYC 9R14, 2 cores.",
     ]
+    late = build([sweep], tmp_path / "report_last2", reps=50, last=2)  # steps 3000, 4000: after the warm-up
+    assert not any("had not trained yet" in n for n in late.notes)
 
 
 def test_fixed_normalisation_uses_the_stored_scores_and_a_new_line_changes_no_other(sweep, tmp_path):
@@ -381,7 +387,8 @@ def test_a_seed_run_twice_counts_once_per_line_and_the_report_names_the_repeat(t
     ]
     from klperbench.launch.sweep import results_table  # a sweep's own summary counts each seed once too
 
-    assert results_table(again)[1].split() == "hopper td3 uniform 100.0 (1 seed, 1 repeated seed(s) not counted)".split()
+    # its final return, the mean of the last 3 evaluations (2, 3, 100), as in the report
+    assert results_table(again)[1].split() == "hopper td3 uniform 35.0 (1 seed, 1 repeated seed(s) not counted)".split()
 
 
 def test_ablation_plot_when_runs_differ_in_n(tmp_path):
@@ -742,3 +749,32 @@ def test_goal_tasks_get_success_curves_and_comparisons_in_points(tmp_path):
     assert "## Success rates" in text and "points of the rate" in text
     assert (tmp_path / "report" / "success_fetch-reach-sparse.png").exists()
     assert not (tmp_path / "report" / "success_hopper.png").exists()
+
+
+def test_a_line_keeps_its_name_when_a_report_gains_lines(sweep, tmp_path):
+    """LAP and KLPER-max have parameters the others share (alpha, select): adding their lines renames no
+    other line, so --baseline "td3 klper" names the same line in both reports. Two lines of one agent and
+    strategy are told apart by what differs between them alone."""
+    before = build([sweep], tmp_path / "r1", reps=50, baseline="td3 klper")
+    labels = {l.label for l in before.lines}
+    assert labels == {"td3 uniform", "td3 per", "td3 klper"}
+    for seed in range(3):
+        make_run(sweep, f"lap_{seed}", ["env=hopper", "buffer=lap", f"seed={seed}"], curve("hopper", "per", seed))
+        make_run(sweep, f"klper_max_{seed}", ["env=hopper", "buffer=klper_max", f"seed={seed}"], curve("hopper", "per", seed))
+        for n in (4, 16):
+            make_run(
+                sweep,
+                f"plain_n{n}_{seed}",
+                ["env=hopper", "agent=ddpg", "buffer=klper", f"buffer.n_candidates={n}", f"seed={seed}"],
+                curve("hopper", "per", seed),
+            )
+    after = build([sweep], tmp_path / "r2", reps=50, baseline="td3 klper")
+    assert {l.label for l in after.lines} == labels | {
+        "td3 lap",
+        "td3 klper_max",
+        "ddpg klper n_candidates=4",
+        "ddpg klper n_candidates=16",
+    }
+    assert [c for c in before.comparisons if c["task"] == "hopper"] == [
+        c for c in after.comparisons if c["task"] == "hopper" and c["x"] in labels and c["y"] in labels
+    ]

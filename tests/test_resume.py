@@ -1,7 +1,7 @@
 """Runs that survive: kill-and-resume exactness, preemption signals, refused checkpoints.
 
 Kills are real SIGKILLs, fired by the run itself at chosen points through KLPERBENCH_FAULT
-(klperbench/run/faults.py), or sent from here. "Exact" means number for number: eval.csv byte for byte and
+(klperbench/faults.py), or sent from here. "Exact" means number for number: eval.csv byte for byte and
 every recorded series (losses, KL, priorities, histograms) value for value; only the wall-clock
 series perf/steps_per_second may differ in value (its steps must still match).
 """
@@ -96,7 +96,9 @@ def test_killed_three_times_and_resumed_gives_the_same_run(tmp_path, references)
     assert "resumed from env step 800" in r.stdout
     assert_same_run(ref, run_dir)
     rec = read_recording(run_dir / "recording.rrd")
-    config_yaml = (run_dir / "config.yaml").read_text()
+    from klperbench.run.rundir import CONFIG_HEADER
+
+    config_yaml = (run_dir / "config.yaml").read_text().removeprefix(CONFIG_HEADER)
     assert rec.recording_id == recording_id(run_dir, config_yaml)  # the first session's id, kept
     status = json.loads((run_dir / "status.json").read_text())
     assert status["status"] == "finished" and status["resumed_from"] == 800
@@ -281,7 +283,7 @@ def _checkpointed_run(compose, tmp_path, *extra):
     run_dir = tmp_path / "run"
     trainer = Trainer(cfg, run_dir)
     # Stop right after the first checkpoint by delivering the preemption signal to ourselves there.
-    from klperbench.run import faults
+    from klperbench import faults
 
     original = faults.point
 

@@ -58,7 +58,7 @@ def test_ddpg_run_records_its_metrics(compose, tmp_path):
     assert rec.scalars["loss/actor"][0].size == 700  # DDPG updates the actor every update
     assert read_eval_table(tmp_path / "eval.csv") == result.evaluations
     status = json.loads((tmp_path / "status.json").read_text())
-    assert status["status"] == "finished" and status["final_eval_return"] == result.evaluations[-1]["return_mean"]
+    assert status["status"] == "finished" and status["final_return"] == np.mean([e["return_mean"] for e in result.evaluations[-3:]])
 
 
 def test_klper_defaults_follow_the_agent(compose):

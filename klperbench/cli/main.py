@@ -29,6 +29,7 @@ from klperbench.cli.overrides import check_flags, expand_resume, flags_first, re
 from klperbench.config import top_level_keys
 from klperbench.errors import KlperbenchError
 from klperbench.launch import sweep
+from klperbench.recording.table import final_return
 from klperbench.run import rundir, train
 
 
@@ -57,7 +58,7 @@ def hydra_main(cfg: DictConfig) -> float | None:
             raise
         raise SystemExit(code) from None
     print(rundir.result_line(result))
-    return result.evaluations[-1]["return_mean"]
+    return final_return([e["return_mean"] for e in result.evaluations])
 
 
 _LAUNCHER_EXTRAS = {
@@ -117,6 +118,15 @@ def _warn_broken_plugins() -> None:
         print(f"klperbench: warning: {kind} plugin {entry.name!r} from {entry.distribution} is unusable: {entry.error}", file=sys.stderr)
 
 
+def resolved_cfg(argv: list[str]) -> list[str]:
+    """`--cfg job` shows what the job gets: its interpolations resolved (Hydra's --resolve), so a
+    default computed for the agent (buffer.n_candidates: ${kb_klper_default:...}) reads as its value."""
+    for i, a in enumerate(argv[:-1]):
+        if a in ("--cfg", "-c") and argv[i + 1] == "job" and "--resolve" not in argv:
+            return [*argv, "--resolve"]
+    return argv
+
+
 def prepare(argv: list[str]) -> list[str]:
     """The command line as Hydra gets it (argv rewritten), after every job was composed and checked
     before anything is written; KlperbenchError naming the first problem."""
@@ -124,6 +134,7 @@ def prepare(argv: list[str]) -> list[str]:
     argv = rewrite_exact_integers(rewrite_seed_ranges(flags_first(expand_resume(argv))))
     check_launcher_extra(argv)
     check_modes(argv)
+    argv = resolved_cfg(argv)
     register()
     preflight.check_command(argv)
     return argv

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -29,10 +30,11 @@ from klperbench import envs, member, private_apis, registry
 from klperbench.agents.base import Agent
 from klperbench.checks import check_numbers, check_precision, check_precision_names, check_replay_rows, check_schema
 from klperbench.cli.composition_errors import hydra_message, launcher_key_message
+from klperbench.cli.estimate import work_line
 from klperbench.cli.overrides import FLAG_VALUE, NOT_A_RUN
-from klperbench.config import klper_default
+from klperbench.config import JOB_DIGITS, klper_default
 from klperbench.envs import naming
-from klperbench.errors import CheckpointError, ConfigError
+from klperbench.errors import CheckpointError, ConfigError, KlperbenchError
 from klperbench.hardware import available_memory, resolve_device
 from klperbench.launch.executor import executor
 from klperbench.launch.grouping import groups, processes_at_once, replay_bytes
@@ -74,15 +76,20 @@ def check_command(argv: list[str]) -> int:
     with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
         hydra = GlobalHydra.instance().hydra
         master, multirun = _master(hydra, overrides, multirun)
+        trains = not any(a in ("--cfg", "-c") for a in argv)  # --cfg job prints a config: nothing trains
         if not multirun:
             check_job(master)
             check_task_name(hydra, master)
             _say(thread_advice([master]))
+            if trains:
+                run_dir = OmegaConf.select(master, "hydra.run.dir", throw_on_resolution_failure=False)
+                _tell(work_line([(_without_hydra(master), Path(str(run_dir)) if run_dir else None)], None))
             return 1
         check_launcher_keys(hydra, overrides, master.hydra.launcher)
         check_launcher(master.hydra.launcher)
         check_repeated_values(hydra, master)
         jobs = sweep_jobs(hydra, master)
+        os.environ[JOB_DIGITS] = str(job_digits(master, len(jobs)))  # kb_job_num: the subdirs' numbers, zero-padded
         checked: dict[tuple[str, ...], DictConfig] = {}  # jobs that differ only in the seed compose alike: check one
         configs = []
         for number, job in enumerate(jobs):
@@ -94,7 +101,29 @@ def check_command(argv: list[str]) -> int:
         check_ensemble_memory(master.hydra.launcher, configs)
         _say(thread_advice(configs) or launcher_advice(master.hydra.launcher, configs, finished_runs(master)))
         _say(earlier_sweep_advice(master))
+        if trains:
+            dirs = [Path(str(c.hydra.sweep.dir)) / str(c.hydra.sweep.subdir) for _, c in _job_configs(jobs, configs)]
+            _tell(work_line([(_without_hydra(c), d) for (_, c), d in zip(_job_configs(jobs, configs), dirs)], master.hydra.launcher))
         return len(jobs)
+
+
+def job_digits(master: DictConfig, n_jobs: int) -> int:
+    """The width of a sweep's job numbers in its directories: enough for its largest, or where its
+    directory already holds jobs (resume=, a sweep run again into it), the width they were named with."""
+    width = len(str(max(n_jobs - 1, 0)))
+    where = OmegaConf.select(master, "hydra.sweep.dir", throw_on_resolution_failure=False)
+    if where is None or not Path(str(where)).is_dir():
+        return width
+    heads = [d.name.split("_", 1)[0] for d in Path(str(where)).iterdir() if (d / ".hydra").is_dir()]
+    heads = [h for h in heads if h.isdigit()]
+    padded = [h for h in heads if len(h) > 1 and h.startswith("0")]
+    if padded:
+        return len(padded[0])
+    return 1 if any(len(h) < width for h in heads) else width
+
+
+def _tell(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
 
 
 def _say(note: str | None) -> None:
@@ -130,8 +159,16 @@ def check_launcher_keys(hydra, overrides: list[str], launcher: DictConfig) -> No
 
 
 def check_launcher(launcher: DictConfig) -> None:
-    """The ensemble launcher's options (hydra/launcher=ensemble, ensemble.py)."""
-    if not str(launcher.get("_target_", "")).endswith(".EnsembleLauncher"):
+    """The ensemble launcher's options (hydra/launcher=ensemble, ensemble.py), and a SLURM launcher on a
+    machine without SLURM (submitit's own check would come after Hydra wrote the sweep's directory)."""
+    target = str(launcher.get("_target_", ""))
+    if target.endswith(".SlurmLauncher") and shutil.which("srun") is None:
+        raise ConfigError(
+            "a SLURM launcher (hydra/launcher=slurm or submitit_slurm) submits the jobs to SLURM, and this machine has no srun: "
+            "submit from a node of the "
+            "cluster (its login node), or leave hydra/launcher out to train the sweep here"
+        )
+    if not target.endswith(".EnsembleLauncher"):
         return
     for key in ("max_members", "groups_at_once"):
         value = launcher.get(key)
@@ -439,6 +476,7 @@ def check_job(cfg: DictConfig) -> None:
     with open_dict(cfg):
         cfg.pop("hydra", None)
     entries = registry.discover()
+    check_plugins(cfg, entries)
     agent = entries["agents"].get(str(cfg.agent.name))
     strategy = entries["strategies"].get(str(cfg.buffer.name))
     usable = lambda e: e is not None and e.error is None and e.cls is not None  # noqa: E731
@@ -455,6 +493,19 @@ def check_job(cfg: DictConfig) -> None:
         check_klper_defaults(cfg)
         strategy.cls.check_config(OmegaConf.to_object(cfg.buffer))
     check_relabelling(cfg, agent.cls if usable(agent) else None, entries["relabellers"].get(str(cfg.relabel.name)))
+
+
+def check_plugins(cfg: DictConfig, entries: dict) -> None:
+    """The job's agent, strategy and relabeller load (registry.get's message where one is broken), in
+    every job of a sweep as in a solo run: a broken plugin is refused before anything is written,
+    not found hours later by its job (and its group). Unknown names are Hydra's to refuse."""
+    for kind, name in (("agents", cfg.agent.name), ("strategies", cfg.buffer.name), ("relabellers", cfg.relabel.name)):
+        entry = entries[kind].get(str(name))
+        if entry is not None and (entry.error is not None or entry.cls is None):
+            try:
+                registry.get(kind, str(name))
+            except KlperbenchError as e:
+                raise ConfigError(str(e)) from None
 
 
 def check_relabelling(cfg: DictConfig, agent_cls: type | None, relabeller: registry.Entry | None) -> None:

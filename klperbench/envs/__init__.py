@@ -140,7 +140,9 @@ def make_env(cfg: EnvConfig, seed: int | None = None) -> gym.Env:
     if not isinstance(env.action_space, gym.spaces.Box):
         space = env.action_space
         env.close()
-        raise ConfigError(f"env {where!r} has action space {space}; klperbench's agents (TD3, DDPG) need a continuous Box action space")
+        raise ConfigError(
+            f"env {where!r} has action space {space}; klperbench's agents (TD3, DDPG, SAC and plugins) act in a continuous Box action space"
+        )
     if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
         space = env.observation_space
         env.close()

@@ -39,7 +39,7 @@ def child_command(dirs: list[Path]) -> list[str]:
     return [sys.executable, "-m", "klperbench.launch.job", *map(str, dirs)]
 
 
-def run_here(planned: list[list[Path]], at_once: int) -> None:
+def run_here(planned: list[list[Path]], at_once: int, clock=None) -> None:
     """One child process per group, at most `at_once` at a time, with the preemption signals and
     Ctrl-C passed on as sweep.py does; a killed child's unfinished members are marked failed."""
     pending, running, received = list(planned), {}, []
@@ -63,6 +63,8 @@ def run_here(planned: list[list[Path]], at_once: int) -> None:
                 if rc is not None:
                     del running[dirs]
                     outcome(list(dirs), rc)
+            if clock is not None:
+                clock.poll()
             time.sleep(0.2)
     finally:
         for sig, handler in previous.items():

@@ -25,9 +25,10 @@ from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrid
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from klperbench.files import write_text_atomic
+from klperbench.launch.clock import SweepClock
 from klperbench.launch.cluster import run_here, run_on_cluster, run_on_ray
 from klperbench.launch.grouping import groups, processes_at_once
-from klperbench.launch.sweep import JOB_CONFIG
+from klperbench.launch.sweep import JOB_CONFIG, status_final_return
 from klperbench.run.rundir import read_status
 
 log = logging.getLogger("klperbench")
@@ -81,9 +82,9 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
     elif cluster:
         run_on_cluster(dirs, launcher.options, Path(str(config.hydra.sweep.dir)) / ".submitit", threads)
     else:
-        run_here(dirs, at_once)
+        run_here(dirs, at_once, SweepClock(Path(str(config.hydra.sweep.dir)), float(jobs[0][0].log.progress_every_s)))
     for ret, (_, run_dir) in zip(returns, jobs):
-        ret.return_value = (read_status(run_dir) or {}).get("final_eval_return")
+        ret.return_value = status_final_return(read_status(run_dir) or {})
         ret.status = JobStatus.COMPLETED
     if not cluster:
         log.info("ensemble launcher: %s", sweep_rate([run_dir for _, run_dir in jobs], time.perf_counter() - started))

@@ -45,7 +45,7 @@ def _log_to(run_dirs: list[Path]) -> None:
     root.addHandler(stream)
     names = {d: {d.name, run_label(OmegaConf.load(d / JOB_CONFIG))} for d in run_dirs} if len(run_dirs) > 1 else {}
     for d in run_dirs:
-        handler = logging.FileHandler(d / "klperbench.log", mode="a")
+        handler = logging.FileHandler(d / rundir.LOG, mode="a")
         handler.setFormatter(fmt)
         if names:
             handler.addFilter(OnlyThisRun(names[d], set().union(*(n for o, n in names.items() if o != d))))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import shlex
 import signal
 import statistics
@@ -29,12 +30,13 @@ from pathlib import Path
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from klperbench.errors import CheckpointError
 from klperbench.files import write_text_atomic
-from klperbench.recording.table import read_eval_table
+from klperbench.launch.clock import SweepClock
+from klperbench.recording.table import FINAL_WINDOW, final_return, read_eval_table
 from klperbench.report.collect import find_runs, group
-from klperbench.run.checkpoint import CheckpointError, manifest
 from klperbench.run.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
-from klperbench.run.rundir import EVAL_TABLE, STATUS, finished_status, read_status, restore_hydra_files, write_status
+from klperbench.run.rundir import EVAL_TABLE, STATUS, finished_status, read_status, restore_hydra_files, resume_point, write_status
 
 log = logging.getLogger("klperbench")
 
@@ -67,16 +69,16 @@ def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
         done = None  # the child says so, as one message, and exits 2
     if done is not None:
         restore_hydra_files(run_dir)  # .hydra/ as the run that trained here had it, not this visit's
-        final = done.get("final_eval_return", float("nan"))
-        print(f"klperbench: {run_dir} already finished (final eval return {final:.2f}); not training again", flush=True)
+        final = status_final_return(done)
+        print(f"klperbench: {run_dir} already finished (final return {final:.2f}); not training again", flush=True)
         return final
     write_text_atomic(run_dir / JOB_CONFIG, config_yaml)
     child = subprocess.Popen([sys.executable, "-m", "klperbench.launch.job", str(run_dir)])
-    rc, received, previous = _wait_forwarding_signals(child)
+    rc, received, previous = _wait_forwarding_signals(child, SweepClock(run_dir.parent, float(cfg.log.progress_every_s)))
     return _outcome(run_dir, rc, received, previous)
 
 
-def _wait_forwarding_signals(child: subprocess.Popen) -> tuple[int, list[int], dict]:
+def _wait_forwarding_signals(child: subprocess.Popen, clock=None) -> tuple[int, list[int], dict]:
     """Wait for the job's child, passing the preemption signals on to it: (exit status, signals
     received, the handlers that were in place before)."""
     received: list[int] = []
@@ -102,7 +104,12 @@ def _wait_forwarding_signals(child: subprocess.Popen) -> tuple[int, list[int], d
             previous[sig] = signal.signal(sig, forward)
         previous[signal.SIGINT] = signal.signal(signal.SIGINT, interrupt)
     try:
-        return child.wait(), received, previous
+        while True:
+            try:
+                return child.wait(timeout=1.0), received, previous
+            except subprocess.TimeoutExpired:
+                if clock is not None:
+                    clock.poll()  # the sweep's progress line
     finally:
         if on_main_thread:
             for sig, handler in previous.items():
@@ -112,7 +119,7 @@ def _wait_forwarding_signals(child: subprocess.Popen) -> tuple[int, list[int], d
 def _outcome(run_dir: Path, rc: int, received: list[int], previous: dict) -> float | None:
     """The job's final return, its failure recorded, or the sweep stopped (Ctrl-C, preemption)."""
     if rc == 0:
-        return (read_status(run_dir) or {}).get("final_eval_return")
+        return status_final_return(read_status(run_dir) or {})
     if rc < 0:  # killed by a signal: the child could not record it itself
         name = signal.Signals(-rc).name
         record_killed(run_dir, name)
@@ -138,15 +145,6 @@ def record_killed(run_dir: Path, signal_name: str, whose: str = "") -> None:
     """status.json of a job whose process a signal killed (it could not say so itself): failed, with
     where it can resume from."""
     write_status(run_dir, status="failed", error=f"killed by {signal_name}{whose}; {resume_point(run_dir)}", killed_by=signal_name)
-
-
-def resume_point(run_dir: Path) -> str:
-    """Where a run that stopped can resume from, in words (its newest checkpoint's env step)."""
-    try:
-        info = manifest(run_dir)
-    except CheckpointError:
-        info = None
-    return f"its newest checkpoint is at env step {info['env_step']}" if info else "it had written no checkpoint"
 
 
 def _own_process_group(pid: int) -> bool:
@@ -188,13 +186,18 @@ class SweepSummary:
         if not bad:
             return "\n".join([*lines, f"report (figures, tables, statistics): {report}"])
         lines[0] += f", {len(bad)} did not:"
-        lines[1:1] = [f"  {j.path.name}: {j.status}" + (f": {j.error}" if j.error else "") for j in bad]
+        lines[1:1] = [f"  {j.path.name}: {j.status}" + (f": {_without_hint(j.error)}" if j.error else "") for j in bad]
         lines.append("re-run only these (finished jobs are skipped, the others resume from their newest checkpoint):")
         lines.append(f"  klperbench resume={shlex.quote(str(self.sweep_dir))}")
         lines.append("or one of them alone:")
         lines.append(f"  klperbench resume={shlex.quote(str(bad[0].path))}")
         lines.append(f"report of the finished jobs so far (figures, tables, statistics; the others marked incomplete): {report}")
         return "\n".join(lines)
+
+
+def _without_hint(error: str) -> str:
+    """A job's error without the resume command it ends with (the summary says that command once)."""
+    return re.split(r"; (?:to continue, )?run the same command again or: klperbench resume=", error)[0]
 
 
 def results_table(sweep_dir: Path) -> list[str]:
@@ -205,16 +208,22 @@ def results_table(sweep_dir: Path) -> list[str]:
         return [f"  (no results table: {type(e).__name__}: {e})"]
     if not lines:
         return []
-    out = ["final evaluation return, mean ± std over seeds (ddof=1):"]
+    out = [f"final return (a run's mean of its last {FINAL_WINDOW} evaluations), mean ± std over seeds (ddof=1):"]
     width = max(len(f"{line.task}  {line.label}") for line in lines)
     for line in lines:
-        finals = [r.returns[-1] for r in line.finished]
+        finals = [final_return(r.returns) for r in line.finished]
         spread = f" ± {_std(finals):.1f}" if len(finals) > 1 else ""
         seeds = f"{len(finals)} seed{'s' if len(finals) > 1 else ''}"
         missing = f", {len(line.incomplete)} unfinished" if line.incomplete else ""
         missing += f", {len(line.repeats)} repeated seed(s) not counted" if line.repeats else ""
         out.append(f"  {f'{line.task}  {line.label}'.ljust(width)}  {sum(finals) / len(finals):10.1f}{spread}  ({seeds}{missing})")
     return out
+
+
+def status_final_return(status: dict) -> float | None:
+    """A finished run's final return from its status.json (`final_eval_return`: what runs before the one
+    definition, table.final_return, wrote: their last evaluation)."""
+    return status.get("final_return", status.get("final_eval_return"))
 
 
 def _std(values: list[float]) -> float:

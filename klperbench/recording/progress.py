@@ -14,9 +14,26 @@ import time
 log = logging.getLogger("klperbench")
 
 
-LINE = "%s: step %d/%d, %.0f steps/s, last eval return %s"
+LINE = "%s: step %d/%d, %.0f steps/s, %s left, last eval return %s"
 # a member of a group makes one env step per group step: its steps/s is the group's divided by K
-GROUP_LINE = "%s: step %d/%d, %.0f steps/s (its group of %d: %.0f env steps/s), last eval return %s"
+GROUP_LINE = "%s: step %d/%d, %.0f steps/s (its group of %d: %.0f env steps/s), %s left, last eval return %s"
+
+
+def duration(seconds: float) -> str:
+    """'45 s', '12 min', '3 h 20 min', '2 d 4 h': a time to wait, to the precision worth saying."""
+    if not seconds < float("inf"):
+        return "unknown"
+    seconds = max(0.0, seconds)
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    minutes = seconds / 60
+    if minutes < 90:
+        return f"{minutes:.0f} min"
+    hours, minutes = divmod(int(minutes), 60)
+    if hours < 48:
+        return f"{hours} h {minutes} min" if minutes else f"{hours} h"
+    days, hours = divmod(hours, 24)
+    return f"{days} d {hours} h" if hours else f"{days} d"
 
 
 def to_log_files(msg: str, *args) -> None:
@@ -67,20 +84,22 @@ class Progress:
                 nrows=None if sized else 20,
             )
 
-    def update(self, step: int, steps_per_second: float, group: tuple[int, float] | None = None) -> None:
-        """Called at each flush with the number of steps done; `group`: (K, the group's env steps/s)
-        where the run trains in a group of K > 1."""
+    def update(self, step: int, steps_per_second: float, group: tuple[int, float] | None = None, line: bool | None = None) -> None:
+        """The steps done; `group`: (K, the group's env steps/s) where the run trains in a group of K > 1.
+        `line`: log a progress line (True), not (False), or where every_s has passed or the run ends (None)."""
         if self._bar is not None:
             self._bar.update(step - self._last_step)
             if self.last_return is not None:
                 self._bar.set_postfix(eval_return=f"{self.last_return:.1f}", refresh=False)
         now = time.perf_counter()
-        if self.mode != "none" and (now - self._last_line >= self.every_s or step >= self.total):
+        due = (now - self._last_line >= self.every_s or step >= self.total) if line is None else line
+        if self.mode != "none" and due:
             ret = "n/a" if self.last_return is None else f"{self.last_return:.2f}"
+            left = duration((self.total - step) / steps_per_second if steps_per_second > 0 else float("inf"))
             line, args = (
-                (LINE, (self.label, step, self.total, steps_per_second, ret))
+                (LINE, (self.label, step, self.total, steps_per_second, left, ret))
                 if group is None
-                else (GROUP_LINE, (self.label, step, self.total, steps_per_second, *group, ret))
+                else (GROUP_LINE, (self.label, step, self.total, steps_per_second, *group, left, ret))
             )
             if self._bar is None:
                 log.info(line, *args)
@@ -89,6 +108,10 @@ class Progress:
             self._last_line = now
         self._last_step = step
 
-    def close(self) -> None:
+    def close(self, step: int | None = None) -> None:
+        """The bar ends at `step` where given: where the run stopped, not at its last flush."""
         if self._bar is not None:
+            if step is not None and step != self._last_step:
+                self._bar.update(step - self._last_step)
+                self._last_step = step
             self._bar.close()

@@ -11,9 +11,27 @@ import io
 import os
 from pathlib import Path
 
+from klperbench import faults
 from klperbench.files import write_text_atomic
 
 COLUMNS = ("env_step", "return_mean", "return_std", "return_min", "return_max", "episodes", "length_mean", "success_rate")
+
+
+FINAL_WINDOW = 3  # a run's final return: the mean of its last 3 evaluations (klperbench-report --last changes it)
+
+
+def final_return(returns, last: int = FINAL_WINDOW) -> float:
+    """A run's final return, the one definition the closing table of a sweep, status.json, the last
+    line of a run and the report use: the mean of its last `last` evaluation returns (all of them
+    where it has fewer); nan for a run without evaluations."""
+    tail = [float(r) for r in list(returns)[-last:]]
+    return sum(tail) / len(tail) if tail else float("nan")
+
+
+def untrained_in_window(steps, start_steps: int, last: int = FINAL_WINDOW) -> bool:
+    """Whether a run's final-return window holds an evaluation of a policy that had not trained yet:
+    one at an env step <= train.start_steps (the random warm-up, before the first update)."""
+    return any(int(s) <= int(start_steps) for s in list(steps)[-last:])
 
 
 class EvalTable:
@@ -29,10 +47,21 @@ class EvalTable:
         write_text_atomic(self.path, text.getvalue(), durable=True)
 
     def append(self, row: dict) -> None:
+        """One row more; where the write fails (a full disk) the file is cut back to the rows before it,
+        so eval.csv never holds part of a row."""
+
+        line = io.StringIO()
+        csv.writer(line).writerow([_cell(row.get(c)) for c in COLUMNS])
         with open(self.path, "a", newline="") as f:
-            csv.writer(f).writerow([_cell(row.get(c)) for c in COLUMNS])
-            f.flush()
-            os.fsync(f.fileno())
+            size = f.tell()
+            try:
+                f.write(line.getvalue())
+                faults.disk_full("eval", int(row["env_step"]), self.path)  # tests: the disk fills during the write
+                f.flush()
+                os.fsync(f.fileno())
+            except BaseException:
+                f.truncate(size)
+                raise
 
 
 def _cell(value) -> str:

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from klperbench.errors import RecordingError
+from klperbench.recording import table as eval_table
 from klperbench.recording.read import read_recording
 from klperbench.report import compare, normalise, plots, stats, success, viewer
 from klperbench.report.collect import DAMAGED, Line, Run, find_runs, group, label_of
@@ -104,8 +105,23 @@ class ReportArgumentError(ValueError):
 
 
 def final_return(run: Run, last: int) -> float:
-    """The run's final return: the mean of its last `last` evaluation returns (fewer if it has fewer)."""
-    return float(run.returns[-last:].mean())
+    """The run's final return: the mean of its last `last` evaluation returns (fewer if it has fewer;
+    table.final_return, the definition the sweep's table and status.json use too)."""
+    return eval_table.final_return(run.returns, last)
+
+
+def untrained_window_note(runs: list[Run], last: int) -> str | None:
+    """CAUTION where a finished run's final-return window holds an evaluation made before its first
+    update (at or before train.start_steps): the mean then includes the untrained policy."""
+    hit = [r for r in runs if r.finished and eval_table.untrained_in_window(r.steps, int(r.config.get("train.start_steps", 0) or 0), last)]
+    if not hit:
+        return None
+    return (
+        f"CAUTION: in {len(hit)} of {sum(r.finished for r in runs)} finished runs the final return (the mean of the last {last} "
+        f"evaluations) includes an evaluation at or before train.start_steps, of a policy that had not trained yet "
+        f"(e.g. {hit[0].path.name}, evaluated at steps {', '.join(map(str, hit[0].steps[-last:]))}); evaluate more often "
+        "(train.eval_every) or train longer, or pass a smaller --last."
+    )
 
 
 def auc_after_warmup(run: Run) -> float:
@@ -285,6 +301,7 @@ def build(
     report = Report(out, lines, reps, unreadable_configs=unreadable, last=last, baseline=baseline, normalise=normalisation)
     report.damaged_runs = [r.path for r in runs if r.status in DAMAGED]
     _notes_on_completeness(runs, lines, report.notes)
+    report.notes += [n for n in (untrained_window_note(runs, last),) if n]
     report.notes += provenance_notes([r for r in runs if r.finished])
     report.notes[1:1] = [f"UNREADABLE: {said}; that run is in no line." for said in unreadable]  # after the count
 

@@ -187,25 +187,42 @@ def label_of(settings: dict[str, Any]) -> str:
     return " ".join(parts) if parts else "all runs"
 
 
+NAMED = ("agent.name", "buffer.name", "relabel.name")  # every label says these (relabel only where not none)
+
+
+def family(r: Run) -> tuple:
+    """The agent, strategy and relabeller a run trains with: a label names them, and names a setting only
+    where two lines of one family differ in it, so a line is called the same in every report that
+    holds it (adding LAP's line to a report renames no other)."""
+    return tuple(str(r.config.get(k, "none")) for k in NAMED)
+
+
 def group(runs: list[Run]) -> list[Line]:
     """Lines: a task's runs that differ only in their seed. The env keys that differ between tasks
     (env.id, env.family, ...) say which task, not which line; those that differ within one task
-    (env.action_repeat=1,2,4 on walker-walk) separate its lines as any other setting does.
+    (env.action_repeat=1,2,4 on walker-walk) separate its lines as any other setting does. A line's
+    label is its agent, strategy and relabeller, and the settings in which it differs from the lines
+    of the same three (`family`).
 
     A seed counts once per line. A second run of it (the same sweep reported twice from two
     directories, or runs that differ only in an ignored key such as `threads`) would count one
     experiment twice, narrowing every interval; it goes to `repeats`, and the line keeps the first
     finished run of that seed (by path), else the first."""
     varying = [k for k in varying_keys(runs) if not k.startswith("env.")]
-    always = [k for k in ("agent.name", "buffer.name") if k not in varying]
+    always = [k for k in NAMED if k not in varying]
     tasks = {r.task for r in runs}
     env_varying = {t: [k for k in varying_keys([r for r in runs if r.task == t]) if k.startswith("env.")] for t in tasks}
+    families: dict[tuple, list[Run]] = {}
+    for r in runs:
+        families.setdefault(family(r), []).append(r)
+    telling = {f: [k for k in varying_keys(rs) if not k.startswith("env.") and k not in NAMED] for f, rs in families.items()}
     lines: dict[tuple, Line] = {}
     for r in sorted(runs, key=lambda r: (not r.finished, str(r.path))):
         settings = {k: r.config[k] for k in always + varying + env_varying[r.task] if k in r.config}
         key = (r.task, tuple((k, repr(v)) for k, v in settings.items()))
         if key not in lines:
-            lines[key] = Line(r.task, label_of(settings), settings, [])
+            named = {k: r.config[k] for k in (*NAMED, *telling[family(r)], *env_varying[r.task]) if k in r.config}
+            lines[key] = Line(r.task, label_of(named), settings, [])
         line = lines[key]
         (line.repeats if r.seed in {k.seed for k in line.runs} else line.runs).append(r)
     for line in lines.values():

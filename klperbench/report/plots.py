@@ -81,7 +81,7 @@ def ablation_figure(task: str, param: str, points: dict[str, dict[float, list[fl
     if param.endswith("n_candidates"):
         ax.set_xscale("log", base=2)
     ax.set_xlabel(param)
-    ax.set_ylabel("final evaluation return")
+    ax.set_ylabel("final return (mean of the last evaluations)")
     ax.set_title(f"{task}: final return against {param}")
     ax.grid(alpha=0.3)
     if len(points) > 1:

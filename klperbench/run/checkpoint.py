@@ -24,10 +24,9 @@ from pathlib import Path
 import torch
 import yaml
 
-from klperbench import __version__
+from klperbench import __version__, faults
 from klperbench.errors import CheckpointError
 from klperbench.files import fsync_dir, write_text_atomic
-from klperbench.run import faults
 
 FORMAT = 2  # bump when the dict layout changes; older checkpoints are then refused by name (2: members)
 DIRECTORY = "checkpoints"
@@ -73,10 +72,15 @@ def save(run_dir: str | Path, state: dict, env_step: int, keep: int = 1) -> dict
     name = f"step_{env_step:09d}.pt"
     final, tmp = directory / name, directory / f".{name}.tmp"
     t0 = time.perf_counter()
-    with open(tmp, "wb") as f:
-        torch.save(state, f)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(state, f)
+            faults.disk_full("checkpoint", env_step, tmp)  # tests: the disk fills during the write
+            f.flush()
+            os.fsync(f.fileno())
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a full disk: the previous checkpoint stays the newest, and the space is freed
+        raise
     faults.point("checkpoint-written", env_step)  # tests: a kill between the write and the rename
     os.replace(tmp, final)
     fsync_dir(directory)

@@ -42,9 +42,13 @@ class Outputs:
     steps_at_flush: int = 0
     checkpoint_time_due: bool = False
     histograms: tuple = ()  # the strategy's declared Histogram keys (replay/base.py), pooled by `metrics`
+    t_tick: float = 0.0  # the progress clock (train.Trainer._tick: every log.progress_every_s)
+    steps_at_tick: int = 0
+    measured: object = None  # rates.Measured: this machine's rate for the run's kind
 
-    def close(self) -> None:
-        self.progress.close()
+    def close(self, step: int | None = None) -> None:
+        """`step`: where the run stopped (its progress bar's last state)."""
+        self.progress.close(step)
         self.sink.close()
 
 

@@ -8,6 +8,7 @@ job.py, sweep.py) share it.
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import functools
 import json
@@ -23,7 +24,7 @@ from klperbench import library_versions
 from klperbench.errors import ConfigError, KlperbenchError
 from klperbench.files import write_text_atomic
 from klperbench.hardware import cpu_name
-from klperbench.recording.table import read_eval_table
+from klperbench.recording.table import FINAL_WINDOW, final_return, read_eval_table
 from klperbench.run import checkpoint
 from klperbench.run.preemption import EXIT_INTERRUPTED, Preempted
 
@@ -31,6 +32,12 @@ RECORDING = "recording.rrd"
 EVAL_TABLE = "eval.csv"
 STATUS = "status.json"
 CONFIG = "config.yaml"  # the resolved config, written when a run starts
+CONFIG_HEADER = (  # config.yaml's first lines: of the three start_steps it holds, which one trained
+    "# The resolved config this run trained with. Of its three start_steps, train.start_steps is the warm-up\n"
+    "# that trained (uniform random actions before the first update): env.start_steps where the task sets one\n"
+    "# (null: none), else agent.start_steps, the agent's default.\n"
+)
+LOG = "klperbench.log"  # the log Hydra opens for a run (job.py appends a group's lines to each)
 HYDRA_FILES, ACCEPTED_HYDRA_FILES = ".hydra", ".hydra-accepted"
 
 
@@ -214,7 +221,7 @@ def record_failure(run_dir: Path, e: BaseException) -> None:
 
 def is_fresh(run_dir: Path) -> bool:
     """True if run_dir holds only what Hydra wrote for this command (no earlier run's files)."""
-    return all(p.name in (".hydra", "klperbench.log") for p in Path(run_dir).iterdir())
+    return all(p.name in (".hydra", LOG) for p in Path(run_dir).iterdir())
 
 
 def remove_refused(run_dir: Path) -> None:
@@ -247,7 +254,11 @@ def exit_status(e: BaseException, run_dirs: list[Path], label: str = "", record:
         return e.exit_code
     if record:
         for d in run_dirs:
-            record_failure(d, e)
+            try:
+                record_failure(d, e)
+            except OSError as written:  # a full disk: the run said what it could before it stopped
+                if written.errno not in (errno.ENOSPC, errno.EDQUOT):
+                    raise
     if isinstance(e, KlperbenchError):
         print(f"klperbench: error: {label}{e}", file=sys.stderr, flush=True)
         return e.exit_code
@@ -256,6 +267,15 @@ def exit_status(e: BaseException, run_dirs: list[Path], label: str = "", record:
             print(interrupted_message(d), file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
     return None
+
+
+def resume_point(run_dir: Path) -> str:
+    """Where a run that stopped can resume from, in words (its newest checkpoint's env step)."""
+    try:
+        info = checkpoint.manifest(run_dir)
+    except checkpoint.CheckpointError:
+        info = None
+    return f"its newest checkpoint is at env step {info['env_step']}" if info else "it had written no checkpoint"
 
 
 def interrupted_message(run_dir: Path) -> str:
@@ -273,18 +293,20 @@ def interrupted_message(run_dir: Path) -> str:
 
 
 def result_line(result: RunResult) -> str:
-    """The run's last line: where it is, its final evaluation return (and the first, to show the
-    learning), and its recording."""
+    """The run's last line: where it is, its final return (the mean of its last evaluations: table.py's
+    one definition), its last and first evaluations (to show the learning), and its recording."""
     evals = result.evaluations
-    final = evals[-1]["return_mean"] if evals else float("nan")
     if result.already_finished:
-        return (
-            f"klperbench: {result.run_dir} already finished (final eval return {final:.2f}); not training again; "
-            f"recording: {result.recording}"
-        )
+        return f"klperbench: {result.run_dir} already finished ({final_words(evals)}); not training again; recording: {result.recording}"
     first = f", from {evals[0]['return_mean']:.2f} at step {evals[0]['env_step']}" if len(evals) > 1 else ""
     resumed = f", resumed from env step {result.resumed_from}" if result.resumed_from is not None else ""
-    return (
-        f"klperbench: finished {result.run_dir} (final eval return {final:.2f} at step {evals[-1]['env_step'] if evals else 0}"
-        f"{first}{resumed}); recording: {result.recording}"
-    )
+    last = f"; last evaluation {evals[-1]['return_mean']:.2f} at step {evals[-1]['env_step']}{first}" if evals else ""
+    return f"klperbench: finished {result.run_dir} ({final_words(evals)}{last}{resumed}); recording: {result.recording}"
+
+
+def final_words(evals: list[dict]) -> str:
+    """'final return 61.20 (mean of the evaluations at steps 4000, 5000, 6000)', as every summary says it."""
+    window = evals[-FINAL_WINDOW:]
+    steps = ", ".join(str(e["env_step"]) for e in window)
+    final = final_return([e["return_mean"] for e in evals])
+    return f"final return {final:.2f} (mean of the evaluations at step{'s' * (len(window) > 1)} {steps})"

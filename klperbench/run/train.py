@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import shutil
 import time
+import traceback
 from contextlib import ExitStack
 from functools import partial
 from pathlib import Path
@@ -32,29 +33,34 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from klperbench import hardware, private_apis
-from klperbench.errors import DivergenceError
-from klperbench.files import write_text_atomic
+from klperbench import faults, hardware, private_apis
+from klperbench.errors import DiskFullError, DivergenceError, KlperbenchError
+from klperbench.files import check_space, is_disk_full, write_text_atomic
 from klperbench.member import Group
 from klperbench.recording.metrics import MetricBuffer
 from klperbench.recording.progress import Progress
 from klperbench.recording.rerun_sink import RerunSink, declared_views, default_blueprint, recording_id
-from klperbench.recording.table import EvalTable, read_eval_table
+from klperbench.recording.table import FINAL_WINDOW, EvalTable, final_return, read_eval_table
 from klperbench.rl import diagnostics_of, rl_step
-from klperbench.run import checkpoint, faults
+from klperbench.run import checkpoint, rates
 from klperbench.run.evaluation import evaluate
 from klperbench.run.preemption import Preempted, StopRequest
 from klperbench.run.run_state import Outputs, Run
 from klperbench.run.rundir import (
     CONFIG,
+    CONFIG_HEADER,
     EVAL_TABLE,
+    LOG,
     RECORDING,
+    RunDirBusy,
     RunLock,
     RunResult,
     finished_status,
     keep_hydra_files,
     last_eval,
+    read_status,
     restore_hydra_files,
+    resume_point,
     write_status,
 )
 
@@ -80,18 +86,41 @@ class Trainer:
     config), and a finished run is reported as finished without training again."""
 
     def __init__(self, cfg: DictConfig, run_dir: str | Path):
-        self._build([Run(cfg, run_dir)])
+        self.grouped = False
+        try:
+            self.jobs = [Run(cfg, run_dir)]
+            self._build()
+        except KlperbenchError:
+            raise
+        except Exception as e:  # a bug in a plugin's constructor (or ours): one line, the traceback in the log
+            refused(Path(run_dir), e, "could not be built", grouped=False)
+            raise TrainingFailure(run_dir, f"{Path(run_dir).name} could not be built", e) from e
 
     @classmethod
     def group(cls, jobs: list[tuple[DictConfig, str | Path]]) -> Trainer:
-        """K runs of one task and agent config (they may differ in seed and strategy), trained together."""
+        """K runs of one task and agent config (they may differ in seed and strategy), trained together.
+        A run that cannot be built (its config refused, its plugin broken, its storage too large for
+        memory) fails alone, with its status.json and one log line; the others train as if it had never
+        been there (every member's streams are its own: member.derived_seeds)."""
         trainer = cls.__new__(cls)
-        trainer._build([Run(cfg, run_dir) for cfg, run_dir in jobs])
+        trainer.grouped, trainer.jobs = len(jobs) > 1, []
+        for cfg, run_dir in jobs:
+            try:
+                run = Run(cfg, run_dir)
+            except Exception as e:
+                if not trainer.grouped:
+                    raise
+                run = refused(Path(run_dir), e, "could not be built")
+            trainer.jobs.append(run)
+        trainer._build()
         return trainer
 
-    def _build(self, runs: list[Run]) -> None:
-        self.runs = runs
-        first = runs[0].run_cfg
+    def _build(self) -> None:
+        self.runs = [j for j in self.jobs if isinstance(j, Run)]  # the others: RunResults of runs refused alone
+        if not self.runs:
+            self.device, self.precision, self.step, self.members_now = None, None, 0, 0
+            return
+        runs, first = self.runs, self.runs[0].run_cfg
         # Subnormal floats (below 1.2e-38: Adam's second moments of tiny gradients, small activations)
         # take a slow microcode path on x86 CPUs, which slowed a solo TD3 update on Hopper-v5 by a third
         # (benchmarks/README.md, "Subnormals"). Flushing them to zero, as TensorFlow and XLA do on CPUs
@@ -106,8 +135,19 @@ class Trainer:
         # fused linear allocates its outputs so, and KLPER's scoring pass makes two (N*b, 256) of them
         # per update (its measured share: benchmarks/README.md, "The NaN fill").
         torch.utils.deterministic.fill_uninitialized_memory = False
-        for r in runs:
-            r.build()
+        for k, r in enumerate(self.jobs):
+            if not isinstance(r, Run):
+                continue
+            try:
+                r.build()
+            except Exception as e:
+                if not self.grouped:
+                    raise
+                self.jobs[k] = refused(r.run_dir, e, "could not be built")
+        self.runs = runs = [j for j in self.jobs if isinstance(j, Run)]
+        if not runs:
+            self.device, self.precision, self.step, self.members_now = None, None, 0, 0
+            return
         self.device, self.precision = runs[0].device, first.precision
         if self.precision == "bf16":
             log.info(
@@ -145,25 +185,42 @@ class Trainer:
         """Train the one run (a solo Trainer); its failure is raised."""
         result = self.run_all()[0]
         if result.error is not None:
-            raise result.error
+            if isinstance(result.error, KlperbenchError):
+                raise result.error
+            raise TrainingFailure.of(self.runs[0], result.error) from result.error
         return result
 
     def run_all(self) -> list[RunResult]:
         """Train every run; a run that fails leaves the group (its RunResult holds the error)."""
         with ExitStack() as locks:
             try:
-                for r in self.runs:
-                    locks.enter_context(RunLock(r.run_dir))
-                todo = [r for r in self.runs if not self._found_finished(r)]
+                todo = [
+                    r
+                    for r in self.runs
+                    if self._alone(r, "could not lock its directory", lambda r=r: locks.enter_context(RunLock(r.run_dir)))
+                ]
+                todo = [r for r in todo if self._alone(r, "could not be checked", lambda r=r: not self._found_finished(r)) is True]
+                todo = [r for r in todo if self._alone(r, "could not be opened", lambda r=r: self._open(r) or True)]
                 if todo:
                     faults.configure(todo[0].run_dir, todo[0].member.seed)
-                for r in todo:
-                    self._open(r)
                 for first_step in sorted({r.out.first_step for r in todo}):  # runs at the same step train together
                     self._train_together([r for r in todo if r.out.first_step == first_step])
-                return [r.result for r in self.runs]
+                return [j.result if isinstance(j, Run) else j for j in self.jobs]
             finally:
                 self.close_envs()
+
+    def _alone(self, r: Run, why: str, work):
+        """work()'s value; in a group, a run whose work raises fails alone (`refused`) and None is
+        returned; a solo run's error is raised."""
+        try:
+            return work()
+        except Exception as e:
+            if not self.grouped:
+                raise
+            if r.out is not None:
+                r.out.close()
+            r.result = refused(r.run_dir, e, why)
+            return None
 
     def _found_finished(self, r: Run) -> bool:
         status = finished_status(r.run_dir, r.config_yaml)
@@ -183,12 +240,12 @@ class Trainer:
     def _train_together(self, runs: list[Run]) -> None:
         group = Group([r.member for r in runs], self.precision)
         if len(runs) > 1:
-            log.info(
-                "training %d runs together (one stack of %s agents): %s",
-                len(runs),
-                runs[0].run_cfg.agent.name,
-                ", ".join(r.run_dir.name for r in runs),
+            how = (
+                f"one stack of {runs[0].run_cfg.agent.name} agents"
+                if group.stack is not None
+                else (f"{runs[0].run_cfg.agent.name} declares no stacked update: one member after the other")
             )
+            log.info("training %d runs together (%s): %s", len(runs), how, ", ".join(r.run_dir.name for r in runs))
         live = [r for r in runs if not self._step0(r, group)]
         self._train_guarded(live, group)
         for r in live:
@@ -214,7 +271,7 @@ class Trainer:
             first_step, rec_id = 0, recording_id(run_dir, r.config_yaml)
             sink = RerunSink(run_dir / RECORDING, rec_id, r.label, blueprint)
             m.start()
-            write_text_atomic(run_dir / CONFIG, r.config_yaml)
+            write_text_atomic(run_dir / CONFIG, CONFIG_HEADER + r.config_yaml)
             pending = None
         else:
             state, info = loaded
@@ -230,7 +287,7 @@ class Trainer:
         metrics = MetricBuffer(sink, run.log.histogram_every, run.log.histogram_bins, batched=batched)
         if pending is not None:
             metrics.restore_pending(pending, r.device)
-        mode = "lines" if len(self.runs) > 1 and run.log.progress in ("auto", "bar") else run.log.progress  # one bar per run is unreadable
+        mode = "lines" if self.grouped and run.log.progress in ("auto", "bar") else run.log.progress  # one bar per run is unreadable
         progress = Progress(run.train.total_steps, mode, run.log.progress_every_s, r.label, start=first_step)
         if result.evaluations:
             progress.last_return = result.evaluations[-1]["return_mean"]
@@ -263,7 +320,7 @@ class Trainer:
                 self._train(live, group, stop)
         except Preempted as e:
             for r in self._open_runs(live):
-                r.out.close()
+                r.out.close(e.step)
                 write_status(r.run_dir, status="preempted", error=str(e), env_step=e.step, total_steps=total)
             raise
         except BaseException as e:
@@ -271,24 +328,39 @@ class Trainer:
                 self._fail(r, e, flush=True)
             raise
 
+    def _disk_full(self, r: Run, e: OSError) -> DiskFullError:
+        """The one line of a full disk: what could not be written, where each run can resume from."""
+        where = r.run_dir if not self.grouped else r.run_dir.parent
+        return DiskFullError(
+            f"no space left on the disk while writing {e.filename or 'a file of ' + str(r.run_dir)} after env step {self.step + 1}: "
+            f"{'the run' if not self.grouped else 'every run of the group'} stopped; {resume_point(r.run_dir)}, and the results "
+            f"written before it are intact; free some space, then run the same command again or: klperbench resume={where}"
+        )
+
     @staticmethod
     def _open_runs(runs: list[Run]) -> list[Run]:
         return [r for r in runs if r.result is None]
 
     def _fail(self, r: Run, e: BaseException, flush: bool = False) -> None:
-        """A run stops: what it logged so far is written, status.json says why."""
-        if flush:
+        """A run stops: what it logged so far is written, status.json says why (where the disk has room
+        for it: after a full disk, the newest checkpoint and the files written before it stand)."""
+        if flush and not isinstance(e, DiskFullError):
             try:
                 r.out.metrics.flush()
             except Exception:
                 pass
-        r.out.close()
-        write_status(
-            r.run_dir, status="failed", error=f"{type(e).__name__}: {e}", env_step=self.step, total_steps=r.run_cfg.train.total_steps
-        )
+        r.out.close(self.step)
+        try:
+            write_status(
+                r.run_dir, status="failed", error=f"{type(e).__name__}: {e}", env_step=self.step, total_steps=r.run_cfg.train.total_steps
+            )
+        except OSError as written:
+            if not is_disk_full(written):
+                raise
         r.result = r.out.result
         r.result.error = e
-        if len(self.runs) > 1:
+        log_traceback(r.run_dir, e)
+        if self.grouped:
             log.error("%s failed at env step %d and leaves the group: %s", r.label, self.step, e)
 
     def _guard(self, r: Run, group: Group | None, work) -> bool:
@@ -297,13 +369,20 @@ class Trainer:
             work()
             return True
         except Exception as e:
+            if is_disk_full(e):  # the disk is every run's: all of them stop (_train_guarded)
+                raise self._disk_full(r, e) from None
             self._fail(r, e)
             if group is not None and r.member in group.members:
                 group.remove(r.member)
             return False
 
     def _train(self, live: list[Run], group: Group, stop: StopRequest) -> None:
-        train = live[0].run_cfg.train
+        train, every_s = live[0].run_cfg.train, live[0].run_cfg.log.progress_every_s
+        start = time.perf_counter()
+        for r in live:
+            r.out.t_tick, r.out.steps_at_tick = start, r.out.first_step
+            r.out.measured = rates.Measured(rates.kind(r.cfg, len(live)), start, r.out.first_step)
+        next_tick = start + every_s
         for step in range(live[0].out.first_step, train.total_steps):
             self.step = step
             self.members_now = len(group.members)
@@ -325,12 +404,16 @@ class Trainer:
             faults.point("step", done)
             if not live or done == train.total_steps:
                 return
+            now = time.perf_counter()  # per step: tens of nanoseconds
+            if now >= next_tick:
+                next_tick = now + every_s
+                live[:] = [r for r in live if self._guard(r, group, lambda r=r, done=done, now=now: self._tick(r, done, now))]
             if any(self._checkpoint_due(r, done) for r in live) or stop.requested:
                 for r in list(live):
                     if not self._guard(r, group, lambda r=r, done=done: self._checkpoint(r, done)):
                         live.remove(r)
                 if stop.requested:
-                    where = live[0].run_dir if len(self.runs) == 1 else live[0].run_dir.parent
+                    where = live[0].run_dir if not self.grouped else live[0].run_dir.parent
                     raise Preempted(
                         f"stopped by {stop.name} after env step {done} with a checkpoint there; "
                         f"to continue, run the same command again or: klperbench resume={where}",
@@ -390,8 +473,17 @@ class Trainer:
         sps = (done - out.steps_at_flush) / max(now - out.t_flush, 1e-9)
         out.metrics.record(done, {"perf/steps_per_second": sps})
         out.metrics.flush()
+        faults.disk_full("recording", done, out.sink.path)  # tests: the disk fills as the recording is written
+        check_space(r.run_dir)  # the recording's writer says nothing when the disk is full
+        self._running_status(r, done, sps)
         k = self.members_now
-        out.progress.update(done, sps, group=(k, k * sps) if k > 1 else None)
+        out.progress.update(done, sps, group=(k, k * sps) if k > 1 else None, line=done >= r.run_cfg.train.total_steps)
+        out.t_flush, out.steps_at_flush = now, done
+        every_s = r.run_cfg.train.checkpoint_every_minutes * 60.0
+        out.checkpoint_time_due = every_s > 0 and now - out.t_checkpoint >= every_s  # read per flush, not per step
+
+    def _running_status(self, r: Run, done: int, sps: float) -> None:
+        k = self.members_now
         write_status(
             r.run_dir,
             status="running",
@@ -400,12 +492,20 @@ class Trainer:
             steps_per_second=sps,
             group_steps_per_second=k * sps,
             members_together=k,
-            last_eval=last_eval(out.result.evaluations),
-            resumed_from=out.result.resumed_from,
+            last_eval=last_eval(r.out.result.evaluations),
+            resumed_from=r.out.result.resumed_from,
         )
-        out.t_flush, out.steps_at_flush = now, done
-        every_s = r.run_cfg.train.checkpoint_every_minutes * 60.0
-        out.checkpoint_time_due = every_s > 0 and now - out.t_checkpoint >= every_s  # read per flush, not per step
+
+    def _tick(self, r: Run, done: int, now: float) -> None:
+        """Every log.progress_every_s seconds of the loop, whatever the flush cadence: the progress line
+        (steps/s and time left), status.json (what a sweep's progress line adds up), this machine's rate."""
+        out = r.out
+        sps = (done - out.steps_at_tick) / max(now - out.t_tick, 1e-9)
+        k = self.members_now
+        out.progress.update(done, sps, group=(k, k * sps) if k > 1 else None, line=True)
+        self._running_status(r, done, sps)
+        out.measured.tick(now, done)
+        out.t_tick, out.steps_at_tick = now, done
 
     @staticmethod
     def _checkpoint_due(r: Run, done: int) -> bool:
@@ -432,7 +532,8 @@ class Trainer:
             status="finished",
             env_step=total,
             total_steps=total,
-            final_eval_return=result.evaluations[-1]["return_mean"],
+            final_return=final_return([e["return_mean"] for e in result.evaluations]),
+            final_return_steps=[e["env_step"] for e in result.evaluations[-FINAL_WINDOW:]],
             last_eval=last_eval(result.evaluations),
             steps_per_second=result.steps_per_second,
             torch_threads=torch.get_num_threads(),
@@ -441,8 +542,53 @@ class Trainer:
             resumed_from=result.resumed_from,
             members_together=len(self.runs),
         )
+        if out.measured is not None:
+            rates.record(out.measured.key, result.steps_per_second)
         shutil.rmtree(checkpoint.checkpoint_dir(r.run_dir), ignore_errors=True)  # only a run in progress needs them
         return result
+
+
+class TrainingFailure(KlperbenchError):
+    """A run stopped by an exception that is not one of klperbench's (a plugin's bug, or ours): one line
+    naming the run, the step, the error, where it was raised and the run's plugins; the traceback is in
+    the run's log. Exit status 1, as for any failure that is not bad input."""
+
+    exit_code = 1
+
+    def __init__(self, run_dir: Path, what: str, e: BaseException, plugins: str = ""):
+        where = traceback.extract_tb(e.__traceback__)[-1] if e.__traceback__ else None
+        raised = f", raised in {where.name} ({where.filename}:{where.lineno})" if where else ""
+        super().__init__(f"{what}: {type(e).__name__}: {e}{raised}{plugins}; the traceback is in {Path(run_dir) / LOG}")
+
+    @classmethod
+    def of(cls, run: Run, e: BaseException) -> TrainingFailure:
+        step = (read_status(run.run_dir) or {}).get("env_step", "?")
+        versions = run.code_versions
+        return cls(run.run_dir, f"{run.label} stopped at env step {step}", e, f"; buffer {versions['strategy']}, agent {versions['agent']}")
+
+
+def refused(run_dir: Path, e: BaseException, why: str, grouped: bool = True) -> RunResult:
+    """A run of a group that fails alone before it trains: status.json says so (a finished run's
+    stays as it is), one log line, the traceback in its log where the error is not one of ours."""
+    status = (read_status(run_dir) or {}).get("status")
+    if status != "finished" and not isinstance(e, RunDirBusy):
+        write_status(run_dir, status="failed", error=f"{type(e).__name__}: {e}")
+    log_traceback(run_dir, e)
+    if grouped:
+        log.error("%s %s and leaves its group: %s: %s", run_dir.name, why, type(e).__name__, e)
+    return RunResult(run_dir, run_dir / RECORDING, error=e)
+
+
+def log_traceback(run_dir: Path, e: BaseException) -> None:
+    """Append the traceback of a bug (not a KlperbenchError, which says all in its message) to the
+    run's klperbench.log, where the one line on the terminal points."""
+    if isinstance(e, KlperbenchError):
+        return
+    try:
+        with open(Path(run_dir) / LOG, "a") as f:
+            f.write("".join(traceback.format_exception(e)))
+    except OSError:
+        pass
 
 
 def run(cfg: DictConfig, run_dir: str | Path) -> RunResult:

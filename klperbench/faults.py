@@ -12,6 +12,9 @@ seed with `/seed=N`:
     KLPERBENCH_FAULT=ctrl-c:step@700                after env step 700, SIGINT to the whole process
                                                     group, as a terminal's Ctrl-C (the run checkpoints)
     KLPERBENCH_FAULT=ctrl-c-twice:step@700          two of them at once (the run stops at once)
+    KLPERBENCH_FAULT=enospc:eval@300                the eval.csv row of step 300 fails with ENOSPC
+                                                    (also enospc:checkpoint@N, enospc:recording@N:
+                                                    the checkpoint, or the recording's flush, at step N)
 
 Each fault fires once per run directory: a marker file `.fault-<point>-<step>` is written just before
 the kill, so the resumed run goes past the same point. Without the variable a call returns after one
@@ -20,6 +23,7 @@ test of an empty list.
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 from pathlib import Path
@@ -54,6 +58,20 @@ def _applies(key: str, value: str) -> bool:
     if key == "in":
         return value in _run_dir.name
     raise ValueError(f"{VARIABLE}: unknown filter {key!r}; use /seed=N or /in=TEXT")
+
+
+def disk_full(name: str, step: int, path) -> None:
+    """OSError(ENOSPC) if KLPERBENCH_FAULT names enospc:(name, step) and it has not fired here yet: the
+    write of `name` (checkpoint, eval, recording) at env step `step` finds the disk full, once."""
+    if not _points:
+        return
+    for p, s, key, value in _points:
+        if p == f"enospc:{name}" and s == step and _applies(key, value):
+            marker = _run_dir / f".fault-enospc-{name}-{step}"
+            if marker.exists():
+                continue
+            marker.write_text("fired\n")
+            raise OSError(errno.ENOSPC, f"No space left on device (injected by {VARIABLE})", str(path))
 
 
 def point(name: str, step: int) -> None:
