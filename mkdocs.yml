@@ -20,7 +20,10 @@ validation:
     not_found: info
     anchors: warn
     unrecognized_links: info
+hooks:
+  - docs/hooks/site_links.py  # pages outside docs/ (benchmarks/README.md) on the site, and links pointed at them
 exclude_docs: |
+  hooks/
   parity_sb3/README.md
   parity_sb3_ddpg/README.md
   parity_sac/README.md
@@ -49,4 +52,6 @@ nav:
       - Parity with stable-baselines3: parity.md
       - Speed: speed.md
       - The first study: study_td3/README.md
+      - "The first study: HalfCheetah report": study_td3/halfcheetah.md
+      - Benchmarks and their numbers: benchmarks.md
       - Pre-registration: preregistration.md

@@ -100,6 +100,19 @@ def bf16_speed_warning(precision: str, scoring: str | None, device: torch.device
     )
 
 
+def memory_and_swap() -> int | None:
+    """Bytes of memory and swap this machine has (MemTotal + SwapTotal), None if unknown: more than a
+    process can reserve, so a storage above it cannot be allocated at all."""
+    fields = {}
+    try:
+        for line in open("/proc/meminfo"):
+            key, _, rest = line.partition(":")
+            fields[key] = int(rest.split()[0]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return fields["MemTotal"] + fields.get("SwapTotal", 0) if "MemTotal" in fields else None
+
+
 def available_memory() -> int | None:
     """Bytes of memory available to new processes (MemAvailable in /proc/meminfo), None if unknown."""
     try:

@@ -2,6 +2,7 @@
 file that exists, and every #anchor one of that file's headings (as GitHub makes anchors from them)."""
 
 import re
+from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
@@ -158,3 +159,56 @@ def test_the_docs_site_builds_strictly(tmp_path):
     r = subprocess.run([str(mkdocs), "build", "--strict", "-d", str(tmp_path / "site")], cwd=ROOT, capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert (tmp_path / "site" / "index.html").exists() and (tmp_path / "site" / "strategies" / "index.html").exists()
+    # every link of the built site resolves, the pages from outside docs/ (benchmarks/README.md) included
+    assert dead_links(tmp_path / "site") == []
+    assert (tmp_path / "site" / "benchmarks" / "index.html").exists()
+    home = (tmp_path / "site" / "index.html").read_text()
+    assert "pip install -e ." in home and "klperbench -m buffer=klper,per,uniform env=walker2d seed=0-4" in home  # a front door
+
+
+class _Links(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.links, self.ids = [], set()
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if a.get("id"):
+            self.ids.add(a["id"])
+        self.links += [a[k] for k in ("href", "src") if a.get(k)]
+
+
+def dead_links(site: Path) -> list[str]:
+    """'page: link' for every relative href or src of the built site whose file, or anchor, is not there."""
+    site = site.resolve()
+    pages = {}
+    for f in site.rglob("*.html"):
+        parsed = _Links()
+        parsed.feed(f.read_text(errors="replace"))
+        pages[f.resolve()] = parsed
+    dead = []
+    for f, parsed in pages.items():
+        for link in parsed.links:
+            if re.match(r"^[a-z][a-z0-9+.-]*:", link) or link.startswith("//"):
+                continue  # another site's
+            path, _, anchor = link.partition("#")
+            path = path.split("?")[0]
+            target = ((site / path.lstrip("/")) if path.startswith("/") else (f.parent / path)).resolve() if path else f
+            if path and (path.endswith("/") or target.is_dir()):
+                target = target / "index.html"
+            if not target.exists():
+                dead.append(f"{f.relative_to(site)}: {link}")
+            elif anchor and target in pages and anchor not in pages[target].ids:
+                dead.append(f"{f.relative_to(site)}: {link} (no such anchor)")
+    return dead
+
+
+def test_the_built_site_checker_finds_a_dead_file_and_a_dead_anchor(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "index.html").write_text('<a href="a/">ok</a><a href="b/">dead</a><h2 id="top">t</h2><a href="#top">ok</a>')
+    (tmp_path / "a" / "index.html").write_text('<a href="../#top">ok</a><a href="../index.html#nowhere">dead</a><img src="/x.png">')
+    assert sorted(dead_links(tmp_path)) == [
+        "a/index.html: ../index.html#nowhere (no such anchor)",
+        "a/index.html: /x.png",
+        "index.html: b/",
+    ]

@@ -175,16 +175,18 @@ def test_a_full_disk_stops_the_run_with_its_results_intact_and_it_resumes_exactl
 
 
 def test_a_full_disk_is_one_line_and_exit_74_on_the_command_line(tmp_path):
-    run_dir = tmp_path / "run"
-    p = klperbench_cli([*BASE, f"hydra.run.dir={run_dir}"], tmp_path, env={"KLPERBENCH_FAULT": "enospc:eval@300"})
+    """In the run directory klperbench names (it holds `=` and `,`), and resumed with the command the line gives."""
+    p = klperbench_cli(BASE, tmp_path, env={"KLPERBENCH_FAULT": "enospc:eval@300"})
+    (run_dir,) = (tmp_path / "outputs" / "runs").iterdir()
+    assert "=" in run_dir.name and "," in run_dir.name
     assert p.returncode == 74 and "Traceback" not in p.stderr
     assert p.stderr.strip().splitlines()[-1] == (
         f"klperbench: error: no space left on the disk while writing {run_dir / 'eval.csv'} after env step 300: the run stopped; "
         "its newest checkpoint is at env step 200, and the results written before it are intact; free some space, then run the "
         f"same command again or: klperbench resume={run_dir}"
     )
-    p = klperbench_cli([*BASE, f"hydra.run.dir={run_dir}"], tmp_path)
-    assert p.returncode == 0 and "resumed from env step 200" in p.stdout
+    p = klperbench_cli([f"resume={run_dir}"], tmp_path)
+    assert p.returncode == 0 and "resumed from env step 200" in p.stdout, p.stderr[-2000:]
 
 
 @pytest.mark.skipif(shutil.which("srun") is not None, reason="this machine has SLURM")

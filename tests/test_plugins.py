@@ -87,6 +87,20 @@ def test_example_plugin_trains_through_the_command_line(plugin_site, tmp_path):
     assert windows == [100.0, 250.0]
 
 
+def test_the_example_plugin_ships_tests_that_pass_against_it_installed(plugin_site):
+    """examples/klperbench-recent's README says it ships its own tests: they run, from its own
+    directory (its own pytest configuration), against the package pip installed."""
+    example = ROOT / "examples" / "klperbench-recent"
+    r = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(example)],
+        cwd=example,
+        env={**__import__("os").environ, "PYTHONPATH": str(plugin_site)},
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]
+
+
 @pytest.mark.slow
 def test_example_plugin_parameter_validation(plugin_site, tmp_path):
     r = klperbench_cli(["buffer=recent", "buffer.window=0", *TINY], cwd=tmp_path, env={"PYTHONPATH": str(plugin_site)})

@@ -25,6 +25,7 @@ from omegaconf import DictConfig
 
 from klperbench import registry, version_line
 from klperbench.cli import help_text, preflight
+from klperbench.cli.estimate import work_line
 from klperbench.cli.overrides import check_flags, expand_resume, flags_first, rewrite_exact_integers, rewrite_seed_ranges
 from klperbench.config import top_level_keys
 from klperbench.errors import KlperbenchError
@@ -48,7 +49,9 @@ def hydra_main(cfg: DictConfig) -> float | None:
         return sweep.run_isolated(cfg, run_dir)  # a failing job must not end the sweep
     fresh = rundir.is_fresh(run_dir)
     try:
-        result = train.run(cfg, run_dir)
+        trainer = train.Trainer(cfg, run_dir)
+        trainer.before_training = lambda: print(work_line([(cfg, run_dir)], None), file=sys.stderr, flush=True)
+        result = trainer.run()
     except BaseException as e:
         refused = isinstance(e, KlperbenchError) and fresh and not (run_dir / rundir.STATUS).exists()
         if refused:
@@ -137,6 +140,8 @@ def prepare(argv: list[str]) -> list[str]:
     argv = resolved_cfg(argv)
     register()
     preflight.check_command(argv)
+    if preflight.planned is not None:  # a sweep: its work, before Hydra launches a job
+        print(work_line(*preflight.planned), file=sys.stderr, flush=True)
     return argv
 
 

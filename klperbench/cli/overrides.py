@@ -155,6 +155,15 @@ def rewrite_exact_integers(argv: list[str]) -> list[str]:
 _RESUME = re.compile(r"^\+{0,2}resume=(.*)$")
 
 
+def hydra_quoted(path: Path) -> str:
+    """A path as one value of Hydra's override grammar: quoted where it holds what the grammar reads
+    (klperbench's own run directories hold `=` and `,`: ..._seed0_agent.batch_size=32,buffer.capacity=5000)."""
+    text = str(path)
+    if not any(c in text for c in "=,[]{}()'\" \\:$*?<>|~#!"):
+        return text
+    return "'" + text.replace("\\", "\\\\").replace("'", "\\'") + "'"
+
+
 def expand_resume(argv: list[str]) -> list[str]:
     """`resume=DIR`: the command that made DIR, pointed at DIR, plus any other arguments given.
 
@@ -167,7 +176,7 @@ def expand_resume(argv: list[str]) -> list[str]:
     found = [(i, m.group(1)) for i, a in enumerate(argv) if (m := _RESUME.match(a))]
     if not found:
         return argv
-    if len(found) > 1 or "," in found[0][1]:
+    if len(found) > 1 or ("," in found[0][1] and not Path(found[0][1]).expanduser().is_dir()):  # klperbench's run dirs hold commas
         raise KlperbenchError("resume= takes one directory (a run or a whole sweep), e.g. resume=outputs/multirun/2026-01-01_12-00-00")
     i, value = found[0]
     rest = argv[:i] + argv[i + 1 :]
@@ -179,13 +188,13 @@ def expand_resume(argv: list[str]) -> list[str]:
     if (where / ".hydra" / "overrides.yaml").exists():
         saved = _saved_overrides(where / ".hydra" / "overrides.yaml", lambda cfg: cfg)
         rest = [a for a in rest if a not in ("-m", "--multirun")]
-        return [*saved, *rest, f"hydra.run.dir={where}"]
+        return [*saved, *rest, f"hydra.run.dir={hydra_quoted(where)}"]
     if (where / "multirun.yaml").exists():
         task = _saved_overrides(where / "multirun.yaml", lambda cfg: cfg.hydra.overrides.task)
         hydra = _saved_overrides(where / "multirun.yaml", lambda cfg: cfg.hydra.overrides.hydra)
         launcher = [o for o in hydra if not o.startswith(("hydra.sweep.dir=", "hydra.mode="))]
         rest = [a for a in rest if a not in ("-m", "--multirun")]
-        return ["-m", *task, *launcher, *rest, f"hydra.sweep.dir={where}"]
+        return ["-m", *task, *launcher, *rest, f"hydra.sweep.dir={hydra_quoted(where)}"]
     raise KlperbenchError(
         f"resume={value}: {where} is neither a run directory (no .hydra/overrides.yaml) nor a sweep directory (no multirun.yaml); "
         + resumable_below(where)

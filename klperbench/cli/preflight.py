@@ -30,12 +30,11 @@ from klperbench import envs, member, private_apis, registry
 from klperbench.agents.base import Agent
 from klperbench.checks import check_numbers, check_precision, check_precision_names, check_replay_rows, check_schema
 from klperbench.cli.composition_errors import hydra_message, launcher_key_message
-from klperbench.cli.estimate import work_line
 from klperbench.cli.overrides import FLAG_VALUE, NOT_A_RUN
 from klperbench.config import JOB_DIGITS, klper_default
 from klperbench.envs import naming
 from klperbench.errors import CheckpointError, ConfigError, KlperbenchError
-from klperbench.hardware import available_memory, resolve_device
+from klperbench.hardware import available_memory, memory_and_swap, resolve_device
 from klperbench.launch.executor import executor
 from klperbench.launch.grouping import groups, processes_at_once, replay_bytes
 from klperbench.run.rundir import finished_status, read_status
@@ -61,6 +60,9 @@ def _overrides(argv: list[str]) -> tuple[list[str], bool] | None:
     return overrides, multirun
 
 
+planned: tuple[list, DictConfig] | None = None  # a sweep's jobs (config, run dir) and launcher, for its work line (main.py)
+
+
 def check_command(argv: list[str]) -> int:
     """Compose and check every job `argv` would run; returns the number of jobs. Raises ConfigError.
     A sweep that would leave cores idle (`launcher_advice`) gets a note on stderr, and runs.
@@ -81,9 +83,6 @@ def check_command(argv: list[str]) -> int:
             check_job(master)
             check_task_name(hydra, master)
             _say(thread_advice([master]))
-            if trains:
-                run_dir = OmegaConf.select(master, "hydra.run.dir", throw_on_resolution_failure=False)
-                _tell(work_line([(_without_hydra(master), Path(str(run_dir)) if run_dir else None)], None))
             return 1
         check_launcher_keys(hydra, overrides, master.hydra.launcher)
         check_launcher(master.hydra.launcher)
@@ -102,8 +101,11 @@ def check_command(argv: list[str]) -> int:
         _say(thread_advice(configs) or launcher_advice(master.hydra.launcher, configs, finished_runs(master)))
         _say(earlier_sweep_advice(master))
         if trains:
-            dirs = [Path(str(c.hydra.sweep.dir)) / str(c.hydra.sweep.subdir) for _, c in _job_configs(jobs, configs)]
-            _tell(work_line([(_without_hydra(c), d) for (_, c), d in zip(_job_configs(jobs, configs), dirs)], master.hydra.launcher))
+            global planned
+            planned = (
+                [(_without_hydra(c), Path(str(c.hydra.sweep.dir)) / str(c.hydra.sweep.subdir)) for _, c in _job_configs(jobs, configs)],
+                master.hydra.launcher,
+            )
         return len(jobs)
 
 
@@ -120,10 +122,6 @@ def job_digits(master: DictConfig, n_jobs: int) -> int:
     if padded:
         return len(padded[0])
     return 1 if any(len(h) < width for h in heads) else width
-
-
-def _tell(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
 
 
 def _say(note: str | None) -> None:
@@ -484,6 +482,7 @@ def check_job(cfg: DictConfig) -> None:
         cfg, agent.cls.Config if usable(agent) else None, strategy.cls.Config if usable(strategy) else None, registry.option_configs()
     )
     check_numbers(cfg)
+    check_storage_fits(cfg)
     check_precision_names(str(cfg.precision), cfg.get("scoring_precision"))
     if usable(agent):  # what the agent cannot do at all comes before what this machine cannot do
         agent.cls.check_config(OmegaConf.to_object(cfg.agent))  # typed, as the run will hand it over
@@ -493,6 +492,23 @@ def check_job(cfg: DictConfig) -> None:
         check_klper_defaults(cfg)
         strategy.cls.check_config(OmegaConf.to_object(cfg.buffer))
     check_relabelling(cfg, agent.cls if usable(agent) else None, entries["relabellers"].get(str(cfg.relabel.name)))
+
+
+SMALLEST_ROW = 4 * (2 + 1 + 2 + 3)  # bytes of a storage row at one obs and one action dimension (grouping.replay_bytes)
+
+
+def check_storage_fits(cfg: DictConfig) -> None:
+    """A buffer.capacity whose storage could not be allocated on this machine at all (the storage is
+    allocated whole when the run is built, though only the rows it fills take memory): refused, naming
+    the size, rather than an allocator's error when the run (or its ensemble member) is built."""
+    capacity, machine = int(cfg.buffer.capacity), memory_and_swap()
+    if machine is not None and capacity * SMALLEST_ROW > machine:
+        fits = machine // SMALLEST_ROW
+        raise ConfigError(
+            f"buffer.capacity={capacity} needs at least {capacity * SMALLEST_ROW / 1e9:.0f} GB for its storage, more than this "
+            f"machine's {machine / 1e9:.0f} GB of memory and swap; set buffer.capacity below {fits:,} (a run stores at most "
+            f"train.total_steps={int(cfg.train.total_steps):,} rows)"
+        )
 
 
 def check_plugins(cfg: DictConfig, entries: dict) -> None:

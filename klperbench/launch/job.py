@@ -17,6 +17,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from klperbench import registry
+from klperbench.errors import KlperbenchError
 from klperbench.launch.sweep import JOB_CONFIG
 from klperbench.member import run_label
 from klperbench.run import rundir, train
@@ -86,7 +87,9 @@ def group_main(run_dirs: list[Path]) -> int:
         if result.error is None:
             print(rundir.result_line(result))
         else:
-            print(f"klperbench: error: {result.run_dir.name}: {result.error}", file=sys.stderr, flush=True)
+            e = result.error
+            said = str(e) if isinstance(e, KlperbenchError) else f"{type(e).__name__}: {e} (the traceback is in its {rundir.LOG})"
+            print(f"klperbench: error: {result.run_dir.name}: {said}", file=sys.stderr, flush=True)
     failed = [r.error for r in results if r.error is not None]
     return 0 if not failed else getattr(failed[0], "exit_code", 1)
 

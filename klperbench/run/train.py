@@ -94,7 +94,7 @@ class Trainer:
             raise
         except Exception as e:  # a bug in a plugin's constructor (or ours): one line, the traceback in the log
             refused(Path(run_dir), e, "could not be built", grouped=False)
-            raise TrainingFailure(run_dir, f"{Path(run_dir).name} could not be built", e) from e
+            raise TrainingFailure(run_dir, "the run could not be built", e) from e
 
     @classmethod
     def group(cls, jobs: list[tuple[DictConfig, str | Path]]) -> Trainer:
@@ -166,6 +166,8 @@ class Trainer:
         self.step = 0
         self.members_now = len(runs)  # members still training together (the group's env steps/s is K x a member's)
 
+    before_training = None  # called once every run is checked and opened, before the first step (cli/main.py)
+
     # the (first) run's parts, for scripts and tests
     member = property(lambda self: self.runs[0].member)
     agent = property(lambda self: self.member.agent)
@@ -201,6 +203,8 @@ class Trainer:
                 ]
                 todo = [r for r in todo if self._alone(r, "could not be checked", lambda r=r: not self._found_finished(r)) is True]
                 todo = [r for r in todo if self._alone(r, "could not be opened", lambda r=r: self._open(r) or True)]
+                if todo and self.before_training is not None:
+                    self.before_training()  # checked, opened, about to train: the command's work line
                 if todo:
                     faults.configure(todo[0].run_dir, todo[0].member.seed)
                 for first_step in sorted({r.out.first_step for r in todo}):  # runs at the same step train together
