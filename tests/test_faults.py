@@ -67,15 +67,13 @@ def test_bad_members_fail_alone_under_the_ensemble_launcher_in_groups_of_1_2_and
 
 
 @pytest.fixture(scope="module")
-def two_alone(tmp_path_factory):
-    """Seeds 0 and 2 trained as a group of two: what a group that lost its member 1 must equal."""
+def solo(tmp_path_factory):
+    """Seeds 0-7 trained alone: in fp32 at one thread a member's eval.csv is its solo run's, byte for byte."""
     from klperbench.cli.compose import compose
     from klperbench.run.train import Trainer
 
-    where = tmp_path_factory.mktemp("two")
-    results = Trainer.group([(compose([*BASE, f"seed={s}"]), where / f"m{s}") for s in (0, 2)]).run_all()
-    assert all(r.error is None for r in results)
-    return {s: (where / f"m{s}" / "eval.csv").read_text() for s in (0, 2)}
+    where = tmp_path_factory.mktemp("solo")
+    return {s: (Trainer(compose([*BASE, f"seed={s}"]), where / f"s{s}").run().run_dir / "eval.csv").read_text() for s in range(8)}
 
 
 def _broken_plugin(cfg):
@@ -90,6 +88,8 @@ def _storage_too_large(cfg):
     cfg.buffer.capacity = 10**14  # rows of ~40 bytes: more memory than any machine has
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("size", [2, 8])
 @pytest.mark.parametrize(
     ("break_member", "error"),
     [
@@ -99,22 +99,22 @@ def _storage_too_large(cfg):
     ],
     ids=["broken plugin", "bad config", "storage out of memory"],
 )
-def test_a_member_that_cannot_be_built_fails_alone_and_the_group_is_as_without_it(compose, tmp_path, two_alone, break_member, error):
+def test_a_member_that_cannot_be_built_fails_alone_and_the_group_is_as_without_it(compose, tmp_path, solo, break_member, error, size):
     """The job configs a group's child reads (.job-config.yaml) may hold what the preflight did not
-    see (a plugin broken since, a hand-edited config, a storage that does not fit): that member fails
-    alone, the other two train exactly as a group of two."""
+    see (a plugin broken since, a hand-edited config, a storage that does not fit): in a group of 2 or
+    8, that member (seed 1) fails alone and every other member trains its solo run, byte for byte."""
     from omegaconf import open_dict
 
     from klperbench.run.train import Trainer
 
-    cfgs = [compose([*BASE, f"seed={s}"]) for s in range(3)]
+    cfgs = [compose([*BASE, f"seed={s}"]) for s in range(size)]
     with open_dict(cfgs[1]):
         break_member(cfgs[1])
     results = Trainer.group([(c, tmp_path / f"m{s}") for s, c in enumerate(cfgs)]).run_all()
-    assert results[1].error is not None and results[0].error is None and results[2].error is None
+    assert results[1].error is not None and all(r.error is None for k, r in enumerate(results) if k != 1)
     assert status(tmp_path / "m1")["status"] == "failed" and error in status(tmp_path / "m1")["error"], status(tmp_path / "m1")
-    for s in (0, 2):
-        assert (tmp_path / f"m{s}" / "eval.csv").read_text() == two_alone[s]
+    for s in (k for k in range(size) if k != 1):
+        assert (tmp_path / f"m{s}" / "eval.csv").read_text() == solo[s], (size, s)
 
 
 def test_a_plugin_error_during_a_solo_run_is_one_line(faulty_site, tmp_path):
@@ -198,3 +198,13 @@ def test_a_slurm_launcher_without_slurm_is_one_line_and_writes_nothing(tmp_path,
         "klperbench: error: a SLURM launcher (hydra/launcher=slurm or submitit_slurm) submits the jobs to SLURM, and this machine "
         "has no srun: submit from a node of the cluster (its login node), or leave hydra/launcher out to train the sweep here"
     ]
+
+
+@pytest.mark.parametrize("sweep", [False, True])
+def test_a_storage_no_machine_could_allocate_is_refused_up_front(tmp_path, sweep):
+    args = [*TINY, "buffer.capacity=10000000000", *(["-m", "seed=0,1"] if sweep else [])]
+    p = klperbench_cli(args, tmp_path)
+    assert p.returncode == 2 and not (tmp_path / "outputs").exists()
+    (line,) = p.stderr.strip().splitlines()
+    assert "buffer.capacity=10000000000 needs at least 320 GB for its storage, more than this machine's" in line
+    assert line.startswith("klperbench: error: sweep job 0 (seed=0): " if sweep else "klperbench: error: buffer.capacity=")

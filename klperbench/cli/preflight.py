@@ -68,6 +68,8 @@ def check_command(argv: list[str]) -> int:
     A sweep that would leave cores idle (`launcher_advice`) gets a note on stderr, and runs.
     Registers the strategies and agents first (idempotent): without them every `buffer=` and `agent=`
     choice would be reported unknown, with no valid choices."""
+    global planned
+    planned = None
     parsed = _overrides(argv)
     if parsed is None:
         return 0
@@ -101,7 +103,6 @@ def check_command(argv: list[str]) -> int:
         _say(thread_advice(configs) or launcher_advice(master.hydra.launcher, configs, finished_runs(master)))
         _say(earlier_sweep_advice(master))
         if trains:
-            global planned
             planned = (
                 [(_without_hydra(c), Path(str(c.hydra.sweep.dir)) / str(c.hydra.sweep.subdir)) for _, c in _job_configs(jobs, configs)],
                 master.hydra.launcher,

@@ -51,13 +51,14 @@ class SweepClock:
             self.plan = json.loads(os.environ.get(PLAN_VARIABLE, ""))
         except ValueError:
             self.plan = None  # a launcher run without the command line's preflight: no plan, no line
-        self._next = time.monotonic() + every_s
+        self._next = time.monotonic()
 
     def poll(self) -> None:
-        """Log the sweep's line where a period has passed (here and in every other process of the sweep)."""
+        """Log the sweep's line where a period has passed since the last one of any process of the sweep
+        (read once a second: a joblib worker's clock starts anew with each job, the sweep's does not)."""
         if self.plan is None or time.monotonic() < self._next:
             return
-        self._next = time.monotonic() + self.every_s
+        self._next = time.monotonic() + min(1.0, self.every_s)
         if self._claim():
             log.info("%s", self.line())
 
@@ -78,14 +79,14 @@ class SweepClock:
                 fcntl.flock(f, fcntl.LOCK_EX)
                 f.seek(0)
                 try:
-                    last = float(f.read() or 0)
-                except ValueError:
-                    last = 0.0
-                if time.time() - last < 0.9 * self.every_s:
+                    last = float(f.read())
+                except ValueError:  # a new sweep: its period starts now
+                    last = None
+                if last is not None and time.time() - last < self.every_s:
                     return False
                 f.seek(0)
                 f.truncate()
                 f.write(str(time.time()))
-                return True
+                return last is not None
         except OSError:
             return False
