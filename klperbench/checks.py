@@ -97,16 +97,6 @@ def check_numbers(cfg: Any) -> None:
             raise ConfigError(message)
 
 
-def check_replay_rows(buffer: Any, agent_cls: type, relabeller_cls: type | None) -> None:
-    """n-step returns need an agent whose target reads Transitions.n_steps (its `n_step_returns`)."""
-    n_step = getattr(buffer, "n_step", 1)
-    if n_step > 1 and not getattr(agent_cls, "n_step_returns", False):
-        raise ConfigError(
-            f"buffer.n_step={n_step}: agent {agent_cls.__name__} does not declare n-step targets (its class attribute "
-            "n_step_returns: update and td_errors bootstrap with gamma ** Transitions.n_steps); use buffer.n_step=1"
-        )
-
-
 def env_checks(env: Any) -> list[tuple[bool, str]]:
     """The task settings' ranges, each with its message: a time limit below 1 would never end an episode
     of a task that only truncates (Pendulum's evaluation would run forever), an empty name files runs

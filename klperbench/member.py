@@ -13,13 +13,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from klperbench import capabilities
 from klperbench.agents.base import ActionSpec, UpdateResult, full
 from klperbench.agents.stack import autocast
 from klperbench.config import RunConfig, scoring_precision
 from klperbench.envs import make_env, random_state, set_random_state
 from klperbench.envs.goals import goal_spec
 from klperbench.errors import CheckpointError, ConfigError
-from klperbench.replay.base import SampleContext, Strategy
+from klperbench.replay.base import SampleContext
 from klperbench.replay.kl import isotropic_variance
 from klperbench.replay.rows import ReplayRows
 from klperbench.replay.storage import Storage, Transitions, stack_transitions
@@ -95,7 +96,7 @@ class Member:
             step,
             self.run.train.total_steps,
             self.action_scale,
-            getattr(self.agent, "td_errors", None),
+            self.agent.td_errors if capabilities.of_agent(type(self.agent)).has("td_errors") else None,
             self.run.train.start_steps,
         )
 
@@ -188,9 +189,9 @@ def replay_rows(storage: Storage, run: RunConfig, relabeller_cls: type | None, g
 
 
 def stackable(agent) -> bool:
-    """Agents that declare a stacked update (agents/stack.py): TD3, DDPG, SAC and their subclasses.
-    Other agents (plugins) train in a group one member at a time."""
-    return hasattr(agent, "stack") and hasattr(type(agent), "update_stack") and hasattr(type(agent), "stack_members")
+    """Agents that declare a stacked update (agents/stack.py; capabilities.py): TD3, DDPG, SAC and
+    their subclasses. Other agents (plugins) train in a group one member at a time."""
+    return capabilities.of_agent(type(agent)).has("stacked")
 
 
 def batch_weights(weights: list, data: list, device: torch.device) -> torch.Tensor | None:
@@ -207,8 +208,7 @@ class CriticLossError(Exception):
 
 def custom_critic_loss(strategy) -> bool:
     """Whether a strategy (an instance or its class) supplies its own per-sample critic loss (LAP, PAL; replay/base.py)."""
-    own = getattr(strategy if isinstance(strategy, type) else type(strategy), "critic_loss", None)
-    return own is not None and own is not Strategy.critic_loss
+    return "custom_losses" in capabilities.of_strategy(strategy if isinstance(strategy, type) else type(strategy)).needs
 
 
 def checked_loss(strategy, errors: torch.Tensor) -> torch.Tensor:

@@ -22,9 +22,9 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
+from klperbench import capabilities
 from klperbench.agents.base import REQUIRED_METHODS as AGENT_METHODS
 from klperbench.agents.base import AgentConfig
-from klperbench.agents.stack import PRECISIONS
 from klperbench.config import AGENT_DISCOVERY, AGENT_KLPER_DEFAULTS, store_schemas
 from klperbench.errors import PluginError
 from klperbench.replay.base import REQUIRED_METHODS as STRATEGY_METHODS
@@ -93,15 +93,11 @@ def _check_interface(kind: str, cls: Any) -> str | None:
 
 
 def _check_agent_declarations(cls: type) -> str | None:
-    """None if an agent's optional capabilities are declared consistently (agents/base.py), else what is wrong."""
-    precisions = getattr(cls, "precisions", ("fp32",))
-    if not isinstance(precisions, tuple) or not set(precisions) <= set(PRECISIONS) or "fp32" not in precisions:
-        return f"{cls.__qualname__}.precisions must be a tuple holding fp32 and any of {', '.join(PRECISIONS)}, got {precisions!r}"
-    if "fp64" in precisions and not callable(getattr(cls, "to_dtype", None)):
-        return f"{cls.__qualname__} declares precision fp64 but lacks the method to_dtype"
-    defaults = getattr(cls, "klper_defaults", None)
-    if defaults is not None and (not isinstance(defaults, dict) or set(defaults) != {"n_candidates", "sigma"}):
-        return f"{cls.__qualname__}.klper_defaults must be None or a dict with n_candidates and sigma, got {defaults!r}"
+    """None if an agent's optional capabilities are declared consistently (capabilities.py), else what is wrong."""
+    try:
+        capabilities.of_agent(cls)
+    except capabilities.DeclarationError as e:
+        return str(e)
     return None
 
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from klperbench import capabilities
 from klperbench.member import Group, Member
 from klperbench.replay.kl import trained_batch_diagnostics
 
@@ -105,7 +106,7 @@ def sample(g: Group, step: int, failures: dict) -> list:
         attempt(failures, m, m.storage.flush)
     proposals = {}
     for k, m in enumerate(g.members):
-        if hasattr(m.strategy, "propose") and m not in failures:
+        if capabilities.of_strategy(type(m.strategy)).proposes and m not in failures:
             p = attempt(failures, m, lambda m=m, k=k: m.strategy.propose(m.run.agent.batch_size, contexts[k]))
             if p is not None:
                 proposals[k] = p

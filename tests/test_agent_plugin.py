@@ -124,15 +124,17 @@ def test_what_the_agent_plugin_does_not_declare_is_refused(agent_plugin, tmp_pat
 def test_an_agent_without_exploration_std_cannot_take_the_true_noise_reference():
     from omegaconf import OmegaConf
 
+    from klperbench import capabilities
     from klperbench.agents.base import Agent
-    from klperbench.cli.preflight import check_agent_supports, declares_exploration_std
+    from klperbench.cli.preflight import check_agent_supports
     from klperbench.errors import ConfigError
     from klperbench.registry import Entry
 
     class Bare(Agent):
         """No exploration_std."""
 
-    assert not declares_exploration_std(Bare) and declares_exploration_std(type("Own", (Bare,), {"exploration_std": property(lambda s: 1)}))
+    own = type("Own", (Bare,), {"exploration_std": property(lambda s: 1)})
+    assert not capabilities.of_agent(Bare).has("exploration_std") and capabilities.of_agent(own).has("exploration_std")
     cfg = OmegaConf.create(
         {"agent": {"name": "bare"}, "buffer": {"name": "klper_true_noise", "reference": "exploration_noise"}, "precision": "fp32"}
     )
@@ -140,6 +142,43 @@ def test_an_agent_without_exploration_std_cannot_take_the_true_noise_reference()
         ConfigError, match="needs the agent's exploration_std, which agent 'bare' .* does not declare: use buffer.reference=isotropic"
     ):
         check_agent_supports(Entry("agents", "bare", "m:Bare", "bare 1.0", Bare), cfg)
+
+
+PAIRINGS = [  # what plain_ddpg (examples/my-agent) does not offer, as the command line and the Python API refuse it
+    (["buffer=lap"], "buffer=lap trains the critics on its own loss, which agent 'plain_ddpg' (my-agent 0.1.0) does not take"),
+    (["buffer=laber"], "buffer=laber scores candidates by the critics' TD errors, which agent 'plain_ddpg' (my-agent 0.1.0) does not give"),
+    (["buffer=uniform", "precision=bf16"], "precision=bf16: agent 'plain_ddpg' (my-agent 0.1.0) trains in fp32, fp64 only"),
+    (["buffer=uniform", "buffer.n_step=3"], "buffer.n_step=3: agent 'plain_ddpg' (my-agent 0.1.0) does not declare n-step targets"),
+]
+
+
+@pytest.mark.parametrize("args,message", PAIRINGS, ids=[" ".join(a) for a, _ in PAIRINGS])
+def test_compose_and_trainer_refuse_the_pairs_the_command_line_refuses(agent_plugin, tmp_path, args, message):
+    """capabilities.check_pairing, from both doors: the command line's preflight and Run (compose, then
+    Trainer), one message."""
+    import subprocess
+    import sys
+
+    overrides = ["agent=plain_ddpg", *TINY, *args]
+    r = klperbench_cli(overrides, cwd=tmp_path, env=agent_plugin)
+    assert r.returncode == 2 and message in r.stderr, r.stderr[-2000:]
+    said = r.stderr.strip().splitlines()[-1].removeprefix("klperbench: error: ")
+    script = (
+        "import sys\n"
+        "from klperbench.cli.compose import compose\n"
+        "from klperbench.errors import ConfigError\n"
+        "from klperbench.run.train import Trainer\n"
+        f"cfg = compose({overrides!r})\n"
+        "try:\n"
+        f"    Trainer(cfg, {str(tmp_path / 'api')!r})\n"
+        "except ConfigError as e:\n"
+        "    print(e)\n"
+        "    sys.exit(0)\n"
+        "sys.exit('the Python API trained what the command line refused')\n"
+    )
+    api = subprocess.run([sys.executable, "-c", script], env={**__import__("os").environ, **agent_plugin}, capture_output=True, text=True)
+    assert api.returncode == 0, api.stderr[-2000:]
+    assert api.stdout.strip() == said
 
 
 @pytest.fixture

@@ -26,9 +26,8 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from klperbench import envs, member, private_apis, registry
-from klperbench.agents.base import Agent
-from klperbench.checks import check_numbers, check_precision, check_precision_names, check_replay_rows, check_schema
+from klperbench import capabilities, envs, private_apis, registry
+from klperbench.checks import check_numbers, check_precision, check_precision_names, check_schema
 from klperbench.cli.composition_errors import hydra_message, launcher_key_message
 from klperbench.cli.overrides import FLAG_VALUE, NOT_A_RUN
 from klperbench.config import JOB_DIGITS, klper_default
@@ -536,51 +535,15 @@ def check_relabelling(cfg: DictConfig, agent_cls: type | None, relabeller: regis
             f"relabel={cfg.relabel.name} relabels goals, and env={cfg.env.name} ({cfg.env.get('id') or cfg.env.get('domain')}) "
             f"has none; the goal tasks: {', '.join('env=' + n for n in goal_presets())} (klperbench-tasks --goals)"
         )
-    if agent_cls is not None:
-        check_replay_rows(cfg.buffer, agent_cls, cls)
 
 
 def check_agent_supports(entry: registry.Entry, cfg: DictConfig) -> None:
-    """ConfigError where the run asks an agent for what it does not declare (agents/base.py): a
-    precision outside its `precisions`, or klper_true_noise's reference without an `exploration_std`."""
-    name, supported = str(cfg.agent.name), getattr(entry.cls, "precisions", ("fp32",))
-    for key, value in (("precision", str(cfg.precision)), ("scoring_precision", cfg.get("scoring_precision"))):
-        if value is not None and value not in supported:
-            raise ConfigError(
-                f"{key}={value}: agent {name!r} ({entry.distribution}) trains in {', '.join(supported)} only "
-                "(its class attribute precisions)"
-            )
+    """ConfigError where the run asks the agent for what it does not offer (capabilities.check_pairing,
+    which `Run` calls too), naming the agent with its distribution."""
     strategy = registry.discover()["strategies"].get(str(cfg.buffer.name))
-    if (
-        strategy is not None
-        and strategy.cls is not None
-        and not getattr(entry.cls, "custom_losses", False)
-        and member.custom_critic_loss(strategy.cls)
-    ):
-        raise ConfigError(
-            f"buffer={cfg.buffer.name} trains the critics on its own loss, which agent {name!r} ({entry.distribution}) "
-            "does not take (its class attribute custom_losses, and update's per_sample argument)"
-        )
-    if (
-        strategy is not None
-        and strategy.cls is not None
-        and getattr(strategy.cls, "needs_td_errors", False)
-        and not callable(getattr(entry.cls, "td_errors", None))
-    ):
-        raise ConfigError(
-            f"buffer={cfg.buffer.name} scores candidates by the critics' TD errors, which agent {name!r} "
-            f"({entry.distribution}) does not give (its method td_errors)"
-        )
-    if cfg.buffer.get("reference") == "exploration_noise" and not declares_exploration_std(entry.cls):
-        raise ConfigError(
-            f"buffer.reference=exploration_noise needs the agent's exploration_std, which agent {name!r} "
-            f"({entry.distribution}) does not declare: use buffer.reference=isotropic"
-        )
-
-
-def declares_exploration_std(cls: type) -> bool:
-    """Whether an agent class has its own `exploration_std` (Agent's default says None: not declared)."""
-    return getattr(cls, "exploration_std", None) not in (None, Agent.exploration_std)
+    if strategy is None or strategy.error is not None or strategy.cls is None:
+        return  # refused as a broken plugin (check_plugins), or unknown (Hydra)
+    capabilities.check_pairing(entry.cls, strategy.cls, cfg, agent=f"agent {str(cfg.agent.name)!r} ({entry.distribution})")
 
 
 def klper_default_keys(cfg: DictConfig) -> list[str]:

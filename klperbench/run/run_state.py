@@ -12,8 +12,8 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from klperbench import __version__, registry
-from klperbench.checks import check_numbers, check_precision, check_replay_rows
+from klperbench import __version__, capabilities, registry
+from klperbench.checks import check_numbers, check_precision
 from klperbench.config import typed_run
 from klperbench.hardware import resolve_device
 from klperbench.member import Member
@@ -69,8 +69,9 @@ class Run:
         agent_cls.check_config(run.agent)
         strategy_cls.check_config(run.buffer)
         relabeller_cls.check_config(run.relabel)
-        check_replay_rows(run.buffer, agent_cls, relabeller_cls)
         entries = registry.discover()
+        agent_words = f"agent {run.agent.name!r} ({entries['agents'][run.agent.name].distribution})"
+        capabilities.check_pairing(agent_cls, strategy_cls, run, agent=agent_words)  # what the preflight checks, here too
         self.code_versions = {
             "agent": f"{run.agent.name} from {entries['agents'][run.agent.name].distribution}",
             "strategy": f"{run.buffer.name} from {entries['strategies'][run.buffer.name].distribution}",

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from klperbench import faults, hardware, private_apis
+from klperbench import capabilities, faults, hardware, private_apis
 from klperbench.errors import DiskFullError, DivergenceError, KlperbenchError
 from klperbench.files import check_space, is_disk_full, write_text_atomic
 from klperbench.member import Group
@@ -266,9 +266,9 @@ class Trainer:
     def _open(self, r: Run) -> None:
         """A fresh start, or the state of the newest checkpoint; the recording opened to match."""
         run_dir, m = r.run_dir, r.member
-        kind = type(m.strategy)
-        declared = getattr(kind, "diagnostics", lambda: [])()
-        blueprint = default_blueprint(declared_views(declared) + getattr(kind, "views", lambda: [])())
+        record = capabilities.of_strategy(type(m.strategy))
+        declared = list(record.diagnostics)
+        blueprint = default_blueprint(declared_views(declared) + list(record.views))
         result = RunResult(run_dir, run_dir / RECORDING)
         loaded = checkpoint.load(run_dir)
         if loaded is None:

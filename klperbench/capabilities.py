@@ -1,0 +1,136 @@
+"""What an agent offers and a strategy needs of it, read once per class from what it declares, and
+the one check of a pairing (`check_pairing`), which the preflight and `Run` both call: composing a
+config and building a `Trainer` refuses the pairs the command line refuses, with the same message.
+
+| capability | an agent offers it by | who needs it |
+|---|---|---|
+| stacked | the class methods of STACK_METHODS (agents/stack.py) | an ensemble trains it batched (member.Group), else one by one |
+| custom_losses | `custom_losses = True` (update's per_sample argument) | a strategy with its own `critic_loss` (LAP, PAL) |
+| td_errors | the method `td_errors` | a strategy with `needs_td_errors = True` (LaBER) |
+| exploration_std | overriding the `exploration_std` property | `buffer.reference=exploration_noise` (klper_true_noise) |
+| n_step_returns | `n_step_returns = True` | `buffer.n_step` > 1 |
+| precisions | `precisions = ("fp32", ...)` | `precision=`, `scoring_precision=` |
+
+A strategy's side: `needs_td_errors`, an own `critic_loss`, `propose`/`choose` (its scoring pass runs
+batched over a group), and its declared `diagnostics()` and `views()`.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any
+
+from klperbench.agents.base import Agent
+from klperbench.agents.stack import PRECISIONS
+from klperbench.errors import ConfigError
+from klperbench.replay.base import Strategy
+
+STACK_METHODS = ("stack_members", "update_stack", "explore_stack", "act_stack", "td_errors_stack")
+AGENT_CAPABILITIES = ("stacked", "custom_losses", "td_errors", "exploration_std", "n_step_returns")
+
+
+@dataclass(frozen=True)
+class AgentRecord:
+    """An agent class's declarations: what it offers (AGENT_CAPABILITIES), its precisions, its KLPER defaults."""
+
+    name: str
+    offers: frozenset
+    precisions: tuple
+    klper_defaults: dict | None
+
+    def has(self, capability: str) -> bool:
+        return capability in self.offers
+
+
+@dataclass(frozen=True)
+class StrategyRecord:
+    """A strategy class's declarations: what it needs of the agent, whether it splits its sampling into
+    propose/choose, and the series and views it declares (replay/base.py)."""
+
+    name: str
+    needs: frozenset
+    proposes: bool
+    diagnostics: tuple
+    views: tuple
+
+
+class DeclarationError(ValueError):
+    """A class that declares a capability inconsistently (the registry marks its plugin broken)."""
+
+
+@functools.cache
+def of_agent(cls: type) -> AgentRecord:
+    """The record of an agent class; DeclarationError naming what is inconsistent."""
+    name = cls.__qualname__
+    stack = [m for m in STACK_METHODS if callable(getattr(cls, m, None))]
+    if stack and len(stack) < len(STACK_METHODS):
+        missing = ", ".join(m for m in STACK_METHODS if m not in stack)
+        raise DeclarationError(f"{name} declares a stacked update ({', '.join(stack)}) but lacks {missing}")
+    for flag in ("custom_losses", "n_step_returns"):
+        if not isinstance(getattr(cls, flag, False), bool):
+            raise DeclarationError(f"{name}.{flag} must be True or False, got {getattr(cls, flag)!r}")
+    precisions = getattr(cls, "precisions", ("fp32",))
+    if not isinstance(precisions, tuple) or not set(precisions) <= set(PRECISIONS) or "fp32" not in precisions:
+        raise DeclarationError(f"{name}.precisions must be a tuple holding fp32 and any of {', '.join(PRECISIONS)}, got {precisions!r}")
+    if "fp64" in precisions and not callable(getattr(cls, "to_dtype", None)):
+        raise DeclarationError(f"{name} declares precision fp64 but lacks the method to_dtype")
+    defaults = getattr(cls, "klper_defaults", None)
+    if defaults is not None and (not isinstance(defaults, dict) or set(defaults) != {"n_candidates", "sigma"}):
+        raise DeclarationError(f"{name}.klper_defaults must be None or a dict with n_candidates and sigma, got {defaults!r}")
+    offers = {
+        "stacked": bool(stack),
+        "custom_losses": getattr(cls, "custom_losses", False),
+        "td_errors": callable(getattr(cls, "td_errors", None)),
+        "exploration_std": getattr(cls, "exploration_std", None) not in (None, Agent.exploration_std),
+        "n_step_returns": getattr(cls, "n_step_returns", False),
+    }
+    return AgentRecord(name, frozenset(k for k, v in offers.items() if v), precisions, defaults)
+
+
+@functools.cache
+def of_strategy(cls: type) -> StrategyRecord:
+    """The record of a strategy class (a Strategy subclass or a class with its interface)."""
+    own_loss = getattr(cls, "critic_loss", None) not in (None, Strategy.critic_loss)
+    needs = {"custom_losses": own_loss, "td_errors": bool(getattr(cls, "needs_td_errors", False))}
+    diagnostics = tuple(getattr(cls, "diagnostics", lambda: [])())
+    views = tuple(getattr(cls, "views", lambda: [])())
+    return StrategyRecord(
+        cls.__qualname__, frozenset(k for k, v in needs.items() if v), callable(getattr(cls, "propose", None)), diagnostics, views
+    )
+
+
+NEEDS_WORDS = {
+    "custom_losses": (
+        "trains the critics on its own loss, which",
+        "does not take (its class attribute custom_losses, and update's per_sample argument)",
+    ),
+    "td_errors": ("scores candidates by the critics' TD errors, which", "does not give (its method td_errors)"),
+}
+
+
+def check_pairing(agent_cls: type, strategy_cls: type, cfg: Any, agent: str | None = None) -> None:
+    """ConfigError where this run asks its agent for what it does not offer: a precision outside its
+    `precisions`, a strategy's need, klper_true_noise's reference, n-step targets. `cfg` is the run's
+    config (typed or a DictConfig); `agent` how messages name it (default: its name and class)."""
+    a, s = of_agent(agent_cls), of_strategy(strategy_cls)
+    name = agent or f"agent {cfg.agent.name!r} ({agent_cls.__name__})"
+    for key in ("precision", "scoring_precision"):
+        value = cfg.get(key) if hasattr(cfg, "get") else getattr(cfg, key, None)
+        if value is not None and str(value) not in a.precisions:
+            raise ConfigError(f"{key}={value}: {name} trains in {', '.join(a.precisions)} only (its class attribute precisions)")
+    for need in sorted(s.needs - a.offers):
+        does, lacks = NEEDS_WORDS[need]
+        raise ConfigError(f"buffer={cfg.buffer.name} {does} {name} {lacks}")
+    reference = cfg.buffer.get("reference") if hasattr(cfg.buffer, "get") else getattr(cfg.buffer, "reference", None)
+    if reference == "exploration_noise" and not a.has("exploration_std"):
+        raise ConfigError(
+            f"buffer.reference=exploration_noise needs the agent's exploration_std, which {name} does not declare: "
+            "use buffer.reference=isotropic"
+        )
+    n_step = int(cfg.buffer.get("n_step", 1) if hasattr(cfg.buffer, "get") else getattr(cfg.buffer, "n_step", 1))
+    if n_step > 1 and not a.has("n_step_returns"):
+        raise ConfigError(
+            f"buffer.n_step={n_step}: {name} does not declare n-step targets (its class attribute "
+            "n_step_returns: update and td_errors bootstrap with gamma ** Transitions.n_steps); use buffer.n_step=1"
+        )

@@ -1,0 +1,64 @@
+"""The capability record (klperbench/capabilities.py): what each built-in agent offers and each
+strategy needs, read from their declarations; declarations that contradict themselves are refused
+naming what is missing; check_pairing refuses what a pairing lacks (the plugin agent's cases, through
+the command line and the Python API, are in test_agent_plugin.py)."""
+
+import pytest
+
+from klperbench import capabilities, registry
+from klperbench.agents.base import Agent
+from klperbench.errors import ConfigError
+
+ALL = {"stacked", "custom_losses", "td_errors", "exploration_std", "n_step_returns"}
+
+
+@pytest.mark.parametrize("name", ["td3", "ddpg", "sac"])
+def test_the_built_in_agents_offer_everything(name):
+    record = capabilities.of_agent(registry.get("agents", name))
+    assert record.offers == ALL and record.precisions == ("fp32", "bf16", "fp64")
+
+
+def test_each_strategy_needs_what_it_declares():
+    needs = {name: capabilities.of_strategy(registry.get("strategies", name)).needs for name in registry.discover()["strategies"]}
+    assert needs["lap"] == needs["pal"] == {"custom_losses"} and needs["laber"] == {"td_errors"}
+    assert all(not v for k, v in needs.items() if k not in ("lap", "pal", "laber"))
+    proposes = {n for n in needs if capabilities.of_strategy(registry.get("strategies", n)).proposes}
+    assert {"klper", "klper_max", "klper_random", "klper_true_noise"} <= proposes and "uniform" not in proposes
+
+
+class Bare(Agent):
+    """The required methods only (inherited stubs): offers nothing."""
+
+
+def test_a_bare_agent_offers_nothing_and_each_need_is_refused_by_name():
+    from omegaconf import OmegaConf
+
+    assert capabilities.of_agent(Bare).offers == frozenset()
+    for buffer, said in (
+        ("lap", "buffer=lap trains the critics on its own loss, which agent 'bare' (test) does not take"),
+        ("laber", "buffer=laber scores candidates by the critics' TD errors, which agent 'bare' (test) does not give"),
+    ):
+        cfg = OmegaConf.create({"agent": {"name": "bare"}, "buffer": {"name": buffer}, "precision": "fp32"})
+        with pytest.raises(ConfigError, match=said.replace("(", r"\(").replace(")", r"\)")):
+            capabilities.check_pairing(Bare, registry.get("strategies", buffer), cfg, agent="agent 'bare' (test)")
+    fine = OmegaConf.create({"agent": {"name": "bare"}, "buffer": {"name": "uniform", "n_step": 1}, "precision": "fp32"})
+    capabilities.check_pairing(Bare, registry.get("strategies", "uniform"), fine)  # nothing asked: nothing refused
+
+
+@pytest.mark.parametrize(
+    ("attributes", "said"),
+    [
+        (
+            {"update_stack": classmethod(lambda cls, *a: None)},
+            "Half declares a stacked update (update_stack) but lacks stack_members, explore_stack",
+        ),
+        ({"custom_losses": "yes"}, "Half.custom_losses must be True or False, got 'yes'"),
+        ({"precisions": ("fp16",)}, "Half.precisions must be a tuple holding fp32 and any of fp32, bf16, fp64"),
+        ({"precisions": ("fp32", "fp64")}, "Half declares precision fp64 but lacks the method to_dtype"),
+    ],
+)
+def test_a_declaration_that_contradicts_itself_marks_the_plugin_broken(attributes, said):
+    half = type("Half", (Agent,), {**attributes, "__qualname__": "Half"})
+    with pytest.raises(capabilities.DeclarationError, match=said.replace("(", r"\(").replace(")", r"\)")):
+        capabilities.of_agent(half)
+    assert said in registry._check_interface("agents", half)
