@@ -76,6 +76,8 @@ class Member:
         self.diag_var = isotropic_variance(run.log.kl_sigma, self.action_dim, device)  # KL diagnostic reference
         self.label = run_label(run)
         self.episode: Episode | None = None
+        # the agent's TD errors for a strategy that scores by them (LaBER), where it offers them; read once
+        self.td_errors = self.agent.td_errors if capabilities.of_agent(agent_cls).has("td_errors") else None
 
     def start(self) -> None:
         """The first training episode of a fresh run."""
@@ -96,7 +98,7 @@ class Member:
             step,
             self.run.train.total_steps,
             self.action_scale,
-            self.agent.td_errors if capabilities.of_agent(type(self.agent)).has("td_errors") else None,
+            self.td_errors,
             self.run.train.start_steps,
         )
 

@@ -29,17 +29,18 @@ PLAN_VARIABLE = "KLPERBENCH_SWEEP_PLAN"
 CLOCK_FILE = ".progress-clock"
 
 
-def steps_trained(sweep_dir: Path, since: float) -> int:
-    """Env steps the sweep's runs trained since `since` (a time.time()): status.json's env step, less
-    where a resume began, for the runs whose status was written since."""
+def steps_trained(run_dirs, since: float) -> int:
+    """Env steps these runs trained since `since` (a time.time()): status.json's env step, less where a
+    resume began, for the runs whose status was written since (one finished before was not trained)."""
     steps = 0
-    for status in Path(sweep_dir).glob("*/status.json"):
+    for d in run_dirs:
+        status = Path(d) / "status.json"
         try:
             if status.stat().st_mtime < since:
                 continue
         except OSError:
             continue
-        s = read_status(status.parent) or {}
+        s = read_status(Path(d)) or {}
         steps += max(0, int(s.get("env_step") or 0) - int(s.get("resumed_from") or 0))
     return steps
 
@@ -64,7 +65,7 @@ class SweepClock:
 
     def line(self) -> str:
         planned, started = int(self.plan["steps"]), float(self.plan["started"])
-        done = min(planned, steps_trained(self.sweep_dir, started))
+        done = min(planned, steps_trained((p.parent for p in self.sweep_dir.glob("*/status.json")), started))
         rate = done / max(time.time() - started, 1e-9)
         left = f"about {duration((planned - done) / rate)} left" if rate > 0 else "the time left follows once its runs report"
         before = self.plan.get("estimate_s")

@@ -25,7 +25,7 @@ from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrid
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from klperbench.files import write_text_atomic
-from klperbench.launch.clock import SweepClock
+from klperbench.launch.clock import SweepClock, steps_trained
 from klperbench.launch.cluster import run_here, run_on_cluster, run_on_ray
 from klperbench.launch.grouping import groups, processes_at_once
 from klperbench.launch.sweep import JOB_CONFIG, status_final_return
@@ -94,11 +94,5 @@ def launch(launcher, job_overrides, initial_job_idx: int) -> list[JobReturn]:
 def sweep_rate(run_dirs: list[Path], seconds: float) -> str:
     """The sweep's env steps/s over all its groups: the steps its runs trained in this launch (from
     their status.json: total or reached, less where a resume began) over the launch's wall time."""
-    steps, since = 0, time.time() - seconds
-    for d in run_dirs:
-        status = Path(d) / "status.json"
-        if not status.exists() or status.stat().st_mtime < since:  # finished before this launch: skipped, not trained
-            continue
-        s = read_status(d) or {}
-        steps += int(s.get("env_step") or 0) - int(s.get("resumed_from") or 0)
+    steps = steps_trained(run_dirs, time.time() - seconds)
     return f"{len(run_dirs)} jobs, {steps} env steps trained in {seconds:.0f} s: {steps / max(seconds, 1e-9):.1f} env steps/s for the sweep"

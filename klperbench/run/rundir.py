@@ -8,7 +8,6 @@ job.py, sweep.py) share it.
 
 from __future__ import annotations
 
-import errno
 import fcntl
 import functools
 import json
@@ -22,7 +21,7 @@ import yaml
 
 from klperbench import library_versions
 from klperbench.errors import ConfigError, KlperbenchError
-from klperbench.files import write_text_atomic
+from klperbench.files import is_disk_full, write_text_atomic
 from klperbench.hardware import cpu_name
 from klperbench.recording.table import FINAL_WINDOW, final_return, read_eval_table
 from klperbench.run import checkpoint
@@ -257,7 +256,7 @@ def exit_status(e: BaseException, run_dirs: list[Path], label: str = "", record:
             try:
                 record_failure(d, e)
             except OSError as written:  # a full disk: the run said what it could before it stopped
-                if written.errno not in (errno.ENOSPC, errno.EDQUOT):
+                if not is_disk_full(written):
                     raise
     if isinstance(e, KlperbenchError):
         print(f"klperbench: error: {label}{e}", file=sys.stderr, flush=True)
