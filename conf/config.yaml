@@ -1,4 +1,4 @@
-# The default experiment: TD3 with KLPER on Hopper-v5. Every key is documented in the README.
+# The default experiment: TD3 with KLPER on Hopper-v5. Every key is documented in README.md and `klperbench --help`.
 defaults:
   - klperbench_run
   - _self_
@@ -13,9 +13,9 @@ defaults:
   # after experiment: ablation_sigma's control arms (uniform, klper_random) replace its buffer=klper
   - klper_reference: null  # ablation_sigma's options (conf/klper_reference)
   - budget: null  # budget=laptop: the small form of any preset
-  # Multiruns (-m) train their jobs as ensembles over the machine's cores (klperbench/ensemble.py): in
-  # fp32 a member's run is its solo run bit for bit whatever its group (tests/test_ensemble.py), and the
-  # mission sweep runs at about 1.3x one job per core under joblib (README, "Speed"). A single run is
+  # Multiruns (-m) train their jobs as ensembles over the machine's cores (klperbench/launch/ensemble.py):
+  # in fp32 a member's run is its solo run bit for bit whatever its group, and the mission sweep runs
+  # faster than one job per core under joblib (docs/speed.md). A single run is
   # unchanged. hydra/launcher=basic (one job after another), joblib, slurm or ray still choose another.
   - override hydra/launcher: ensemble
 
@@ -24,7 +24,7 @@ device: cpu
 
 hydra:
   callbacks:
-    sweep_report:  # the end-of-sweep summary of jobs that did not finish (klperbench/sweep.py)
+    sweep_report:  # the end-of-sweep summary of jobs that did not finish (klperbench/launch/sweep.py)
       _target_: klperbench.launch.sweep.SweepReport
   job:
     name: klperbench

@@ -1,4 +1,4 @@
-"""klperbench: experience-replay strategies for deterministic actor-critic agents, benchmarked."""
+"""klperbench: experience-replay strategies for off-policy actor-critic agents (TD3, DDPG, SAC), benchmarked."""
 
 __version__ = "0.1.0"
 

@@ -1,5 +1,5 @@
 """What an agent offers and a strategy needs of it, read once per class from what it declares, and
-the one check of a pairing (`check_pairing`), which the preflight and `Run` both call: composing a
+the one check of a pairing (`check_pairing`), which the preflight and `TrainingRun` both call: composing a
 config and building a `Trainer` refuses the pairs the command line refuses, with the same message.
 
 | capability | an agent offers it by | who needs it |

@@ -198,9 +198,11 @@ def unknown_keys(
 
 def _first_leaf(value: Any, path: str) -> str:
     """The dotted path of the first leaf under `value` (a DictConfig or a leaf) at `path`."""
-    while isinstance(value, DictConfig) and len(value) > 0:
-        key = str(next(iter(value.keys())))
-        value, path = value._get_node(key), f"{path}.{key}"
+    if isinstance(value, DictConfig):
+        value = OmegaConf.to_container(value, resolve=False)  # unresolved: an interpolation is a leaf
+    while isinstance(value, dict) and value:
+        key = str(next(iter(value)))
+        value, path = value[key], f"{path}.{key}"
     return path
 
 

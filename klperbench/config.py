@@ -2,7 +2,7 @@
 of the configuration layers: it imports no klperbench module above the components (envs, replay).
 
 The public keys (those a user is expected to set) are listed once, in PUBLIC_KEYS below, and rendered
-into `klperbench --help` and the README's table (tests/test_cli.py checks both).
+into `klperbench --help` and README.md's table (tests/test_cli.py checks both).
 """
 
 from __future__ import annotations
@@ -55,20 +55,20 @@ class RunConfig:
     seed: int = 0
     device: str = "cpu"  # cpu, cuda or auto
     # torch threads. 1 by default for every run: TD3's 256-wide layers gain little from a second thread
-    # on an idle 2-core machine and lose several-fold when other work shares the cores (measured:
-    # benchmarks/README.md, "Threads"). null: torch's default (one per core).
+    # on an idle 2-core machine and lose several-fold when other work shares the cores
+    # (benchmarks/README.md, "Threads"). null: torch's default (one per core).
     threads: int | None = 1
     # fp32, or bf16: autocast on the update's forward passes (weights, Adam state and the KL scores
     # stay fp32/float64). Off by default until learning parity is shown (docs/ensembles.md). fp64: every
     # network in float64, the verification mode (an ensemble member equals its solo run).
     precision: str = "fp32"
     # The precision of the policy passes that only rank candidates (KLPER's scoring pass over its N*b
-    # states; a strategy's SampleContext.policy): null = `precision`. bf16 under precision=fp32 picks
-    # the candidate fp32 scoring picks in 99.8% of updates at about a third of the pass's cost, while
-    # every pass that trains stays fp32 (docs/ensembles.md); needs bf16 instructions, as precision=bf16.
+    # states; a strategy's SampleContext.policy): null = `precision`. bf16 under precision=fp32 almost
+    # always picks the candidate fp32 scoring picks, at a fraction of the pass's cost, while every pass
+    # that trains stays fp32 (docs/ensembles.md); needs bf16 instructions, as precision=bf16.
     scoring_precision: str | None = None
     deterministic: bool = True  # torch.use_deterministic_algorithms (same seed, same run)
-    # A run directory (or a sweep directory) to continue: its own overrides are used, see cli.py
+    # A run directory (or a sweep directory) to continue: its own overrides are used (klperbench/cli/overrides.py)
     resume: str | None = None
     agent: Any = MISSING
     buffer: Any = MISSING
@@ -77,6 +77,13 @@ class RunConfig:
     env: EnvConfig = MISSING
     train: TrainConfig = field(default_factory=TrainConfig)
     log: LogConfig = field(default_factory=LogConfig)
+
+    @property
+    def strategy(self) -> Any:
+        """The replay strategy's typed config (its Config dataclass). The command line names the group
+        `buffer` (`buffer=klper`, `buffer.capacity=...`: the user's word, kept); the code says strategy
+        for what chooses the rows and Storage (replay/storage.py) for what holds them."""
+        return self.buffer
 
 
 PUBLIC_KEYS: tuple[tuple[str, str], ...] = (
@@ -113,7 +120,7 @@ def public_keys_text(indent: str = "  ") -> str:
 
 
 def public_keys_markdown() -> str:
-    """PUBLIC_KEYS as the README's table."""
+    """PUBLIC_KEYS as README.md's table."""
     return "\n".join(["| key | what it sets |", "|---|---|", *(f"| `{k}` | {what} |" for k, what in PUBLIC_KEYS)])
 
 

@@ -69,9 +69,9 @@ class Member:
         if run.precision == "fp64":
             self.agent.to_dtype(torch.float64)
         self.goals = goal_spec(self.env)  # None: a task without goals
-        self.storage = Storage(run.buffer.capacity, self.obs_dim, self.action_dim, device, self.goals.goal_dim if self.goals else 0)
+        self.storage = Storage(run.strategy.capacity, self.obs_dim, self.action_dim, device, self.goals.goal_dim if self.goals else 0)
         self.rows = replay_rows(self.storage, run, relabeller_cls, self.goals, torch.Generator().manual_seed(s_relabel))
-        self.strategy = strategy_cls(run.buffer, self.rows, torch.Generator(device).manual_seed(s_strategy), seed)
+        self.strategy = strategy_cls(run.strategy, self.rows, torch.Generator(device).manual_seed(s_strategy), seed)
         self.action_rng = np.random.default_rng(s_actions)  # the uniform-random warm-up actions
         self.diag_var = isotropic_variance(run.log.kl_sigma, self.action_dim, device)  # KL diagnostic reference
         self.label = run_label(run)
@@ -179,7 +179,7 @@ def replay_rows(storage: Storage, run: RunConfig, relabeller_cls: type | None, g
     """What the strategy samples from: the storage itself for one-step rows with their stored goals
     (nothing added to a run without n-step or relabelling), else ReplayRows over it (replay/rows.py)."""
     relabel = relabeller_cls is not None and relabeller_cls.relabels  # a Relabeller subclass (registry)
-    n_step = int(getattr(run.buffer, "n_step", 1))
+    n_step = int(getattr(run.strategy, "n_step", 1))
     if not relabel and n_step == 1:
         return storage
     if relabel and goals is None:
@@ -280,7 +280,7 @@ class StackedTraining:
 
     def rank(self, states: dict[int, torch.Tensor], scoring: str) -> dict[int, torch.Tensor]:
         """pi_k(states_k) for the listed members, one batched actor pass per distinct shape of states,
-        in the scoring precision (in bf16 KLPER picks the fp32 choice in >= 99% of updates)."""
+        in the scoring precision (in bf16 KLPER almost always picks the fp32 choice: docs/ensembles.md)."""
         out, by_shape = {}, {}
         for k, s in states.items():
             by_shape.setdefault(tuple(s.shape), []).append(k)

@@ -13,6 +13,11 @@ gone, so the fallback is never taken unnoticed, and checks that each fallback gi
   scoring pass. Fallback: None, and the pass runs unfused under autocast.
 - `hydra._internal...BasicLauncher` (its class path only): recognising Hydra's default launcher in
   a multirun. Fallback: none needed; the comparison fails and the ensemble hint is not given.
+- `GlobalHydra.instance().hydra` and its `config_loader` (`HydraSession`): the preflight composes every
+  job of a sweep as the launcher will (`load_sweep_config`), the master config in multirun mode, and
+  reads a group's presets unresolved. Hydra's public compose API composes one config in run mode only.
+  No fallback: without them the command line cannot check a sweep before it starts, so the test fails
+  loudly and `hydra_session` raises naming the Hydra version.
 
 What each costs is measured by benchmarks/private_api_cost.py (benchmarks/README.md). Hydra's
 sweep expansion is klperbench's own over Hydra's public override parser (`sweep_jobs`, checked
@@ -127,3 +132,60 @@ def sweep_jobs(overrides) -> list[list[str]]:
 
             raise HydraException(f"BasicSweeper does not support sweep type : {override.value_type.name}")
     return [list(job) for job in itertools.product(*final.values())]
+
+
+class HydraSession:
+    """Hydra's own instance inside `initialize_config_module` (GlobalHydra.instance().hydra), with the
+    few calls the preflight makes of it and of its config loader; `compose_config` keeps Hydra's own
+    signature, which composition_errors.py calls too."""
+
+    def __init__(self, hydra):
+        self._hydra, self._loader = hydra, hydra.config_loader
+
+    def compose_config(self, *args, **kwargs):
+        return self._hydra.compose_config(*args, **kwargs)
+
+    def load_sweep_config(self, master, job: list[str]):
+        """One job of a sweep, composed from the master config and the job's overrides, as a launcher does."""
+        return self._loader.load_sweep_config(master, list(job))
+
+    def parse_overrides(self, arguments: list[str]) -> list:
+        from hydra.core.override_parser.overrides_parser import OverridesParser
+
+        return OverridesParser.create(config_loader=self._loader).parse_overrides(arguments)
+
+    def preset(self, group: str, name: str) -> dict | None:
+        """conf/<group>/<name>.yaml as written (interpolations unresolved); None if there is none."""
+        from omegaconf import OmegaConf
+
+        found = self._loader.repository.load_config(f"{group}/{name}")
+        return None if found is None else OmegaConf.to_container(found.config, resolve=False)
+
+    def group_options(self, group: str) -> list[str]:
+        return list(self._loader.get_group_options(group))
+
+
+def clear_hydra() -> None:
+    """Forget a Hydra instance left initialised (a second compose in one process, the tests'), as
+    Hydra's compose API docs do it: GlobalHydra lives in hydra.core, not in the `hydra` package's API."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+
+
+def hydra_session() -> HydraSession:
+    """The running Hydra instance (call inside `initialize_config_module`); a RuntimeError naming the
+    Hydra release where it no longer has the attributes used here."""
+    import hydra
+    from hydra.core.global_hydra import GlobalHydra
+
+    instance = getattr(GlobalHydra.instance(), "hydra", None)
+    loader = getattr(instance, "config_loader", None)
+    needed = ("load_sweep_config", "get_group_options", "repository")
+    if instance is None or not hasattr(instance, "compose_config") or any(not hasattr(loader, n) for n in needed):
+        raise RuntimeError(
+            f"hydra-core {hydra.__version__} has no GlobalHydra.instance().hydra.config_loader with {', '.join(needed)}: "
+            "klperbench's preflight needs them (private_apis.py); install the hydra-core pyproject.toml names"
+        )
+    return HydraSession(instance)

@@ -154,7 +154,7 @@ PAIRINGS = [  # what plain_ddpg (examples/my-agent) does not offer, as the comma
 
 @pytest.mark.parametrize("args,message", PAIRINGS, ids=[" ".join(a) for a, _ in PAIRINGS])
 def test_compose_and_trainer_refuse_the_pairs_the_command_line_refuses(agent_plugin, tmp_path, args, message):
-    """capabilities.check_pairing, from both doors: the command line's preflight and Run (compose, then
+    """capabilities.check_pairing, from both doors: the command line's preflight and TrainingRun (compose, then
     Trainer), one message."""
     import subprocess
     import sys

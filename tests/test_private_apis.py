@@ -5,10 +5,14 @@ patterns over Hydra's error text still match what Hydra raises."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 
 from klperbench import private_apis
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.parametrize(
@@ -156,3 +160,36 @@ def test_the_patterns_over_hydras_error_text_match_what_hydra_raises(override, p
     regex = getattr(composition_errors, pattern)
     m = regex.search(str(e.value).splitlines()[0].strip())
     assert m is not None and m.group(1) == group, f"Hydra now says {str(e.value)!r}; {pattern} ({regex.pattern}) no longer matches"
+
+
+def test_the_hydra_session_still_composes_sweeps_and_reads_presets():
+    """private_apis.HydraSession: every call the preflight makes of Hydra's own instance, each against
+    what Hydra's public compose API or the files give, so a Hydra release that moves one fails here."""
+    from hydra import compose, initialize_config_module
+    from hydra.types import RunMode
+    from omegaconf import OmegaConf
+
+    from klperbench import registry
+
+    registry.register_configs()
+    private_apis.clear_hydra()
+    with initialize_config_module("klperbench.conf", version_base="1.3"):
+        hydra = private_apis.hydra_session()
+        master = hydra.compose_config("config", ["env=pendulum", "seed=0,1"], run_mode=RunMode.MULTIRUN, from_shell=True)
+        job = hydra.load_sweep_config(master, ["env=pendulum", "seed=1"])
+        assert job.seed == 1 and job.env.id == "Pendulum-v1" and job.hydra.job.override_dirname == ""
+        public = compose("config", ["env=pendulum", "seed=1"])
+        assert OmegaConf.to_container(job.buffer, resolve=True) == OmegaConf.to_container(public.buffer, resolve=True)
+        assert [str(o.key_or_group) for o in hydra.parse_overrides(["seed=0,1", "buffer=per"])] == ["seed", "buffer"]
+        assert "pendulum" in hydra.group_options("env") and "hopper" in hydra.group_options("env")
+        on_disk = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "env" / "pendulum.yaml"), resolve=False)
+        assert hydra.preset("env", "pendulum") == on_disk and hydra.preset("env", "no_such_task") is None
+    private_apis.clear_hydra()
+
+
+def test_a_hydra_without_its_instance_is_named():
+    from unittest import mock
+
+    with mock.patch("hydra.core.global_hydra.GlobalHydra.instance", return_value=object()):
+        with pytest.raises(RuntimeError, match=r"hydra-core \S+ has no GlobalHydra.instance\(\).hydra.config_loader"):
+            private_apis.hydra_session()

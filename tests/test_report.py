@@ -611,7 +611,7 @@ def test_corrupt_files_are_named_and_left_out_never_averaged(sweep, tmp_path):
 
 
 def test_the_report_command_exits_1_when_it_left_damaged_files_out(sweep, tmp_path, capsys):
-    from klperbench.report.cli import main
+    from klperbench.report.command import main
 
     main([str(sweep), "-o", str(tmp_path / "intact"), "--bootstrap", "50", "--no-screenshot"])  # returns: exit 0
     assert "error" not in capsys.readouterr().err
@@ -679,12 +679,12 @@ def test_an_eval_table_reads_back_what_was_written(tmp_path):
 
 
 def test_provenance_notes_say_what_the_runs_were_trained_with_and_where_they_differ():
-    from klperbench.report.collect import Run
+    from klperbench.report.collect import SavedRun
     from klperbench.report.provenance import provenance_notes
 
     def run(name, torch="2.13.0", cpu="AMD EPYC 9R14", versions=True):
         prov = {"versions": {"klperbench": "0.1.0", "torch": torch}, "machine": {"cpu": cpu, "cores": 2, "gpu": None}}
-        return Run(Path(name), {}, "finished", provenance=prov if versions else {})
+        return SavedRun(Path(name), {}, "finished", provenance=prov if versions else {})
 
     assert provenance_notes([run("a"), run("b")]) == ["Trained with klperbench 0.1.0, torch 2.13.0 on AMD EPYC 9R14, 2 cores."]
     assert provenance_notes([run("a"), run("b", torch="2.12.1"), run("c"), run("d", cpu="Intel Xeon 8488C")]) == [

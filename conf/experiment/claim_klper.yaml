@@ -1,7 +1,7 @@
 # @package _global_
 # The pre-registered test of KLPER's claim (docs/preregistration.md): TD3 on the paper's six tasks at
-# 1M steps, KLPER against PER, LAP and uniform, 10 seeds per arm (benchmarks/power_plan.py: the primary
-# endpoint needs 4 at a 10% effect; 10 keep each task's estimate readable). Evaluation every 5,000
+# 1M steps, KLPER against PER, LAP and uniform, 10 seeds per arm (the power plan, benchmarks/power_plan.py, is in
+# docs/preregistration.md: 10 are more than the primary endpoint needs and keep each task's estimate readable). Evaluation every 5,000
 # steps over 10 episodes; the final return is the mean of the last 3 evaluations (klperbench-report).
 #   klperbench -m experiment=claim_klper
 #   klperbench-report outputs/multirun/claim_klper/<date> --baseline "td3 klper"

@@ -13,7 +13,7 @@ hydra:
   sweeper:
     params:
       env: hopper,walker2d,halfcheetah,inverted_pendulum,reacher,lunarlander
-      buffer: klper,per,uniform,klper_random,klper_true_noise,klper_max  # with the controls (README, "What the KL rule prefers"): klper_max takes the highest-KL candidate
+      buffer: klper,per,uniform,klper_random,klper_true_noise,klper_max  # with the controls (docs/strategies.md, "What the KL rule prefers"): klper_max takes the highest-KL candidate
       seed: range(0,5)
   sweep:
     dir: outputs/multirun/paper_td3/${now:%Y-%m-%d_%H-%M-%S}

@@ -43,7 +43,7 @@ class Adam:
         # Stacked parameters (K, ...): step each member's slice as a tensor of its own. The fused kernel
         # computes a tensor's vector body and its last few elements (the tail past a multiple of the
         # SIMD width) with different roundings (fused multiply-adds in the body), so a member's Adam
-        # state depended on where its elements fell in the stacked tensor, i.e. on K (issue 39).
+        # state depended on where its elements fell in the stacked tensor, i.e. on K, the group's size.
         self.per_member = per_member
         if not params:
             raise ValueError("Adam got an empty parameter list")
@@ -127,8 +127,8 @@ WHOLE_CHUNKS = 64
 def member_slices(tensors: list[list[torch.Tensor]], steps: list[torch.Tensor]):
     """The fused kernel's tensor lists with each stacked (K, ...) tensor whose member slices would not
     start and end on a SIMD boundary (a bias of 3, a Q head's 1) split into its K slices (each member's
-    step tensor repeated for them); the others stay whole, which costs the kernel nothing (issue 39:
-    splitting all of them doubled the Adam step, benchmarks/group_independence_cost.py)."""
+    step tensor repeated for them); the others stay whole, which costs the kernel nothing (splitting
+    all of them made the Adam step much slower: benchmarks/group_independence_cost.py)."""
     params = tensors[0]
     split = [p.shape[0] > 1 and p[0].numel() % WHOLE_CHUNKS != 0 for p in params]
     out = [[piece for t, cut in zip(ts, split) for piece in (t.unbind(0) if cut else (t,))] for ts in tensors]

@@ -188,7 +188,7 @@ def critic_loss(preds: list[torch.Tensor], target: torch.Tensor, weights: torch.
         return own
     # Members whose strategy has no loss of its own take the plain form, as in their solo runs: the
     # per-sample form sums in another order (mean_i sum_j against sum_j mean_i), so their losses,
-    # and the runs, would depend on having a LAP or PAL member beside them (issue 39). The unselected
+    # and the runs, would depend on having a LAP or PAL member beside them. The unselected
     # form gets an exact zero gradient.
     return torch.where(torch.tensor(custom, device=own.device), own, plain)
 

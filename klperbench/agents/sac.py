@@ -54,10 +54,9 @@ from klperbench.agents.base import (
 from klperbench.replay.storage import Transitions
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # stable-baselines3's clamp of log sigma
-# Gauss-Hermite nodes of `policy_spread`. Its relative error, against adaptive quadrature over mu in
-# [-3, 3]: 5e-15 at sigma = 0.3, 3.4e-6 at sigma = 1 (a fresh policy's), 2.1e-3 at sigma = 2, 6% at
-# e^2 (log sigma's clamp, where tanh(mu + sigma eps) is nearly a step in eps); 64 nodes cost twice as
-# much and still give 2.5% there.
+# Gauss-Hermite nodes of `policy_spread`. Against adaptive quadrature its error is negligible at the
+# sigmas a policy trains at and grows only toward log sigma's clamp, where tanh(mu + sigma eps) is nearly
+# a step in eps and twice the nodes barely help (the figures: docs/hyperparameters.md).
 HERMITE_NODES = 32
 
 

@@ -73,10 +73,9 @@ def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) ->
 
     A one-output layer (a critic's Q head) is a product and a sum over `in`, for any K: the batched
     matmul with one output column took several times as long, forward and backward (benchmarks/README.md),
-    and MKL computes that column for one member (K = 1) in another
-    order than for several, so a member's Q values, and its whole run, depended on its group's size
-    (issue 39). The product and sum give member k the same bits whatever K (tests/test_stack.py); a
-    solo run pays a few hundredths of a millisecond per head. A pass under autocast (a one-action
+    and MKL computes that column for one member (K = 1) in another order than for several, so a member's
+    Q values, and its whole run, depended on its group's size. The product and sum give member k the
+    same bits whatever K (tests/test_stack.py), at a small cost per head in a solo run. A pass under autocast (a one-action
     actor's bf16 ranking pass) keeps the matmul, which accumulates in fp32 where the product would
     round every term to bf16."""
     if weight.shape[-1] == 1 and not torch.is_autocast_enabled(x.device.type):
@@ -111,8 +110,8 @@ def fused_ranking_mlp(
     pass on a CPU): per member, each Linear and its activation as one oneDNN call in bf16. A ReLU is
     applied to the float32 accumulator before its one rounding to bf16, so the values equal autocast's
     baddbmm then relu exactly; a Tanh is rounded once instead of twice (autocast rounds its input to
-    bf16 first), so actions differ from the unfused pass by at most one bf16 ulp (in 18% of them at
-    a random initialisation). What it saves is the activations' own passes over the (n, 256) hidden
+    bf16 first), so actions differ from the unfused pass by at most one bf16 ulp (in a minority of
+    them at a random initialisation). What it saves is the activations' own passes over the (n, 256) hidden
     states, which cost as much as the bf16 matmul (benchmarks/README.md). `members`: the stacked members
     x's slices belong to (default: all, in order), so a pass over some members copies no weights."""
     op, x = linear_pointwise(), x.to(torch.bfloat16)
@@ -221,8 +220,8 @@ class StackedModule:
 
     def ranking(self) -> StackedModule:
         """The same networks with the last Linear under autocast too (bf16 output under precision=bf16):
-        for KLPER's scoring pass, whose candidates' ranking under a whole-bf16 actor agrees with fp32
-        in 99.8% of updates (benchmarks/klper_bf16_agreement.py, benchmarks/README.md). No training pass uses it."""
+        for KLPER's scoring pass, whose candidates' ranking under a whole-bf16 actor almost always agrees
+        with fp32 (benchmarks/klper_bf16_agreement.py measures how often, benchmarks/README.md). No training pass uses it."""
         view = copy.copy(self)
         view.fp32_head = False
         return view

@@ -12,10 +12,9 @@ from __future__ import annotations
 
 from hydra import compose as hydra_compose
 from hydra import initialize_config_module
-from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig
 
-from klperbench import registry
+from klperbench import private_apis, registry
 from klperbench.cli import help_text
 from klperbench.cli.overrides import rewrite_exact_integers, rewrite_seed_ranges
 
@@ -23,8 +22,7 @@ from klperbench.cli.overrides import rewrite_exact_integers, rewrite_seed_ranges
 def compose(overrides: list[str] | None = None, return_hydra_config: bool = False) -> DictConfig:
     help_text.register_resolver()
     registry.register_configs()
-    if GlobalHydra.instance().is_initialized():
-        GlobalHydra.instance().clear()
+    private_apis.clear_hydra()
     with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
         overrides = rewrite_exact_integers(rewrite_seed_ranges(list(overrides or [])))
         return hydra_compose(config_name="config", overrides=overrides, return_hydra_config=return_hydra_config)

@@ -6,7 +6,7 @@ valid choices, and a near match (`checks.near_key`) where there is one.
     unknown key buffer.alpha: did you mean buffer=per (it has alpha)? buffer has name, capacity, ...
     unknown key hydra.launcher.max_members: did you mean hydra/launcher=ensemble (it has max_members)? ...
 
-`hydra` below is Hydra's own instance (GlobalHydra.instance().hydra) inside preflight's
+`hydra` below is Hydra's own instance (private_apis.HydraSession) inside preflight's
 initialize_config_module, used to compose the command without the offending override.
 """
 
@@ -25,8 +25,8 @@ from klperbench.checks import declared_elsewhere, near_key
 
 # Options that were built, measured and left out: a user who tries one is told why, not only that it is unknown.
 NOT_OPTIONS = {
-    "compile": "there is no compile option: torch.compile made every update 1.12-1.46x slower on the CPUs measured, "
-    "before its compile time (benchmarks/compile_update.py, benchmarks/README.md); ",
+    "compile": "there is no compile option: torch.compile made every update slower on the CPUs measured, "
+    "before its compile time (benchmarks/compile_update.py; the figures: benchmarks/README.md); ",
 }
 _CANNOT_OVERRIDE = re.compile(r"Could not override '([^']+)'")  # Hydra 1.3's words (tests/test_private_apis.py)
 _MERGING = re.compile(r"^Error merging override (\S+)$")

@@ -21,8 +21,6 @@ import tempfile
 from pathlib import Path
 
 from hydra import initialize_config_module
-from hydra.core.global_hydra import GlobalHydra
-from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
@@ -74,10 +72,9 @@ def check_command(argv: list[str]) -> int:
         return 0
     overrides, multirun = parsed
     registry.register_configs()
-    if GlobalHydra.instance().is_initialized():
-        GlobalHydra.instance().clear()
+    private_apis.clear_hydra()
     with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
-        hydra = GlobalHydra.instance().hydra
+        hydra = private_apis.hydra_session()
         master, multirun = _master(hydra, overrides, multirun)
         trains = not any(a in ("--cfg", "-c") for a in argv)  # --cfg job prints a config: nothing trains
         if not multirun:
@@ -269,7 +266,7 @@ def _without_hydra(cfg: DictConfig) -> DictConfig:
     return OmegaConf.create(plain)
 
 
-PROCESS_BYTES = 500 * 2**20  # a group's process: torch, the simulator, networks and Adam state (measured about 0.4 GB)
+PROCESS_BYTES = 500 * 2**20  # a group's process: torch, the simulator, networks and Adam state, rounded up
 
 
 def _env_dims(env_cfg: DictConfig) -> tuple[int, int, int] | None:
@@ -301,7 +298,7 @@ def _check_sweep_job(hydra, master: DictConfig, job: list[str], checked: dict) -
     if key in checked:
         return checked[key]
     try:
-        cfg = hydra.config_loader.load_sweep_config(master, list(job))
+        cfg = hydra.load_sweep_config(master, job)
     except Exception as e:
         raise ConfigError(hydra_message(e, hydra, job)) from None
     check_job(cfg)
@@ -356,7 +353,7 @@ def _compose(hydra, overrides: list[str], mode, validate_sweeps: bool = True) ->
 def _sweep_arguments(hydra, master: DictConfig) -> list:
     params = master.hydra.sweeper.get("params") or {}
     arguments = [f"{k}={v}" for k, v in params.items()] + [str(o) for o in master.hydra.overrides.task]
-    return OverridesParser.create(config_loader=hydra.config_loader).parse_overrides(arguments)
+    return hydra.parse_overrides(arguments)
 
 
 def sweep_jobs(hydra, master: DictConfig) -> list[list[str]]:
@@ -451,18 +448,14 @@ def check_task_name(hydra, cfg: DictConfig) -> None:
     """A named env preset made to train another task keeps its name, so its runs would be filed and
     reported as the preset's task (`env=hopper env.id=Walker2d-v5`): refused (envs/naming.py)."""
 
-    def preset(name: str) -> dict | None:  # as written in conf/env, interpolations unresolved
-        found = hydra.config_loader.repository.load_config(f"env/{name}")
-        return None if found is None else OmegaConf.to_container(found.config, resolve=False)
-
     choice = str(cfg.hydra.runtime.choices.get("env"))
-    chosen = preset(choice)
+    chosen = hydra.preset("env", choice)
     if chosen is None or naming.names_itself(chosen):
         return
     env = OmegaConf.to_container(cfg.env, resolve=True)
     if not naming.changed_task(env, chosen) or not envs.task_exists(env):
         return  # the same task; or none at all, which making it names with near matches (env.id=Hoper-v5)
-    presets = {name: preset(name) for name in hydra.config_loader.get_group_options("env")}
+    presets = {name: hydra.preset("env", name) for name in hydra.group_options("env")}
     error = naming.renamed_task(env, choice, presets)
     if error:
         raise ConfigError(error)
@@ -539,7 +532,7 @@ def check_relabelling(cfg: DictConfig, agent_cls: type | None, relabeller: regis
 
 def check_agent_supports(entry: registry.Entry, cfg: DictConfig) -> None:
     """ConfigError where the run asks the agent for what it does not offer (capabilities.check_pairing,
-    which `Run` calls too), naming the agent with its distribution."""
+    which `TrainingRun` calls too), naming the agent with its distribution."""
     strategy = registry.discover()["strategies"].get(str(cfg.buffer.name))
     if strategy is None or strategy.error is not None or strategy.cls is None:
         return  # refused as a broken plugin (check_plugins), or unknown (Hydra)
@@ -553,7 +546,7 @@ def klper_default_keys(cfg: DictConfig) -> list[str]:
         for key in ("n_candidates", "sigma")
         if key in cfg.buffer
         and OmegaConf.is_interpolation(cfg.buffer, key)
-        and "kb_klper_default" in str(cfg.buffer._get_node(key)._value())
+        and "kb_klper_default" in str(OmegaConf.to_container(cfg.buffer, resolve=False)[key])
     ]
 
 

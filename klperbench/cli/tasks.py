@@ -2,7 +2,7 @@
 length and observation layout, measured by making each one.
 
     klperbench-tasks              a plain table
-    klperbench-tasks --markdown   the README's table
+    klperbench-tasks --markdown   README.md's table
     klperbench-tasks --goals      the goal tasks only (those relabel=her can relabel)
 """
 

@@ -2,7 +2,7 @@
 trained over all its runs (their status.json, which each run updates as often), the sweep's env
 steps/s since it began, and the time left at that rate.
 
-    klperbench: sweep: 1,200,000 of 15,000,000 env steps (8%), 410 env steps/s, about 9 h 20 min left
+    klperbench: sweep: 1,500,000 of 15,000,000 env steps (10%), 410 env steps/s, about 9 h 20 min left
     (estimated before it began: 9 h 50 min)
 
 The plan (env steps to train, the estimate, when it began) comes from the command line's preflight

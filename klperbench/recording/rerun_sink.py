@@ -1,8 +1,8 @@
 """One Rerun recording (.rrd) per run: application id `klperbench`, timeline `env_step`.
 
 Scalars are buffered by MetricBuffer and written as one `send_columns` call per series per flush, so
-logging stays a small fraction of a step (a `log` call costs tens of microseconds, benchmarks/README.md; a per-step log of ten series
-would cost seconds per 10,000 steps). Entity paths:
+logging stays a small fraction of a step (one `log` call per series per step would cost more than the
+step: benchmarks/README.md, "Logging"). Entity paths:
 
     eval/return, eval/return_std, eval/return_min, eval/return_max   every train.eval_every steps
     train/episode_return, train/episode_length                        at each episode end
@@ -30,8 +30,8 @@ if TYPE_CHECKING:
     import rerun.blueprint as rrb
 
 # rerun-sdk (with pyarrow) is imported where a recording is written, not with this module: a command
-# that records nothing (a refused one, a sweep's driver, klperbench-tasks) starts sooner (a refused command
-# 3.61 s against 4.53 s on a busy 2-core Zen 3, benchmarks/README.md).
+# that records nothing (a refused one, a sweep's driver, klperbench-tasks) starts sooner (benchmarks/README.md,
+# "Start-up imports").
 
 TIMELINE = "env_step"
 APPLICATION_ID = "klperbench"

@@ -37,7 +37,7 @@ from klperbench.errors import RecordingError
 from klperbench.recording import table as eval_table
 from klperbench.recording.read import read_recording
 from klperbench.report import compare, normalise, plots, stats, success, viewer
-from klperbench.report.collect import DAMAGED, Line, Run, find_runs, group, label_of
+from klperbench.report.collect import DAMAGED, Line, SavedRun, find_runs, group, label_of
 from klperbench.report.folder import check_out, mark
 from klperbench.report.provenance import line_provenance, provenance_notes
 
@@ -66,7 +66,7 @@ class Report:
     unreadable_configs: list[str] = field(default_factory=list)  # runs in no line, each said with its file
     damaged_runs: list[Path] = field(default_factory=list)  # an unreadable eval.csv or status.json: INCOMPLETE
 
-    def viewable(self, run: Run) -> bool:
+    def viewable(self, run: SavedRun) -> bool:
         """Whether `run` has a recording that the report could read (or has not tried to yet)."""
         return run.recording.exists() and run.recording not in self.unreadable_recordings
 
@@ -104,13 +104,13 @@ class ReportArgumentError(ValueError):
     """A report option that does not fit the runs (an unknown --baseline): exit 2, nothing written."""
 
 
-def final_return(run: Run, last: int) -> float:
+def final_return(run: SavedRun, last: int) -> float:
     """The run's final return: the mean of its last `last` evaluation returns (fewer if it has fewer;
     table.final_return, the definition the sweep's table and status.json use too)."""
     return eval_table.final_return(run.returns, last)
 
 
-def untrained_window_note(runs: list[Run], last: int) -> str | None:
+def untrained_window_note(runs: list[SavedRun], last: int) -> str | None:
     """CAUTION where a finished run's final-return window holds an evaluation made before its first
     update (at or before train.start_steps): the mean then includes the untrained policy."""
     hit = [r for r in runs if r.finished and eval_table.untrained_in_window(r.steps, int(r.config.get("train.start_steps", 0) or 0), last)]
@@ -124,7 +124,7 @@ def untrained_window_note(runs: list[Run], last: int) -> str | None:
     )
 
 
-def auc_after_warmup(run: Run) -> float:
+def auc_after_warmup(run: SavedRun) -> float:
     """The area under the evaluation curve from the end of the random warm-up (train.start_steps) on, as
     a mean return: the warm-up's evaluations measure a policy that has not trained."""
     start = int(run.config.get("train.start_steps", 0) or 0)
@@ -295,7 +295,7 @@ def build(
     labels = sorted({l.label for l in lines})
     if baseline is not None and baseline not in labels:
         raise ReportArgumentError(f"--baseline {baseline!r} is not a line of these runs; the lines are: {', '.join(labels)}")
-    out.parent.mkdir(parents=True, exist_ok=True)  # -o docs/new/report: made, so the rename below stays on one filesystem
+    out.parent.mkdir(parents=True, exist_ok=True)  # -o <new folder>/report: made, so the rename below stays on one filesystem
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a report is for colleagues to read
     report = Report(out, lines, reps, unreadable_configs=unreadable, last=last, baseline=baseline, normalise=normalisation)
@@ -421,7 +421,7 @@ def _task_figures(report: Report, task: str, task_lines: list[Line], tmp: Path) 
         )
         report.figures += plots.save(fig, tmp, f"offpolicy_{_slug(task)}")
     # KLPER-family lines: was the trained candidate more or less off-policy than a typical one, and what
-    # else the choice reflects (issue 38's confound): its rows' age and warm-up share
+    # else the choice reflects (the confounds docs/strategies.md names): its rows' age and warm-up share
     for key, stem, combine, ylabel, title, level in CHOICE_FIGURES:
         curves = {label: combine(d[f"{key}/selected"], d[f"{key}/median"]) for label, d in diagnostics.items()}
         if any(curves.values()):
@@ -513,7 +513,7 @@ def _ablation(report: Report, task_lines: list[Line], task: str, param: str, out
     report.figures += plots.save(fig, out, f"ablation_{param.split('.')[-1]}_{_slug(task)}")
 
 
-def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
+def _notes_on_completeness(runs: list[SavedRun], lines: list[Line], notes: list[str]) -> None:
     bad = [r for r in runs if not r.finished]
     tasks = len({l.task for l in lines})
     notes.append(
@@ -558,7 +558,7 @@ def _notes_on_completeness(runs: list[Run], lines: list[Line], notes: list[str])
 FEW_SEEDS, FEW_EPISODES, FEW_EVALUATIONS, SHORT_BUDGET = 5, 5, 5, 100_000
 
 
-def _cautions(runs: list[Run], lines: list[Line], notes: list[str]) -> None:
+def _cautions(runs: list[SavedRun], lines: list[Line], notes: list[str]) -> None:
     """Say where budgets, evaluation episodes or seeds are too few for the statistics to mean much."""
     if not runs:
         return

@@ -35,7 +35,9 @@ IGNORED_PREFIXES = ("seed", "device", "threads", "deterministic", "log.", "hydra
 
 
 @dataclass
-class Run:
+class SavedRun:
+    """A run as the report reads it back from its directory: config.yaml, status.json and eval.csv."""
+
     path: Path
     config: dict[str, Any]  # flattened, resolved: {"buffer.n_candidates": 8, ...}
     status: str  # finished, failed, running, or "no status" (the job never started training)
@@ -81,7 +83,7 @@ def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def load_run(path: Path) -> Run:
+def load_run(path: Path) -> SavedRun:
     register_resolvers()  # the saved config's interpolations use them
     cfg = OmegaConf.load(path / ".hydra" / "config.yaml")
     if not isinstance(cfg, DictConfig):
@@ -108,10 +110,10 @@ def load_run(path: Path) -> Run:
             evaluations = read_eval_table(path / "eval.csv")
         except (ValueError, UnicodeDecodeError) as e:  # truncated, corrupt or foreign: not a result
             status, error = UNREADABLE_EVAL, str(e)
-    return Run(path, config, status, error, evaluations, provenance)
+    return SavedRun(path, config, status, error, evaluations, provenance)
 
 
-def find_runs(paths: list[Path], unreadable: list[str] | None = None) -> list[Run]:
+def find_runs(paths: list[Path], unreadable: list[str] | None = None) -> list[SavedRun]:
     """Every run directory at or below `paths` (sweep directories or run directories). A run whose saved
     config cannot be read is left out, said in `unreadable` (and logged)."""
     seen, runs = set(), []
@@ -139,7 +141,7 @@ def find_runs(paths: list[Path], unreadable: list[str] | None = None) -> list[Ru
     return runs
 
 
-def varying_keys(runs: list[Run]) -> list[str]:
+def varying_keys(runs: list[SavedRun]) -> list[str]:
     """Config keys whose values differ between the runs, the ignored ones left out."""
     keys = sorted(set().union(*(r.config for r in runs))) if runs else []
     out = []
@@ -160,15 +162,15 @@ class Line:
     task: str
     label: str
     settings: dict[str, Any]  # the varying keys' values; env keys only where they vary within the task
-    runs: list[Run]  # one per seed
-    repeats: list[Run] = field(default_factory=list)  # runs of a seed the line has already: in no number
+    runs: list[SavedRun]  # one per seed
+    repeats: list[SavedRun] = field(default_factory=list)  # runs of a seed the line has already: in no number
 
     @property
-    def finished(self) -> list[Run]:
+    def finished(self) -> list[SavedRun]:
         return [r for r in self.runs if r.finished]
 
     @property
-    def incomplete(self) -> list[Run]:
+    def incomplete(self) -> list[SavedRun]:
         return [r for r in self.runs if not r.finished]
 
 
@@ -190,14 +192,14 @@ def label_of(settings: dict[str, Any]) -> str:
 NAMED = ("agent.name", "buffer.name", "relabel.name")  # every label says these (relabel only where not none)
 
 
-def family(r: Run) -> tuple:
+def family(r: SavedRun) -> tuple:
     """The agent, strategy and relabeller a run trains with: a label names them, and names a setting only
     where two lines of one family differ in it, so a line is called the same in every report that
     holds it (adding LAP's line to a report renames no other)."""
     return tuple(str(r.config.get(k, "none")) for k in NAMED)
 
 
-def group(runs: list[Run]) -> list[Line]:
+def group(runs: list[SavedRun]) -> list[Line]:
     """Lines: a task's runs that differ only in their seed. The env keys that differ between tasks
     (env.id, env.family, ...) say which task, not which line; those that differ within one task
     (env.action_repeat=1,2,4 on walker-walk) separate its lines as any other setting does. A line's
@@ -212,7 +214,7 @@ def group(runs: list[Run]) -> list[Line]:
     always = [k for k in NAMED if k not in varying]
     tasks = {r.task for r in runs}
     env_varying = {t: [k for k in varying_keys([r for r in runs if r.task == t]) if k.startswith("env.")] for t in tasks}
-    families: dict[tuple, list[Run]] = {}
+    families: dict[tuple, list[SavedRun]] = {}
     for r in runs:
         families.setdefault(family(r), []).append(r)
     telling = {f: [k for k in varying_keys(rs) if not k.startswith("env.") and k not in NAMED] for f, rs in families.items()}

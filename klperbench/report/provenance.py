@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from klperbench.report.collect import Run
+from klperbench.report.collect import SavedRun
 
 
 def _counted(values: Counter) -> str:
@@ -22,7 +22,7 @@ def _machine(m: dict) -> str:
     return f"{m.get('cpu', 'unknown CPU')}{cores}{gpu}"
 
 
-def provenance_notes(runs: list[Run]) -> list[str]:
+def provenance_notes(runs: list[SavedRun]) -> list[str]:
     """Notes on the versions and machines of `runs` (the finished ones: those the numbers rest on)."""
     if not runs:
         return []

@@ -39,7 +39,7 @@ def _bootstrap(samples: tuple[np.ndarray, ...], statistic, reps: int, seed: int,
     """scipy.stats.bootstrap over independent samples: each is resampled on its own (with several
     samples, one per task, that is the stratified bootstrap), percentile interval at 95%. A `vectorized`
     statistic takes every resample at once along the last axis (`axis=-1`); SciPy draws the same
-    resamples either way, so the interval is the same, 150-1100x faster (benchmarks/bootstrap_speed.py)."""
+    resamples either way, so the interval is the same, and much faster (benchmarks/bootstrap_speed.py)."""
     return scipy_stats.bootstrap(
         samples,
         statistic,

@@ -1,6 +1,6 @@
 """A run directory's lifecycle: the lock, status.json, the finished-run check, failures and the last
-line a run prints. Nothing here trains; the training loop (train.py) and the command line (cli.py,
-job.py, sweep.py) share it.
+line a run prints. Nothing here trains; the training loop (train.py) and the command line (cli/main.py,
+launch/job.py, launch/sweep.py) share it.
 
     <run dir>/  recording.rrd  eval.csv  status.json  config.yaml  checkpoints/  klperbench.log  .hydra/
                 .hydra-accepted/  (.hydra/ as it was for the command that trained here)

@@ -45,7 +45,6 @@ from klperbench.rl import diagnostics_of, rl_step
 from klperbench.run import checkpoint, rates
 from klperbench.run.evaluation import evaluate
 from klperbench.run.preemption import Preempted, StopRequest
-from klperbench.run.run_state import Outputs, Run
 from klperbench.run.rundir import (
     CONFIG,
     CONFIG_HEADER,
@@ -63,6 +62,7 @@ from klperbench.run.rundir import (
     resume_point,
     write_status,
 )
+from klperbench.run.training_run import Outputs, TrainingRun
 
 log = logging.getLogger("klperbench")
 
@@ -88,7 +88,7 @@ class Trainer:
     def __init__(self, cfg: DictConfig, run_dir: str | Path):
         self.grouped = False
         try:
-            self.jobs = [Run(cfg, run_dir)]
+            self.jobs = [TrainingRun(cfg, run_dir)]
             self._build()
         except KlperbenchError:
             raise
@@ -106,7 +106,7 @@ class Trainer:
         trainer.grouped, trainer.jobs = len(jobs) > 1, []
         for cfg, run_dir in jobs:
             try:
-                run = Run(cfg, run_dir)
+                run = TrainingRun(cfg, run_dir)
             except Exception as e:
                 if not trainer.grouped:
                     raise
@@ -116,13 +116,13 @@ class Trainer:
         return trainer
 
     def _build(self) -> None:
-        self.runs = [j for j in self.jobs if isinstance(j, Run)]  # the others: RunResults of runs refused alone
+        self.runs = [j for j in self.jobs if isinstance(j, TrainingRun)]  # the others: RunResults of runs refused alone
         if not self.runs:
             self.device, self.precision, self.step, self.members_now = None, None, 0, 0
             return
         runs, first = self.runs, self.runs[0].run_cfg
         # Subnormal floats (below 1.2e-38: Adam's second moments of tiny gradients, small activations)
-        # take a slow microcode path on x86 CPUs, which slowed a solo TD3 update on Hopper-v5 by a third
+        # take a slow microcode path on x86 CPUs, which slowed a solo TD3 update on Hopper-v5
         # (benchmarks/README.md, "Subnormals"). Flushing them to zero, as TensorFlow and XLA do on CPUs
         # by default, changes no value that matters; set before the thread pool starts, which inherits it.
         torch.set_flush_denormal(True)
@@ -136,7 +136,7 @@ class Trainer:
         # per update (its measured share: benchmarks/README.md, "The NaN fill").
         torch.utils.deterministic.fill_uninitialized_memory = False
         for k, r in enumerate(self.jobs):
-            if not isinstance(r, Run):
+            if not isinstance(r, TrainingRun):
                 continue
             try:
                 r.build()
@@ -144,7 +144,7 @@ class Trainer:
                 if not self.grouped:
                     raise
                 self.jobs[k] = refused(r.run_dir, e, "could not be built")
-        self.runs = runs = [j for j in self.jobs if isinstance(j, Run)]
+        self.runs = runs = [j for j in self.jobs if isinstance(j, TrainingRun)]
         if not runs:
             self.device, self.precision, self.step, self.members_now = None, None, 0, 0
             return
@@ -152,12 +152,12 @@ class Trainer:
         if self.precision == "bf16":
             log.info(
                 "precision=bf16: learning parity with fp32 is shown for TD3 + uniform replay on HalfCheetah-v5 and Hopper-v5 "
-                "(100k steps, 3 seeds; README, Ensembles); other agents, strategies and budgets are not compared yet"
+                'at 100k steps (docs/ensembles.md, "Learning parity"); other agents, strategies and budgets are not compared yet'
             )
         elif first.scoring_precision == "bf16":
             log.info(
-                "scoring_precision=bf16: candidates are ranked by a bf16 actor (KLPER picks the fp32 choice in 99.8%% "
-                "of updates, README Ensembles); every pass that trains stays %s",
+                "scoring_precision=bf16: candidates are ranked by a bf16 actor (KLPER almost always picks the fp32 choice: "
+                "docs/ensembles.md); every pass that trains stays %s",
                 self.precision,
             )
         slow = hardware.bf16_speed_warning(self.precision, first.scoring_precision, self.device)
@@ -209,11 +209,11 @@ class Trainer:
                     faults.configure(todo[0].run_dir, todo[0].member.seed)
                 for first_step in sorted({r.out.first_step for r in todo}):  # runs at the same step train together
                     self._train_together([r for r in todo if r.out.first_step == first_step])
-                return [j.result if isinstance(j, Run) else j for j in self.jobs]
+                return [j.result if isinstance(j, TrainingRun) else j for j in self.jobs]
             finally:
                 self.close_envs()
 
-    def _alone(self, r: Run, why: str, work):
+    def _alone(self, r: TrainingRun, why: str, work):
         """work()'s value; in a group, a run whose work raises fails alone (`refused`) and None is
         returned; a solo run's error is raised."""
         try:
@@ -226,7 +226,7 @@ class Trainer:
             r.result = refused(r.run_dir, e, why)
             return None
 
-    def _found_finished(self, r: Run) -> bool:
+    def _found_finished(self, r: TrainingRun) -> bool:
         status = finished_status(r.run_dir, r.config_yaml)
         if status is None:
             return False
@@ -241,7 +241,7 @@ class Trainer:
         )
         return True
 
-    def _train_together(self, runs: list[Run]) -> None:
+    def _train_together(self, runs: list[TrainingRun]) -> None:
         group = Group([r.member for r in runs], self.precision)
         if len(runs) > 1:
             how = (
@@ -256,14 +256,14 @@ class Trainer:
             if r.result is None:
                 r.result = self._finish(r)
 
-    def _step0(self, r: Run, group: Group) -> bool:
+    def _step0(self, r: TrainingRun, group: Group) -> bool:
         """The evaluation of the untrained policy, as the TD3 reference code does (curves start at 0);
         True if it failed the run (which then leaves the group)."""
         if r.out.first_step == 0:
             return not self._guard(r, group, lambda: self._evaluate(r, 0))
         return False
 
-    def _open(self, r: Run) -> None:
+    def _open(self, r: TrainingRun) -> None:
         """A fresh start, or the state of the newest checkpoint; the recording opened to match."""
         run_dir, m = r.run_dir, r.member
         record = capabilities.of_strategy(type(m.strategy))
@@ -313,7 +313,7 @@ class Trainer:
         keep_hydra_files(run_dir)  # accepted: this command's .hydra/ is the run's, to restore if a later one is refused
         write_status(run_dir, status="running", env_step=first_step, total_steps=run.train.total_steps, resumed_from=result.resumed_from)
 
-    def _train_guarded(self, live: list[Run], group: Group) -> None:
+    def _train_guarded(self, live: list[TrainingRun], group: Group) -> None:
         """The loop, with every run's status.json and recording left consistent whatever stops it."""
         if not live:
             return
@@ -332,7 +332,7 @@ class Trainer:
                 self._fail(r, e, flush=True)
             raise
 
-    def _disk_full(self, r: Run, e: OSError) -> DiskFullError:
+    def _disk_full(self, r: TrainingRun, e: OSError) -> DiskFullError:
         """The one line of a full disk: what could not be written, where each run can resume from."""
         where = r.run_dir if not self.grouped else r.run_dir.parent
         return DiskFullError(
@@ -342,10 +342,10 @@ class Trainer:
         )
 
     @staticmethod
-    def _open_runs(runs: list[Run]) -> list[Run]:
+    def _open_runs(runs: list[TrainingRun]) -> list[TrainingRun]:
         return [r for r in runs if r.result is None]
 
-    def _fail(self, r: Run, e: BaseException, flush: bool = False) -> None:
+    def _fail(self, r: TrainingRun, e: BaseException, flush: bool = False) -> None:
         """A run stops: what it logged so far is written, status.json says why (where the disk has room
         for it: after a full disk, the newest checkpoint and the files written before it stand)."""
         if flush and not isinstance(e, DiskFullError):
@@ -367,7 +367,7 @@ class Trainer:
         if self.grouped:
             log.error("%s failed at env step %d and leaves the group: %s", r.label, self.step, e)
 
-    def _guard(self, r: Run, group: Group | None, work) -> bool:
+    def _guard(self, r: TrainingRun, group: Group | None, work) -> bool:
         """Run one run's bookkeeping; an ordinary exception fails that run alone (it leaves the group)."""
         try:
             work()
@@ -380,7 +380,7 @@ class Trainer:
                 group.remove(r.member)
             return False
 
-    def _train(self, live: list[Run], group: Group, stop: StopRequest) -> None:
+    def _train(self, live: list[TrainingRun], group: Group, stop: StopRequest) -> None:
         train, every_s = live[0].run_cfg.train, live[0].run_cfg.log.progress_every_s
         start = time.perf_counter()
         for r in live:
@@ -426,7 +426,7 @@ class Trainer:
                     )
 
     @staticmethod
-    def _divergence(r: Run, message: str) -> DivergenceError:
+    def _divergence(r: TrainingRun, message: str) -> DivergenceError:
         """The error of a NaN action: the first bad loss, if one came before it, else the action."""
         try:
             r.out.metrics.flush()
@@ -434,7 +434,7 @@ class Trainer:
             return e
         return DivergenceError(message)
 
-    def _after_step(self, r: Run, done: int, res) -> None:
+    def _after_step(self, r: TrainingRun, done: int, res) -> None:
         """A run's bookkeeping after env step `done`: metrics, evaluation and flush when due."""
         self._record(r.out, done, res)
         train = r.run_cfg.train
@@ -459,7 +459,7 @@ class Trainer:
                 if key in res.batch.info:
                     out.metrics.record_histogram(key, step, res.batch.info[key])
 
-    def _evaluate(self, r: Run, done: int) -> None:
+    def _evaluate(self, r: TrainingRun, done: int) -> None:
         m, train, out = r.member, r.run_cfg.train, r.out
         row = {"env_step": done, **evaluate(m.agent, m.eval_env, train.eval_episodes, m.eval_seed, r.device)}
         out.metrics.flush()
@@ -471,7 +471,7 @@ class Trainer:
                 out.sink.scalars(name, np.array([done]), np.array([row[key]]))
         out.progress.last_return = row["return_mean"]
 
-    def _flush(self, r: Run, done: int) -> None:
+    def _flush(self, r: TrainingRun, done: int) -> None:
         """Recording, progress and status.json brought up to date; the time checkpoint clock read."""
         out, now = r.out, time.perf_counter()
         sps = (done - out.steps_at_flush) / max(now - out.t_flush, 1e-9)
@@ -486,7 +486,7 @@ class Trainer:
         every_s = r.run_cfg.train.checkpoint_every_minutes * 60.0
         out.checkpoint_time_due = every_s > 0 and now - out.t_checkpoint >= every_s  # read per flush, not per step
 
-    def _running_status(self, r: Run, done: int, sps: float) -> None:
+    def _running_status(self, r: TrainingRun, done: int, sps: float) -> None:
         k = self.members_now
         write_status(
             r.run_dir,
@@ -500,7 +500,7 @@ class Trainer:
             resumed_from=r.out.result.resumed_from,
         )
 
-    def _tick(self, r: Run, done: int, now: float) -> None:
+    def _tick(self, r: TrainingRun, done: int, now: float) -> None:
         """Every log.progress_every_s seconds of the loop, whatever the flush cadence: the progress line
         (steps/s and time left), status.json (what a sweep's progress line adds up), this machine's rate."""
         out = r.out
@@ -512,11 +512,11 @@ class Trainer:
         out.t_tick, out.steps_at_tick = now, done
 
     @staticmethod
-    def _checkpoint_due(r: Run, done: int) -> bool:
+    def _checkpoint_due(r: TrainingRun, done: int) -> bool:
         every = r.run_cfg.train.checkpoint_every
         return (every > 0 and done % every == 0) or r.out.checkpoint_time_due
 
-    def _checkpoint(self, r: Run, done: int) -> None:
+    def _checkpoint(self, r: TrainingRun, done: int) -> None:
         out = r.out
         out.checkpoint_time_due = False
         out.metrics.flush()
@@ -526,7 +526,7 @@ class Trainer:
         out.t_checkpoint = time.perf_counter()
         log.info("%s: checkpoint at env step %d (%.1f MB, %.2f s)", r.label, done, written["bytes"] / 1e6, written["seconds_to_write"])
 
-    def _finish(self, r: Run) -> RunResult:
+    def _finish(self, r: TrainingRun) -> RunResult:
         out = r.out
         out.close()
         result, total = out.result, r.run_cfg.train.total_steps
@@ -565,7 +565,7 @@ class TrainingFailure(KlperbenchError):
         super().__init__(f"{what}: {type(e).__name__}: {e}{raised}{plugins}; the traceback is in {Path(run_dir) / LOG}")
 
     @classmethod
-    def of(cls, run: Run, e: BaseException) -> TrainingFailure:
+    def of(cls, run: TrainingRun, e: BaseException) -> TrainingFailure:
         step = (read_status(run.run_dir) or {}).get("env_step", "?")
         versions = run.code_versions
         return cls(run.run_dir, f"{run.label} stopped at env step {step}", e, f"; buffer {versions['strategy']}, agent {versions['agent']}")

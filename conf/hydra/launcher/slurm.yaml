@@ -1,7 +1,7 @@
 # klperbench's SLURM preset: hydra-submitit-launcher's submitit_slurm with requeue on preemption and
 # on time limits (pip install 'klperbench[slurm]'). Each job is one run; a job that reaches its time
 # limit or is preempted gets submitit's signal (USR2, signal_delay_s before the end), writes a
-# checkpoint, and is requeued; the requeued job resumes from that checkpoint. See README, "Clusters".
+# checkpoint, and is requeued; the requeued job resumes from that checkpoint. See docs/clusters.md.
 defaults:
   - submitit_slurm
   - _self_

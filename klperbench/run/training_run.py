@@ -52,7 +52,7 @@ class Outputs:
         self.sink.close()
 
 
-class Run:
+class TrainingRun:
     """One run of a group: its config, directory and member, and what it writes (`out`, once open)."""
 
     def __init__(self, cfg: DictConfig, run_dir: str | Path):
@@ -67,14 +67,14 @@ class Run:
         relabeller_cls = registry.get("relabellers", cfg.relabel.name if "relabel" in cfg else "none")
         self.run_cfg = run = typed_run(cfg, agent_cls.Config, strategy_cls.Config, relabeller_cls.Config)  # RunConfig, TD3Config, ...Config
         agent_cls.check_config(run.agent)
-        strategy_cls.check_config(run.buffer)
+        strategy_cls.check_config(run.strategy)
         relabeller_cls.check_config(run.relabel)
         entries = registry.discover()
         agent_words = f"agent {run.agent.name!r} ({entries['agents'][run.agent.name].distribution})"
         capabilities.check_pairing(agent_cls, strategy_cls, run, agent=agent_words)  # what the preflight checks, here too
         self.code_versions = {
             "agent": f"{run.agent.name} from {entries['agents'][run.agent.name].distribution}",
-            "strategy": f"{run.buffer.name} from {entries['strategies'][run.buffer.name].distribution}",
+            "strategy": f"{run.strategy.name} from {entries['strategies'][run.strategy.name].distribution}",
         }
         self.config_yaml = OmegaConf.to_yaml(cfg, resolve=True)
         self.agent_cls, self.strategy_cls, self.relabeller_cls = agent_cls, strategy_cls, relabeller_cls
