@@ -24,7 +24,7 @@ from typing import Any
 from klperbench.agents.base import Agent
 from klperbench.agents.stack import PRECISIONS
 from klperbench.errors import ConfigError
-from klperbench.replay.base import Strategy
+from klperbench.replay.base import Histogram, Series, Strategy
 
 STACK_METHODS = ("stack_members", "update_stack", "explore_stack", "act_stack", "td_errors_stack")
 AGENT_CAPABILITIES = ("stacked", "custom_losses", "td_errors", "exploration_std", "n_step_returns")
@@ -92,12 +92,28 @@ def of_agent(cls: type) -> AgentRecord:
 def of_strategy(cls: type) -> StrategyRecord:
     """The record of a strategy class (a Strategy subclass or a class with its interface)."""
     own_loss = getattr(cls, "critic_loss", None) not in (None, Strategy.critic_loss)
-    needs = {"custom_losses": own_loss, "td_errors": bool(getattr(cls, "needs_td_errors", False))}
-    diagnostics = tuple(getattr(cls, "diagnostics", lambda: [])())
-    views = tuple(getattr(cls, "views", lambda: [])())
+    if not isinstance(getattr(cls, "needs_td_errors", False), bool):
+        raise DeclarationError(f"{cls.__qualname__}.needs_td_errors must be True or False, got {cls.needs_td_errors!r}")
+    needs = {"custom_losses": own_loss, "td_errors": cls.needs_td_errors if hasattr(cls, "needs_td_errors") else False}
+    diagnostics = _declared(cls, "diagnostics")
+    kinds = (Series, Histogram)
+    odd = [d for d in diagnostics if not isinstance(d, kinds)]
+    if odd:
+        raise DeclarationError(
+            f"{cls.__qualname__}.diagnostics() declares {odd[0]!r}, which is neither of klperbench.replay.base's Series and Histogram"
+        )
+    views = _declared(cls, "views")
     return StrategyRecord(
         cls.__qualname__, frozenset(k for k, v in needs.items() if v), callable(getattr(cls, "propose", None)), diagnostics, views
     )
+
+
+def _declared(cls: type, method: str) -> tuple:
+    """What the classmethod `method` returns, as a tuple; DeclarationError naming it where it raises."""
+    try:
+        return tuple(getattr(cls, method, lambda: [])())
+    except Exception as e:
+        raise DeclarationError(f"{cls.__qualname__}.{method}() raised {type(e).__name__}: {e}") from None
 
 
 NEEDS_WORDS = {

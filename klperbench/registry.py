@@ -85,17 +85,19 @@ def _check_interface(kind: str, cls: Any) -> str | None:
     if kind == "strategies":
         if "sample" not in {k for c in cls.__mro__ if c is not Strategy for k in vars(c)}:
             return f"{cls.__qualname__} does not implement `sample`"
+        return _check_declarations(capabilities.of_strategy, cls)
     elif kind == "agents":
-        return _check_agent_declarations(cls)
+        return _check_declarations(capabilities.of_agent, cls)
     elif not issubclass(cls, Relabeller):
         return f"{cls.__qualname__} does not subclass klperbench.replay.relabel.Relabeller"
     return None
 
 
-def _check_agent_declarations(cls: type) -> str | None:
-    """None if an agent's optional capabilities are declared consistently (capabilities.py), else what is wrong."""
+def _check_declarations(record, cls: type) -> str | None:
+    """None if a class's optional capabilities and diagnostics are declared consistently (capabilities.py:
+    `of_agent`, `of_strategy`), else what is wrong."""
     try:
-        capabilities.of_agent(cls)
+        record(cls)
     except capabilities.DeclarationError as e:
         return str(e)
     return None

@@ -8,6 +8,7 @@ import pytest
 from klperbench import capabilities, registry
 from klperbench.agents.base import Agent
 from klperbench.errors import ConfigError
+from klperbench.replay.base import Series, Strategy
 
 ALL = {"stacked", "custom_losses", "td_errors", "exploration_std", "n_step_returns"}
 
@@ -62,3 +63,25 @@ def test_a_declaration_that_contradicts_itself_marks_the_plugin_broken(attribute
     with pytest.raises(capabilities.DeclarationError, match=said.replace("(", r"\(").replace(")", r"\)")):
         capabilities.of_agent(half)
     assert said in registry._check_interface("agents", half)
+
+
+@pytest.mark.parametrize(
+    ("attributes", "said"),
+    [
+        ({"needs_td_errors": 1}, "Odd.needs_td_errors must be True or False, got 1"),
+        (
+            {"diagnostics": classmethod(lambda cls: [{"path": "odd"}])},
+            "Odd.diagnostics() declares {'path': 'odd'}, which is neither of klperbench.replay.base's Series and Histogram",
+        ),
+        (
+            {"diagnostics": classmethod(lambda cls: [Series("odd/x", "x", "median")])},
+            "Odd.diagnostics() raised ValueError: Series('odd/x'): against_median is 'ratio', 'difference' or None, not 'median'",
+        ),
+    ],
+)
+def test_a_strategy_whose_declarations_do_not_hold_is_a_broken_plugin(attributes, said):
+    """Its line names the class and what is wrong (the registry lists it as broken; the others stay)."""
+    odd = type("Odd", (Strategy,), {**attributes, "__qualname__": "Odd", "sample": lambda self, n, ctx: None})
+    with pytest.raises(capabilities.DeclarationError) as e:
+        capabilities.of_strategy(odd)
+    assert str(e.value) == said and registry._check_interface("strategies", odd) == said

@@ -1,8 +1,10 @@
 """Third-party strategies through entry points: the shipped example plugin and broken plugins."""
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import ROOT, TINY, klperbench_cli
@@ -85,6 +87,35 @@ def test_example_plugin_trains_through_the_command_line(plugin_site, tmp_path):
 
     windows = sorted(read_recording(p.parent / "recording.rrd").scalars["recent/window"][1].max() for p in runs)
     assert windows == [100.0, 250.0]
+    # the series the plugin declares is a figure of the report, with no name of it in klperbench
+    (sweep,) = {p.parent.parent for p in runs}
+    report = subprocess.run(
+        [str(Path(sys.executable).with_name("klperbench-report")), str(sweep), "--no-screenshot"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(plugin_site)},
+    )
+    assert report.returncode == 0, report.stderr[-2000:]
+    figures = sorted(p.name for p in (sweep / "report").glob("*.png"))
+    assert figures == [
+        "curves_inverted_pendulum.png",
+        "kl_inverted_pendulum.png",
+        "offpolicy_inverted_pendulum.png",
+        "recent_inverted_pendulum.png",
+    ]
+    assert "![recent_inverted_pendulum](recent_inverted_pendulum.png)" in (sweep / "report" / "index.md").read_text()
+    # reported where the plugin is not installed: the figure is not drawn, and the notes say why
+    report = subprocess.run(
+        [str(Path(sys.executable).with_name("klperbench-report")), str(sweep), "-o", str(tmp_path / "elsewhere"), "--no-screenshot"],
+        capture_output=True,
+        text=True,
+    )
+    assert report.returncode == 0, report.stderr[-2000:]
+    assert not (tmp_path / "elsewhere" / "recent_inverted_pendulum.png").exists()
+    assert (
+        "buffer=recent is not installed here (or is broken), so its declared diagnostics are not drawn."
+        in (tmp_path / "elsewhere" / "index.md").read_text()
+    )
 
 
 def test_the_example_plugin_ships_tests_that_pass_against_it_installed(plugin_site):

@@ -254,7 +254,7 @@ def test_a_baseline_compares_every_line_with_it_and_an_unknown_one_is_refused(sw
 def test_three_runs_on_one_task_give_the_sample_range_and_the_report_says_so():
     """The claim the report makes: at n = 3 the percentile bootstrap interval of the mean is exactly
     [min, max], whose coverage of the median is 1 - 2 (1/2)^3 = 0.75; and an IQM of 3 trims nothing."""
-    from klperbench.report.build import interval_note
+    from klperbench.report.statistics import interval_note
 
     m = np.array([[1.0], [4.0], [9.0]])
     point, lo, hi = stats.iqm_with_ci(m, reps=4000, seed=1)
@@ -435,14 +435,24 @@ def test_few_points_are_drawn_with_markers():
 
 
 def test_every_figure_title_fits_inside_its_figure():
-    """The report's longest title (the warm-up figure's) drawn at the figure's size stays inside it."""
-    from klperbench.report import build, plots
+    """The longest title any registered strategy's declared figures get (read from the registry, so a
+    new strategy is checked too), drawn at the figure's size, stays inside it, in both kinds of figure."""
+    from klperbench import capabilities, registry
+    from klperbench.report import figures, plots
 
-    longest = max((f"halfcheetah_expert_v5: {title}" for *_, title, _ in build.CHOICE_FIGURES), key=len)
-    fig = plots.curve_figure("t", {"a": [(np.arange(5), np.arange(5.0))]}, "y", longest)
-    fig.canvas.draw()
-    box = fig.axes[0].title.get_window_extent()
-    assert box.x0 >= 0 and box.x1 <= fig.bbox.width, (box, fig.bbox.width)
+    declared = [d for e in registry.discover()["strategies"].values() if e.cls for d in capabilities.of_strategy(e.cls).diagnostics]
+    assert len(declared) >= 8  # KLPER's five, PER's, LAP's, ...
+    titles = [
+        f"halfcheetah_expert_v5: {getattr(d, 'quantiles_title', None) or d.title}, chosen / median ({getattr(d, 'reading', '')})"
+        for d in declared
+    ]
+    longest = max([*titles, *(f"halfcheetah_expert_v5: {t}" for *_, t in figures.TRAINED_BATCH)], key=len)
+    curve = plots.curve_figure("t", {"a": [(np.arange(5), np.arange(5.0))]}, "y", longest)
+    panels = plots.panels_figure("t", {k: {"a": [(np.arange(5), np.arange(5.0))]} for k in "abc"}, longest)
+    for fig, title in ((curve, curve.axes[0].title), (panels, panels._suptitle)):
+        fig.canvas.draw()
+        box = title.get_window_extent()
+        assert box.x0 >= 0 and box.x1 <= fig.bbox.width, (box, fig.bbox.width)
 
 
 def test_shading_is_the_means_95_percent_t_interval():
@@ -535,9 +545,15 @@ def test_end_to_end_multirun_then_report(tmp_path):
     assert png_size(out / "curves_inverted_pendulum.png") == (800, 500)
     assert png_size(out / "kl_inverted_pendulum.png") == (800, 500)
     assert png_size(out / "offpolicy_inverted_pendulum.png") == (800, 500)
-    assert png_size(out / "klper_choice_inverted_pendulum.png") == (800, 500)  # KLPER's chosen / median candidate
+    assert png_size(out / "klper_offpolicy_inverted_pendulum.png") == (800, 500)  # KLPER's chosen / median candidate
     assert png_size(out / "klper_age_inverted_pendulum.png") == (800, 500)  # and its rows' age and warm-up share
     assert png_size(out / "klper_warmup_inverted_pendulum.png") == (800, 500)
+    # and every other series and histogram KLPER declares (uniform declares none), read from its declarations
+    from klperbench.replay.klper import KLPER
+
+    declared = {getattr(d, "path", None) or f"{d.key}_quantiles" for d in KLPER.diagnostics()}
+    drawn = {f.name.removesuffix("_inverted_pendulum.png") for f in out.glob("*.png")}
+    assert drawn == {"curves", "kl", "offpolicy"} | {p.replace("/", "_") for p in declared}, drawn
     assert "comparisons.md" in {f.name for f in out.iterdir()}
     rows = read_csv(out / "results.csv")
     assert sorted(r["line"] for r in rows) == ["td3 klper", "td3 uniform"] and all(r["seeds"] == "2" for r in rows)
@@ -563,7 +579,7 @@ def test_end_to_end_multirun_then_report(tmp_path):
 
 
 def test_klper_choice_ratio_is_chosen_over_median_on_common_bins():
-    from klperbench.report.build import choice_ratio
+    from klperbench.report.figures import choice_ratio
 
     selected = [(np.array([200.0, 400.0, 600.0]), np.array([1.0, 3.0, 2.0]))]
     median = [(np.array([400.0, 600.0, 800.0]), np.array([6.0, 8.0, 1.0]))]

@@ -102,17 +102,27 @@ class Batch:
 @dataclass(frozen=True)
 class Series:
     """A strategy's scalar series, declared: every 0-d `Batch.info` key under `path` ("per" for
-    "per/beta", ...) is recorded, and the recording's layout draws them in one view titled `title`."""
+    "per/beta", ...) is recorded, and the recording's layout draws them in one view titled `title`.
+    The report draws them too, per task with their seed spread: one panel per key, or, with
+    `against_median` ("ratio" or "difference"), `<path>/selected` against `<path>/median` in one
+    figure with its level of no difference (1 or 0) and `reading`, what a value below it means."""
 
     path: str
     title: str
+    against_median: str | None = None
+    reading: str = ""
+
+    def __post_init__(self) -> None:
+        if self.against_median not in (None, "ratio", "difference"):
+            raise ValueError(f"Series({self.path!r}): against_median is 'ratio', 'difference' or None, not {self.against_median!r}")
 
 
 @dataclass(frozen=True)
 class Histogram:
     """A strategy's 1-D `Batch.info` key, declared: its values are pooled over log.histogram_every
     updates and recorded as a histogram (`<key>_hist`) with its 5/25/50/75/95% quantiles
-    (`<key>_quantiles/qNN`), drawn in two views titled `title` and `quantiles_title`."""
+    (`<key>_quantiles/qNN`), drawn in two views titled `title` and `quantiles_title`; the report draws
+    the quantiles, one panel each, with their seed spread."""
 
     key: str
     title: str

@@ -112,9 +112,9 @@ class KLPER(Strategy):
         return [
             Histogram("klper/candidate_kl", "KL histogram of candidates", "KL quantiles of candidates"),
             Series("klper/selected_kl", "KL of the selected candidate"),
-            Series("klper/offpolicy", "Off-policy measure: selected vs median candidate"),
-            Series("klper/age", "Mean age (env steps since stored): selected vs median candidate"),
-            Series("klper/warmup", "Warm-up (random-action) fraction: selected vs median candidate"),
+            Series("klper/offpolicy", "Off-policy measure: selected vs median candidate", "ratio", "below 1: less off-policy"),
+            Series("klper/age", "Mean age (env steps since stored): selected vs median candidate", "ratio", "below 1: newer data"),
+            Series("klper/warmup", "Warm-up (random-action) fraction: selected vs median candidate", "difference", "below 0: fewer"),
         ]
 
     def units(self, ctx: SampleContext) -> torch.Tensor | None:

@@ -1,5 +1,6 @@
-"""Figures: learning curves (the paper's Figs. 1 and 3), KL curves of the trained batches
-(Figs. 2 and 4), and ablation plots, each as PNG and SVG."""
+"""Drawing: curves with their seed spread (learning curves, the paper's Figs. 1 and 3; KL curves,
+Figs. 2 and 4; a strategy's declared series, one panel per key) and ablation plots, each saved as PNG
+and SVG. report/figures.py decides what is drawn."""
 
 from __future__ import annotations
 
@@ -43,6 +44,16 @@ def mean_and_interval(curves: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.n
 
 def curve_figure(task: str, series: dict[str, list[tuple[np.ndarray, np.ndarray]]], ylabel: str, title: str):
     fig, ax = plt.subplots(figsize=FIGSIZE)
+    _draw(ax, series)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(ylabel)
+    ax.set_title(textwrap.fill(title, TITLE_WIDTH))  # a long title wraps instead of running off the figure
+    fig.tight_layout()
+    return fig
+
+
+def _draw(ax, series: dict[str, list[tuple[np.ndarray, np.ndarray]]]) -> None:
+    """Each label's mean curve over its runs with the 95% t-band of the mean."""
     for label, curves in series.items():
         if not curves:
             continue
@@ -50,11 +61,23 @@ def curve_figure(task: str, series: dict[str, list[tuple[np.ndarray, np.ndarray]
         few = steps.size <= FEW_POINTS  # a line of a few points is drawn with markers, one point is visible
         (line,) = ax.plot(steps, mean, label=f"{label} (n={len(curves)})", marker="o" if few else None, markersize=4)
         ax.fill_between(steps, mean - half, mean + half, color=line.get_color(), alpha=0.2, linewidth=0)
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel(ylabel)
-    ax.set_title(textwrap.fill(title, TITLE_WIDTH))  # a long title wraps instead of running off the figure
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+
+
+def panels_figure(task: str, panels: dict[str, dict[str, list[tuple[np.ndarray, np.ndarray]]]], title: str):
+    """One `curve_figure` panel per key (two columns), each line with its 95% t-band over seeds."""
+    n = len(panels)
+    cols = 1 if n == 1 else 2
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(FIGSIZE[0], max(FIGSIZE[1], 3 * rows)), squeeze=False)
+    for ax, (key, series) in zip(axes.flat, panels.items()):
+        _draw(ax, series)
+        ax.set_title(key, fontsize=9)
+        ax.set_xlabel("environment steps", fontsize=8)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    fig.suptitle(textwrap.fill(title, TITLE_WIDTH))
     fig.tight_layout()
     return fig
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import torch
 
 from klperbench.errors import ConfigError
-from klperbench.replay.base import Batch, SampleContext, Strategy, StrategyConfig
+from klperbench.replay.base import Batch, SampleContext, Series, Strategy, StrategyConfig
 
 
 @dataclass
@@ -30,6 +30,11 @@ class RecentReplay(Strategy):
         super().__init__(cfg, storage, generator, seed)
         if cfg.window < 1:
             raise ConfigError(f"buffer.window must be >= 1, got {cfg.window}")
+
+    @classmethod
+    def diagnostics(cls) -> list:
+        # every 0-d info key under recent/: a view in the recording, a figure in klperbench-report
+        return [Series("recent", "Recent: the window sampled from")]
 
     def sample(self, batch_size: int, ctx: SampleContext) -> Batch:
         storage = self.storage
