@@ -47,6 +47,7 @@ nav:
   - Extending it:
       - Writing a strategy: writing_a_strategy.md
       - Writing an agent: writing_an_agent.md
+      - Writing a task family: writing_a_family.md
       - Architecture: architecture.md
   - Results:
       - Parity with stable-baselines3: parity.md

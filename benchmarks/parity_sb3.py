@@ -122,7 +122,7 @@ def sb3_run(args, seed: int, out: Path) -> float:
     from stable_baselines3.common.callbacks import BaseCallback
 
     from klperbench.cli.compose import compose
-    from klperbench.envs import make_env
+    from klperbench.families import make_env
     from klperbench.member import derived_seeds
     from klperbench.recording.table import EvalTable
     from klperbench.run.evaluation import evaluate

@@ -62,7 +62,7 @@ def tasks() -> list[str]:
 
 def random_return(task: str, episodes: int) -> float:
     from klperbench.cli.compose import compose
-    from klperbench.envs import make_env
+    from klperbench.families import make_env
 
     env = make_env(compose([f"env={task}"]).env, seed=0)
     returns = []

@@ -22,11 +22,12 @@ def library_versions() -> dict[str, str]:
 
 def plugin_versions() -> dict[str, str]:
     """{"plugin <distribution>": version} of every installed package other than klperbench that declares
-    strategies or agents (its code can be in a run, and a report says which version trained it)."""
+    strategies, agents, relabellers or task families (its code can be in a run, and a report says which
+    version trained it)."""
     from importlib import metadata
 
     out = {}
-    for group in ("klperbench.strategies", "klperbench.agents"):
+    for group in ("klperbench.strategies", "klperbench.agents", "klperbench.relabellers", "klperbench.families"):
         for ep in metadata.entry_points(group=group):
             dist = getattr(ep, "dist", None)
             if dist is not None and dist.metadata["Name"] != "klperbench":

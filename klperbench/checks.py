@@ -101,14 +101,13 @@ def env_checks(env: Any) -> list[tuple[bool, str]]:
     """The task settings' ranges, each with its message: a time limit below 1 would never end an episode
     of a task that only truncates (Pendulum's evaluation would run forever), an empty name files runs
     under 'td3/klper//seed0'."""
-    name, limit, repeat = env.get("name"), env.get("max_episode_steps"), env.get("action_repeat", 1)
+    name, limit = env.get("name"), env.get("max_episode_steps")
     return [
         (
             isinstance(name, str) and name.strip() != "",
             f"env.name={name!r}: a run's task needs a name (its directory and report line use it): env.name=NAME",
         ),
         (limit is None or limit >= 1, f"env.max_episode_steps must be >= 1 (or null: the task's own time limit), got {limit}"),
-        (repeat >= 1, f"env.action_repeat must be >= 1, got {repeat}"),
     ]
 
 
@@ -160,12 +159,15 @@ def _on_one_path(a: str, b: str) -> bool:
 
 
 def declared_elsewhere(key: str, others: dict[str, dict[str, type]] | None) -> str:
-    """'did you mean buffer=per (it has alpha)? ' for a buffer.K or agent.K that other options' Config
-    dataclasses declare (`others`: option group -> option name -> Config), else ''."""
+    """'did you mean buffer=per (it has alpha)? ' for a buffer.K, agent.K or env.K that other options'
+    (or task families') Config dataclasses declare (`others`: group -> name -> Config), else ''."""
     group, _, name = key.partition(".")
     if not name or "." in name:
         return ""
-    having = [f"{group}={n}" for n, config in (others or {}).get(group, {}).items() if name in {f.name for f in dataclasses.fields(config)}]
+    choose = "env.family" if group == "env" else group  # a family is chosen by env.family, an option by its group
+    having = [
+        f"{choose}={n}" for n, config in (others or {}).get(group, {}).items() if name in {f.name for f in dataclasses.fields(config)}
+    ]
     if not having:
         return ""
     return f"did you mean {' or '.join(having[:3])} ({'it has' if len(having) == 1 else 'they have'} {name})? "
@@ -207,16 +209,22 @@ def _first_leaf(value: Any, path: str) -> str:
 
 
 def check_schema(
-    cfg: Any, agent_config: type | None, strategy_config: type | None, others: dict[str, dict[str, type]] | None = None
+    cfg: Any,
+    agent_config: type | None,
+    strategy_config: type | None,
+    others: dict[str, dict[str, type]] | None = None,
+    env_config: type | None = None,
 ) -> None:
     """ConfigError for the first key that no schema declares (top level, train, log, env, agent, buffer).
 
-    agent_config/strategy_config: the selected plugin's Config dataclass, or None when the plugin is
-    broken (its own error is reported when the run starts). others: every option's Config by group
-    (`registry.option_configs`), for a key that another strategy or agent has.
+    agent_config/strategy_config/env_config: the selected plugin's (or task family's) Config dataclass,
+    or None when it is broken (its own error is reported when the run starts). others: every option's
+    Config by group (`registry.option_configs`), for a key that another strategy or agent has.
     """
     tree = OmegaConf.to_container(cfg, resolve=False)
-    problems = unknown_keys(cfg, RunConfig, "", tree)  # agent and buffer are free (Any) here
+    problems = unknown_keys(cfg, RunConfig, "", tree)  # agent, buffer and env are free (Any) here
+    if env_config is not None:
+        problems += unknown_keys(cfg.env, env_config, "env", tree, others)
     if agent_config is not None:
         problems += unknown_keys(cfg.agent, agent_config, "agent", tree, others)
     if strategy_config is not None:

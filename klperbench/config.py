@@ -7,15 +7,16 @@ into `klperbench --help` and README.md's table (tests/test_cli.py checks both).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import os
 from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import II, MISSING, OmegaConf
+from omegaconf import II, MISSING, OmegaConf, open_dict
 
-from klperbench.envs import EnvConfig
+from klperbench.envs.family import EnvConfig
 from klperbench.errors import ConfigError
 from klperbench.replay.relabel import RelabelConfig
 
@@ -74,7 +75,9 @@ class RunConfig:
     buffer: Any = MISSING
     # hindsight relabelling of goal tasks' rows (replay/relabel.py): `none`, or `her` (replay/her.py)
     relabel: Any = MISSING
-    env: EnvConfig = MISSING
+    # the task family's Config (envs/family.py): each env preset starts from its family's (conf/env/*.yaml:
+    # /env_family/<family>, which registry.register_configs stores)
+    env: Any = MISSING
     train: TrainConfig = field(default_factory=TrainConfig)
     log: LogConfig = field(default_factory=LogConfig)
 
@@ -215,18 +218,37 @@ def register_resolvers() -> None:
 register_resolvers()
 
 
-def typed_run(cfg: Any, agent_config: type, strategy_config: type, relabel_config: type | None = None) -> RunConfig:
-    """The run config as dataclass instances (RunConfig, the agent's and the strategy's Config, EnvConfig),
-    interpolations resolved and every value checked against its declared type.
+def typed_run(
+    cfg: Any, agent_config: type, strategy_config: type, relabel_config: type | None = None, env_config: type | None = None
+) -> RunConfig:
+    """The run config as dataclass instances (RunConfig, the agent's, the strategy's and the task
+    family's Config), interpolations resolved and every value checked against its declared type.
 
     `cfg` may be the composed config or one loaded back from YAML (a sweep job's): it is merged onto
-    the schema, so either way components receive the same typed objects.
+    the schema, so either way components receive the same typed objects. A config written before task
+    families declared their own keys (a resumed run's) holds every family's keys: those another family
+    has, at the value they were written with when unused, are dropped.
     """
     relabel = (relabel_config or RelabelConfig)()
-    schema = OmegaConf.structured(RunConfig(agent=agent_config(), buffer=strategy_config(), relabel=relabel, env=EnvConfig()))
+    composed = OmegaConf.get_type(cfg, "env") if "env" in cfg else None  # a composed config's env is its family's Config
+    env = (env_config or (composed if dataclasses.is_dataclass(composed) else EnvConfig))()
+    schema = OmegaConf.structured(RunConfig(agent=agent_config(), buffer=strategy_config(), relabel=relabel, env=env))
     if "relabel" not in cfg:  # a config written before relabelling (a resumed run's): none
         cfg = OmegaConf.merge(cfg, {"relabel": {"name": "none"}})
+    written = "env" in cfg and not dataclasses.is_dataclass(OmegaConf.get_type(cfg, "env"))  # loaded from YAML, untyped
+    fields = {f.name for f in dataclasses.fields(env)}
+    unused = [k for k in cfg.env if k not in fields and UNUSED_ENV_KEYS.get(k, ()) == cfg.env[k]] if written else []
+    if unused:
+        cfg = copy.deepcopy(cfg)
+        with open_dict(cfg):
+            for key in unused:
+                cfg.env.pop(key)
     return OmegaConf.to_object(OmegaConf.merge(schema, cfg))
+
+
+# The keys of one flat env schema, before families had their own, at the value a run of another
+# family wrote them with.
+UNUSED_ENV_KEYS = {"id": None, "domain": None, "task": None, "kwargs": {}, "action_repeat": 1, "obs_keys": ["observation", "desired_goal"]}
 
 
 def store_schemas() -> None:

@@ -17,9 +17,9 @@ from klperbench import capabilities
 from klperbench.agents.base import ActionSpec, UpdateResult, full
 from klperbench.agents.stack import autocast
 from klperbench.config import RunConfig, scoring_precision
-from klperbench.envs import make_env, random_state, set_random_state
 from klperbench.envs.goals import goal_spec
 from klperbench.errors import CheckpointError, ConfigError
+from klperbench.families import make_env, random_state, set_random_state
 from klperbench.replay.base import SampleContext
 from klperbench.replay.kl import isotropic_variance
 from klperbench.replay.rows import ReplayRows
@@ -157,7 +157,7 @@ class Member:
         episode = self.episode
         obs, _ = self.env.reset(seed=self.env_seed)
         if episode.start_rng is not None:
-            set_random_state(self.env, episode.start_rng)
+            set_random_state(self.run.env, self.env, episode.start_rng)
             obs, _ = self.env.reset()
         for action in episode.actions:
             obs = self.env.step(action)[0]
@@ -170,7 +170,7 @@ class Member:
 
     def next_episode(self) -> None:
         """Reset the training env after an episode ended, saving its generators first (for resume)."""
-        start_rng = random_state(self.env)
+        start_rng = random_state(self.run.env, self.env)
         obs, _ = self.env.reset()
         self.episode = Episode(obs, start_rng)
 

@@ -1,11 +1,12 @@
-"""Entry-point registry of replay strategies, agents and relabellers.
+"""Entry-point registry of replay strategies, agents, relabellers and task families.
 
 Built-ins and third-party packages register the same way, through the entry-point groups
-`klperbench.strategies`, `klperbench.agents` and `klperbench.relabellers` (see this project's
-pyproject.toml). An entry point
-names a class with a dataclass `Config` attribute; `register_configs()` stores each as the Hydra
-config option `buffer=<name>` / `agent=<name>` / `relabel=<name>`, so a pip-installed plugin is selectable, its
-parameters settable from the command line, and listed by `klperbench --help`.
+`klperbench.strategies`, `klperbench.agents`, `klperbench.relabellers` and `klperbench.families`
+(see this project's pyproject.toml). An entry point names a class with a dataclass `Config`
+attribute; `register_configs()` stores each of the first three as the Hydra config option
+`buffer=<name>` / `agent=<name>` / `relabel=<name>`, and a family's presets as `env=<name>` options
+(a family is chosen by `env.family`), so a pip-installed plugin is selectable, its parameters
+settable from the command line, and listed by `klperbench --help`.
 
 A plugin that fails to import or does not implement the interface is recorded, not fatal: every other
 entry keeps working, and selecting the broken one fails with a message naming it and its distribution.
@@ -26,6 +27,8 @@ from klperbench import capabilities
 from klperbench.agents.base import REQUIRED_METHODS as AGENT_METHODS
 from klperbench.agents.base import AgentConfig
 from klperbench.config import AGENT_DISCOVERY, AGENT_KLPER_DEFAULTS, store_schemas
+from klperbench.envs.family import REQUIRED_METHODS as FAMILY_METHODS
+from klperbench.envs.family import EnvConfig, TaskFamily
 from klperbench.errors import PluginError
 from klperbench.replay.base import REQUIRED_METHODS as STRATEGY_METHODS
 from klperbench.replay.base import Strategy, StrategyConfig
@@ -36,9 +39,16 @@ GROUPS = {
     "strategies": ("klperbench.strategies", "buffer"),
     "agents": ("klperbench.agents", "agent"),
     "relabellers": ("klperbench.relabellers", "relabel"),
+    "families": ("klperbench.families", "env.family"),
 }
-KIND_WORDS = {"strategies": ("strategy", "Replay strategies"), "agents": ("agent", "Agents"), "relabellers": ("relabeller", "Relabellers")}
-BASE_CONFIGS = {"strategies": StrategyConfig, "agents": AgentConfig, "relabellers": RelabelConfig}
+KIND_WORDS = {
+    "strategies": ("strategy", "Replay strategies"),
+    "agents": ("agent", "Agents"),
+    "relabellers": ("relabeller", "Relabellers"),
+    "families": ("task family", "Task families"),
+}
+BASE_CONFIGS = {"strategies": StrategyConfig, "agents": AgentConfig, "relabellers": RelabelConfig, "families": EnvConfig}
+OPTION_GROUPS = ("strategies", "agents", "relabellers")  # the kinds a Hydra group selects (buffer=, agent=, relabel=)
 
 
 @dataclass
@@ -78,7 +88,9 @@ def _check_interface(kind: str, cls: Any) -> str | None:
         return f"{cls.__qualname__} has no dataclass attribute `Config` for its parameters"
     if "name" not in {f.name for f in dataclasses.fields(config)}:
         return f"{cls.__qualname__}.Config has no field `name`"
-    required = {"strategies": STRATEGY_METHODS, "agents": AGENT_METHODS, "relabellers": RELABELLER_METHODS}[kind]
+    required = {"strategies": STRATEGY_METHODS, "agents": AGENT_METHODS, "relabellers": RELABELLER_METHODS, "families": FAMILY_METHODS}[
+        kind
+    ]
     missing = [m for m in required if not callable(getattr(cls, m, None))]
     if missing:
         return f"{cls.__qualname__} lacks the method(s) {', '.join(missing)}"
@@ -88,8 +100,34 @@ def _check_interface(kind: str, cls: Any) -> str | None:
         return _check_declarations(capabilities.of_strategy, cls)
     elif kind == "agents":
         return _check_declarations(capabilities.of_agent, cls)
+    elif kind == "families":
+        return _check_family(cls)
     elif not issubclass(cls, Relabeller):
         return f"{cls.__qualname__} does not subclass klperbench.replay.relabel.Relabeller"
+    return None
+
+
+def _check_family(cls: type) -> str | None:
+    """None if a task family declares what envs/family.py asks of one, else what it lacks."""
+    if not issubclass(cls, TaskFamily):
+        return f"{cls.__qualname__} does not subclass klperbench.envs.family.TaskFamily"
+    own = {k for c in cls.__mro__ if c is not TaskFamily for k in vars(c)}
+    if any(m not in own for m in FAMILY_METHODS):  # TaskFamily's own raise NotImplementedError
+        return f"{cls.__qualname__} does not implement {', '.join(m for m in FAMILY_METHODS if m not in own)}"
+    if not issubclass(cls.Config, EnvConfig):
+        common = ", ".join(f.name for f in dataclasses.fields(EnvConfig))
+        return f"{cls.__qualname__}.Config does not subclass klperbench.envs.family.EnvConfig (the keys every family has: {common})"
+    if not isinstance(cls.identity, tuple) or not set(cls.identity) <= {f.name for f in dataclasses.fields(cls.Config)}:
+        return f"{cls.__qualname__}.identity must be a tuple of its Config's fields, got {cls.identity!r}"
+    try:
+        presets = cls.presets()
+    except Exception as e:
+        return f"{cls.__qualname__}.presets() raised {type(e).__name__}: {e}"
+    fields = {f.name for f in dataclasses.fields(cls.Config)}
+    for name, preset in presets.items():
+        unknown = sorted(set(preset) - fields)
+        if unknown:
+            return f"{cls.__qualname__}.presets() gives env={name} the key(s) {', '.join(unknown)}, which its Config does not have"
     return None
 
 
@@ -172,22 +210,28 @@ def register_configs() -> None:
         return
     store_schemas()
     cs = ConfigStore.instance()
-    for kind, (_group, option) in GROUPS.items():
-        base = BASE_CONFIGS[kind]
+    for kind in OPTION_GROUPS:
+        option, base = GROUPS[kind][1], BASE_CONFIGS[kind]
         for name, entry in entries[kind].items():
             if entry.error:
                 cs.store(group=option, name=name, node=base(name=name))
             else:
                 cs.store(group=option, name=name, node=entry.cls.Config(name=name))
+    for name, entry in entries["families"].items():  # a family's keys, which its presets start from, and its own presets
+        if entry.error:
+            continue
+        cs.store(group="env_family", name=name, node=entry.cls.Config(family=name))
+        for preset, keys in entry.cls.presets().items():
+            cs.store(group="env", name=preset, node=entry.cls.Config(**{"name": preset, "family": name, **keys}))
     _stored = entries
 
 
 def option_configs() -> dict[str, dict[str, type]]:
-    """The Config dataclass of every usable entry, by option group: {"buffer": {"per": ...}, "agent": {...}}."""
-    return {
-        GROUPS[kind][1]: {n: e.cls.Config for n, e in found.items() if e.cls is not None and not e.error}
-        for kind, found in discover().items()
-    }
+    """The Config dataclass of every usable entry, by option group: {"buffer": {"per": ...}, "agent": {...},
+    "env": {"dmc": ...}} (a task family's under "env", the keys it declares)."""
+    usable = lambda found: {n: e.cls.Config for n, e in found.items() if e.cls is not None and not e.error}  # noqa: E731
+    out = {GROUPS[kind][1]: usable(discover()[kind]) for kind in OPTION_GROUPS}
+    return {**out, "env": usable(discover()["families"])}
 
 
 AGENT_DISCOVERY[:] = [discover]

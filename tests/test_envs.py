@@ -7,11 +7,12 @@ import torch
 from conftest import TINY, klperbench_cli
 
 from klperbench.agents.base import ActionSpec, Actor
-from klperbench.cli.tasks import config_names
-from klperbench.envs import EnvConfig, make_env
+from klperbench.cli.tasks import presets
+from klperbench.envs.builtin import DMCConfig
+from klperbench.families import make_env
 from klperbench.errors import ConfigError
 
-NAMES = config_names()
+NAMES = list(presets())
 EXPECTED = {  # name: (family, obs size, action size, episode steps) as documented in the README
     "hopper": ("gymnasium", 11, 3, 1000),
     "walker2d": ("gymnasium", 17, 6, 1000),
@@ -126,7 +127,7 @@ def test_dmc_action_repeat_and_generic_task(compose):
 def test_dmc_observation_is_the_spec_order_concatenated():
     from dm_control import suite
 
-    env = make_env(EnvConfig(name="w", family="dmc", id=None, domain="walker", task="walk"), seed=0)
+    env = make_env(DMCConfig(name="w", domain="walker", task="walk"), seed=0)
     obs, _ = env.reset(seed=5)
     raw = suite.load("walker", "walk", task_kwargs={"random": 5}).reset().observation
     assert env.unwrapped.observation_keys() == list(raw.keys()) == ["orientations", "height", "velocity"]
@@ -156,13 +157,38 @@ def test_fetch_needs_and_gets_the_joint_type_fix(compose):
         (["env=robotics", "env.id=FetchRechDense-v4"], "near matches: FetchReachDense-v4"),
         (["env=gymnasium", "env.id=Walker2d-v9"], "near matches: Walker2d-v5, Walker2d-v4"),
         (["env=gymnasium", "env.id=Hoper-v5"], "near matches: Hopper-v5, Hopper-v4, "),  # not -v3/-v2: they need mujoco-py
-        (["env=inverted_pendulum", "env.action_repeat=2"], "only offered for family dmc"),
     ],
 )
 def test_unknown_tasks_list_near_matches(compose, overrides, message):
     with pytest.raises(ConfigError, match=None) as err:
         make_env(compose(overrides).env, seed=0)
     assert message in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "overrides,message",
+    [
+        (
+            ["env=inverted_pendulum", "env.action_repeat=2"],
+            "unknown key env.action_repeat: did you mean env.family=dmc (it has action_repeat)? "
+            "env has name, family, max_episode_steps, start_steps, id, kwargs",
+        ),
+        (
+            ["env=walker-walk", "env.obs_keys=[observation]"],
+            "unknown key env.obs_keys: did you mean env.family=robotics (it has obs_keys)?",
+        ),
+        (["env=hopper", "env.family=nope"], "unknown env.family 'nope'; valid choices: dmc, gymnasium, robotics"),
+        (["env=walker-walk", "env.action_repeat=0"], "env.action_repeat must be >= 1, got 0"),
+    ],
+)
+def test_a_key_or_value_the_family_does_not_have_is_refused_by_the_command_line(overrides, message):
+    """Each family declares its own keys (envs/builtin.py): another family's key is named with the
+    family that has it, an unknown family with the valid ones, a value out of range by the family."""
+    from klperbench.cli.preflight import check_command
+
+    with pytest.raises(ConfigError) as err:
+        check_command(overrides)
+    assert message in str(err.value), str(err.value)
 
 
 def test_task_listing_command(tmp_path):
@@ -266,7 +292,7 @@ def test_a_named_preset_made_to_train_another_task_is_caught_with_the_presets_th
 
 
 def test_task_exists_in_each_family_without_making_it():
-    from klperbench.envs import task_exists
+    from klperbench.families import task_exists
 
     assert task_exists({"family": "gymnasium", "id": "Walker2d-v5"}) and not task_exists({"family": "gymnasium", "id": "Hoper-v5"})
     assert task_exists({"family": "dmc", "domain": "walker", "task": "run"})

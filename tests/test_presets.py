@@ -4,7 +4,7 @@ import pytest
 from conftest import klperbench_cli
 from omegaconf import OmegaConf
 
-from klperbench.envs import has_goals
+from klperbench.families import has_goals
 
 PAPER_TASKS = "hopper,walker2d,halfcheetah,inverted_pendulum,reacher,lunarlander"
 

@@ -183,6 +183,7 @@ def test_the_hydra_session_still_composes_sweeps_and_reads_presets():
         assert [str(o.key_or_group) for o in hydra.parse_overrides(["seed=0,1", "buffer=per"])] == ["seed", "buffer"]
         assert "pendulum" in hydra.group_options("env") and "hopper" in hydra.group_options("env")
         on_disk = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "env" / "pendulum.yaml"), resolve=False)
+        assert on_disk.pop("defaults") == ["/env_family/gymnasium@_here_", "_self_"]  # Hydra keeps a file's defaults list apart
         assert hydra.preset("env", "pendulum") == on_disk and hydra.preset("env", "no_such_task") is None
     private_apis.clear_hydra()
 

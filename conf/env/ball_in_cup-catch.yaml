@@ -1,6 +1,8 @@
 # DeepMind Control Suite ball_in_cup-catch (1,000-step episodes, truncated; observation keys in the task's order).
+defaults:
+  - /env_family/dmc@_here_  # the keys family dmc declares, with their defaults
+  - _self_
 name: ball_in_cup-catch
 family: dmc
-id: null
 domain: ball_in_cup
 task: catch

@@ -1,6 +1,8 @@
 # DeepMind Control Suite hopper-stand (1,000-step episodes, truncated; observation keys in the task's order).
+defaults:
+  - /env_family/dmc@_here_  # the keys family dmc declares, with their defaults
+  - _self_
 name: hopper-stand
 family: dmc
-id: null
 domain: hopper
 task: stand

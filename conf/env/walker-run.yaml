@@ -1,6 +1,8 @@
 # DeepMind Control Suite walker-run (1,000-step episodes, truncated; observation keys in the task's order).
+defaults:
+  - /env_family/dmc@_here_  # the keys family dmc declares, with their defaults
+  - _self_
 name: walker-run
 family: dmc
-id: null
 domain: walker
 task: run

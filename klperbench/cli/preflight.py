@@ -24,7 +24,7 @@ from hydra import initialize_config_module
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from klperbench import capabilities, envs, private_apis, registry
+from klperbench import capabilities, families, private_apis, registry
 from klperbench.checks import check_numbers, check_precision, check_precision_names, check_schema
 from klperbench.cli.composition_errors import hydra_message, launcher_key_message
 from klperbench.cli.overrides import FLAG_VALUE, NOT_A_RUN
@@ -276,8 +276,8 @@ def _env_dims(env_cfg: DictConfig) -> tuple[int, int, int] | None:
     quiet = logging.getLogger("klperbench.mujoco")
     was, quiet.disabled = quiet.disabled, True
     try:
-        from klperbench.envs import make_env
         from klperbench.envs.goals import goal_spec
+        from klperbench.families import make_env
 
         env = make_env(env_cfg, seed=0)
         goals = goal_spec(env)
@@ -453,10 +453,11 @@ def check_task_name(hydra, cfg: DictConfig) -> None:
     if chosen is None or naming.names_itself(chosen):
         return
     env = OmegaConf.to_container(cfg.env, resolve=True)
-    if not naming.changed_task(env, chosen) or not envs.task_exists(env):
+    identity = families.family_of(env).identity
+    if not naming.changed_task(env, chosen, identity) or not families.task_exists(env):
         return  # the same task; or none at all, which making it names with near matches (env.id=Hoper-v5)
     presets = {name: hydra.preset("env", name) for name in hydra.group_options("env")}
-    error = naming.renamed_task(env, choice, presets)
+    error = naming.renamed_task(env, choice, presets, identity)
     if error:
         raise ConfigError(error)
 
@@ -471,10 +472,16 @@ def check_job(cfg: DictConfig) -> None:
     agent = entries["agents"].get(str(cfg.agent.name))
     strategy = entries["strategies"].get(str(cfg.buffer.name))
     usable = lambda e: e is not None and e.error is None and e.cls is not None  # noqa: E731
+    family = families.family_of(cfg.env)
     check_schema(
-        cfg, agent.cls.Config if usable(agent) else None, strategy.cls.Config if usable(strategy) else None, registry.option_configs()
+        cfg,
+        agent.cls.Config if usable(agent) else None,
+        strategy.cls.Config if usable(strategy) else None,
+        registry.option_configs(),
+        family.Config,
     )
     check_numbers(cfg)
+    family.check_config(cfg.env)
     check_storage_fits(cfg)
     check_precision_names(str(cfg.precision), cfg.get("scoring_precision"))
     if usable(agent):  # what the agent cannot do at all comes before what this machine cannot do
@@ -507,10 +514,16 @@ def check_storage_fits(cfg: DictConfig) -> None:
 def check_plugins(cfg: DictConfig, entries: dict) -> None:
     """The job's agent, strategy and relabeller load (registry.get's message where one is broken), in
     every job of a sweep as in a solo run: a broken plugin is refused before anything is written,
-    not found hours later by its job (and its group). Unknown names are Hydra's to refuse."""
-    for kind, name in (("agents", cfg.agent.name), ("strategies", cfg.buffer.name), ("relabellers", cfg.relabel.name)):
+    not found hours later by its job (and its group). Unknown names are Hydra's to refuse, but for
+    env.family, which no config group selects."""
+    for kind, name in (
+        ("agents", cfg.agent.name),
+        ("strategies", cfg.buffer.name),
+        ("relabellers", cfg.relabel.name),
+        ("families", cfg.env.family),
+    ):
         entry = entries[kind].get(str(name))
-        if entry is not None and (entry.error is not None or entry.cls is None):
+        if (entry is None and kind == "families") or (entry is not None and (entry.error is not None or entry.cls is None)):
             try:
                 registry.get(kind, str(name))
             except KlperbenchError as e:
@@ -521,7 +534,7 @@ def check_relabelling(cfg: DictConfig, agent_cls: type | None, relabeller: regis
     """relabel=NAME's own values, a goal task under it, and n-step targets the agent can take."""
     cls = registry.get("relabellers", str(cfg.relabel.name)) if relabeller is None or relabeller.error else relabeller.cls
     cls.check_config(OmegaConf.to_object(cfg.relabel))
-    if cls.relabels and not envs.has_goals(OmegaConf.to_container(cfg.env, resolve=True)):
+    if cls.relabels and not families.has_goals(OmegaConf.to_container(cfg.env, resolve=True)):
         from klperbench.cli.tasks import goal_presets
 
         raise ConfigError(

@@ -9,14 +9,15 @@ length and observation layout, measured by making each one.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from dataclasses import dataclass
 from importlib import resources
 
-from klperbench import version_line
+from klperbench import families, registry, version_line
 from klperbench.cli.compose import compose
-from klperbench.envs import has_goals, make_env
 from klperbench.envs.goals import goal_spec
+from klperbench.envs.naming import names_itself
 
 
 @dataclass
@@ -33,30 +34,34 @@ class TaskInfo:
     goal_dim: int = 0  # the desired goal's size on a goal task (relabel=her), 0 without goals
 
 
-GENERIC = {
-    "gymnasium": "env=gymnasium env.id=<any Gymnasium id with Box actions>",
-    "dmc": "env=dmc env.domain=<domain> env.task=<task> (any suite task)",
-    "robotics": "env=robotics env.id=<any gymnasium-robotics id>",
-}
-
-
-def goal_presets() -> list[str]:
-    """The env presets that are goal tasks, read from their YAML without making them."""
+def presets() -> dict[str, dict]:
+    """Every env=<name> preset that names one task, with its env keys as written: conf/env/*.yaml (the
+    built-in families') and each task family's own `presets()`; not the generic presets
+    (env=gymnasium env.id=...), which name a task only with the user's keys."""
     import yaml
 
     folder = resources.files("klperbench.conf").joinpath("env")
+    found = {f.name[: -len(".yaml")]: yaml.safe_load(f.read_text()) or {} for f in folder.iterdir() if f.name.endswith(".yaml")}
+    for name, entry in registry.discover()["families"].items():
+        if entry.error is None and entry.cls is not None:
+            found.update({preset: {"name": preset, "family": name, **keys} for preset, keys in entry.cls.presets().items()})
+    return {name: env for name, env in sorted(found.items()) if not names_itself(env)}
+
+
+def goal_presets() -> list[str]:
+    """The env presets that are goal tasks, read from their keys (with their family's defaults) without making them."""
     out = []
-    for name in config_names():
-        env = yaml.safe_load(folder.joinpath(f"{name}.yaml").read_text()) or {}
-        env.setdefault("obs_keys", ["observation", "desired_goal"])
-        if has_goals(env):
+    for name, env in presets().items():
+        family = families.family_of(env)
+        if family.has_goals({**dataclasses.asdict(family.Config()), **env}):
             out.append(name)
     return out
 
 
-def config_names() -> list[str]:
-    files = resources.files("klperbench.conf").joinpath("env").iterdir()
-    return sorted(f.name[: -len(".yaml")] for f in files if f.name.endswith(".yaml") and f.name[:-5] not in GENERIC)
+def usages() -> dict[str, str]:
+    """Each usable task family's line for a task it has no preset of."""
+    found = registry.discover()["families"]
+    return {name: e.cls.usage for name, e in found.items() if e.error is None and e.cls is not None and e.cls.usage}
 
 
 def episode_length(env) -> int:
@@ -77,25 +82,19 @@ def episode_length(env) -> int:
 
 def describe(name: str) -> TaskInfo:
     cfg = compose([f"env={name}"]).env
-    env = make_env(cfg, seed=0)
+    family = families.family_of(cfg)
+    env = families.make_env(cfg, seed=0)
     try:
-        base = env.unwrapped
-        if cfg.family == "dmc":
-            task, layout = f"{cfg.domain}-{cfg.task}", "dict keys: " + ", ".join(base.observation_keys())
-        elif hasattr(env, "keys"):
-            task, layout = cfg.id, "dict keys: " + ", ".join(env.keys)
-        else:
-            task, layout = cfg.id, "flat"
         return TaskInfo(
             name,
             cfg.family,
-            task,
+            family.task(cfg),
             int(env.observation_space.shape[0]),
             int(env.action_space.shape[0]),
             float(env.action_space.low.min()),
             float(env.action_space.high.max()),
             episode_length(env),
-            layout,
+            family.layout(env),
             goal_spec(env).goal_dim if goal_spec(env) else 0,
         )
     finally:
@@ -118,7 +117,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--goals", action="store_true", help="only the goal tasks (relabel=her relabels their goals)")
     args = p.parse_args(argv)
     rows = []
-    for name in goal_presets() if args.goals else config_names():
+    for name in goal_presets() if args.goals else list(presets()):
         try:
             rows.append(describe(name))
         except Exception as e:  # report a task that cannot be made here instead of hiding it
@@ -139,7 +138,7 @@ def main(argv: list[str] | None = None) -> None:
                 f"{goal_text(r):>5s}  {r.layout}"
             )
     print()
-    for family, usage in GENERIC.items():
+    for family, usage in usages().items():
         print(f"{'' if not args.markdown else '- '}{family}: {usage}")
 
 

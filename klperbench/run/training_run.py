@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from klperbench import __version__, capabilities, registry
+from klperbench import __version__, capabilities, families, registry
 from klperbench.checks import check_numbers, check_precision
 from klperbench.config import typed_run
 from klperbench.hardware import resolve_device
@@ -65,7 +65,11 @@ class TrainingRun:
         agent_cls = registry.get("agents", cfg.agent.name)
         strategy_cls = registry.get("strategies", cfg.buffer.name)
         relabeller_cls = registry.get("relabellers", cfg.relabel.name if "relabel" in cfg else "none")
-        self.run_cfg = run = typed_run(cfg, agent_cls.Config, strategy_cls.Config, relabeller_cls.Config)  # RunConfig, TD3Config, ...Config
+        family_cls = families.family_of(cfg.env)
+        self.run_cfg = run = typed_run(
+            cfg, agent_cls.Config, strategy_cls.Config, relabeller_cls.Config, family_cls.Config
+        )  # RunConfig, TD3Config, ...
+        family_cls.check_config(run.env)
         agent_cls.check_config(run.agent)
         strategy_cls.check_config(run.strategy)
         relabeller_cls.check_config(run.relabel)
