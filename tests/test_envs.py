@@ -9,8 +9,8 @@ from conftest import TINY, klperbench_cli
 from klperbench.agents.base import ActionSpec, Actor
 from klperbench.cli.tasks import presets
 from klperbench.envs.builtin import DMCConfig
-from klperbench.families import make_env
 from klperbench.errors import ConfigError
+from klperbench.families import make_env
 
 NAMES = list(presets())
 EXPECTED = {  # name: (family, obs size, action size, episode steps) as documented in the README
