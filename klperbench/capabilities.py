@@ -21,7 +21,7 @@ import functools
 from dataclasses import dataclass
 from typing import Any
 
-from klperbench.agents.base import Agent
+from klperbench.agents.base import ActorCritic, Agent
 from klperbench.agents.stack import PRECISIONS
 from klperbench.errors import ConfigError
 from klperbench.replay.base import Histogram, Series, Strategy
@@ -59,11 +59,21 @@ class DeclarationError(ValueError):
     """A class that declares a capability inconsistently (the registry marks its plugin broken)."""
 
 
+def _defined_by(cls: type, method: str) -> type | None:
+    return next((c for c in cls.__mro__ if method in vars(c)), None)
+
+
+def _stub(cls: type, method: str) -> bool:
+    """Whether `method` is ActorCritic's own, which raises NotImplementedError: a subclass that does not
+    write it does not offer what it stands for."""
+    return _defined_by(cls, method) is ActorCritic and method in ("update_stack", "act_stack", "explore_stack", "td_errors_stack")
+
+
 @functools.cache
 def of_agent(cls: type) -> AgentRecord:
     """The record of an agent class; DeclarationError naming what is inconsistent."""
     name = cls.__qualname__
-    stack = [m for m in STACK_METHODS if callable(getattr(cls, m, None))]
+    stack = [m for m in STACK_METHODS if callable(getattr(cls, m, None)) and not _stub(cls, m)]
     if stack and len(stack) < len(STACK_METHODS):
         missing = ", ".join(m for m in STACK_METHODS if m not in stack)
         raise DeclarationError(f"{name} declares a stacked update ({', '.join(stack)}) but lacks {missing}")
@@ -81,7 +91,8 @@ def of_agent(cls: type) -> AgentRecord:
     offers = {
         "stacked": bool(stack),
         "custom_losses": getattr(cls, "custom_losses", False),
-        "td_errors": callable(getattr(cls, "td_errors", None)),
+        "td_errors": callable(getattr(cls, "td_errors", None))
+        and not (_stub(cls, "td_errors_stack") and _defined_by(cls, "td_errors") is ActorCritic),
         "exploration_std": getattr(cls, "exploration_std", None) not in (None, Agent.exploration_std),
         "n_step_returns": getattr(cls, "n_step_returns", False),
     }

@@ -21,10 +21,10 @@ def family_of(env: Any) -> type:
 
 def make_env(cfg: Any, seed: int | None = None) -> gym.Env:
     """The task of the env config `cfg`, made by its family and checked: a flat Box observation and
-    bounded Box actions, its action space seeded."""
+    bounded Box actions, its action space seeded. The config's values were checked by the family
+    (`check_config`) where the run was composed: the preflight, or TrainingRun."""
     route_mujoco_warnings()
     family = family_of(cfg)
-    family.check_config(cfg)
     return checked(family.make(cfg, seed), family.task(cfg), seed)
 
 

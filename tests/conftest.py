@@ -10,6 +10,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
+
+def built_in(kind: str) -> list[str]:
+    """klperbench's own entries of a registry kind, by name, read from the registry (so a new strategy
+    or agent is in every test that loops over them)."""
+    from klperbench import registry
+
+    return sorted(n for n, e in registry.discover()[kind].items() if e.distribution.startswith("klperbench "))
+
+
+STRATEGIES, AGENTS = built_in("strategies"), built_in("agents")
+
 # The rates runs measure (klperbench/run/rates.py) go to a file of this session's, not the user's cache:
 # the tests' tiny runs would make every later estimate on this machine wrong, and their commands' work
 # lines would depend on what ran here before.
@@ -107,7 +118,7 @@ def compose():
 # in the right tier without a mark; `@pytest.mark.slow` still marks a test by hand.
 SLOW_CALLS = re.compile(
     r"\b(klperbench_cli|run_in_session|subprocess\.(run|Popen|check_call|check_output)|Popen|Trainer|run_group|run_all|"
-    r"train\.run|_start|pip)\s*\("
+    r"train\.run|_start|pip|install_page_plugin)\s*\("
 )
 
 
@@ -136,3 +147,45 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if isinstance(item, pytest.Function) and "slow" not in item.keywords and _starts_work(item):
             item.add_marker(pytest.mark.slow)
+
+
+# Helpers several test modules share (each once, here, so that a module never imports another).
+def recorded_series(run_dir) -> dict:
+    from klperbench.recording.read import read_recording
+
+    return {
+        name: (list(steps), list(values))
+        for name, (steps, values) in read_recording(run_dir / "recording.rrd").scalars.items()
+        if not name.startswith("perf/")
+    }
+
+
+def run_in_session(args, cwd, fault=None):
+    """The console script in a session of its own: its process group gets the Ctrl-C, pytest does not."""
+    env = {k: v for k, v in os.environ.items() if k not in ("HYDRA_FULL_ERROR", "KLPERBENCH_FAULT")}
+    if fault:
+        env["KLPERBENCH_FAULT"] = fault
+    exe = Path(sys.executable).with_name("klperbench")
+    return subprocess.run([str(exe), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600, start_new_session=True)
+
+
+def assert_same_run(ref: Path, other: Path) -> None:
+    """Two runs recorded the same: eval.csv byte for byte, every series and histogram (perf/ times aside)."""
+    import numpy as np
+
+    from klperbench.recording.read import read_recording
+
+    assert (other / "eval.csv").read_text() == (ref / "eval.csv").read_text()
+    a, b = read_recording(ref / "recording.rrd"), read_recording(other / "recording.rrd")
+    assert sorted(a.scalars) == sorted(b.scalars)
+    for name, (steps, values) in a.scalars.items():
+        other_steps, other_values = b.scalars[name]
+        np.testing.assert_array_equal(other_steps, steps, err_msg=f"{name}: duplicated or missing points")
+        if not name.startswith("perf/"):
+            np.testing.assert_array_equal(other_values, values, err_msg=name)
+    assert sorted(a.bar_charts) == sorted(b.bar_charts)
+    for name, charts in a.bar_charts.items():
+        assert [c[0] for c in b.bar_charts[name]] == [c[0] for c in charts]
+        for (_, va, xa), (_, vb, xb) in zip(charts, b.bar_charts[name]):
+            np.testing.assert_array_equal(vb, va)
+            np.testing.assert_array_equal(xb, xa)

@@ -9,7 +9,7 @@ so a page that leaves out something a stranger needs fails here.
 import json
 
 import pytest
-from conftest import ROOT, TINY, install_page_plugin, klperbench_cli, page_plugin_files
+from conftest import AGENTS, ROOT, TINY, install_page_plugin, klperbench_cli, page_plugin_files, recorded_series
 
 # one pytest-xdist worker for the module, so the plugin is installed once (module fixture)
 pytestmark = pytest.mark.xdist_group("agent_plugin")
@@ -197,7 +197,72 @@ def test_an_agent_plugin_missing_a_method_is_named_and_the_others_listed(broken_
     help_text = klperbench_cli(["--help"], cwd=tmp_path, env=broken_agent_site).stdout
     (line,) = [ln for ln in help_text.splitlines() if ln.strip().startswith("half ")]
     assert "BROKEN: Half lacks the method(s) update" in line and "half-agent 0.2" in line
-    assert all(f"  {name} " in help_text for name in ("td3", "ddpg", "sac"))
+    assert all(f"  {name} " in help_text for name in AGENTS)
     r = klperbench_cli(["agent=half", *TINY], cwd=tmp_path, env=broken_agent_site)
     assert r.returncode == 2 and "agent 'half' from half-agent 0.2 (half_agent:Half) is broken: Half lacks the method(s) update" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "outputs").exists()
+
+
+STACKED_PAGE_PACKAGE = "my-stacked-agent"
+
+
+def stacked_files() -> dict[str, str]:
+    return page_plugin_files(PAGE, STACKED_PAGE_PACKAGE)
+
+
+def test_the_stacked_agent_section_has_its_whole_plugin_and_examples_holds_the_same():
+    files = stacked_files()
+    assert set(files) == {"pyproject.toml", "my_stacked_agent/__init__.py"}
+    example = ROOT / "examples" / STACKED_PAGE_PACKAGE
+    assert sorted(str(p.relative_to(example)) for p in example.rglob("*") if p.is_file() and "__pycache__" not in p.parts) == sorted(files)
+    for path, body in files.items():
+        assert (example / path).read_text() == body, path
+
+
+@pytest.fixture(scope="module")
+def stacked_plugin(tmp_path_factory):
+    return install_page_plugin(tmp_path_factory, stacked_files(), STACKED_PAGE_PACKAGE)
+
+
+def test_the_stacked_agent_offers_every_capability(stacked_plugin):
+    """Its capability record, read from the class the page defines: the stacked path, and what the
+    stacked base classes give (TD errors, per-sample losses, exploration std, n-step targets, fp64)."""
+    import importlib.util
+    from pathlib import Path
+
+    from klperbench import capabilities
+
+    where = Path(stacked_plugin["PYTHONPATH"]) / "my_stacked_agent" / "__init__.py"
+    spec = importlib.util.spec_from_file_location("my_stacked_agent_page", where)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    record = capabilities.of_agent(module.DelayedDDPG)
+    assert record.offers == set(capabilities.AGENT_CAPABILITIES) and record.precisions == ("fp32", "bf16", "fp64")
+
+
+@pytest.mark.slow
+def test_stacked_agent_members_train_in_one_batched_step_as_their_solo_runs(stacked_plugin, tmp_path):
+    """Two strategies that lean on the stacked update (LaBER's TD errors, LAP's per-sample loss) x two
+    seeds as one ensemble group: each member's eval.csv and recorded series equal its solo run's."""
+
+    args = ["agent=delayed_ddpg", "agent.policy_delay=2", *TINY]
+    r = klperbench_cli(
+        ["-m", "buffer=laber,lap", "seed=0,1", "hydra/launcher=ensemble", "hydra.launcher.max_members=4", *args],
+        cwd=tmp_path,
+        env=stacked_plugin,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    members = {p.parent.name.split("_", 1)[1]: p.parent for p in tmp_path.glob("outputs/multirun/*/*/status.json")}
+    assert len(members) == 4 and all(finished(run)["members_together"] == 4 for run in members.values())
+    assert all(
+        "training 4 runs together (one stack of delayed_ddpg agents)" in (run / "klperbench.log").read_text() for run in members.values()
+    )
+    for name, member in sorted(members.items()):
+        buffer, seed = name.split("_")[2], name.split("seed")[1].split("_")[0]
+        solo = tmp_path / f"solo_{buffer}_{seed}"
+        r = klperbench_cli([f"buffer={buffer}", f"seed={seed}", *args, f"hydra.run.dir={solo}"], cwd=tmp_path, env=stacked_plugin)
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert (member / "eval.csv").read_text() == (solo / "eval.csv").read_text(), name
+        assert recorded_series(member) == recorded_series(solo), name
+    r = klperbench_cli(["agent=delayed_ddpg", "agent.policy_delay=0", *TINY], cwd=tmp_path, env=stacked_plugin)
+    assert r.returncode == 2 and "agent.policy_delay must be >= 1, got 0" in r.stderr

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.stats
 import torch
-from conftest import ROOT, fake_cpu
+from conftest import ROOT, STRATEGIES, fake_cpu
 
 CASES = [  # script and its arguments, the exit status, what the one line starts with and names
     (
@@ -84,7 +84,7 @@ def test_preflight_registers_the_strategies_itself(tmp_path):
     assert p.returncode == 0, p.stderr
     first, second = p.stdout.strip().splitlines()
     assert first == "1"
-    assert second.startswith("unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper, klper_max")
+    assert second.startswith(f"unknown buffer 'klpr': did you mean buffer=klper? valid choices: {', '.join(STRATEGIES)}")
 
 
 @pytest.mark.parametrize(

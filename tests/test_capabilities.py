@@ -4,6 +4,7 @@ naming what is missing; check_pairing refuses what a pairing lacks (the plugin a
 the command line and the Python API, are in test_agent_plugin.py)."""
 
 import pytest
+from conftest import AGENTS
 
 from klperbench import capabilities, registry
 from klperbench.agents.base import Agent
@@ -13,7 +14,7 @@ from klperbench.replay.base import Series, Strategy
 ALL = {"stacked", "custom_losses", "td_errors", "exploration_std", "n_step_returns"}
 
 
-@pytest.mark.parametrize("name", ["td3", "ddpg", "sac"])
+@pytest.mark.parametrize("name", AGENTS)
 def test_the_built_in_agents_offer_everything(name):
     record = capabilities.of_agent(registry.get("agents", name))
     assert record.offers == ALL and record.precisions == ("fp32", "bf16", "fp64")
@@ -85,3 +86,21 @@ def test_a_strategy_whose_declarations_do_not_hold_is_a_broken_plugin(attributes
     with pytest.raises(capabilities.DeclarationError) as e:
         capabilities.of_strategy(odd)
     assert str(e.value) == said and registry._check_interface("strategies", odd) == said
+
+
+def test_an_actor_critic_that_writes_no_stacked_update_or_td_errors_does_not_offer_them():
+    """ActorCritic's stacked methods raise NotImplementedError: a subclass that leaves update_stack
+    out is a broken stacked declaration, one that leaves td_errors_stack out does not offer td_errors
+    (so buffer=laber is refused before it starts, not by a NotImplementedError mid-run)."""
+    from klperbench.agents.base import DeterministicActorCritic
+
+    no_update = type("NoUpdate", (DeterministicActorCritic,), {"__qualname__": "NoUpdate"})
+    with pytest.raises(
+        capabilities.DeclarationError, match="NoUpdate declares a stacked update .* but lacks update_stack, td_errors_stack"
+    ):
+        capabilities.of_agent(no_update)
+    no_td = type("NoTD", (DeterministicActorCritic,), {"__qualname__": "NoTD", "update_stack": classmethod(lambda cls, *a: None)})
+    with pytest.raises(capabilities.DeclarationError, match="NoTD declares a stacked update .* but lacks td_errors_stack"):
+        capabilities.of_agent(no_td)
+    td3 = capabilities.of_agent(registry.get("agents", "td3"))
+    assert td3.has("td_errors") and td3.has("stacked")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TINY, klperbench_cli
+from conftest import AGENTS, STRATEGIES, TINY, klperbench_cli
 
 from klperbench.cli.overrides import rewrite_seed_ranges
 from klperbench.errors import KlperbenchError
@@ -162,8 +162,8 @@ def test_help_lists_groups_and_strategies(tmp_path):
     r = klperbench_cli(["--help"], cwd=tmp_path)
     assert r.returncode == 0
     for text in (
-        "agent: ddpg, sac, td3",
-        "buffer: cer, ere, klper, klper_max, klper_random, klper_true_noise, laber, lap, pal, per, uniform",
+        f"agent: {', '.join(AGENTS)}",
+        f"buffer: {', '.join(STRATEGIES)}",
         "seed=0-4",
         "klperbench-tasks",
     ):
@@ -230,7 +230,7 @@ BAD_INPUTS = [
         "use env=hopper, env=gymnasium env.id=Hopper-v5",
     ),
     (["device=tpu"], "device='tpu'", "cpu, cuda"),
-    (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper, klper_max", None),
+    (["buffer=klpr"], f"unknown buffer 'klpr': did you mean buffer=klper? valid choices: {', '.join(STRATEGIES)}", None),
     (["+buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma?", None),
     (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (
@@ -256,7 +256,7 @@ def test_bad_input_gets_one_clear_message(tmp_path, args, message, valid):
 
 PREFLIGHT = [
     # Hydra's composition errors, re-said in one line with the valid choices and a near match
-    (["buffer=klpr"], "unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper, klper_max", None),
+    (["buffer=klpr"], f"unknown buffer 'klpr': did you mean buffer=klper? valid choices: {', '.join(STRATEGIES)}", None),
     (["env=hoper"], "did you mean env=hopper?", "walker2d"),
     (
         ["buffer.sigmaa=0.1"],
@@ -275,8 +275,8 @@ PREFLIGHT = [
     (["+train.batch_size=64"], "unknown key train.batch_size: did you mean agent.batch_size? train has total_steps,", None),
     (["agent.lr=0.1"], "unknown key agent.lr: did you mean agent.actor_lr or agent.critic_lr? agent has name,", None),
     (["train.seed=3"], "unknown key train.seed: did you mean seed?", None),
-    # an option measured and left out says why (issue 39: torch.compile was slower)
-    (["compile=true"], "unknown key compile: there is no compile option: torch.compile made every update 1.12-1.46x", "seed, device"),
+    # an option measured and left out says why (torch.compile was slower: benchmarks/README.md)
+    (["compile=true"], "unknown key compile: there is no compile option: torch.compile made every update slower", "seed, device"),
     (
         ["buffer.alpha=0.3"],
         "unknown key buffer.alpha: did you mean buffer=lap or buffer=pal or buffer=per (they have alpha)? buffer has name,",

@@ -70,9 +70,9 @@ def test_the_checker_finds_a_broken_file_and_a_broken_anchor(tmp_path):
 # -- every page tried where it shows a command ----------------------------------------------------
 SHELL_BLOCK = re.compile(r"^```(?:bash|sh)\n(.*?)^```", re.M | re.S)
 # what a command needs that a test cannot give it: a directory of earlier runs, a cluster, a
-# placeholder to fill in, a page's plugin installed (buffer=oldest, agent=plain_ddpg, relabel=near_future:
-# tests/test_readme_plugin.py, test_agent_plugin.py and test_goal_plugin.py install and train with them); the
-# other tests run these
+# placeholder to fill in, a page's plugin installed (buffer=oldest, agent=plain_ddpg or delayed_ddpg,
+# relabel=near_future, env=pointmass-*: tests/test_readme_plugin.py, test_agent_plugin.py, test_goal_plugin.py
+# and test_family_plugin.py install and train with them); the other tests run these
 NEEDS_MORE = (
     "<",
     "...",
@@ -84,7 +84,9 @@ NEEDS_MORE = (
     "RUN_DIR",
     "oldest",
     "plain_ddpg",
+    "delayed_ddpg",
     "near_future",
+    "pointmass",
 )
 
 

@@ -7,22 +7,12 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import TINY, fp64_base, klperbench_cli
-
-
-def recorded_series(run_dir) -> dict:
-    from klperbench.recording.read import read_recording
-
-    return {
-        name: (list(steps), list(values))
-        for name, (steps, values) in read_recording(run_dir / "recording.rrd").scalars.items()
-        if not name.startswith("perf/")
-    }
+from conftest import AGENTS, STRATEGIES, TINY, fp64_base, klperbench_cli, recorded_series, run_in_session
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("agent", ["td3", "sac", "ddpg"])
-def test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_1_3_and_8(compose, tmp_path, agent):
+@pytest.mark.parametrize("agent", AGENTS)
+def test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_1_3_and_all(compose, tmp_path, agent):
     """Issue 39: a member's numbers do not depend on its group. Eight jobs of every kind of strategy
     (its own sampling, loss, scoring pass or nothing) train solo, as one group of 8, and three of them
     as a group of 3, in fp32 at one thread: every member's eval.csv and every recorded series (the
@@ -43,11 +33,11 @@ def test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_1_3_and_
         "log.progress=none",
         "threads=1",
     ]
-    jobs = ["uniform", "per", "klper", "lap", "pal", "laber", "ere", "cer"]
+    jobs = STRATEGIES  # every registered strategy, each with a seed of its own
     cfgs = [compose([*base, f"buffer={b}", f"seed={i}"]) for i, b in enumerate(jobs)]
     solo = [Trainer(c, tmp_path / f"solo_{b}").run() for c, b in zip(cfgs, jobs)]
     assert all(r.error is None for r in solo)
-    groups = {8: list(range(8)), 3: [1, 2, 5], 1: [3]}
+    groups = {len(jobs): list(range(len(jobs))), 3: [1, 2, 5], 1: [3]}
     for size, members in groups.items():
         results = Trainer.group([(cfgs[i], tmp_path / f"g{size}_{jobs[i]}") for i in members]).run_all()
         for i, r in zip(members, results):
@@ -230,7 +220,6 @@ def test_ctrl_c_checkpoints_every_member_and_resume_continues(tmp_path):
         "hydra.launcher.max_members=2",
         f"hydra.sweep.dir={sweep}",
     ]
-    from test_interrupt import run_in_session
 
     p = run_in_session(args, tmp_path, fault="ctrl-c:step@450")  # its own process group gets the Ctrl-C
     assert p.returncode == 130, p.stderr[-3000:]

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import klperbench_cli
+from conftest import STRATEGIES, assert_same_run, klperbench_cli, recorded_series
 
 from klperbench import registry
 from klperbench.config import typed_run
@@ -73,7 +73,7 @@ def test_klper_trains_on_the_goals_it_scored(compose):
         assert not torch.equal(batch.policy_actions, m.policy(m.storage.field("obs")[batch.indices]))
 
 
-@pytest.mark.parametrize("buffer", ["uniform", "per", "lap", "laber", "ere"])
+@pytest.mark.parametrize("buffer", [s for s in STRATEGIES if not s.startswith("klper")])  # KLPER's: the test above
 def test_every_strategy_trains_on_relabelled_rows(compose, buffer, monkeypatch):
     """What the update receives, recorded at the agent: rows relabelled at about the set fraction,
     each with its goal's reward computed here from FetchReach's layout (the achieved goal of s' is its
@@ -103,7 +103,6 @@ def test_every_strategy_trains_on_relabelled_rows(compose, buffer, monkeypatch):
 @pytest.mark.slow
 def test_her_members_are_bit_identical_to_their_solo_runs(compose, tmp_path):
     """Under relabelling and n-step returns, a member of a group of 4 is its solo run, bit for bit in fp32."""
-    from test_ensemble import recorded_series
 
     from klperbench.run.train import Trainer
 
@@ -120,7 +119,6 @@ def test_her_members_are_bit_identical_to_their_solo_runs(compose, tmp_path):
 
 @pytest.mark.slow
 def test_a_killed_her_run_resumes_exactly(tmp_path):
-    from test_resume import assert_same_run
 
     from klperbench.run import checkpoint
 

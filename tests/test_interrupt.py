@@ -7,26 +7,14 @@ the command's processes alone, as at a terminal.
 """
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from conftest import TINY
+from conftest import TINY, run_in_session
 
 from klperbench.recording.table import read_eval_table
 
 RUN = [*TINY, "train.total_steps=1000", "train.checkpoint_every=400"]
-
-
-def run_in_session(args, cwd, fault=None):
-    """The console script in a session of its own: its process group gets the Ctrl-C, pytest does not."""
-    env = {k: v for k, v in os.environ.items() if k not in ("HYDRA_FULL_ERROR", "KLPERBENCH_FAULT")}
-    if fault:
-        env["KLPERBENCH_FAULT"] = fault
-    exe = Path(sys.executable).with_name("klperbench")
-    return subprocess.run([str(exe), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600, start_new_session=True)
 
 
 def status_of(run_dir: Path) -> dict:

@@ -148,7 +148,7 @@ def test_clipped_actions_give_finite_scores():
 @pytest.mark.parametrize("n,sigma,match", [(0, 0.2, "n_candidates"), (-3, 0.2, "n_candidates"), (4, 0.0, "sigma"), (4, -1.0, "sigma")])
 def test_bad_parameters(n, sigma, match):
     with pytest.raises(ConfigError, match=f"buffer.{match}"):
-        KLPER(cfg(n, sigma), make_storage(10), torch.Generator(), seed=0)
+        KLPER.check_config(cfg(n, sigma))  # what the preflight and TrainingRun call, once each
 
 
 @pytest.mark.parametrize("field,value", [("select", "median"), ("reference", "laplace")])
@@ -156,7 +156,7 @@ def test_bad_rules(field, value):
     c = cfg(4)
     c[field] = value
     with pytest.raises(ConfigError, match=f"buffer.{field}='{value}'"):
-        KLPER(c, make_storage(10), torch.Generator(), seed=0)
+        KLPER.check_config(c)
 
 
 def test_variants_are_klper_with_other_defaults():
@@ -197,7 +197,7 @@ def test_bad_action_units():
     c = cfg(4)
     c.action_units = "percent"
     with pytest.raises(ConfigError, match="buffer.action_units='percent'; choose one of raw, normalized"):
-        KLPER(c, make_storage(10), torch.Generator(), seed=0)
+        KLPER.check_config(c)
 
 
 def test_candidate_ages_warmup_and_offpolicy_batched_against_the_insertion_steps():

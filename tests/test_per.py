@@ -141,5 +141,5 @@ def test_state_dict_restores_the_same_future_samples():
 def test_bad_per_parameters(field, value):
     from klperbench.errors import ConfigError
 
-    with pytest.raises(ConfigError, match=f"buffer.{field}"):
-        PrioritizedReplay(PERConfig(**{field: value}), Storage(4, 1, 1), torch.Generator(), seed=0)
+    with pytest.raises(ConfigError, match=f"buffer.{field}"):  # what the preflight and TrainingRun call, once each
+        PrioritizedReplay.check_config(PERConfig(**{field: value}))

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import TINY, klperbench_cli
+from conftest import TINY, assert_same_run, klperbench_cli
 
 from klperbench.errors import KlperbenchError
 from klperbench.recording.read import read_recording
@@ -31,23 +31,6 @@ pytestmark = pytest.mark.slow
 # points both mid-episode and near episode ends.
 RUN = [*TINY, "train.total_steps=1500", "train.eval_every=300", "train.checkpoint_every=400", "threads=1"]
 KILLS = "step@700,checkpoint-written@800,checkpoint-renamed@1200"
-
-
-def assert_same_run(ref: Path, other: Path) -> None:
-    assert (other / "eval.csv").read_text() == (ref / "eval.csv").read_text()
-    a, b = read_recording(ref / "recording.rrd"), read_recording(other / "recording.rrd")
-    assert sorted(a.scalars) == sorted(b.scalars)
-    for name, (steps, values) in a.scalars.items():
-        other_steps, other_values = b.scalars[name]
-        np.testing.assert_array_equal(other_steps, steps, err_msg=f"{name}: duplicated or missing points")
-        if not name.startswith("perf/"):
-            np.testing.assert_array_equal(other_values, values, err_msg=name)
-    assert sorted(a.bar_charts) == sorted(b.bar_charts)
-    for name, charts in a.bar_charts.items():
-        assert [c[0] for c in b.bar_charts[name]] == [c[0] for c in charts]
-        for (_, va, xa), (_, vb, xb) in zip(charts, b.bar_charts[name]):
-            np.testing.assert_array_equal(vb, va)
-            np.testing.assert_array_equal(xb, xa)
 
 
 @pytest.fixture(scope="module")

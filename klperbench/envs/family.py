@@ -45,8 +45,8 @@ class TaskFamily:
 
     @classmethod
     def check_config(cls, cfg: Any) -> None:
-        """Raise klperbench.errors.ConfigError for impossible values (default: none); called for every
-        job of a command before any run starts, and when the task is made."""
+        """Raise klperbench.errors.ConfigError for impossible values (default: none); called once by the
+        command line's preflight for every job before any run starts, and once by TrainingRun."""
 
     @classmethod
     def make(cls, cfg: Any, seed: int | None) -> gym.Env:

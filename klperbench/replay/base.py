@@ -163,8 +163,9 @@ class Strategy:
     def check_config(cls, cfg: Any) -> None:
         """Raise klperbench.errors.ConfigError for impossible parameter values (default: none).
 
-        Called for every job of a command before any run starts (so a bad value in a sweep is
-        refused before anything is written) and again when the run builds the strategy.
+        Called once by each door a run comes through: the command line's preflight, for every job
+        before any run starts (so a bad value in a sweep is refused before anything is written), and
+        TrainingRun, before the run is built (compose + Trainer in Python). `__init__` need not repeat it.
         """
 
     @classmethod

@@ -48,7 +48,6 @@ class EmphasizingRecentExperience(Strategy):
 
     def __init__(self, cfg, storage, generator, seed):
         super().__init__(cfg, storage, generator, seed)
-        self.check_config(cfg)
         self.updates = 0  # samples drawn so far: update u is k = (u mod K) + 1 of its phase
 
     @classmethod

@@ -48,7 +48,6 @@ class HindsightRelabeller(Relabeller):
 
     def __init__(self, cfg, storage, generator):
         super().__init__(cfg, storage, generator)
-        self.check_config(cfg)
 
     @classmethod
     def check_config(cls, cfg) -> None:

@@ -90,7 +90,6 @@ class KLPER(Strategy):
 
     def __init__(self, cfg, storage, generator, seed):
         super().__init__(cfg, storage, generator, seed)
-        self.check_config(cfg)
         self.n_candidates = int(cfg.n_candidates)
         self.selection, self.reference = cfg.select, cfg.reference
 

@@ -45,10 +45,6 @@ class LargeBatchReplay(Strategy):
     Config = LaBERConfig
     needs_td_errors = True  # the agent's `td_errors` (the preflight refuses an agent without)
 
-    def __init__(self, cfg, storage, generator, seed):
-        super().__init__(cfg, storage, generator, seed)
-        self.check_config(cfg)
-
     @classmethod
     def diagnostics(cls) -> list:
         return [Series("laber", "LaBER: priorities and weights")]

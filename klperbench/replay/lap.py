@@ -69,7 +69,6 @@ class LossAdjustedPER(Strategy):
 
     def __init__(self, cfg, storage, generator, seed):
         super().__init__(cfg, storage, generator, seed)
-        self.check_config(cfg)
         self.tree = SumTree(storage.capacity)
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0x1A9]))
         self.max_priority = 1.0  # running maximum of max(|delta|, 1)^alpha
@@ -119,10 +118,6 @@ class PrioritizedApproximationLoss(Strategy):
     """PAL: uniform replay with the loss whose expected gradient is LAP's (Fujimoto et al., 2020)."""
 
     Config = PALConfig
-
-    def __init__(self, cfg, storage, generator, seed):
-        super().__init__(cfg, storage, generator, seed)
-        self.check_config(cfg)
 
     @classmethod
     def check_config(cls, cfg) -> None:

@@ -48,7 +48,6 @@ class PrioritizedReplay(Strategy):
 
     def __init__(self, cfg, storage, generator, seed):
         super().__init__(cfg, storage, generator, seed)
-        self.check_config(cfg)
         self.tree = SumTree(storage.capacity)
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0x9E5]))
         self.max_priority = 1.0  # running maximum of p = |delta| + eps, before the alpha power
