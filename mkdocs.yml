@@ -1,6 +1,6 @@
-# The documentation site: `pip install -e '.[docs]' && mkdocs serve` (tests/test_docs.py builds it
+# The documentation site: `pip install -e '.[docs]' && mkdocs serve` (tests/project/test_docs.py builds it
 # with --strict). The pages live in docs/; links out of docs/ (to benchmarks/, klperbench/) are for
-# reading on GitHub and are checked on disk by tests/test_docs.py, so mkdocs only notes them.
+# reading on GitHub and are checked on disk by tests/project/test_docs.py, so mkdocs only notes them.
 site_name: klperbench
 site_description: Experience-replay strategies for TD3, DDPG and SAC, benchmarked
 docs_dir: docs

@@ -8,7 +8,7 @@ Arms, alternated over `--rounds` rounds in this process, each timed over the sam
                    mannwhitneyu's U / (n m) per task (P(X > Y)), the statistic called once per resample
     vectorised     klperbench.report.stats.iqm_with_ci and probability_of_improvement_with_ci
 Scores: 17 runs x 1 task a line (docs/parity.md's TD3 comparison) and 3 runs x 6 tasks (the paper's
-six tasks at 3 seeds). Both arms give the same interval (checked here and in tests/test_stats.py).
+six tasks at 3 seeds). Both arms give the same interval (checked here and in tests/report/test_stats.py).
 """
 
 from __future__ import annotations

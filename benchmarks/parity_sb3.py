@@ -94,7 +94,7 @@ def her_overrides(args) -> list[str]:
 
 def launcher(args) -> list[str]:
     """joblib: one process per run, `--jobs` at once; ensemble: the seeds trained as `--jobs` stacked
-    groups (a member is bit-identical to its solo run, tests/test_ensemble.py), the cheap way to many seeds."""
+    groups (a member is bit-identical to its solo run, tests/launch/test_ensemble.py), the cheap way to many seeds."""
     if args.launcher == "joblib":
         return ["hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}"]
     return ["hydra/launcher=ensemble", f"hydra.launcher.groups_at_once={args.jobs}"]

@@ -2,7 +2,7 @@
 of the configuration layers: it imports no klperbench module above the components (envs, replay).
 
 The public keys (those a user is expected to set) are listed once, in PUBLIC_KEYS below, and rendered
-into `klperbench --help` and README.md's table (tests/test_cli.py checks both).
+into `klperbench --help` and README.md's table (tests/cli/test_cli.py checks both).
 """
 
 from __future__ import annotations

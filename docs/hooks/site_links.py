@@ -4,7 +4,7 @@ relative link rewritten to where its target is on the site.
 The markdown in docs/ is written for reading in the repository (GitHub shows `../benchmarks/README.md`);
 on the built site such a link would be dead. Here each file of EXTRA becomes a page of the site, and a
 link from any page (these included) is resolved against the page's place in the repository, then
-pointed at that file's place on the site. tests/test_docs.py checks every link of the built HTML.
+pointed at that file's place on the site. tests/project/test_docs.py checks every link of the built HTML.
 """
 
 from __future__ import annotations

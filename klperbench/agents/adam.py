@@ -6,7 +6,7 @@ Lillicrap et al. (DDPG's critic): g <- g + wd * theta, then
 
 It is torch.optim.Adam's arithmetic, and on CPU and CUDA the same single fused kernel that
 torch.optim.Adam(fused=True) runs (`torch._fused_adam_`, through private_apis.py): the same numbers to the bit
-(tests/test_adam.py). What it leaves out is torch.optim's machinery for torch.compile. Every
+(tests/agents/test_adam.py). What it leaves out is torch.optim's machinery for torch.compile. Every
 torch.optim.Optimizer imports torch._dynamo on construction and on every step, to mark itself
 untraceable. That import is a large part of each run's start-up (benchmarks/README.md, "Start-up"),
 and nothing here is traced.

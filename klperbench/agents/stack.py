@@ -75,7 +75,7 @@ def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) ->
     matmul with one output column took several times as long, forward and backward (benchmarks/README.md),
     and MKL computes that column for one member (K = 1) in another order than for several, so a member's
     Q values, and its whole run, depended on its group's size. The product and sum give member k the
-    same bits whatever K (tests/test_stack.py), at a small cost per head in a solo run. A pass under autocast (a one-action
+    same bits whatever K (tests/agents/test_stack.py), at a small cost per head in a solo run. A pass under autocast (a one-action
     actor's bf16 ranking pass) keeps the matmul, which accumulates in fp32 where the product would
     round every term to bf16."""
     if weight.shape[-1] == 1 and not torch.is_autocast_enabled(x.device.type):

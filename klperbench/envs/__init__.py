@@ -22,7 +22,7 @@ from klperbench.errors import ConfigError
 
 # Under MUJOCO_GL=egl or osmesa, MuJoCo's renderer imports PyOpenGL, which logs "No OpenGL_accelerate
 # module loaded" at INFO into every run's log, and into a finished run's log when a resume of it is
-# refused (tests/test_resume.py). It says nothing about the run; PyOpenGL's warnings still come through.
+# refused (tests/run/test_resume.py). It says nothing about the run; PyOpenGL's warnings still come through.
 logging.getLogger("OpenGL.acceleratesupport").setLevel(logging.WARNING)
 
 

@@ -58,7 +58,7 @@ def floored_logdet(cov: torch.Tensor, sync_free: bool = False) -> torch.Tensor:
     On the CPU: eigvalsh, the floor exact. On a GPU, eigvalsh's error check makes the host wait for the
     device at every call; `sync_free` uses the Cholesky factor of Sigma + floor * I instead
     (cholesky_ex, which checks nothing): the same value wherever every eigenvalue is well above the
-    floor (tests/test_kl.py), a finite one where Sigma is singular. A Sigma with a NaN or inf gets NaN,
+    floor (tests/replay/test_kl.py), a finite one where Sigma is singular. A Sigma with a NaN or inf gets NaN,
     which the metric buffer reports as a divergence at its step.
     """
     if not sync_free:  # eigvalsh raises on a NaN (a diverged actor's A_dot): such a batch gets NaN instead

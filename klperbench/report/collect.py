@@ -30,7 +30,7 @@ UNREADABLE_CONFIG = (OSError, ValueError, yaml.YAMLError, OmegaConfBaseException
 
 # Keys that never separate lines: the seed is what a line averages over; the rest do not change
 # results (threads, progress display, logging cadence, checkpoint cadence: a resumed run is the same
-# run, tests/test_resume.py) or are paths.
+# run, tests/run/test_resume.py) or are paths.
 IGNORED_PREFIXES = ("seed", "device", "threads", "deterministic", "log.", "hydra.", "train.checkpoint_", "resume")
 
 

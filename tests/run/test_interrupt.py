@@ -60,7 +60,7 @@ def test_second_ctrl_c_stops_at_once(tmp_path):
 @pytest.mark.slow
 def test_ctrl_c_stops_a_sweep_and_resume_finishes_it(tmp_path):
     sweep = tmp_path / "sweep"
-    # the basic launcher: one job after another (the ensemble launcher's Ctrl-C is tests/test_ensemble.py's)
+    # the basic launcher: one job after another (the ensemble launcher's Ctrl-C is tests/launch/test_ensemble.py's)
     r = run_in_session(
         ["-m", "buffer=uniform,per", *RUN, "hydra/launcher=basic", f"hydra.sweep.dir={sweep}"],
         tmp_path,

@@ -17,7 +17,7 @@ BASE = [*TINY, "threads=1", "train.checkpoint_every=200"]  # fp32 at one thread:
 
 @pytest.fixture
 def faulty_site(tmp_path):
-    """A distribution 'faulty-plugin 0.1' with the strategy `faulty` (tests/plugins/faulty_plugin.py)."""
+    """A distribution 'faulty-plugin 0.1' with the strategy `faulty` (tests/run/plugins/faulty_plugin.py)."""
     site = tmp_path / "site"
     dist = site / "faulty_plugin-0.1.dist-info"
     dist.mkdir(parents=True)

@@ -161,7 +161,7 @@ def test_td3_trains_each_critic_on_the_strategys_loss(cls):
     assert result.metrics["loss/critic"].item() != pytest.approx(td.pow(2).sum(0).mean().item(), rel=1e-3)
 
 
-# Ensembles of the baselines: tests/test_ensemble.py holds every strategy's member to its solo run
+# Ensembles of the baselines: tests/launch/test_ensemble.py holds every strategy's member to its solo run
 # bit for bit in fp32, under TD3, DDPG and SAC (LAP's and PAL's losses, LaBER's scoring pass, ERE's
 # and CER's sampling). In float64 a member is not exact for LaBER: its weights mean(p) / p_i magnify
 # the batched update's rounding (K members sum in another order than one, issue #39), and at 900

@@ -71,7 +71,7 @@ def test_the_checker_finds_a_broken_file_and_a_broken_anchor(tmp_path):
 SHELL_BLOCK = re.compile(r"^```(?:bash|sh)\n(.*?)^```", re.M | re.S)
 # what a command needs that a test cannot give it: a directory of earlier runs, a cluster, a
 # placeholder to fill in, a page's plugin installed (buffer=oldest, agent=plain_ddpg or delayed_ddpg,
-# relabel=near_future, env=pointmass-*: tests/test_readme_plugin.py, test_agent_plugin.py, test_goal_plugin.py
+# relabel=near_future, env=pointmass-*: tests/replay/test_strategy_plugin.py, test_agent_plugin.py, test_goal_plugin.py
 # and test_family_plugin.py install and train with them); the other tests run these
 NEEDS_MORE = (
     "<",
@@ -121,7 +121,7 @@ def test_every_documented_command_composes_and_passes_its_checks(page, command, 
     monkeypatch.chdir(tmp_path)
     argv = shlex.split(command)[1:]
     if any(a in ("--help", "--version", "--hydra-help") or a.startswith(("--cfg", "--info")) for a in argv):
-        pytest.skip("prints and exits; tests/test_cli.py runs these")
+        pytest.skip("prints and exits; tests/cli/test_cli.py runs these")
     _prepare(argv)
 
 

@@ -692,8 +692,8 @@ def test_the_public_keys_are_listed_once_and_rendered_into_help_and_the_readme(c
     text = help_template()
     for key, what in PUBLIC_KEYS:
         assert re.search(rf"^  {re.escape(key)} +{re.escape(what)}$", text, re.M), key
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    block = readme.split("<!-- public keys: generated from klperbench.config.PUBLIC_KEYS (tests/test_cli.py) -->\n")[1]
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    block = readme.split("<!-- public keys: generated from klperbench.config.PUBLIC_KEYS (tests/cli/test_cli.py) -->\n")[1]
     assert block.split("\n<!-- end of the public keys -->")[0] == public_keys_markdown()
     from omegaconf import OmegaConf
 

@@ -129,7 +129,7 @@ def test_the_preregistered_claim_preset_is_the_docs_design(compose):
     cfg, params = sweep_params(compose, "experiment=claim_klper")
     assert params == {"env": PAPER_TASKS, "buffer": "klper,per,lap,uniform", "seed": "range(0,10)"}
     assert (cfg.agent.name, cfg.train.total_steps, cfg.train.eval_every, cfg.train.eval_episodes) == ("td3", 1_000_000, 5000, 10)
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     r = subprocess.run([sys.executable, str(root / "benchmarks" / "power_plan.py")], capture_output=True, text=True, check=True)
     doc = (root / "docs" / "preregistration.md").read_text()
     for line in r.stdout.splitlines()[:12]:  # the plan printed in the doc is the script's, as it runs today

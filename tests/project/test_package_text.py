@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TREES = ("klperbench", "conf", "hydra_plugins")
 # The levels the statistics are defined at (95% intervals, 80% power, 5% tests, quartiles), which are
 # definitions, not measurements.
