@@ -59,6 +59,28 @@ class DeclarationError(ValueError):
     """A class that declares a capability inconsistently (the registry marks its plugin broken)."""
 
 
+# What an agent or a strategy may declare (beyond its interface's methods): a class attribute a letter
+# or two from one of these is a misspelt declaration, which would silently declare nothing.
+AGENT_DECLARATIONS = ("custom_losses", "n_step_returns", "precisions", "klper_defaults", "exploration_std", "to_dtype", "td_errors")
+STRATEGY_DECLARATIONS = ("needs_td_errors", "diagnostics", "views", "critic_loss", "propose", "choose", "batched_info")
+
+
+def check_spelling(cls: type, declarations: tuple[str, ...]) -> None:
+    """DeclarationError for a class attribute of `cls` (its own classes', not its bases') that is not a
+    declaration but nearly one (`n_step_return`, `need_td_errors`), naming the valid declarations."""
+    import difflib
+
+    bases = ("klperbench.agents.base", "klperbench.replay.base", "builtins")  # the base classes' own names are their interface
+    own = {k for c in cls.__mro__ if c.__module__ not in bases for k in vars(c) if not k.startswith("_")}
+    for key in sorted(own - set(declarations)):
+        near = difflib.get_close_matches(key, declarations, n=1, cutoff=0.85)
+        if near:
+            raise DeclarationError(
+                f"{cls.__qualname__}.{key} is not a declaration klperbench reads (did you mean {near[0]}?); "
+                f"the declarations: {', '.join(declarations)}"
+            )
+
+
 def _defined_by(cls: type, method: str) -> type | None:
     return next((c for c in cls.__mro__ if method in vars(c)), None)
 
@@ -73,6 +95,7 @@ def _stub(cls: type, method: str) -> bool:
 def of_agent(cls: type) -> AgentRecord:
     """The record of an agent class; DeclarationError naming what is inconsistent."""
     name = cls.__qualname__
+    check_spelling(cls, AGENT_DECLARATIONS)
     stack = [m for m in STACK_METHODS if callable(getattr(cls, m, None)) and not _stub(cls, m)]
     if stack and len(stack) < len(STACK_METHODS):
         missing = ", ".join(m for m in STACK_METHODS if m not in stack)
@@ -102,6 +125,7 @@ def of_agent(cls: type) -> AgentRecord:
 @functools.cache
 def of_strategy(cls: type) -> StrategyRecord:
     """The record of a strategy class (a Strategy subclass or a class with its interface)."""
+    check_spelling(cls, STRATEGY_DECLARATIONS)
     own_loss = getattr(cls, "critic_loss", None) not in (None, Strategy.critic_loss)
     if not isinstance(getattr(cls, "needs_td_errors", False), bool):
         raise DeclarationError(f"{cls.__qualname__}.needs_td_errors must be True or False, got {cls.needs_td_errors!r}")

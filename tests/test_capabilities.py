@@ -104,3 +104,26 @@ def test_an_actor_critic_that_writes_no_stacked_update_or_td_errors_does_not_off
         capabilities.of_agent(no_td)
     td3 = capabilities.of_agent(registry.get("agents", "td3"))
     assert td3.has("td_errors") and td3.has("stacked")
+
+
+@pytest.mark.parametrize(
+    ("base", "attribute", "said"),
+    [
+        (
+            Agent,
+            "n_step_return",
+            "Typo.n_step_return is not a declaration klperbench reads (did you mean n_step_returns?); the declarations: ",
+        ),
+        (Agent, "custom_loss", "Typo.custom_loss is not a declaration klperbench reads (did you mean custom_losses?)"),
+        (Strategy, "need_td_errors", "Typo.need_td_errors is not a declaration klperbench reads (did you mean needs_td_errors?)"),
+    ],
+)
+def test_a_misspelt_declaration_marks_the_plugin_broken_naming_the_declarations(base, attribute, said):
+    """A typo would otherwise declare nothing, silently (the agent would be refused LAP, the strategy
+    would never get its TD errors): the registry lists the plugin broken with the valid names."""
+    extra = {"sample": lambda self, n, ctx: None} if base is Strategy else {}
+    typo = type("Typo", (base,), {attribute: True, "__qualname__": "Typo", "__module__": "a_plugin", **extra})
+    kind = "strategies" if base is Strategy else "agents"
+    assert said in registry._check_interface(kind, typo)
+    words = capabilities.AGENT_DECLARATIONS if base is Agent else capabilities.STRATEGY_DECLARATIONS
+    assert registry._check_interface(kind, typo).endswith(", ".join(words))

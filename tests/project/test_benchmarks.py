@@ -18,7 +18,7 @@ CASES = [  # script and its arguments, the exit status, what the one line starts
     (
         ["interleaved_speed.py", "--arms", "uniform,klpr", "--steps", "200"],
         1,
-        "--arms klpr: unknown buffer 'klpr': did you mean buffer=klper? valid choices: cer, ere, klper,",
+        f"--arms klpr: unknown buffer 'klpr': did you mean buffer=klper? valid choices: {', '.join(STRATEGIES)}",
     ),
     (
         ["interleaved_speed.py", "--arms", "uniform,klper:buffer.n_candidates=0", "--steps", "200", "--processes"],
@@ -301,3 +301,23 @@ def test_kl_phases_tables_the_chosen_candidate_against_the_median(monkeypatch, t
     assert out["age, median candidate (env steps)"] == pytest.approx([40.0, 140.0])
     assert out["warm-up fraction, chosen candidate"] == pytest.approx([0.5, 0.2])
     assert "of which fewer warm-up rows explain at most" not in kl_phases.run_phases(tmp_path, [0, 50, 100], None)
+
+
+def test_the_behaviour_fingerprint_names_every_run_and_series_that_differ(capsys):
+    """benchmarks/behaviour_fingerprint.py --compare: the proof a refactor kept every recorded number."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import behaviour_fingerprint as fp
+
+    before = {"td3/per": {"eval.csv": "a", "loss/critic": "b"}, "td3/uniform": {"eval.csv": "c"}}
+    assert fp.compare(before, before) == 0
+    capsys.readouterr()
+    after = {"td3/per": {"eval.csv": "a", "loss/critic": "B"}, "sac/uniform": {"eval.csv": "c"}}
+    assert fp.compare(before, after) == 1
+    said = capsys.readouterr().out.splitlines()
+    assert said == [
+        "sac/uniform: only in after",
+        "td3/per: DIFFERS in loss/critic (2 series)",
+        "td3/uniform: only in before",
+        "0 of 3 runs identical",
+    ]
+    assert fp.digest([1.0, 2.0]) == fp.digest(np.array([1, 2])) != fp.digest([2.0, 1.0])
