@@ -3,8 +3,9 @@
     python benchmarks/checkout_speed.py BEFORE/.venv/bin/klperbench AFTER/.venv/bin/klperbench \
         [--repeats 3] [-- klperbench overrides ...]
 
-Each install trains the same solo run (default: TD3 + KLPER on Hopper-v5, 3,000 steps of which
-1,000 random, one evaluation episode at the end, one thread), alternated A, B, A, B, ... so that a
+Each install trains the same run (default: a solo TD3 + KLPER run on Hopper-v5, 3,000 steps of which
+1,000 random, one evaluation episode at the end, one thread; `-- -m buffer=klper,per seed=0-1 ...`
+times a sweep under the ensemble launcher instead), alternated A, B, A, B, ... so that a
 VM's drift falls on both arms alike, and each command is timed whole (start-up included). It prints
 the CPU model, every time, each arm's mean, and the ratio after / before with a 95% t-interval over
 the paired repeats (each B against the A just before it).
@@ -40,7 +41,7 @@ DEFAULT = [
 def timed(exe: str, overrides: list[str]) -> float:
     with tempfile.TemporaryDirectory() as d:
         start = time.perf_counter()
-        p = subprocess.run([exe, *overrides, f"hydra.run.dir={d}/run"], capture_output=True, text=True)
+        p = subprocess.run([exe, *overrides, f"hydra.run.dir={d}/run", f"hydra.sweep.dir={d}/sweep"], capture_output=True, text=True)
         seconds = time.perf_counter() - start
     if p.returncode != 0:
         sys.exit(f"{exe} failed ({p.returncode}):\n{p.stderr[-2000:]}")
@@ -52,9 +53,10 @@ def main() -> None:
     ap.add_argument("before")
     ap.add_argument("after")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("overrides", nargs="*", help="klperbench overrides (after --); default: " + " ".join(DEFAULT))
-    args = ap.parse_args()
-    overrides = args.overrides or DEFAULT
+    argv = sys.argv[1:]
+    cut = argv.index("--") if "--" in argv else len(argv)
+    args = ap.parse_args(argv[:cut])
+    overrides = argv[cut + 1 :] or DEFAULT  # klperbench's overrides, after --
     print(f"CPU: {cpu_model()}")
     print("run:", " ".join(overrides))
     timed(args.before, overrides)  # warm the caches of both (imports, the MuJoCo model) before timing
