@@ -128,3 +128,32 @@ def test_a_batch_written_against_the_earlier_interface_still_builds():
         assert torch.equal(batch.indices, idx) and batch.weights is None and batch.info == {}
         assert batch.data is None and batch.policy_actions is None
         assert "kl" not in {f.name for f in dataclasses.fields(batch)}
+
+
+@pytest.mark.parametrize(
+    ("preset", "family_config"),
+    [("hopper", "GymnasiumConfig"), ("cheetah-run", "DMCConfig"), ("fetch-reach-sparse", "RoboticsConfig")],
+)
+def test_each_env_is_typed_as_its_familys_config_composed_or_written_before_families(compose, preset, family_config):
+    """A composed config's env is its family's Config; so is one loaded back from a config.yaml written
+    when every family's keys stood in one flat schema (a resumed run's), the other families' unused keys
+    dropped. A value another family's key was given (not its unused default) is still refused."""
+    from omegaconf import OmegaConf
+
+    from klperbench import registry
+    from klperbench.config import typed_run
+    from klperbench.envs import builtin
+
+    cfg = compose([f"env={preset}"])
+    classes = [registry.get(k, n) for k, n in (("agents", "td3"), ("strategies", "klper"), ("relabellers", "none"))]
+    typed = typed_run(cfg, *(c.Config for c in classes))
+    assert type(typed.env) is getattr(builtin, family_config)
+    flat = {"id": None, "domain": None, "task": None, "kwargs": {}, "action_repeat": 1, "obs_keys": ["observation", "desired_goal"]}
+    old = OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
+    old.env = {**flat, **OmegaConf.to_container(cfg.env, resolve=False)}  # as config.yaml held it
+    family = registry.get("families", cfg.env.family)
+    assert typed_run(old, *(c.Config for c in classes), family.Config) == typed
+    key, value = {"hopper": ("action_repeat", 2), "cheetah-run": ("id", "Walker2d-v5"), "fetch-reach-sparse": ("domain", "walker")}[preset]
+    old.env[key] = value  # a key of another family, set: not an unused default, so not dropped
+    with pytest.raises(Exception, match=key):
+        typed_run(old, *(c.Config for c in classes), family.Config)
