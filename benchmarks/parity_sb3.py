@@ -13,7 +13,8 @@
         # HER (klperbench relabel=her; SB3 HerReplayBuffer), the success rate compared
 
 Both sides use the KLPER paper's TD3 settings: 256-256 networks, Adam lr 1e-3, batch 256, `--start`
-uniform-random steps (25k), exploration noise N(0, (0.1 scale)^2), target smoothing 0.2 / clip 0.5,
+uniform-random steps (25k; SB3's as uniform only under `--sb3-warmup uniform`, the default: SB3 adds its
+action noise to them otherwise, sb3_agents.py), exploration noise N(0, (0.1 scale)^2), target smoothing 0.2 / clip 0.5,
 policy delay 2, tau 0.005, gamma 0.99, a 1M replay buffer, one update per step, and bootstrapping
 through time-limit truncation (SB3: handle_timeout_termination=True; klperbench: terminated only).
 `--agent ddpg`: the KLPER paper's DDPG on both sides: 400-300 networks, Adam actor 1e-4 / critic
@@ -159,7 +160,9 @@ def sb3_run(args, seed: int, out: Path) -> float:
     as_input = lambda obs: obs  # noqa: E731
     if args.relabel == "her":  # SB3 trains on the task's dict observation; evaluation splits the flat one back
         env, as_input = goal_dict_env(cfg.env, env)
-    model = sb3_model(args.agent, env, args.start, 1_000_000, seed, her=args.relabel == "her")  # the module doc's settings
+    model = sb3_model(
+        args.agent, env, args.start, 1_000_000, seed, her=args.relabel == "her", warmup=args.sb3_warmup
+    )  # the module doc's settings
     table = EvalTable(run_dir / "eval.csv")
 
     class Actor:  # klperbench's evaluate() calls agent.act(obs tensor) -> action tensor
@@ -189,7 +192,9 @@ def sb3_run(args, seed: int, out: Path) -> float:
 
     from klperbench.run.rundir import write_status  # with the versions and the machine, as klperbench's runs
 
-    write_status(run_dir, status="finished", final_return=float(final), stable_baselines3=stable_baselines3.__version__)
+    write_status(
+        run_dir, status="finished", final_return=float(final), stable_baselines3=stable_baselines3.__version__, sb3_warmup=args.sb3_warmup
+    )
     return final_return(run_dir, args.last)
 
 
@@ -291,6 +296,13 @@ def main() -> None:
     )
     p.add_argument("--sb3-seeds", default=None, help="comma-separated SB3 seeds to train (default: all of 0..SEEDS-1)")
     p.add_argument("--relabel", choices=("none", "her"), default="none", help="her: HER on a goal task (module doc)")
+    p.add_argument(
+        "--sb3-warmup",
+        choices=("uniform", "noisy"),
+        default="uniform",
+        help="SB3's random warm-up actions: uniform, as klperbench's (its action noise switched off for them), or noisy: SB3's "
+        "own, the noise added and clipped (benchmarks/sb3_agents.py); the kept TD3 and DDPG runs used noisy",
+    )
     p.add_argument(
         "--metric",
         choices=tuple(METRIC),

@@ -12,7 +12,11 @@ The settings are klperbench's defaults for each agent (agents/td3.py, ddpg.py, s
           both: its schedule is switched off and each optimizer set), batch 64, tau 0.005, the same noise
     sac   256-256, Adam 3e-4 for actor, critics and temperature, batch 256, tau 0.005, gamma 0.99, the
           temperature learned towards the target entropy -|A| (ent_coef="auto")
-All: one update per env step after `start` uniform-random steps, on the CPU.
+All: one update per env step after `start` random steps, on the CPU. The warm-up's actions: SB3 adds
+its action noise to them too (OffPolicyAlgorithm._sample_action: a uniform action, plus N(0, 0.1^2) in
+its normalised units, clipped to [-1, 1], so about 4% of components land at +-1), where klperbench's are
+uniform. `warmup="uniform"` (the default here) switches SB3's noise off for those steps, so that both
+warm-ups are uniform; `warmup="noisy"` keeps SB3's own (the kept TD3 and DDPG parity runs used it).
 """
 
 from __future__ import annotations
@@ -25,15 +29,22 @@ COMMON = {"tau": 0.005, "gamma": 0.99, "train_freq": 1, "gradient_steps": 1, "de
 DDPG_LEARNING_RATES = (1e-4, 3e-4)  # actor, critic
 
 
-def sb3_model(agent: str, env, start: int, buffer_size: int, seed: int, her: bool = False):
+WARMUPS = ("uniform", "noisy")
+
+
+def sb3_model(agent: str, env, start: int, buffer_size: int, seed: int, her: bool = False, warmup: str = "uniform"):
     """An SB3 `agent` ("td3", "ddpg" or "sac") on `env` with the settings above. `her`: on a goal task's
     dict-observation env, HerReplayBuffer with the HER paper's k = 4 "future" goals (her_ratio 0.8) and
     MultiInputPolicy (its input: achieved_goal, desired_goal, observation, concatenated)."""
     from stable_baselines3 import DDPG, SAC, TD3, HerReplayBuffer
     from stable_baselines3.common.noise import NormalActionNoise
 
+    if warmup not in WARMUPS:
+        raise ValueError(f"warmup {warmup!r}: choose one of {', '.join(WARMUPS)}")
     dims = env.action_space.shape
     noise = NormalActionNoise(np.zeros(dims), 0.1 * np.ones(dims))  # SB3's normalised units
+    if warmup == "uniform":
+        noise = noise_after(noise, start)
     run = {"learning_starts": start, "buffer_size": buffer_size, "seed": seed, **COMMON}
     policy = "MlpPolicy"
     if her:
@@ -64,6 +75,26 @@ def sb3_model(agent: str, env, start: int, buffer_size: int, seed: int, her: boo
         model._update_learning_rate = lambda optimizers: None  # keep the two rates (SB3 would set both to one)
         return model
     raise ValueError(f"no SB3 settings for agent {agent!r}: td3, ddpg or sac")
+
+
+def noise_after(noise, start: int):
+    """`noise` that is 0 for its first `start` calls: SB3 calls its action noise once per env step (one
+    env), so the `start` random warm-up actions stay uniform, as klperbench's are."""
+    from stable_baselines3.common.noise import ActionNoise
+
+    class AfterWarmup(ActionNoise):
+        def __init__(self):
+            super().__init__()
+            self.calls = 0
+
+        def __call__(self) -> np.ndarray:
+            self.calls += 1
+            return noise() if self.calls > start else np.zeros_like(noise._mu)
+
+        def reset(self) -> None:
+            noise.reset()
+
+    return AfterWarmup()
 
 
 def check_ddpg_rates(model) -> None:

@@ -1,5 +1,7 @@
 """klperbench: experience-replay strategies for off-policy actor-critic agents (TD3, DDPG, SAC), benchmarked."""
 
+import functools
+
 __version__ = "0.1.0"
 
 
@@ -7,7 +9,15 @@ LIBRARIES = ("torch", "gymnasium", "mujoco", "hydra-core", "rerun-sdk")
 
 
 def library_versions() -> dict[str, str]:
-    """klperbench's version, Python's and those of the libraries a run's numbers depend on."""
+    """klperbench's version, Python's and those of the libraries a run's numbers depend on (and the
+    plugins'), read once per process: the scan of every installed distribution takes tens of
+    milliseconds, and a run writes them into status.json at every flush. `registry.discover(refresh=True)`
+    reads them again."""
+    return dict(_library_versions())
+
+
+@functools.cache
+def _library_versions() -> tuple[tuple[str, str], ...]:
     import platform
     from importlib import metadata
 
@@ -17,7 +27,9 @@ def library_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             return "not installed"
 
-    return {"klperbench": __version__, "python": platform.python_version(), **{d: version(d) for d in LIBRARIES}, **plugin_versions()}
+    return tuple(
+        {"klperbench": __version__, "python": platform.python_version(), **{d: version(d) for d in LIBRARIES}, **plugin_versions()}.items()
+    )
 
 
 def plugin_versions() -> dict[str, str]:

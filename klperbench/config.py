@@ -60,7 +60,8 @@ class RunConfig:
     # (benchmarks/README.md, "Threads"). null: torch's default (one per core).
     threads: int | None = 1
     # fp32, or bf16: autocast on the update's forward passes (weights, Adam state and the KL scores
-    # stay fp32/float64). Off by default until learning parity is shown (docs/ensembles.md). fp64: every
+    # stay fp32/float64). Off by default: it needs bf16 instructions, and its learning is compared with fp32
+    # at 3 seeds only, which shows no equivalence (docs/ensembles.md). fp64: every
     # network in float64, the verification mode (an ensemble member equals its solo run).
     precision: str = "fp32"
     # The precision of the policy passes that only rank candidates (KLPER's scoring pass over its N*b

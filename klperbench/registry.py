@@ -23,6 +23,7 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
+import klperbench
 from klperbench import capabilities
 from klperbench.agents.base import REQUIRED_METHODS as AGENT_METHODS
 from klperbench.agents.base import AgentConfig
@@ -146,6 +147,8 @@ def discover(refresh: bool = False) -> dict[str, dict[str, Entry]]:
     global _entries
     if _entries is not None and not refresh:
         return _entries
+    if refresh:
+        klperbench._library_versions.cache_clear()  # the plugins' versions, as status.json records them
     found: dict[str, dict[str, Entry]] = {}
     for kind, (group, _) in GROUPS.items():
         found[kind] = {}

@@ -147,6 +147,16 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if isinstance(item, pytest.Function) and "slow" not in item.keywords and _starts_work(item):
             item.add_marker(pytest.mark.slow)
+    items.sort(key=start_order)
+
+
+def start_order(item) -> int:
+    """The order the workers get the tests in (stable within each rank): the `minutes` tests, then the
+    other slow ones, then the fast tier. pytest-xdist hands tests out in this order, so a test that
+    takes a minute, handed out last, keeps its worker busy while the other has nothing left (measured:
+    the last 130 s of a 1,021 s run, both learning tests handed out last); the fast tier's tests, under
+    a second each, fill the end instead."""
+    return 0 if "minutes" in item.keywords else 1 if "slow" in item.keywords else 2
 
 
 # Helpers several test modules share (each once, here, so that a module never imports another).

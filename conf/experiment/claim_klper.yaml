@@ -5,6 +5,7 @@
 # steps over 10 episodes; the final return is the mean of the last 3 evaluations (klperbench-report).
 #   klperbench -m experiment=claim_klper
 #   klperbench-report outputs/multirun/claim_klper/<date> --baseline "td3 klper"
+# The report's first table is then the document's test (KLPER - each comparator, failed runs scored 0).
 defaults:
   - override /agent: td3
 train:

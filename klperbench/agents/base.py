@@ -226,7 +226,7 @@ class Agent:
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """Deterministic action for a batch of observations (evaluation and KLPER scoring); for a
-        stochastic policy, its mean action."""
+        stochastic policy, its median action."""
         raise NotImplementedError
 
     def explore(self, obs: torch.Tensor) -> torch.Tensor:

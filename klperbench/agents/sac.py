@@ -14,8 +14,9 @@ With the update's pre-update policy sample a_pi ~ pi(.|s_i) and alpha = exp(log 
     J_pi = mean_i [ alpha log pi(a_pi|s_i) - min_j Q_j(s_i, a_pi) ]  with the updated critics (Eq. 7)
     theta'_j <- tau theta_j + (1 - tau) theta'_j  after every update (no actor target)
 in stable-baselines3's order (temperature, critics, actor, targets) and with its log-alpha loss
-(softlearning's form of Eq. 18). Evaluation and KLPER's scoring use the mean action
-center + scale * tanh(mu(s)).
+(softlearning's form of Eq. 18). Evaluation and KLPER's scoring use the median action
+center + scale * tanh(mu(s)): tanh is monotone, so this is the squashed Gaussian's per-dimension
+median; its mean, E[tanh(mu + sigma eps)], lies closer to 0.
 
 Defaults: 256-256 networks, Adam 3e-4 for actor, critics and temperature, batch 256, tau 0.005,
 gamma 0.99, alpha learned from 1.0 (the paper, stable-baselines3 and CleanRL agree); 10,000 random
@@ -131,7 +132,7 @@ def _hermite(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def policy_spread(mu: torch.Tensor, log_std: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
     """(..., l): the root mean square, over the n states, of the behaviour action's deviation from the
-    mean action per dimension, scale * sqrt(E_eps[(tanh(mu + sigma eps) - tanh(mu))^2]), by Gauss-Hermite
+    median action per dimension, scale * sqrt(E_eps[(tanh(mu + sigma eps) - tanh(mu))^2]), by Gauss-Hermite
     quadrature; mu, log_std (..., n, l). It is A_dot's root mean square for data this policy explored
     on these states: the unit of the off-policy measure (1 on own data) and klper_true_noise's
     reference, as expl_noise * scale is for TD3."""
@@ -139,6 +140,17 @@ def policy_spread(mu: torch.Tensor, log_std: torch.Tensor, scale: torch.Tensor) 
     mu, sigma = mu.double().unsqueeze(-1), log_std.double().exp().unsqueeze(-1)
     second = ((torch.tanh(mu + sigma * x) - torch.tanh(mu)).pow(2) * w).sum(-1)  # (..., n, l)
     return scale.double().squeeze(-2) * second.mean(-2).sqrt()  # scale (..., 1, l) -> (..., l)
+
+
+def expected_log_prob(mu: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """E_eps[log pi(tanh(mu + sigma eps))], eps ~ N(0, I), summed over the last axis: the expectation of
+    what squashed_sample returns, without a draw. The Gaussian is diagonal, so it separates per
+    dimension: E[log N] = -1/2 - log sigma - log(2 pi) / 2 exactly, and E[log(1 - tanh(u)^2)] by
+    Gauss-Hermite quadrature (HERMITE_NODES nodes), in mu's dtype."""
+    x, w = (torch.as_tensor(v, dtype=mu.dtype, device=mu.device) for v in _hermite(HERMITE_NODES))
+    u = mu.unsqueeze(-1) + log_std.exp().unsqueeze(-1) * x
+    log_jacobian = (2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u)) * w).sum(-1)
+    return (-0.5 - log_std - 0.5 * math.log(2 * math.pi) - log_jacobian).sum(-1)
 
 
 class SAC(ActorCritic):
@@ -212,7 +224,7 @@ class SAC(ActorCritic):
     @staticmethod
     @torch.no_grad()
     def act_stack(st, obs: torch.Tensor, members: torch.Tensor | None = None) -> torch.Tensor:
-        """The mean action center + scale * tanh(mu(s)) for K stacked members (or the listed ones):
+        """The median action center + scale * tanh(mu(s)) for K stacked members (or the listed ones):
         obs (K, n, m) -> (K, n, l); under bf16 autocast the whole actor in bf16, as TD3's ranking pass."""
         actor = st.net("actor") if members is None else st.net("actor").subset(members)
         mu, _ = actor.ranking()(obs)
@@ -277,17 +289,20 @@ class SAC(ActorCritic):
     @classmethod
     @torch.no_grad()
     def td_errors_stack(cls, st, batch: Transitions, members: torch.Tensor | None = None) -> torch.Tensor:
-        """max_j |Q_j(s, a) - y| with the soft target at the mean next action and no fresh draw:
-        y = r + gamma (1 - terminated) (min_j Q_target_j(s', a') - alpha log pi(a'|s')), a' = center + scale tanh(mu(s'))
-        (LaBER's scores; the update's own target samples a')."""
+        """max_j |Q_j(s, a) - y| with the soft target taken without a fresh draw (LaBER's scores):
+        y = r + gamma (1 - terminated) (min_j Q_target_j(s', a') - alpha E_{a'~pi}[log pi(a'|s')]),
+        a' = center + scale tanh(mu(s')), the median next action. The update's own target samples a';
+        its log pi term is here in expectation (expected_log_prob), not at eps = 0, which would sit
+        about 1/2 nat per action dimension above it; the Q term is at the median action, as TD3's
+        scores are at the unsmoothed target action."""
         actor, q1_t, q2_t, q1, q2 = nets(st, ("actor", "critic1_target", "critic2_target", "critic1", "critic2"), members)
         alpha = cls.alpha(st) if members is None else cls.alpha(st).index_select(0, members)
         s, a, s2 = batch.obs, batch.action, batch.next_obs
         with st.autocast():
             mu, log_std = actor(s2)
-            squashed, logp = squashed_sample(full(mu), full(log_std), torch.zeros_like(full(mu)))
-            a2 = actor.buffers["center"] + actor.buffers["scale"] * squashed
-            soft = full(torch.minimum(q1_t(s2, a2), q2_t(s2, a2))) - alpha * logp
+            mu, log_std = full(mu), full(log_std)
+            a2 = actor.buffers["center"] + actor.buffers["scale"] * torch.tanh(mu)
+            soft = full(torch.minimum(q1_t(s2, a2), q2_t(s2, a2))) - alpha * expected_log_prob(mu, log_std)
             y = td_target(batch.reward, batch.terminated, soft, st.lead.cfg.gamma, batch.n_steps)
             return torch.maximum((full(q1(s, a)) - y).abs(), (full(q2(s, a)) - y).abs())
 

@@ -43,7 +43,7 @@ class StrategyConfig:
 class SampleContext:
     """What a strategy may use from the agent and the run at sampling time.
 
-    policy: the current deterministic actor (a stochastic policy's mean action), obs (n, m) -> actions
+    policy: the current deterministic actor (a stochastic policy's median action), obs (n, m) -> actions
         (n, l) in the environment's action units, called without gradients.
     exploration_std: (l,) the spread of the behaviour action around the policy's action per dimension,
         in action units (TD3, DDPG: the exploration noise's std; SAC: its policy's spread on the last

@@ -11,12 +11,15 @@ every candidate at once with kappa = KL(N(mu, Sigma) || N(0, V)) (Eqs. 11, 12, 1
 | klper_true_noise  | diag(exploration std^2) (exploration_noise) | argmin kappa (min)     |
 | klper_random      | sigma * I                              | a random candidate (random) |
 | klper_max         | sigma * I                              | argmax kappa (max)          |
+| klper_youngest    | sigma * I (scored, not used)           | the youngest rows, by mean age (youngest) |
 
 The variants are the same class with other defaults, so `buffer=klper buffer.select=random` is
 `klper_random` and ablations can sweep `buffer.select` and `buffer.reference` directly.
 
 `klper_random` does the same sampling work as `klper` but trains on uniformly distributed batches;
-`klper_max` trains on the most off-policy candidate. With N=1 every variant trains on exactly the
+`klper_max` trains on the most off-policy candidate; `klper_youngest` on the candidate whose rows were
+stored most recently on average (the smallest mean age in env steps), the control that separates a
+preference for recent data from one for on-policy data. With N=1 every variant trains on exactly the
 batches `uniform` draws under the same seed (the same single index draw).
 """
 
@@ -33,7 +36,7 @@ from klperbench.replay.base import Batch, Histogram, Proposal, SampleContext, Se
 from klperbench.replay.kl import gaussian_kl_to_diagonal, moments, offpolicy_from_moments
 from klperbench.replay.storage import ages_in_ring
 
-SELECTIONS = ("min", "max", "random")
+SELECTIONS = ("min", "max", "random", "youngest")
 REFERENCES = ("isotropic", "exploration_noise")
 ACTION_UNITS = ("raw", "normalized")
 
@@ -45,7 +48,7 @@ class KLPERConfig(StrategyConfig):
     # and 0.2; SAC: TD3's), resolved from ${agent.name} by the config resolver kb_klper_default.
     n_candidates: int = II("kb_klper_default:n_candidates,${agent.name}")
     sigma: float = II("kb_klper_default:sigma,${agent.name}")  # variance of the isotropic reference N(0, sigma I)
-    select: str = "min"  # which candidate trains: min (KLPER), max, random
+    select: str = "min"  # which candidate trains: min (KLPER), max, random, youngest (the smallest mean age)
     reference: str = "isotropic"  # N(0, sigma I), or exploration_noise: N(0, diag(exploration std^2))
     # A_dot in the env's action units (raw, the paper) or divided by the action scale per dimension
     # (normalized), so that sigma means the same on every task (InvertedPendulum's scale is 3).
@@ -68,6 +71,12 @@ class RandomConfig(KLPERConfig):
 class MaxConfig(KLPERConfig):
     name: str = "klper_max"
     select: str = "max"
+
+
+@dataclass
+class YoungestConfig(KLPERConfig):
+    name: str = "klper_youngest"
+    select: str = "youngest"
 
 
 def select_candidate(scores: torch.Tensor, rule: str, generator: torch.Generator) -> torch.Tensor:
@@ -152,7 +161,9 @@ class KLPER(Strategy):
         ref_var, unit = self.reference_variance(ctx), self.units(ctx)
         mu, cov = moments(a_dot if unit is None else a_dot / unit)  # Eqs. 11 and 12 for all N candidates
         scores = gaussian_kl_to_diagonal(mu, cov, ref_var)  # Eq. 14, (N,)
-        chosen = int(select_candidate(scores, self.selection, self.generator))  # one read, then views
+        chosen = (
+            self.youngest(idx.view(n, b)) if self.selection == "youngest" else int(select_candidate(scores, self.selection, self.generator))
+        )
         indices = idx.view(n, b)[chosen]
         data = self.storage.get(indices, obs=states.view(n, b, -1)[chosen], action=stored_actions.view(n, b, -1)[chosen])
         std = ctx.exploration_std  # None: an agent that declares none has no off-policy measure
@@ -166,6 +177,11 @@ class KLPER(Strategy):
         policy_actions = actions.view(n, b, -1)[chosen].clone()
         info = {"klper/candidate_kl": scores, "klper/selected_kl": scores[chosen]}
         return Batch(indices=indices, info=info, data=data, policy_actions=policy_actions, deferred=record)
+
+    def youngest(self, rows: torch.Tensor) -> int:
+        """The candidate (of rows (N, b)) with the smallest mean age in env steps since its rows were
+        stored, as `klper/age` measures it: the first of equals."""
+        return int(ages_in_ring(rows, self.storage.ptr - 1, self.storage.capacity).double().mean(-1).argmin())
 
     @staticmethod
     def batched_info(deferred: list[CandidateRecord]) -> dict[str, torch.Tensor]:
@@ -238,3 +254,10 @@ class KLPERMax(KLPER):
     """Control: train on the candidate with the largest KL (the most off-policy batch)."""
 
     Config = MaxConfig
+
+
+class KLPERYoungest(KLPER):
+    """Control: N candidates scored as KLPER does, then the one whose rows are youngest on average trains
+    (an age preference without the KL rule)."""
+
+    Config = YoungestConfig

@@ -9,9 +9,10 @@ critics' TD errors, draw the b trained rows from it in proportion, and weight th
 
 delta is the agent's TD error without a fresh noise draw (agents' `td_errors_stack`: for TD3 the
 larger of the twin critics' |delta| with the unsmoothed target action, for SAC the soft target at
-the mean next action), so scoring leaves every generator as the update finds it. The critics' pass
-over the m b rows of every member of an ensemble runs batched (rl.sample). A large batch whose TD
-errors are all zero is drawn from uniformly, with weights 1.
+the median next action with log pi in expectation over the policy, agents/sac.py), so scoring
+leaves every generator as the update finds it. The critics' pass over the m b rows of every member
+of an ensemble runs batched (rl.sample). A large batch whose TD errors are all zero is drawn from
+uniformly, with weights 1.
 """
 
 from __future__ import annotations

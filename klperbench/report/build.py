@@ -29,7 +29,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from klperbench.report import figures, normalise, notes, statistics, success, writers
+from klperbench.report import figures, normalise, notes, preregistered, statistics, success, writers
 from klperbench.report.collect import DAMAGED, find_runs, group
 from klperbench.report.contents import Report, ReportArgumentError
 from klperbench.report.folder import check_out, mark
@@ -90,6 +90,8 @@ def build(
     report.success = success.success_rows(lines, last)
     report.success_comparisons = success.success_comparisons(lines, last, lambda labels: statistics.pairs(labels, baseline))
     statistics.aggregate(report, reps, seed)
+    if preregistered.applies(runs):  # experiment=claim_klper: its test as the document writes it, first
+        report.preregistered = preregistered.outcome(lines)
     for task in _progress(sorted({l.task for l in lines}), "figures"):
         task_lines = [l for l in lines if l.task == task and l.finished]
         if task_lines:

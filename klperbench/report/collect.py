@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import yaml
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from klperbench.config import register_resolvers
@@ -44,6 +44,7 @@ class SavedRun:
     error: str | None = None
     evaluations: list[dict] = field(default_factory=list)
     provenance: dict[str, dict] = field(default_factory=dict)  # status.json's "versions" and "machine", where it has them
+    overrides: tuple[str, ...] = ()  # .hydra/overrides.yaml: what the command line set (experiment=claim_klper, ...)
 
     @property
     def seed(self) -> int:
@@ -83,6 +84,15 @@ def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def saved_overrides(path: Path) -> tuple[str, ...]:
+    """The run's command-line overrides as Hydra saved them; () where the file is missing or not a list."""
+    try:
+        saved = OmegaConf.load(path / ".hydra" / "overrides.yaml")
+    except (OSError, yaml.YAMLError, OmegaConfBaseException):
+        return ()
+    return tuple(str(o) for o in saved) if isinstance(saved, ListConfig) else ()
+
+
 def load_run(path: Path) -> SavedRun:
     register_resolvers()  # the saved config's interpolations use them
     cfg = OmegaConf.load(path / ".hydra" / "config.yaml")
@@ -110,7 +120,7 @@ def load_run(path: Path) -> SavedRun:
             evaluations = read_eval_table(path / "eval.csv")
         except (ValueError, UnicodeDecodeError) as e:  # truncated, corrupt or foreign: not a result
             status, error = UNREADABLE_EVAL, str(e)
-    return SavedRun(path, config, status, error, evaluations, provenance)
+    return SavedRun(path, config, status, error, evaluations, provenance, saved_overrides(path))
 
 
 def find_runs(paths: list[Path], unreadable: list[str] | None = None) -> list[SavedRun]:

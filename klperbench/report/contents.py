@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from klperbench.report.collect import Line, SavedRun
 
@@ -31,6 +32,7 @@ class Report:
     unreadable_recordings: set[Path] = field(default_factory=set)  # left out of curves, screenshot, commands
     unreadable_configs: list[str] = field(default_factory=list)  # runs in no line, each said with its file
     damaged_runs: list[Path] = field(default_factory=list)  # an unreadable eval.csv or status.json: INCOMPLETE
+    preregistered: Any = None  # experiment=claim_klper's runs: the pre-registered test (preregistered.Outcome)
 
     def viewable(self, run: SavedRun) -> bool:
         """Whether `run` has a recording that the report could read (or has not tried to yet)."""

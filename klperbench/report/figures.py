@@ -194,7 +194,7 @@ def viewer_screenshot(report: Report, out: Path) -> None:
     if not runs:
         return
     run = max(runs, key=lambda r: _declared_count(str(r.config.get("buffer.name", ""))))  # the first of the most
-    log.info("viewer screenshot of %s (about a minute)", run.path.name)
+    log.info("viewer screenshot of %s (once its views are laid out: tens of seconds)", run.path.name)
     try:
         viewer.screenshot([run.recording], out / "viewer.png")
         report.screenshot = (out / "viewer.png", run.path.name)

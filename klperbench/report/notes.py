@@ -34,6 +34,14 @@ def completeness(runs: list[SavedRun], lines: list[Line], notes: list[str]) -> N
         why = f": {r.error}" if r.error else ""
         notes.append(f"INCOMPLETE: {r.path.name} ({r.status}, evaluated up to step {got}{why}); not in any average.")
     for l in lines:
+        failed = [r for r in l.runs if r.status == "failed"]
+        if failed:
+            notes.append(
+                f"FAILED: {l.task} / {l.label}: {len(failed)} of {len(l.runs)} runs failed (seeds "
+                f"{', '.join(str(r.seed) for r in failed)}); this line's mean, interval and tests are over the "
+                f"{len(l.finished)} that finished. The pre-registered test (experiment=claim_klper) scores such a run 0, a "
+                "random policy's normalised score, and keeps it in its arm."
+            )
         for r in l.repeats:
             kept = next(k for k in l.runs if k.seed == r.seed)
             notes.append(

@@ -63,18 +63,48 @@ def _wait_for_port(port: int, timeout: float) -> None:
     raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout:.0f} s")
 
 
+class StillFrames:
+    """A `ready` test for `screenshot`: the viewer has loaded and laid out its views once `still`
+    screenshots in a row are the same picture and it is not a blank page. The viewer repaints only
+    while something changes (its loading spinner turns, data arrives, a view is laid out), so a frame
+    that stays the same over `still` looks is one that is done; a blank page stays the same too, and
+    does not count."""
+
+    def __init__(self, still: int = 3, min_colours: int = 16):
+        self.still, self.min_colours = still, min_colours
+        self.last, self.same = None, 0
+
+    def __call__(self, png: Path) -> bool:
+        data = png.read_bytes()
+        self.same = self.same + 1 if data == self.last else 1
+        self.last = data
+        return self.same >= self.still and _colours(png, self.min_colours) >= self.min_colours
+
+
+def _colours(png: Path, enough: int) -> int:
+    """How many colours the picture has, counted up to `enough`."""
+    from PIL import Image
+
+    with Image.open(png) as image:
+        found = image.convert("RGB").getcolors(maxcolors=enough)
+    return enough if found is None else len(found)  # None: more than `enough`
+
+
 def screenshot(
     recordings: list[Path],
     png: Path,
-    settle_s: float = 45.0,
+    settle_s: float = 5.0,
     size=(1600, 1000),
     ready: Callable[[Path], bool] | None = None,
-    timeout_s: float | None = None,
+    timeout_s: float = 300.0,
+    poll_s: float = 3.0,
 ) -> Path:
-    """Serve `recordings` with the web viewer, wait `settle_s` seconds for it to load and lay out the
-    stored blueprint, and save a PNG of the page. With `ready` (a test of the saved PNG), look again
-    every 10 s until it holds or `timeout_s` (default 3 x settle_s) has passed since the page loaded:
-    under software rendering a slow or busy CPU lays the views out late. The last PNG is kept either way."""
+    """Serve `recordings` with the web viewer, wait `settle_s` seconds after the page loads, and save
+    a PNG of the page; look again every `poll_s` seconds until `ready` (a test of the saved PNG; by
+    default StillFrames(): the views are laid out) holds or `timeout_s` has passed since the page
+    loaded: under software rendering a slow or busy CPU lays the views out late (in tens of seconds to
+    minutes). The last PNG is kept either way."""
+    ready = StillFrames() if ready is None else ready
     rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
     grpc, web = _free_port(), _free_port()
     # Its own process group: the `rerun` entry point starts the viewer binary as a child, and
@@ -91,7 +121,7 @@ def screenshot(
         source = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
         url = f"http://127.0.0.1:{web}?url={source}&renderer=webgl"
         png.parent.mkdir(parents=True, exist_ok=True)
-        _capture(url, png, size, settle_s, ready, settle_s * 3 if timeout_s is None else timeout_s)
+        _capture(url, png, size, settle_s, ready, timeout_s, poll_s)
     finally:
         _stop_group(server)
     return png

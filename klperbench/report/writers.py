@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from klperbench.report import normalise, success
+from klperbench.report import normalise, preregistered, success
 from klperbench.report.contents import Report
 from klperbench.report.provenance import line_provenance
 
@@ -57,8 +57,35 @@ def _write_results(report: Report, out: Path) -> None:
     (out / "results.md").write_text("\n".join(md) + "\n")
 
 
+def _preregistered_md(outcome) -> list[str]:
+    """The pre-registered test's table, its decision and the failed-run rule's outcome per arm."""
+    if outcome.not_computed:
+        shown = "; ".join(outcome.not_computed[:5]) + ("; ..." if len(outcome.not_computed) > 5 else "")
+        return [
+            f"Not computed: {len(outcome.not_computed)} planned runs are neither finished nor failed ({shown}). "
+            "Resume or rerun them (`klperbench resume=<sweep dir>`); the document allows no test on part of the runs.",
+            "",
+        ]
+    md = [
+        f"| X - Y | endpoint difference [Welch 95% CI] | Welch p | Holm p | TOST p (±{preregistered.MARGIN:g}) | reading |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in outcome.rows:
+        md.append(
+            f"| {r['x']} - {r['y']} | {_fmt(r['difference'], 3)} [{_fmt(r['ci_low'], 3)}, {_fmt(r['ci_high'], 3)}] | "
+            f"{_fmt(r['welch_p'], 4)} | {_fmt(r['holm_p'], 4)} | {_fmt(r['tost_p'], 4)} | {r['verdict']} |"
+        )
+    md += ["", f"**Decision**: {outcome.decision}", ""]
+    md += [f"- {preregistered.failed_line(arm)}" for arm in outcome.arms.values()]
+    return md + [""]
+
+
 def _write_aggregate_md(report: Report, out: Path) -> None:
-    agg = ["| line | runs x tasks | IQM [95% CI] | mean | what the interval is |", "|---|---|---|---|---|"]
+    agg = []
+    if report.preregistered is not None:
+        agg += ["The pre-registered test (docs/preregistration.md):", ""] + _preregistered_md(report.preregistered)
+        (out / "preregistered.md").write_text("\n".join(_preregistered_md(report.preregistered)) + "\n")
+    agg += ["| line | runs x tasks | IQM [95% CI] | mean | what the interval is |", "|---|---|---|---|---|"]
     for a in report.aggregate:
         agg.append(f"| {a['line']} | {a['runs']} x {a['tasks']} | {a['iqm']:.3f} {_interval(a)} | {a['mean']:.3f} | {a['note'] or '-'} |")
     if report.improvement:
@@ -192,6 +219,15 @@ NORMALISATION = (
 )
 
 
+PREREGISTERED = (
+    "As docs/preregistration.md writes it: the endpoint is each seed's mean over the six tasks of its normalised "
+    "final return (the mean of its last 3 evaluations), a failed run scored 0 (a random policy's) and counted; "
+    "X - Y is KLPER minus each comparator; Welch two-sided, Holm over the three at a familywise 5%; the TOST at 5% "
+    f"within ±{preregistered.MARGIN:g} normalised, a margin fixed before the data. The claim holds only when all "
+    "three readings are 'KLPER higher'."
+)
+
+
 def write_index(report: Report, out: Path) -> None:
     """index.md and index.html: the same sections (a heading, its intro, its table file), the figures,
     the viewer's screenshot and the commands that open each line in the Rerun viewer."""
@@ -203,6 +239,7 @@ def write_index(report: Report, out: Path) -> None:
     methods = NORMALISATION.format(reps=report.reps, last=report.last, scale=normalise.describe(report.normalise, report.aggregate_tasks))
     which = f"Every line against {report.baseline}." if report.baseline else "Every pair of lines once (P(Y > X) = 1 - P(X > Y))."
     sections = [
+        *([("The pre-registered test", PREREGISTERED, "preregistered.md")] if report.preregistered is not None else []),
         ("Results per task", None, "results.md"),
         ("What each line was trained with", None, "provenance.md"),
         ("Comparisons", COMPARISONS.format(which=which), "comparisons.md"),

@@ -151,8 +151,9 @@ class Trainer:
         self.device, self.precision = runs[0].device, first.precision
         if self.precision == "bf16":
             log.info(
-                "precision=bf16: learning parity with fp32 is shown for TD3 + uniform replay on HalfCheetah-v5 and Hopper-v5 "
-                'at 100k steps (docs/ensembles.md, "Learning parity"); other agents, strategies and budgets are not compared yet'
+                "precision=bf16: compared with fp32 only for TD3 + uniform replay on HalfCheetah-v5 and Hopper-v5 at 100k "
+                'steps and 3 seeds, which rule out a collapse but show no equivalence (docs/ensembles.md, "bf16 against fp32"); '
+                "other agents, strategies and budgets are not compared"
             )
         elif first.scoring_precision == "bf16":
             log.info(

@@ -240,10 +240,12 @@ def test_the_stacked_agent_offers_every_capability(stacked_plugin):
     assert record.offers == set(capabilities.AGENT_CAPABILITIES) and record.precisions == ("fp32", "bf16", "fp64")
 
 
+@pytest.mark.minutes
 @pytest.mark.slow
 def test_stacked_agent_members_train_in_one_batched_step_as_their_solo_runs(stacked_plugin, tmp_path):
     """Two strategies that lean on the stacked update (LaBER's TD errors, LAP's per-sample loss) x two
-    seeds as one ensemble group: each member's eval.csv and recorded series equal its solo run's."""
+    seeds as one ensemble group: each member's eval.csv and recorded series equal its solo run's (the
+    same sweep under hydra/launcher=basic: one job after another, each trained alone)."""
 
     args = ["agent=delayed_ddpg", "agent.policy_delay=2", *TINY]
     r = klperbench_cli(
@@ -257,12 +259,13 @@ def test_stacked_agent_members_train_in_one_batched_step_as_their_solo_runs(stac
     assert all(
         "training 4 runs together (one stack of delayed_ddpg agents)" in (run / "klperbench.log").read_text() for run in members.values()
     )
+    sweep = ["-m", "buffer=laber,lap", "seed=0,1", "hydra/launcher=basic", *args, f"hydra.sweep.dir={tmp_path / 'solo'}"]
+    r = klperbench_cli(sweep, cwd=tmp_path, env=stacked_plugin)
+    assert r.returncode == 0, r.stderr[-3000:]
+    solos = {p.parent.name.split("_", 1)[1]: p.parent for p in (tmp_path / "solo").glob("*/status.json")}
+    assert sorted(solos) == sorted(members) and all(finished(run)["members_together"] == 1 for run in solos.values())
     for name, member in sorted(members.items()):
-        buffer, seed = name.split("_")[2], name.split("seed")[1].split("_")[0]
-        solo = tmp_path / f"solo_{buffer}_{seed}"
-        r = klperbench_cli([f"buffer={buffer}", f"seed={seed}", *args, f"hydra.run.dir={solo}"], cwd=tmp_path, env=stacked_plugin)
-        assert r.returncode == 0, r.stderr[-3000:]
-        assert (member / "eval.csv").read_text() == (solo / "eval.csv").read_text(), name
-        assert recorded_series(member) == recorded_series(solo), name
+        assert (member / "eval.csv").read_text() == (solos[name] / "eval.csv").read_text(), name
+        assert recorded_series(member) == recorded_series(solos[name]), name
     r = klperbench_cli(["agent=delayed_ddpg", "agent.policy_delay=0", *TINY], cwd=tmp_path, env=stacked_plugin)
     assert r.returncode == 2 and "agent.policy_delay must be >= 1, got 0" in r.stderr

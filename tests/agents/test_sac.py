@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 from scipy import integrate
 
 from klperbench.agents.base import ActionSpec
-from klperbench.agents.sac import SAC, SACConfig, policy_spread, squashed_sample
+from klperbench.agents.sac import SAC, SACConfig, expected_log_prob, policy_spread, squashed_sample
 from klperbench.replay.base import SampleContext
 from klperbench.replay.kl import offpolicy_measure
 from klperbench.replay.klper import KLPER, KLPERTrueNoise
@@ -87,6 +87,58 @@ def test_policy_spread_is_the_deviations_root_mean_square(sigma, rtol):
 
     expected = [scale[0, 0, j].item() * math.sqrt(np.mean([second_moment(mu[0, i, j].item()) for i in range(3)])) for j in range(2)]
     np.testing.assert_allclose(policy_spread(mu, log_std, scale)[0].numpy(), expected, rtol=rtol)
+
+
+def textbook_expected_log_prob(m: float, s: float) -> float:
+    """E_eps[log pi(tanh(m + s eps))] of one dimension by scipy's adaptive quadrature, with
+    log(1 - tanh(u)^2) = -2 log cosh u = 2 (log 2 - |u| - log1p(exp(-2 |u|)))."""
+
+    def f(e):
+        u = m + s * e
+        log_normal = -0.5 * e * e - math.log(s) - 0.5 * math.log(2 * math.pi)
+        return (log_normal - 2 * (math.log(2) - abs(u) - math.log1p(math.exp(-2 * abs(u))))) * math.exp(-e * e / 2) / math.sqrt(2 * math.pi)
+
+    return integrate.quad(f, -40, 40, limit=400, points=[0.0, -m / s])[0]
+
+
+@pytest.mark.parametrize("sigma,atol", [(0.05, 1e-12), (0.3, 1e-12), (1.0, 1e-7), (2.0, 5e-4), (math.exp(2), 0.05)])
+def test_expected_log_prob_is_the_mean_of_what_sampling_gives(sigma, atol):
+    """E[log pi] over the policy's draws, summed over dimensions: against scipy's quadrature of the
+    textbook density, to the accuracy HERMITE_NODES gives each sigma (measured: 4e-16, 4e-8, 2e-4 and
+    0.03 nats at sigma 0.3, 1, 2 and e^2, log sigma's upper clamp); the mean over 200,000 of
+    squashed_sample's own draws lies within 4 standard errors of it (plus that accuracy); and for a
+    narrow policy it lies 1/2 nat per dimension below log pi at eps = 0, LaBER's score before."""
+    mu = torch.tensor([[0.0, 1.5], [-2.0, 0.3], [0.7, -3.0]], dtype=torch.float64)
+    log_std = torch.full_like(mu, math.log(sigma))
+    expected = [sum(textbook_expected_log_prob(mu[i, j].item(), sigma) for j in range(2)) for i in range(3)]
+    np.testing.assert_allclose(expected_log_prob(mu, log_std).numpy(), expected, rtol=0, atol=atol)
+    eps = torch.randn(200_000, 3, 2, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    _, logp = squashed_sample(mu.expand_as(eps), log_std.expand_as(eps), eps)
+    error = logp.std(0) / math.sqrt(eps.shape[0])
+    assert ((logp.mean(0) - expected_log_prob(mu, log_std)).abs() < 4 * error + atol).all()
+    if sigma < 0.1:  # tanh nearly linear over the policy's spread: the gap is E[eps^2] / 2 per dimension
+        _, at_mode = squashed_sample(mu, log_std, torch.zeros_like(mu))
+        np.testing.assert_allclose((at_mode - expected_log_prob(mu, log_std)).numpy(), 2 * 0.5, atol=0.01)
+
+
+def test_laber_scores_sac_rows_with_the_soft_target_in_expectation():
+    """td_errors (LaBER's scores): max_j |Q_j(s, a) - y| with y = r + gamma (1 - terminated)
+    (min_j Q'_j(s', a') - alpha E[log pi(.|s')]) at the median next action a' = tanh(mu(s')) (the box
+    is [-1, 1]), computed here with scipy's quadrature for the expectation."""
+    agent = make(seed=3)
+    bt = batch(seed=1)
+    with torch.no_grad():
+        mu, log_std = agent.actor(bt.next_obs)
+        a2 = torch.tanh(mu)
+        alpha = agent.modules_to_save["log_alpha"].log_alpha.exp()
+        e_logp = torch.tensor(
+            [sum(textbook_expected_log_prob(mu[i, j].item(), log_std[i, j].exp().item()) for j in range(ACT)) for i in range(B)],
+            dtype=torch.float64,
+        )
+        q_next = torch.minimum(agent.critic1_target(bt.next_obs, a2), agent.critic2_target(bt.next_obs, a2))
+        y = bt.reward + GAMMA * (1 - bt.terminated) * (q_next - alpha * e_logp)
+        expected = torch.maximum((agent.critic1(bt.obs, bt.action) - y).abs(), (agent.critic2(bt.obs, bt.action) - y).abs())
+    torch.testing.assert_close(agent.td_errors(bt), expected, rtol=0, atol=1e-6)  # sigma near 1 here: quadrature to about 1e-7
 
 
 def reference_update(agent, bt, weights, eps, eps_next):
@@ -176,7 +228,7 @@ def test_a_fixed_temperature_is_not_learned_and_enters_the_soft_target(alpha):
 
 def test_mean_action_exploration_and_spread_in_the_action_box():
     """act is center + scale * tanh(mu); explore samples pi inside the box, and its deviation from the
-    mean action has the root mean square `exploration_std` reports (1 on-policy: the off-policy measure)."""
+    median action has the root mean square `exploration_std` reports (1 on-policy: the off-policy measure)."""
     spec = ActionSpec(torch.tensor([-3.0, 0.0]), torch.tensor([3.0, 1.0]))
     agent = make(seed=1, spec=spec, dtype=torch.float32)
     obs = torch.randn(4000, OBS)
@@ -205,7 +257,7 @@ def storage_of(agent, n=400, seed=0):
 
 
 def numpy_mean_action(agent, obs):
-    """The actor's mean action from its weights with numpy: tanh of the first half of the last layer."""
+    """The actor's median action from its weights with numpy: tanh of the first half of the last layer."""
     layers = [m for m in agent.actor.net if isinstance(m, torch.nn.Linear)]
     h = obs.astype(np.float64)
     for i, layer in enumerate(layers):

@@ -9,6 +9,7 @@ from conftest import TINY, klperbench_cli
 from omegaconf import OmegaConf
 
 
+@pytest.mark.minutes
 def test_cluster_groups_run_as_submitit_jobs_and_a_requeued_group_resumes_exactly(tmp_path):
     """hydra.launcher.cluster=local: the group is one submitit job (what a SLURM array task is under
     cluster=slurm). SLURM's pre-time-limit signal (USR2) to the job: every member checkpoints, submitit
@@ -67,6 +68,7 @@ def test_cluster_groups_run_as_submitit_jobs_and_a_requeued_group_resumes_exactl
         assert (d / "eval.csv").read_text() == (here / d.name / "eval.csv").read_text()
 
 
+@pytest.mark.minutes
 @pytest.mark.xdist_group("ray")  # one pytest-xdist worker for the local Ray instances
 def test_cluster_ray_trains_each_group_as_one_ray_task_and_reruns_a_lost_one(tmp_path):
     """hydra.launcher.cluster=ray on a local Ray instance: two tasks are two groups, two Ray tasks. One

@@ -24,6 +24,7 @@ def status(d: Path) -> dict:
     return json.loads((d / "status.json").read_text())
 
 
+@pytest.mark.minutes
 @pytest.mark.parametrize("launcher", ["basic", "joblib"])
 def test_failed_and_killed_jobs_do_not_take_the_sweep_down(tmp_path, launcher):
     sweep = tmp_path / "sweep"
@@ -71,6 +72,7 @@ def basic_sweep(tmp_path_factory):
     return tables
 
 
+@pytest.mark.minutes
 # One pytest-xdist worker for the local Ray instances. submitit_local's jobs are held to the run
 # trained here by test_submitit_requeues_a_preempted_job_which_resumes_exactly, requeue and all.
 @pytest.mark.xdist_group("ray")

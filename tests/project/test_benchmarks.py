@@ -321,3 +321,36 @@ def test_the_behaviour_fingerprint_names_every_run_and_series_that_differ(capsys
         "0 of 3 runs identical",
     ]
     assert fp.digest([1.0, 2.0]) == fp.digest(np.array([1, 2])) != fp.digest([2.0, 1.0])
+
+
+@pytest.mark.parametrize("warmup,at_bounds", [("uniform", (0.0, 0.0)), ("noisy", (0.02, 0.08))])
+def test_sb3s_warmup_actions_are_uniform_unless_its_noise_is_kept(warmup, at_bounds):
+    """benchmarks/sb3_agents.py: SB3's real TD3 loop, 2,000 random warm-up steps of Pendulum-v1 (no
+    update): under warmup="uniform" the stored actions are U(-1, 1) in its normalised units, none at
+    the box's edge and their spread 1/3 (a KS test against the uniform law); under "noisy", SB3's own,
+    its N(0, 0.1^2) noise added and clipped puts about 4% of them at +-1."""
+    pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from sb3_agents import sb3_model
+
+    env = gym.make("Pendulum-v1")
+    model = sb3_model("td3", env, start=2000, buffer_size=5000, seed=0, warmup=warmup)
+    model.learn(total_timesteps=2000)
+    a = model.replay_buffer.actions[:2000].ravel()  # SB3 stores the scaled actions, in [-1, 1]
+    edge = float(np.mean(np.abs(a) >= 1.0))
+    assert at_bounds[0] <= edge <= at_bounds[1], edge
+    if warmup == "uniform":
+        assert scipy.stats.kstest(a, scipy.stats.uniform(loc=-1, scale=2).cdf).pvalue > 0.01
+
+
+def test_sb3_agents_refuse_an_unknown_warmup():
+    pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from sb3_agents import sb3_model
+
+    with pytest.raises(ValueError, match="warmup 'nosy': choose one of uniform, noisy"):
+        sb3_model("td3", gym.make("Pendulum-v1"), start=10, buffer_size=100, seed=0, warmup="nosy")

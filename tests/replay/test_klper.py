@@ -7,7 +7,7 @@ from omegaconf import OmegaConf
 
 from klperbench.errors import ConfigError
 from klperbench.replay.base import SampleContext
-from klperbench.replay.klper import KLPER, KLPERConfig, KLPERMax, KLPERRandom, KLPERTrueNoise, select_candidate
+from klperbench.replay.klper import KLPER, KLPERConfig, KLPERMax, KLPERRandom, KLPERTrueNoise, KLPERYoungest, select_candidate
 from klperbench.replay.storage import Storage
 from klperbench.replay.uniform import Uniform
 from klperbench.rl import diagnostics_of
@@ -89,7 +89,8 @@ def test_n_equal_one_trains_on_the_uniform_batches():
     storage = make_storage()
     uniform = Uniform(OmegaConf.structured(KLPERConfig(name="uniform")), storage, torch.Generator().manual_seed(42), seed=0)
     variants = [
-        cls(cfg(1, cls=cls), storage, torch.Generator().manual_seed(42), seed=0) for cls in (KLPER, KLPERMax, KLPERRandom, KLPERTrueNoise)
+        cls(cfg(1, cls=cls), storage, torch.Generator().manual_seed(42), seed=0)
+        for cls in (KLPER, KLPERMax, KLPERRandom, KLPERTrueNoise, KLPERYoungest)
     ]
     for _ in range(25):
         expected = uniform.sample(64, ctx()).indices
@@ -105,6 +106,30 @@ def test_max_trains_on_the_largest_kl_and_random_on_any():
     assert torch.equal(b_max.info["klper/candidate_kl"], b_min.info["klper/candidate_kl"])
     assert b_max.info["klper/selected_kl"] == b_max.info["klper/candidate_kl"].max()
     assert b_min.info["klper/selected_kl"] == b_min.info["klper/candidate_kl"].min()
+
+
+def test_youngest_trains_on_the_candidate_of_the_newest_rows_by_the_env_steps_they_were_stored_at():
+    """A 100-row ring written one row per env step, sampled at steps 80, 129 and 175 (before, after one
+    and after two wraps): klper_youngest trains on the candidate with the smallest mean of (step - the
+    step each row was stored at), scores every candidate as KLPER does, and draws the same candidates."""
+    storage, stored_at = Storage(100, OBS_DIM, ACT_DIM), np.zeros(100, dtype=np.int64)
+    rng = np.random.default_rng(5)
+    youngest = KLPERYoungest(cfg(8, cls=KLPERYoungest), storage, torch.Generator().manual_seed(3), seed=0)
+    klper = KLPER(cfg(8), storage, torch.Generator().manual_seed(3), seed=0)
+    draw = torch.Generator().manual_seed(3)
+    picked_other = 0
+    for step in range(176):
+        stored_at[storage.add(rng.normal(size=OBS_DIM), rng.normal(size=ACT_DIM), 0.0, rng.normal(size=OBS_DIM), False)] = step
+        if step not in (80, 129, 175):
+            continue
+        b, k = youngest.sample(16, ctx()), klper.sample(16, ctx())
+        rows = torch.randint(0, len(storage), (8 * 16,), generator=draw).view(8, 16).numpy()
+        ages = (step - stored_at[rows]).mean(1)
+        assert b.indices.tolist() == rows[int(np.argmin(ages))].tolist(), step
+        assert torch.equal(b.info["klper/candidate_kl"], k.info["klper/candidate_kl"])
+        picked_other += not torch.equal(b.indices, k.indices)
+    assert picked_other > 0  # the age rule and the KL rule are not the same rule here
+    assert cfg(4, cls=KLPERYoungest).select == "youngest"
 
 
 def test_true_noise_reference_is_the_exploration_variance():

@@ -529,6 +529,7 @@ def test_the_report_never_replaces_a_folder_of_runs_or_anything_but_a_report(tmp
     assert {k: v for k, v in tree(tmp_path).items() if k.startswith(("sweep", "notes"))} == before
 
 
+@pytest.mark.minutes
 @pytest.mark.slow
 def test_end_to_end_multirun_then_report(tmp_path):
     r = klperbench_cli(["-m", "buffer=klper,uniform", "seed=0-1", *TINY, "train.total_steps=400", "train.eval_every=200"], cwd=tmp_path)

@@ -10,7 +10,6 @@ import pytest
 from conftest import TINY, klperbench_cli
 
 from klperbench.report import viewer
-from klperbench.run.train import Trainer
 
 WHY_NOT = viewer.available() or (None if shutil.which("tesseract") else "tesseract (Debian package tesseract-ocr) is not installed")
 
@@ -21,30 +20,6 @@ TITLES = ("evaluation return", "histogram of candidates", "quantiles of candidat
 def _ocr(png) -> str:
     """The screenshot's text, lowercased: OCR of the egui text is case-unsure on initials ("Evaluation return")."""
     return subprocess.run(["tesseract", str(png), "stdout"], capture_output=True, text=True).stdout.lower()
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(WHY_NOT is not None, reason=f"no headless viewer here: {WHY_NOT}")
-def test_web_viewer_shows_the_stored_blueprint(compose, tmp_path):
-    result = Trainer(compose([*TINY, "buffer=klper"]), tmp_path / "run").run()
-    # A slow or busy CPU (software WebGL beside the other test worker) lays the views out late, and
-    # OCR of a frame caught mid-layout misreads titles: look again until all three read, up to 6 minutes.
-    # Measured on a 2-core Zen 3 VM: 42 s for the whole test alone, 68 s beside one busy core, 82-173 s
-    # in the suite (beside a sweep's or Ray's processes), when 3 minutes was the limit.
-    png = viewer.screenshot(
-        [result.recording],
-        tmp_path / "viewer.png",
-        settle_s=10,
-        timeout_s=360,
-        ready=lambda png: all(title in _ocr(png) for title in TITLES),
-    )
-    assert png.stat().st_size > 20_000
-    text = _ocr(png)
-    for title in TITLES:
-        assert title in text, (title, text)
-    # the viewer server is gone once the screenshot is taken (no process left spinning a core)
-    left = subprocess.run(["pgrep", "-f", f"rerun.*{result.recording}"], capture_output=True, text=True).stdout.split()
-    assert left == []
 
 
 class _FakePlaywright:
@@ -120,18 +95,54 @@ def test_a_viewer_that_never_draws_a_frame_is_an_error_naming_the_wait(monkeypat
     assert not (tmp_path / "viewer.png").exists()
 
 
+@pytest.mark.minutes
 @pytest.mark.skipif(WHY_NOT is not None, reason=f"no headless viewer here: {WHY_NOT}")
-def test_the_report_takes_a_viewer_screenshot_by_default(tmp_path):
-    """`klperbench-report RUN` as typed (no --no-screenshot): the report holds viewer.png, a real
-    screenshot, shown in index.md and index.html under the run it shows."""
+def test_the_report_takes_a_viewer_screenshot_of_the_stored_blueprint_by_default(tmp_path):
+    """`klperbench-report RUN` as typed (no --no-screenshot) on a KLPER run: the report holds viewer.png,
+    the Rerun web viewer in headless Chromium once its views are laid out (viewer.StillFrames), and the
+    stored blueprint's views are on it (their titles read back with tesseract OCR); index.md and
+    index.html show it under the run it shows, and no viewer server is left running."""
     run = tmp_path / "run"
-    r = klperbench_cli([*TINY, "buffer=uniform", f"hydra.run.dir={run}"], cwd=tmp_path)
+    r = klperbench_cli([*TINY, "buffer=klper", f"hydra.run.dir={run}"], cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     exe = Path(sys.executable).with_name("klperbench-report")
     r = subprocess.run([str(exe), str(run), "-o", str(tmp_path / "report")], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     png = tmp_path / "report" / "viewer.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    text = _ocr(png)
+    for title in TITLES:
+        assert title in text, (title, text)
     md = (tmp_path / "report" / "index.md").read_text()
     assert f"### The Rerun viewer on {run.name}" in md and "![viewer](viewer.png)" in md
     assert '<img src="viewer.png"' in (tmp_path / "report" / "index.html").read_text()
+    # the viewer server is gone once the screenshot is taken (no process left spinning a core)
+    left = subprocess.run(["pgrep", "-f", f"rerun.*{run / 'recording.rrd'}"], capture_output=True, text=True).stdout.split()
+    assert left == []
+
+
+def _picture(path: Path, colours: int, seed: int = 0) -> Path:
+    """A 64 x 64 PNG with `colours` distinct colours (1: blank), the same bytes for the same arguments."""
+    from PIL import Image
+
+    image = Image.new("RGB", (64, 64))
+    image.putdata([((i * 37 + seed) % colours * 4 % 256, (i % colours) * 3 % 256, seed % 256) for i in range(64 * 64)])
+    image.save(path)
+    return path
+
+
+def test_still_frames_is_ready_after_three_same_pictures_and_never_on_a_blank_page(tmp_path):
+    still = viewer.StillFrames()
+    a, b = _picture(tmp_path / "a.png", 40), _picture(tmp_path / "b.png", 40, seed=1)
+    shot = tmp_path / "shot.png"
+    seen = []
+    for source in (a, a, b, b, b, b):  # changes on the third look, then stays
+        shot.write_bytes(source.read_bytes())
+        seen.append(still(shot))
+    assert seen == [False, False, False, False, True, True]
+    blank, shot_blank = viewer.StillFrames(), tmp_path / "blank.png"
+    _picture(shot_blank, 1)
+    assert [blank(shot_blank) for _ in range(5)] == [False] * 5  # the same blank page stays not ready
+    few = viewer.StillFrames()
+    _picture(shot, 15)
+    assert [few(shot) for _ in range(3)] == [False] * 3  # 15 colours: under the 16 a drawn view has

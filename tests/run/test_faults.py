@@ -35,6 +35,7 @@ def by_seed(sweep: Path) -> dict[int, Path]:
     return {int(d.name.split("_seed")[1].split("_")[0]): d for d in sweep.iterdir() if (d / ".hydra").is_dir()}
 
 
+@pytest.mark.minutes
 @pytest.mark.slow
 def test_bad_members_fail_alone_under_the_ensemble_launcher_in_groups_of_1_2_and_8(faulty_site, tmp_path):
     """Seed 1's strategy cannot be built, seed 2's raises at step 400. In groups of 1, 2 and 8 each
