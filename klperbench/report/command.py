@@ -40,7 +40,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-screenshot",
         action="store_true",
-        help="skip the Rerun web-viewer screenshot (it needs Chromium and Playwright, and about a minute)",
+        help="skip the Rerun web-viewer screenshot (it needs Chromium and Playwright, and waits until the viewer has laid out "
+        "its views: under a minute on an idle machine, up to 5 minutes on a busy one)",
     )
     return p
 

@@ -57,12 +57,16 @@ def _write_results(report: Report, out: Path) -> None:
     (out / "results.md").write_text("\n".join(md) + "\n")
 
 
+def _runs_are(n: int) -> str:
+    return "1 planned run is" if n == 1 else f"{n} planned runs are"
+
+
 def _preregistered_md(outcome) -> list[str]:
     """The pre-registered test's table, its decision and the failed-run rule's outcome per arm."""
     if outcome.not_computed:
         shown = "; ".join(outcome.not_computed[:5]) + ("; ..." if len(outcome.not_computed) > 5 else "")
         return [
-            f"Not computed: {len(outcome.not_computed)} planned runs are neither finished nor failed ({shown}). "
+            f"Not computed: {_runs_are(len(outcome.not_computed))} neither finished nor failed ({shown}). "
             "Resume or rerun them (`klperbench resume=<sweep dir>`); the document allows no test on part of the runs.",
             "",
         ]

@@ -143,7 +143,9 @@ def test_no_test_while_a_planned_run_is_missing_or_unfinished(claim_sweep, chang
     out = preregistered.outcome(group(runs))
     said = "no run" if change == "missing" else "running"
     assert out.not_computed == [f"td3 lap / reacher / seed 4: {said}"] and out.rows == []
-    assert _preregistered_md(out)[0].startswith("Not computed: 1 planned runs are neither finished nor failed (td3 lap / reacher / seed 4")
+    assert _preregistered_md(out)[0].startswith("Not computed: 1 planned run is neither finished nor failed (td3 lap / reacher / seed 4")
+    out.not_computed.append("td3 per / hopper / seed 0: no run")
+    assert _preregistered_md(out)[0].startswith("Not computed: 2 planned runs are neither finished nor failed")
 
 
 def test_a_report_of_other_runs_has_no_preregistered_test(tmp_path):
