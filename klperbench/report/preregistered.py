@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from klperbench.recording import table as eval_table
 from klperbench.report import compare, normalise
 from klperbench.report.collect import Line, SavedRun
 
@@ -63,8 +64,8 @@ def run_score(run: SavedRun, task: str) -> float:
     """A finished run's normalised final return; a failed run's FAILED_SCORE."""
     if run.status == "failed":
         return FAILED_SCORE
-    low, high = normalise.reference_scores()[task]["random"], normalise.reference_scores()[task]["reference"]
-    return (float(np.mean(run.returns[-LAST:])) - low) / (high - low)
+    scores = normalise.reference_scores()[task]
+    return (eval_table.final_return(run.returns, LAST) - scores["random"]) / (scores["reference"] - scores["random"])
 
 
 def arm_of(lines: list[Line], label: str, missing: list[str]) -> Arm:
