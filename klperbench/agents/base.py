@@ -159,8 +159,11 @@ def td_target(reward, terminated, next_q, gamma: float, n_steps: torch.Tensor | 
     k = n_steps rewards, y = r + gamma^k (1 - terminated) Q'(s', a'), gamma^k in Q's precision.
 
     Only `terminated` stops bootstrapping; a transition cut by a time limit (`truncated`) is stored
-    with terminated = 0 and bootstraps from its real next state (Gymnasium semantics).
+    with terminated = 0 and bootstraps from its real next state (Gymnasium semantics). The stored
+    reward and flag (float32) are cast to Q's precision first, so that in float64 the discount is
+    gamma itself, not gamma rounded to float32 (as gamma * (1 - terminated) would make it).
     """
+    reward, terminated = reward.to(next_q.dtype), terminated.to(next_q.dtype)
     if n_steps is None:
         return reward + gamma * (1.0 - terminated) * next_q
     discount = torch.pow(torch.tensor(gamma, dtype=next_q.dtype, device=next_q.device), n_steps.to(next_q.dtype))

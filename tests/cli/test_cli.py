@@ -65,7 +65,7 @@ def test_mission_multirun_three_strategies_two_seeds(tmp_path):
         assert row.split() == ["inverted_pendulum", "td3", buffer, f"{mean:.1f}", "±", f"{std:.1f}", "(2", "seeds)"], row
     assert summary[5] == f"report (figures, tables, statistics): klperbench-report outputs/multirun/{dirs[0].parent.name}"
     assert len(dirs) == 6, [d.name for d in dirs]
-    tag = "_agent.batch_size=32,buffer.capacity=5000"  # overrides of agent/buffer/env keys name the job too
+    tag = "_agent.batch_size=32,agent.hidden=[64,64],buffer.capacity=5000"  # overrides of agent/buffer/env keys name the job too
     names = {d.name.split("_", 1)[1] for d in dirs}
     assert names == {f"td3_{b}_inverted_pendulum_seed{s}{tag}" for b in ("klper", "per", "uniform") for s in (0, 1)}
     ids = set()
@@ -116,8 +116,8 @@ def test_ablation_sweep_names_each_job(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     names = sorted(d.name for d in job_dirs(tmp_path))
     assert names == [
-        "0_td3_klper_inverted_pendulum_seed0_agent.batch_size=32,buffer.capacity=5000,buffer.n_candidates=1",
-        "1_td3_klper_inverted_pendulum_seed0_agent.batch_size=32,buffer.capacity=5000,buffer.n_candidates=2",
+        "0_td3_klper_inverted_pendulum_seed0_agent.batch_size=32,agent.hidden=[64,64],buffer.capacity=5000,buffer.n_candidates=1",
+        "1_td3_klper_inverted_pendulum_seed0_agent.batch_size=32,agent.hidden=[64,64],buffer.capacity=5000,buffer.n_candidates=2",
     ]
 
 

@@ -3,6 +3,7 @@
 import csv
 import json
 import re
+import shlex
 import struct
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -569,7 +570,8 @@ def test_end_to_end_multirun_then_report(tmp_path):
     (bin_dir / "rerun").write_text('#!/bin/sh\nfor f in "$@"; do test -f "$f" || { echo "missing $f"; exit 1; }; done\necho ok $#\n')
     (bin_dir / "rerun").chmod(0o755)
     cmds = (out / "rerun_commands.sh").read_text()
-    assert [line.startswith("rerun ../") for line in cmds.splitlines() if line.startswith("rerun")] == [True, True]
+    # (shell-quoted: TINY's run names hold the brackets of agent.hidden=[64,64])
+    assert [shlex.split(line)[1].startswith("../") for line in cmds.splitlines() if line.startswith("rerun")] == [True, True]
     ran = subprocess.run(
         ["sh", str(out / "rerun_commands.sh")], cwd="/", capture_output=True, text=True, env={"PATH": f"{bin_dir}:/usr/bin:/bin"}
     )

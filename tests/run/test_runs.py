@@ -51,7 +51,7 @@ def test_recording_ids_are_deterministic_and_unique(tmp_path):
 
 
 def test_ddpg_run_records_its_metrics(compose, tmp_path):
-    cfg = compose([*BUDGET, "agent=ddpg", "buffer=per"])
+    cfg = compose([*(a for a in BUDGET if not a.startswith("agent.hidden=")), "agent=ddpg", "buffer=per"])  # DDPG's own widths
     assert (cfg.agent.batch_size, cfg.agent.actor_lr, cfg.agent.critic_lr, list(cfg.agent.hidden)) == (32, 1e-4, 3e-4, [400, 300])
     result = Trainer(cfg, tmp_path).run()
     rec = read_recording(result.recording)

@@ -81,10 +81,10 @@ def test_progress_lines_come_on_time_not_on_the_flush(tmp_path):
         [
             "-m",
             *[a for a in TINY if not a.startswith(("log.progress=", "log.flush_every=", "train.total_steps="))],
-            "train.total_steps=3000",
+            "train.total_steps=1500",
             "log.flush_every=100000",
             "log.progress=lines",
-            "log.progress_every_s=1",
+            "log.progress_every_s=0.25",
             "seed=0,1",
             f"hydra.sweep.dir={tmp_path / 'sweep'}",
         ],
@@ -92,9 +92,9 @@ def test_progress_lines_come_on_time_not_on_the_flush(tmp_path):
     )
     assert p.returncode == 0, p.stderr[-3000:]
     said = p.stdout + p.stderr
-    lines = re.findall(r"seed0: step (\d+)/3000, \d+ steps/s(?: \(its group of 2: \d+ env steps/s\))?, ([^,]+) left", said)
-    assert len(lines) >= 2 and int(lines[0][0]) < 3000, said[-3000:]  # before the end, not only at it
-    assert re.search(r"sweep: [\d,]+ of 6,000 env steps \(\d+%\), \d+ env steps/s, (about .* left|the time left follows)", said), said[
+    lines = re.findall(r"seed0: step (\d+)/1500, \d+ steps/s(?: \(its group of 2: \d+ env steps/s\))?, ([^,]+) left", said)
+    assert len(lines) >= 2 and int(lines[0][0]) < 1500, said[-3000:]  # before the end, not only at it
+    assert re.search(r"sweep: [\d,]+ of 3,000 env steps \(\d+%\), \d+ env steps/s, (about .* left|the time left follows)", said), said[
         -3000:
     ]
 
