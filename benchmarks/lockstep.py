@@ -1,48 +1,51 @@
-"""Lockstep parity: klperbench's whole training loop beside stable-baselines3's real loop, and beside a
-reference TD3 loop written here from the TD3 paper's Algorithm 1, from the same initial weights, with
-the same random draws routed to all three, in float64. Where the loops compute the same run, the
-replay storage is equal row for row and the parameters agree to rounding after hundreds of updates.
+"""Lockstep parity: klperbench's whole training loop beside stable-baselines3's real loop, and (TD3) beside
+a reference loop written here from the TD3 paper's Algorithm 1, from the same initial weights, with the
+same random draws routed to all, in float64. Where the loops compute the same run, the replay storage
+is equal row for row and the parameters agree to rounding after hundreds of updates.
 
-    python benchmarks/lockstep.py [--agent td3 ddpg] [--task hopper reacher] [--steps 1500] [--start 500]
+    python benchmarks/lockstep.py [--agent td3 ddpg sac] [--task hopper reacher] [--steps 1500] [--start 500]
 
 klperbench's side is its own `Trainer` (run/train.py) on a composed config (`precision=fp64`,
 `buffer=uniform`): acting, exploration, the time-limit handling, storage, sampling and the update, as a
 user's run makes them. Only the sources of its random draws are listened to: every Gaussian draw
-(`Stack.noise`: exploration noise, target smoothing noise), every batch of indices
-(`uniform_indices`) and the warm-up actions (the member's `action_rng`). Those draws are routed to:
+(`Stack.noise`: exploration noise, target smoothing noise, SAC's reparameterised samples), every
+batch of indices (`uniform_indices`) and the warm-up actions (the member's `action_rng`). Those draws
+are routed to:
 
 - stable-baselines3's `learn` (its DummyVecEnv and Monitor, `_sample_action`, its ReplayBuffer with
-  `handle_timeout_termination`, its TD3/DDPG `train`): its `action_space.sample()` returns the warm-up
-  action, its action noise the exploration noise, `np.random.randint` in `ReplayBuffer.sample` the
-  indices, and `Tensor.normal_` in `TD3.train` the smoothing noise. Each is checked for its shape (and
-  the indices for the buffer's size) as it is handed over, so a loop that draws in another order fails
-  at that draw.
+  `handle_timeout_termination`, its TD3/DDPG/SAC `train`): its `action_space.sample()` returns the
+  warm-up action, its action noise the exploration noise (TD3, DDPG), `np.random.randint` in
+  `ReplayBuffer.sample` the indices, `Tensor.normal_` in `TD3.train` the smoothing noise, and
+  `_standard_normal` in `Normal.rsample` SAC's samples. Each is checked for its shape (and the indices
+  for the buffer's size) as it is handed over, so a loop that draws in another order fails at that draw.
 - `reference_td3`: Algorithm 1 line by line, with torch.optim.Adam and numpy arrays for its replay.
 
-What makes the three comparable, and is not a difference of method (each side is given the same):
+What makes them comparable, and is not a difference of method (each side is given the same):
 - the warm-up actions are drawn on a grid of 2^-19 (uniform over 2^20 + 1 points of [-1, 1]), on which
   SB3's round trip through its normalised units (scale_action, unscale_action) is exact;
 - observations reach the networks and the storage as float32 (klperbench stores them so; SB3's env gets
   a float32 observation wrapper, the reference rounds them), and the networks compute in float64 (SB3's
-  policy `.double()`, its Box-observation cast to float32 replaced by a cast to float64).
+  policy `.double()`, its samples and SAC's temperature cast to float64, its Box-observation cast to
+  float32 replaced by a cast to float64).
 
-Deliberate differences are named switches on the reference side, off by default, each a control that
-shows the check can fail: `--sb3-warmup noisy` (SB3's own warm-up: its action noise on the random
-actions, clipped) and `--reference-truncation-terminal` (the reference stops bootstrapping at time-limit
-cuts, the bug Gymnasium's `truncated` exists to prevent). The tasks: Hopper-v5 (terminations: early
-episodes fall within tens of steps) and Reacher-v5 (a 50-step time limit: a cut every 50 rows, no
-termination). Covered agents: td3 and ddpg (the reference is TD3's); SAC is not covered (its SB3 loop
-draws from torch's global generator inside `Normal.rsample`, in another order).
+Deliberate differences are named switches on the other side, each run as a control that must differ:
+`sb3_side(warmup="noisy")` (SB3's own warm-up for TD3 and DDPG: its action noise on the random
+actions, clipped), `sb3_side(sb3_tanh="epsilon")` (SB3's SAC with its log(1 - tanh(u)^2 + 1e-6), where
+klperbench's is exact; "exact", the default, gives SB3 klperbench's) and
+`reference_td3(truncation_terminal=True)` (the reference stops bootstrapping at time-limit cuts, the
+bug Gymnasium's `truncated` exists to prevent). The tasks: Hopper-v5 (terminations: early episodes
+fall within tens of steps) and Reacher-v5 (a 50-step time limit: a cut every 50 rows, no termination).
 
 Prints the table of docs/parity.md ("Lockstep"); exits 1 when a comparison that should agree does not
-(storage rows differ, or a parameter differs by more than --tolerance), or a control does agree.
-Needs stable-baselines3: `pip install -e '.[bench]'`.
+(rows differ by more than one float32 rounding step, or a parameter at the last identical row by more
+than --tolerance), or a control does agree. Needs stable-baselines3: `pip install -e '.[bench]'`.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import math
 import sys
 import tempfile
 from collections import deque
@@ -57,14 +60,17 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import cpu_model  # noqa: E402
 
-AGENTS = ("td3", "ddpg")
+AGENTS = ("td3", "ddpg", "sac")
 TASKS = {"hopper": "terminations", "reacher": "time-limit cuts"}
 GRID = 2**19  # warm-up actions are k / GRID - 1: exact through SB3's scale/unscale round trip
 # klperbench's network name -> SB3's, for each agent (online; the targets are "<name>_target" / SB3's "<head>_target")
 SB3_NAMES = {
     "td3": {"actor": "actor", "critic1": "critic.qf0", "critic2": "critic.qf1"},
     "ddpg": {"actor": "actor", "critic": "critic.qf0"},
+    "sac": {"actor": "actor", "critic1": "critic.qf0", "critic2": "critic.qf1"},  # SAC: no actor target
 }
+TARGETS = {"td3": ("actor", "critic1", "critic2"), "ddpg": ("actor", "critic"), "sac": ("critic1", "critic2")}
+SB3_TANH = ("exact", "epsilon")  # SAC's log(1 - tanh(u)^2): klperbench's exact form, or SB3's log(1 - tanh^2 + 1e-6)
 
 
 def covered(agent: str, task: str) -> None:
@@ -186,12 +192,17 @@ def klperbench_side(agent: str, task: str, steps: int, start: int, seed: int, ex
     member.action_rng = GridActions(np.random.default_rng(seed), tape)
     names = SB3_NAMES[agent]
     initial = {n: copy.deepcopy(getattr(member.agent, n)) for n in names}
+    if agent == "sac":
+        initial["log_alpha"] = copy.deepcopy(member.agent.modules_to_save["log_alpha"])
     with listening(tape):
         trainer.run()
     s = member.storage
     t = s.get(torch.arange(len(s)))
     rows = {k: getattr(t, k).double().numpy().reshape(len(s), -1) for k in ("obs", "action", "reward", "next_obs", "terminated")}
-    params = {n + sfx: flat_params(getattr(member.agent, n + sfx)) for n in names for sfx in ("", "_target")}
+    params = {n: flat_params(getattr(member.agent, n)) for n in names}
+    params.update({n + "_target": flat_params(getattr(member.agent, n + "_target")) for n in TARGETS[agent]})
+    if agent == "sac":
+        params["log_alpha"] = [member.agent.modules_to_save["log_alpha"].log_alpha.detach().clone()]
     return Side(rows, params), tape, initial, member
 
 
@@ -232,13 +243,13 @@ class TapeNoise:
 
 
 def sb3_model(agent: str, cfg, env, tape: Tape, warmup: str, seed: int):
-    """SB3's TD3 or DDPG with klperbench's config (cfg: the typed run config), on `env`."""
-    from stable_baselines3 import DDPG, TD3
+    """SB3's TD3, DDPG or SAC with klperbench's config (cfg: the typed run config), on `env`."""
+    from stable_baselines3 import DDPG, SAC, TD3
     from stable_baselines3.common.logger import configure
 
     a, t = cfg.agent, cfg.train
     dims = env.action_space.shape[0]
-    noise = TapeNoise(tape, t.start_steps, dims, a.expl_noise, warmup, seed)
+    noise = None if agent == "sac" else TapeNoise(tape, t.start_steps, dims, a.expl_noise, warmup, seed)
     common = dict(
         buffer_size=t.total_steps,
         learning_starts=t.start_steps,
@@ -256,8 +267,11 @@ def sb3_model(agent: str, cfg, env, tape: Tape, warmup: str, seed: int):
     if agent == "td3":
         model = TD3("MlpPolicy", env, learning_rate=a.actor_lr, policy_delay=a.policy_delay, target_policy_noise=a.policy_noise,
                     target_noise_clip=a.noise_clip, **common)  # fmt: skip
-    else:
+    elif agent == "ddpg":
         model = DDPG("MlpPolicy", env, learning_rate=a.actor_lr, **common)
+    else:
+        entropy = "auto" if a.target_entropy is None else float(a.target_entropy)
+        model = SAC("MlpPolicy", env, learning_rate=a.actor_lr, ent_coef=f"auto_{a.alpha_init}", target_entropy=entropy, **common)
     for optimizer, lr in ((model.actor.optimizer, a.actor_lr), (model.critic.optimizer, a.critic_lr)):
         for group in optimizer.param_groups:
             group["lr"] = lr
@@ -266,10 +280,21 @@ def sb3_model(agent: str, cfg, env, tape: Tape, warmup: str, seed: int):
     return model
 
 
+def exact_tanh_log_prob(self, actions, gaussian_actions=None):
+    """SB3's SquashedDiagGaussianDistribution.log_prob with klperbench's exact log(1 - tanh(u)^2) =
+    2 (log 2 - u - softplus(-2u)) in place of SB3's log(1 - tanh(u)^2 + 1e-6) (`sb3_tanh="exact"`)."""
+    from stable_baselines3.common.distributions import DiagGaussianDistribution
+
+    u = gaussian_actions
+    log_prob = DiagGaussianDistribution.log_prob(self, u)
+    return log_prob - (2.0 * (math.log(2.0) - u - torch.nn.functional.softplus(-2.0 * u))).sum(dim=1)
+
+
 @contextmanager
-def sb3_routed(model, tape: Tape):
+def sb3_routed(model, tape: Tape, sb3_tanh: str = "exact"):
     """SB3's draws served from the tape, its networks in float64."""
     import stable_baselines3.common.policies as sb3_policies
+    from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
 
     def sample():
         return tape.take("warmup", model.action_space.shape).copy()
@@ -292,6 +317,11 @@ def sb3_routed(model, tape: Tape):
         stack.enter_context(mock.patch("numpy.random.randint", randint))
         stack.enter_context(mock.patch.object(torch.Tensor, "normal_", normal_))
         stack.enter_context(mock.patch.object(sb3_policies, "preprocess_obs", lambda obs, space, normalize_images=True: obs.double()))
+        # SAC: the reparameterised draws of Normal.rsample (its exploration and both of its update's)
+        standard = lambda shape, dtype, device: tape.take("normal", tuple(shape)).to(dtype)  # noqa: E731
+        stack.enter_context(mock.patch("torch.distributions.normal._standard_normal", standard))
+        if sb3_tanh == "exact":
+            stack.enter_context(mock.patch.object(SquashedDiagGaussianDistribution, "log_prob", exact_tanh_log_prob))
         to_torch = type(model.replay_buffer).to_torch
         stack.enter_context(
             mock.patch.object(model.replay_buffer, "to_torch", lambda array, copy=True: to_torch(model.replay_buffer, array, copy).double())
@@ -299,18 +329,43 @@ def sb3_routed(model, tape: Tape):
         yield
 
 
-def sb3_side(agent: str, member, tape: Tape, initial: dict, warmup: str = "uniform") -> Side:
+def sb3_linears(model, agent: str, ours: str, target: bool) -> list:
+    """SB3's (weight, bias) pairs of klperbench's network `ours`, in klperbench's layout: SAC's actor
+    is SB3's trunk and its two heads, mu and log sigma, whose rows klperbench's last layer holds in
+    that order."""
+    if agent == "sac" and ours == "actor":
+        trunk = [(m.weight, m.bias) for m in linears(model.actor.latent_pi)]
+        mu, log_std = model.actor.mu, model.actor.log_std
+        return [*trunk, (torch.cat([mu.weight, log_std.weight]), torch.cat([mu.bias, log_std.bias]), mu, log_std)]
+    return [(m.weight, m.bias) for m in linears(sb3_module(model, SB3_NAMES[agent][ours], target))]
+
+
+def load_weights(model, agent: str, initial: dict, alpha_lr: float | None = None) -> None:
+    """klperbench's initial weights into SB3's networks (online and target), in float64."""
+    with torch.no_grad():
+        for ours in SB3_NAMES[agent]:
+            for target in (False, True) if ours in TARGETS[agent] else (False,):
+                for a, pair in zip(linears(initial[ours]), sb3_linears(model, agent, ours, target), strict=True):
+                    if len(pair) == 4:  # SAC's two heads
+                        l = pair[2].weight.shape[0]
+                        for head, rows in ((pair[2], slice(0, l)), (pair[3], slice(l, 2 * l))):
+                            head.weight.copy_(a.weight[rows])
+                            head.bias.copy_(a.bias[rows])
+                    else:
+                        pair[0].copy_(a.weight)
+                        pair[1].copy_(a.bias)
+        if agent == "sac":  # its temperature in float64 too, from klperbench's initial log alpha
+            model.log_ent_coef = initial["log_alpha"].log_alpha.detach().to(torch.float64).clone().requires_grad_(True)
+            model.ent_coef_optimizer = torch.optim.Adam([model.log_ent_coef], lr=alpha_lr)
+
+
+def sb3_side(agent: str, member, tape: Tape, initial: dict, warmup: str = "uniform", sb3_tanh: str = "exact") -> Side:
     """stable-baselines3's learn on the same task, weights and draws."""
     cfg = member.run
     model = sb3_model(agent, cfg, float32_env(member), tape, warmup, member.env_seed)
     model.policy.double()
-    with torch.no_grad():
-        for ours, theirs in SB3_NAMES[agent].items():
-            for target in (False, True):
-                for a, b in zip(linears(initial[ours]), linears(sb3_module(model, theirs, target)), strict=True):
-                    b.weight.copy_(a.weight)
-                    b.bias.copy_(a.bias)
-    with sb3_routed(model, tape):
+    load_weights(model, agent, initial, getattr(cfg.agent, "alpha_lr", None))
+    with sb3_routed(model, tape, sb3_tanh):
         model.learn(total_timesteps=cfg.train.total_steps)
     rb, n = model.replay_buffer, cfg.train.total_steps
     rows = {
@@ -321,11 +376,13 @@ def sb3_side(agent: str, member, tape: Tape, initial: dict, warmup: str = "unifo
         "terminated": rb.dones[:n, 0] * (1 - rb.timeouts[:n, 0]),
     }
     rows = {k: v.astype(np.float64).reshape(n, -1) for k, v in rows.items()}
-    params = {
-        ours + ("_target" if target else ""): flat_params(sb3_module(model, theirs, target))
-        for ours, theirs in SB3_NAMES[agent].items()
-        for target in (False, True)
-    }
+    params = {}
+    for ours in SB3_NAMES[agent]:
+        for target in (False, True) if ours in TARGETS[agent] else (False,):
+            pairs = sb3_linears(model, agent, ours, target)
+            params[ours + ("_target" if target else "")] = [t.detach().clone() for pair in pairs for t in pair[:2]]
+    if agent == "sac":
+        params["log_alpha"] = [model.log_ent_coef.detach().clone()]
     return Side(rows, params)
 
 
@@ -501,7 +558,10 @@ def sides(agent: str, member, initial: dict) -> dict:
     out = {"sb3": lambda t: sb3_side(agent, member, t, initial)}
     if agent == "td3":
         out["reference"] = lambda t: reference_td3(member, t, initial)
-    out["sb3, noisy warm-up (control)"] = lambda t: sb3_side(agent, member, t, initial, warmup="noisy")
+    if agent == "sac":  # SB3's SAC adds no noise to its warm-up; its deliberate difference is its tanh correction
+        out["sb3, its log(1 - tanh^2 + 1e-6) (control)"] = lambda t: sb3_side(agent, member, t, initial, sb3_tanh="epsilon")
+    else:
+        out["sb3, noisy warm-up (control)"] = lambda t: sb3_side(agent, member, t, initial, warmup="noisy")
     if agent == "td3":
         out["reference, truncation terminal (control)"] = lambda t: reference_td3(member, t, initial, truncation_terminal=True)
     return out

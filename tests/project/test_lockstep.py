@@ -1,5 +1,5 @@
 """benchmarks/lockstep.py: klperbench's whole training loop (its Trainer, fp64) beside stable-baselines3's
-real loop and a reference TD3 written from the TD3 paper's Algorithm 1, the same initial weights and the
+real loop and (TD3) a reference written from the TD3 paper's Algorithm 1, the same initial weights and the
 same random draws routed to all three. The runs are small (64-64 networks, batch 64, 200 random steps
 then 300 updates) but the tasks are the real ones: Hopper-v5 terminates, Reacher-v5 is cut every 50
 steps by its time limit."""
@@ -17,7 +17,8 @@ STEPS, START = 500, 200
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("agent,task", [("td3", "hopper"), ("td3", "reacher"), ("ddpg", "hopper"), ("ddpg", "reacher")])
+@pytest.mark.parametrize("agent", ["td3", "ddpg", "sac"])
+@pytest.mark.parametrize("task", ["hopper", "reacher"])
 def test_klperbench_computes_the_same_run_as_sb3_and_the_reference_td3(agent, task):
     """Every stored row equal, bit for bit, up to at most a float32 rounding flip of one value, and
     every parameter within 1e-10 after the updates made on them (the reference's and SB3's: 1e-15 to
@@ -37,7 +38,8 @@ def test_klperbench_computes_the_same_run_as_sb3_and_the_reference_td3(agent, ta
 def test_the_controls_part_where_their_switch_differs():
     """SB3's own warm-up (its noise on the random actions) differs from the first row, by far more than
     rounding; a reference that stops bootstrapping at a time-limit cut differs at the first cut (row 49
-    of Reacher's 50-step episodes), in its terminated flag."""
+    of Reacher's 50-step episodes), in its terminated flag; SB3's SAC with its own tanh correction
+    differs at the first action after the first update."""
     pytest.importorskip("stable_baselines3")
     import lockstep
 
@@ -47,6 +49,9 @@ def test_the_controls_part_where_their_switch_differs():
     assert cut.identical == 49 and not cut.flip and cut.param_difference > 1e-3
     assert lockstep.as_expected("sb3, noisy warm-up (control)", noisy, 1e-10)
     assert not lockstep.as_expected("sb3", noisy, 1e-10)
+    # SAC: SB3's own log(1 - tanh^2 + 1e-6) parts from klperbench's exact form at the first update's action
+    (epsilon,) = (c for n, c in lockstep.lockstep("sac", "reacher", STEPS, START, extra=SMALL).items() if "control" in n)
+    assert epsilon.identical == START + 1 and epsilon.first_ulps > 1 and not epsilon.agrees(1e-10)
 
 
 def test_a_loop_that_draws_in_another_order_fails_at_that_draw():
@@ -59,7 +64,7 @@ def test_a_loop_that_draws_in_another_order_fails_at_that_draw():
         tape.take("indices", (64,))
 
 
-@pytest.mark.parametrize("argv", [["--agent", "sac"], ["--task", "halfcheetah"]])
+@pytest.mark.parametrize("argv", [["--agent", "redq"], ["--task", "halfcheetah"]])
 def test_an_agent_or_task_it_does_not_cover_is_one_line_saying_which_it_covers(argv, capsys):
     import lockstep
 
@@ -67,4 +72,4 @@ def test_an_agent_or_task_it_does_not_cover_is_one_line_saying_which_it_covers(a
         lockstep.main(argv)
     assert e.value.code == 2
     last = capsys.readouterr().err.strip().splitlines()[-1]
-    assert last.startswith("lockstep.py: error: the lockstep check covers agents td3, ddpg on tasks hopper, reacher; got ")
+    assert last.startswith("lockstep.py: error: the lockstep check covers agents td3, ddpg, sac on tasks hopper, reacher; got ")
