@@ -543,6 +543,8 @@ def lockstep(agent: str, task: str, steps: int, start: int, seed: int = 0, extra
     terminations, cuts = int(ours.rows["terminated"].sum()), truncations_of(member)
     out = {}
     for name, other in others.items():
+        if "truncation" in name and cuts == 0:
+            continue  # a run with no time-limit cut: nothing for that control to change
         identical, ulps, differing = first_difference(ours, other)
         end = param_difference(ours, other)
         at, diff = steps - start, end
@@ -583,12 +585,9 @@ def row(agent: str, task: str, name: str, c: Comparison) -> str:
 
 
 def as_expected(name: str, c: Comparison, tolerance: float) -> bool:
-    """A comparison agrees; a control differs, except the truncation control on a run with no cut."""
-    if "control" not in name:
-        return c.agrees(tolerance)
-    if "truncation" in name and c.truncations == 0:
-        return True  # nothing for it to change
-    return not c.agrees(tolerance)
+    """A comparison agrees; a control differs (`lockstep` leaves out the truncation control of a run
+    with no cut)."""
+    return c.agrees(tolerance) if "control" not in name else not c.agrees(tolerance)
 
 
 def main(argv: list[str] | None = None) -> int:
