@@ -59,6 +59,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import cpu_model  # noqa: E402
+from update_parity_sb3 import linears, sb3_module  # noqa: E402
 
 AGENTS = ("td3", "ddpg", "sac")
 TASKS = {"hopper": "terminations", "reacher": "time-limit cuts"}
@@ -155,10 +156,6 @@ class Side:
     params: dict[str, list[torch.Tensor]]
 
 
-def linears(module: torch.nn.Module) -> list[torch.nn.Linear]:
-    return [m for m in module.modules() if isinstance(m, torch.nn.Linear)]
-
-
 def flat_params(module: torch.nn.Module) -> list[torch.Tensor]:
     return [t.detach().clone() for m in linears(module) for t in (m.weight, m.bias)]
 
@@ -213,14 +210,6 @@ def float32_env(member):
     from klperbench.families import make_env
 
     return gym.wrappers.DtypeObservation(make_env(member.run.env, seed=member.env_seed), np.float32)
-
-
-def sb3_module(model, path: str, target: bool) -> torch.nn.Module:
-    head, *rest = path.split(".")
-    module = getattr(model, f"{head}_target" if target else head)
-    for name in rest:
-        module = getattr(module, name)
-    return module
 
 
 class TapeNoise:
