@@ -12,6 +12,9 @@ import pytest
 from conftest import TINY, klperbench_cli
 
 PLUGIN = Path(__file__).parent / "plugins" / "faulty_plugin.py"
+# one worker for the module: its solo and uninterrupted runs (module fixtures) are made once, not once per worker
+pytestmark = pytest.mark.xdist_group("faults")
+
 BASE = [*TINY, "threads=1", "train.checkpoint_every=200"]  # fp32 at one thread: a member equals its solo run bit for bit
 
 

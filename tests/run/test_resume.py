@@ -25,7 +25,8 @@ from klperbench.recording.rerun_sink import complete_prefix_length, recording_id
 from klperbench.run import checkpoint
 from klperbench.run.preemption import EXIT_REQUEUE
 
-pytestmark = pytest.mark.slow
+# one worker for the module: its uninterrupted reference runs (`references`) are made once, not once per worker
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("resume")]
 
 # 1500 steps, checkpoints at 400, 800, 1200; InvertedPendulum's short early episodes put the kill
 # points both mid-episode and near episode ends.
