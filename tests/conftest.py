@@ -27,9 +27,9 @@ STRATEGIES, AGENTS = built_in("strategies"), built_in("agents")
 os.environ["KLPERBENCH_RATES"] = str(Path(tempfile.mkdtemp(prefix="klperbench-rates-")) / "rates.json")
 
 # A cheap real task and budget for runs that only need the machinery to work end to end: a real
-# MuJoCo task, networks of 64-64 (the default 256-256 made each tiny run's updates about 2x as long, and
-# nothing these runs check depends on the width; the tests of learning and of the parity settings
-# use the defaults).
+# MuJoCo task, networks of 64-64 (measured: a 1,500-step KLPER run 9.5 s -> 6.8 s, and nothing these
+# runs check depends on the width; the tests of learning, of ensembles against solo runs and of the
+# parity settings use the defaults).
 TINY = [
     "env=inverted_pendulum",
     "agent.hidden=[64,64]",
