@@ -10,6 +10,15 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# Byte-code is written, by this process and every process it starts. The README's test command installs
+# with `pip install --no-compile`: compiling every file of every installed library took 51 of pip's 110 s
+# here, and the suite imports a fraction of them. Where PYTHONDONTWRITEBYTECODE is set (this machine's image
+# sets it), no process would then keep what it compiled: each of the hundreds of processes the
+# suite starts would compile torch's, Hydra's and klperbench's modules again (an import of the command
+# line's libraries: 8.7 s uncompiled, 4.1 s compiled). Here each module is compiled once, on first import.
+if os.environ.pop("PYTHONDONTWRITEBYTECODE", None):
+    sys.dont_write_bytecode = False
+
 
 def built_in(kind: str) -> list[str]:
     """klperbench's own entries of a registry kind, by name, read from the registry (so a new strategy
@@ -20,6 +29,7 @@ def built_in(kind: str) -> list[str]:
 
 
 STRATEGIES, AGENTS = built_in("strategies"), built_in("agents")
+
 
 # The rates runs measure (klperbench/run/rates.py) go to a file of this session's, not the user's cache:
 # the tests' tiny runs would make every later estimate on this machine wrong, and their commands' work

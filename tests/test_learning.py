@@ -1,9 +1,16 @@
 """Real learning tests: TD3 (with the default KLPER replay) and SAC learn Pendulum-v1, the quick start's task.
 
-Measured here with threads=1 (seeds 0 and 1, evaluation every 1,000 steps): the untrained policy
-returns about -1500 (-1524 and -1541 at step 1000), and by 8,000 steps -182 and -222 (seed 0 passes
--400 at 6,000 steps). A swing-up solved to about -150..-200 is the usual mark for this task. It replaced
-InvertedPendulum-v5, which needed 15-20k steps (over three minutes of CI) to reach 1000.
+Both train networks of 64-64 (the defaults are 256-256): a width the update code does not special-case,
+and a third of the time per step. Measured here with threads=1, evaluation every 1,000 steps (Zen 5,
+2026-12-25): the untrained policy returns about -1300..-1500, and the first evaluation above -400 came at
+
+| agent | 64-64, seeds 0 / 1 / 2 | the defaults (256-256), seed 0 |
+|---|---|---|
+| TD3 + KLPER | 7,000 / 5,000 / 5,000 steps (30 / 18 / 14 s) | 6,000 steps (77 s) |
+| SAC + KLPER | 6,000 / 6,000 / 6,000 steps (30 / 26 / 31 s) | 5,000 steps (60 s) |
+
+so each budget leaves 2,000-3,000 steps above the slowest seed. A swing-up solved to about -150..-200 is
+the usual mark for this task. It replaced InvertedPendulum-v5, which needed 15-20k steps to reach 1000.
 
 Each run stops at the first evaluation above the bar: the test has then shown what it asserts (it
 started below -900 and learned within the budget), and the rest of the budget would only repeat it.
@@ -45,10 +52,11 @@ def test_td3_learns_pendulum(compose, tmp_path):
         [
             "env=pendulum",
             "agent=td3",
+            "agent.hidden=[64,64]",
             "buffer=klper",
             "seed=0",
             "threads=1",
-            "train.total_steps=8000",
+            "train.total_steps=10000",
             "train.start_steps=1000",
             "train.eval_every=1000",
             "train.eval_episodes=5",
@@ -59,22 +67,21 @@ def test_td3_learns_pendulum(compose, tmp_path):
     returns = [e["return_mean"] for e in evaluations]
     assert evaluations[0]["env_step"] == 0 and returns[0] < -900  # it starts unable to swing up...
     assert max(returns) > BAR, returns  # ...and learns to within the budget
-    assert evaluations[-1]["env_step"] <= 8000
+    assert evaluations[-1]["env_step"] <= 10000
 
 
 @pytest.mark.minutes
 @pytest.mark.slow
 def test_sac_learns_pendulum(compose, tmp_path):
-    """Measured here (seed 0, threads=1, uniform replay): -1526 untrained, -1048 at 3,000 steps, -345
-    at 4,000, -174 at 5,000; with KLPER (seed 0) above -400 by 5,000 steps as well."""
     cfg = compose(
         [
             "env=pendulum",
             "agent=sac",
+            "agent.hidden=[64,64]",
             "buffer=klper",
             "seed=0",
             "threads=1",
-            "train.total_steps=5000",
+            "train.total_steps=8000",
             "train.start_steps=1000",
             "train.eval_every=1000",
             "train.eval_episodes=5",

@@ -190,6 +190,9 @@ def test_help_lists_groups_and_strategies(tmp_path):
 
 
 BAD_INPUTS = [
+    # As typed (a subprocess each): one case of each place a bad command is caught, from argv's rewriting
+    # to a sweep's job and Hydra's modes. The same main() refuses the rest of the bad commands in process
+    # below (PREFLIGHT), with the same assertions.
     (["agent=sacc"], "unknown agent 'sacc': did you mean agent=sac? valid choices: ddpg, sac, td3", None),
     (
         ["agent=sac", "agent.policy_noise=0.1"],
@@ -197,20 +200,10 @@ BAD_INPUTS = [
         "name, batch_size, start_steps, gamma, tau, hidden, actor_lr, critic_lr, alpha_lr, alpha, alpha_init, target_entropy",
         None,
     ),
-    (["buffer=lapp"], "unknown buffer 'lapp': did you mean buffer=lap?", "klper"),
-    (["env=ant_maze_huge"], "unknown env 'ant_maze_huge': did you mean env=ant-maze?", "walker2d"),
     (["experiment=paper_td33"], "unknown experiment 'paper_td33': did you mean experiment=paper_td3?", "study_td3"),
-    (["buffer.n_candidates=0"], "buffer.n_candidates must be >= 1, got 0", None),
     (["buffer.sigma=0"], "buffer.sigma must be > 0", None),
-    (["buffer.sigma=-0.5"], "buffer.sigma must be > 0", None),
-    (["agent.batch_size=1"], "agent.batch_size must be >= 2", None),
-    (["agent.batch_size=64", "buffer.capacity=32"], "agent.batch_size=64 exceeds buffer.capacity=32", None),
-    (["train.eval_every=0"], "train.eval_every must be > 0", None),
     (["seed=4-0"], "seed=4-0", "A <= B"),
-    (["seed=a-b"], "'a-b' is not an integer", None),
-    (["seed=1.5"], "'1.5' is not an integer", None),
     (["env=gymnasium", "env.id=CartPole-v1"], "Discrete(2)", "Box"),
-    (["env.id=Hoper-v5"], "not a registered Gymnasium environment", "Hopper-v5"),  # a typo: named as one, not as a rename
     # another task under a named preset's name would be filed and averaged as that preset's task
     (
         ["env.id=Walker2d-v5"],
@@ -220,19 +213,11 @@ BAD_INPUTS = [
         None,
     ),
     (
-        ["env=walker-walk", "env.task=run"],
-        "env.task=run changes the task of env=walker-walk (task walk)",
-        "use env=walker-run, env=dmc env.domain=walker env.task=run (named by the task itself)",
-    ),
-    (
         ["-m", "env.id=InvertedPendulum-v5,Hopper-v5"],
         "sweep job 1 (env.id=Hopper-v5): env.id=Hopper-v5 changes the task of env=inverted_pendulum",
         "use env=hopper, env=gymnasium env.id=Hopper-v5",
     ),
     (["device=tpu"], "device='tpu'", "cpu, cuda"),
-    (["buffer=klpr"], f"unknown buffer 'klpr': did you mean buffer=klper? valid choices: {', '.join(STRATEGIES)}", None),
-    (["+buffer.sigmaa=0.1"], "unknown key buffer.sigmaa: did you mean buffer.sigma?", None),
-    (["-m", "buffer=klper,per", "buffer.n_candidates=0"], "sweep job 0 (buffer=klper): buffer.n_candidates must be >= 1, got 0", None),
     (
         ["-m", "buffer=klper,per", "--cfg", "job"],
         "--cfg prints one job's config and cannot be combined with -m",
@@ -457,19 +442,37 @@ PREFLIGHT = [
         None,
     ),
     (["-m", "buffer=uniform,per", "buffer.n_step=0"], "sweep job 0 (buffer=uniform): buffer.n_step must be an integer >= 1", None),
+    # moved from the as-typed list: the same refusals, in process
+    (["buffer=lapp"], "unknown buffer 'lapp': did you mean buffer=lap?", "klper"),
+    (["env=ant_maze_huge"], "unknown env 'ant_maze_huge': did you mean env=ant-maze?", "walker2d"),
+    (["buffer.n_candidates=0"], "buffer.n_candidates must be >= 1, got 0", None),
+    (["buffer.sigma=-0.5"], "buffer.sigma must be > 0", None),
+    (["agent.batch_size=1"], "agent.batch_size must be >= 2", None),
+    (["agent.batch_size=64", "buffer.capacity=32"], "agent.batch_size=64 exceeds buffer.capacity=32", None),
+    (["train.eval_every=0"], "train.eval_every must be > 0", None),
+    (["seed=a-b"], "'a-b' is not an integer", None),
+    (["seed=1.5"], "'1.5' is not an integer", None),
+    (["env.id=Hoper-v5"], "not a registered Gymnasium environment", "Hopper-v5"),  # a typo: named as one, not as a rename
+    (
+        ["env=walker-walk", "env.task=run"],
+        "env.task=run changes the task of env=walker-walk (task walk)",
+        "use env=walker-run, env=dmc env.domain=walker env.task=run (named by the task itself)",
+    ),
 ]
 
 
 @pytest.mark.parametrize("args,message,valid", PREFLIGHT, ids=[" ".join(a) for a, _, _ in PREFLIGHT])
 def test_refused_before_anything_is_written(tmp_path, monkeypatch, capsys, args, message, valid):
-    """The same command line, in process (fast): one line, exit 2, no outputs/."""
+    """The same command line, in process (fast): nothing on stdout, one line on stderr, exit 2, no outputs/."""
     from klperbench.cli.main import main
 
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as e:
         main([*TINY, *args])
     assert e.value.code == 2
-    (line,) = capsys.readouterr().err.strip().splitlines()
+    out, err = capsys.readouterr()
+    assert out == ""
+    (line,) = err.strip().splitlines()
     assert line.startswith("klperbench: error: ") and message in line, line
     if valid:
         assert valid in line

@@ -53,22 +53,58 @@ CASES = [  # script and its arguments, the exit status, what the one line starts
 ]
 
 
+# As typed, a process each: one refusal by argparse and one by the registry, and bf16_parity.py, which
+# runs the klperbench command line. The others run the same script in process (`runpy`, as
+# `python script.py` runs it), with the same assertions: their refusals come before anything is imported
+# that the test's process does not already hold.
+AS_TYPED = {"interleaved_speed.py --members", "solo_speed.py --env", "bf16_parity.py --env"}
+
+
+def _as_typed(argv) -> bool:
+    return " ".join(argv[:2]) in AS_TYPED
+
+
+def _run_script(script: str, args: list[str], cwd: Path, monkeypatch, capsys) -> tuple[int, str, str]:
+    """(exit status, stdout, stderr) of `python benchmarks/<script> ARGS`, in a process of its own where
+    AS_TYPED names it, else in this one."""
+    path = ROOT / "benchmarks" / script
+    if _as_typed([script, *args]):
+        p = subprocess.run([sys.executable, str(path), *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+        return p.returncode, p.stdout, p.stderr
+    import runpy
+
+    monkeypatch.chdir(cwd)
+    monkeypatch.setattr(sys, "argv", [str(path), *args])
+    monkeypatch.setattr(sys, "path", [str(path.parent), *sys.path])  # as python puts the script's folder first
+    code = 0
+    try:
+        runpy.run_path(str(path), run_name="__main__")
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+        if isinstance(e.code, str):
+            print(e.code, file=sys.stderr)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
 @pytest.mark.parametrize("argv, status, message", CASES, ids=[" ".join(c[0][:3]) for c in CASES])
-def test_bad_option_is_one_line_and_a_nonzero_exit(argv, status, message, tmp_path):
+def test_bad_option_is_one_line_and_a_nonzero_exit(argv, status, message, tmp_path, monkeypatch, capsys):
     script, *args = argv
     if script == "bf16_parity.py":
         args += ["--out", str(tmp_path / "out")]
-    p = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / script), *args], cwd=tmp_path, capture_output=True, text=True, timeout=300
-    )
-    assert p.returncode == status, p.stderr
-    assert "Traceback" not in p.stderr, p.stderr
-    last = p.stderr.strip().splitlines()[-1]
-    assert last.startswith(message), p.stderr
+    code, stdout, stderr = _run_script(script, args, tmp_path, monkeypatch, capsys)
+    assert code == status, stderr
+    assert "Traceback" not in stderr, stderr
+    last = stderr.strip().splitlines()[-1]
+    assert last.startswith(message), stderr
     if "unknown" in last:
         assert "valid choices: " in last and ("uniform" in last or "hopper" in last)  # they are listed
-    assert "steps/s" not in p.stdout and "agreement" not in p.stdout  # nothing measured
+    assert "steps/s" not in stdout and "agreement" not in stdout  # nothing measured
     assert not (tmp_path / "out").exists() and not list(tmp_path.glob("outputs"))
+
+
+def test_the_as_typed_cases_are_cases():
+    assert AS_TYPED <= {" ".join(c[0][:2]) for c in CASES}
 
 
 def test_preflight_registers_the_strategies_itself(tmp_path):
