@@ -96,7 +96,7 @@ def estimate(configs: list[DictConfig], steps: list[int], launcher: DictConfig |
     if missing:
         return None, (
             f"no estimate yet: no run of the kind {_kind_words(missing[0])} has been measured on this machine "
-            f"({len(set(missing))} kind(s) unmeasured; a run records its rate after its first minute); "
+            f"({len(set(missing))} kind(s) unmeasured; a run records its rate after its first minute of learning); "
             "the progress lines give the time left once training starts"
         )
     seconds = makespan(times, at_once)

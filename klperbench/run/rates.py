@@ -5,10 +5,11 @@ its work will take before it trains (cli/estimate.py).
         {"<cpu>|<device>|<task>|<agent>|<strategy>|<relabel>|<precision>|threads=<t>|members=<K>":
             {"steps_per_second": ..., "runs": n, "measured": "2026-12-24"}}
 
-A run writes its own kind's rate when it finishes, and once after its first minute (`Measured`), so a
-long run's first minutes already inform the next command. `steps_per_second` is a member's env steps
-per second: in a group of K it is the group's loop rate (the group makes K env steps per loop). The
-newest measurement weighs half (an exponential mean): the machine's speed drifts.
+A run writes its own kind's rate when it finishes, and once after its first minute of learning
+(`Measured`: the warm-up's random steps are not counted), so a long run's first minutes already inform
+the next command. `steps_per_second` is a member's env steps per second: in a group of K it is the
+group's loop rate (the group makes K env steps per loop). The newest measurement weighs half (an
+exponential mean): the machine's speed drifts.
 """
 
 from __future__ import annotations
@@ -84,14 +85,28 @@ def member_seconds(key: str, known: dict[str, dict]) -> float | None:
 
 
 class Measured:
-    """A run's rate, recorded after its first minute of training and again at its end."""
+    """A run's rate over its learning steps, recorded after their first minute and again at the run's
+    end. The warm-up's steps (train.start_steps of random actions, no update) run several times faster
+    than learning ones: measured over them, the rate told a later command that a long sweep would take
+    a small fraction of its time. An estimate counts every step at the learning rate, so the work left
+    in a warm-up is estimated long rather than short."""
 
     EARLY_S = 60.0
 
-    def __init__(self, key: str, t0: float, first_step: int):
-        self.key, self.t0, self.first_step, self.early_done = key, t0, first_step, False
+    def __init__(self, key: str, t0: float, first_step: int, learns_from: int):
+        self.key, self.early_done = key, False
+        self.t0, self.first_step = (t0, first_step) if first_step >= learns_from else (None, None)
+
+    def learning_began(self, now: float, step: int) -> None:
+        """The warm-up's last step is done: the measured window starts here."""
+        self.t0, self.first_step = now, step
 
     def tick(self, now: float, step: int) -> None:
-        if not self.early_done and now - self.t0 >= self.EARLY_S:
+        if self.t0 is not None and not self.early_done and now - self.t0 >= self.EARLY_S:
             self.early_done = True
             record(self.key, (step - self.first_step) / (now - self.t0))
+
+    def finish(self, now: float, step: int) -> None:
+        """Record the rate over every learning step this session made (none: nothing recorded)."""
+        if self.t0 is not None and step > self.first_step:
+            record(self.key, (step - self.first_step) / max(now - self.t0, 1e-9))

@@ -386,7 +386,7 @@ class Trainer:
         start = time.perf_counter()
         for r in live:
             r.out.t_tick, r.out.steps_at_tick = start, r.out.first_step
-            r.out.measured = rates.Measured(rates.kind(r.cfg, len(live)), start, r.out.first_step)
+            r.out.measured = rates.Measured(rates.kind(r.cfg, len(live)), start, r.out.first_step, train.start_steps)
         next_tick = start + every_s
         for step in range(live[0].out.first_step, train.total_steps):
             self.step = step
@@ -410,6 +410,9 @@ class Trainer:
             if not live or done == train.total_steps:
                 return
             now = time.perf_counter()  # per step: tens of nanoseconds
+            if done == train.start_steps:
+                for r in live:
+                    r.out.measured.learning_began(now, done)
             if now >= next_tick:
                 next_tick = now + every_s
                 live[:] = [r for r in live if self._guard(r, group, lambda r=r, done=done, now=now: self._tick(r, done, now))]
@@ -548,7 +551,7 @@ class Trainer:
             members_together=len(self.runs),
         )
         if out.measured is not None:
-            rates.record(out.measured.key, result.steps_per_second)
+            out.measured.finish(time.perf_counter(), total)
         shutil.rmtree(checkpoint.checkpoint_dir(r.run_dir), ignore_errors=True)  # only a run in progress needs them
         return result
 

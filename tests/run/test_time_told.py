@@ -33,6 +33,29 @@ def test_rates_fold_and_scale_to_other_group_sizes(rates_file):
     assert rates.read() == {}  # a damaged cache is an empty one
 
 
+def test_the_rate_is_measured_over_learning_steps_only(rates_file):
+    """A run of 100 warm-up steps (random actions, fast) from t=0, learning from t=40: the first minute's
+    rate is (400 - 100) / (101 - 40) steps/s, recorded at its first tick past t=100, none before; at the
+    end, the rate over every learning step folds in. A run resumed past its warm-up measures from its
+    start; one that ends in it records nothing."""
+    from klperbench.run import rates
+
+    m = rates.Measured("k", 0.0, 0, learns_from=100)
+    m.tick(70.0, 60)  # a minute of warm-up: not a learning rate
+    m.learning_began(40.0, 100)
+    m.tick(90.0, 200)  # 50 s of learning: too early
+    assert rates.read() == {}
+    m.tick(101.0, 400)
+    assert rates.read()["k"]["steps_per_second"] == 300 / 61
+    m.finish(161.0, 1000)
+    assert rates.read()["k"]["steps_per_second"] == 0.5 * (300 / 61 + 900 / 121) and rates.read()["k"]["runs"] == 2
+    resumed = rates.Measured("r", 10.0, 500, learns_from=100)
+    resumed.finish(20.0, 1500)
+    assert rates.read()["r"]["steps_per_second"] == 100.0
+    rates.Measured("w", 0.0, 0, learns_from=100).finish(5.0, 100)  # it never learned: nothing to say
+    assert "w" not in rates.read()
+
+
 def test_the_estimate_follows_the_launcher(compose, rates_file):
     """Four 600-step jobs measured at 50 loop steps/s in groups of 2: as two groups of two at once, 600 x
     2 x 1/(2 x 50) = 12 s; one after another under the basic launcher, 4 x 600 / 50 = 48 s (the solo
