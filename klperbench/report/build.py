@@ -29,7 +29,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from klperbench.report import figures, normalise, notes, preregistered, statistics, success, writers
+from klperbench.report import normalise
 from klperbench.report.collect import DAMAGED, find_runs, group
 from klperbench.report.contents import Report, ReportArgumentError
 from klperbench.report.folder import check_out, mark
@@ -75,6 +75,9 @@ def build(
     labels = sorted({l.label for l in lines})
     if baseline is not None and baseline not in labels:
         raise ReportArgumentError(f"--baseline {baseline!r} is not a line of these runs; the lines are: {', '.join(labels)}")
+    # only now the numbers' and figures' modules (SciPy, matplotlib: seconds to import): a refused command answers without them
+    from klperbench.report import figures, notes, preregistered, statistics, success, writers
+
     out.parent.mkdir(parents=True, exist_ok=True)  # -o <new folder>/report: made, so the rename below stays on one filesystem
     tmp = Path(tempfile.mkdtemp(prefix=".report-", dir=out.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a report is for colleagues to read
