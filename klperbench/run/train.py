@@ -387,7 +387,7 @@ class Trainer:
         for r in live:
             r.out.t_tick, r.out.steps_at_tick = start, r.out.first_step
             r.out.measured = rates.Measured(rates.kind(r.cfg, len(live)), start, r.out.first_step, train.start_steps)
-        next_tick = start + every_s
+        next_tick, learns_from = start + every_s, train.start_steps
         for step in range(live[0].out.first_step, train.total_steps):
             self.step = step
             self.members_now = len(group.members)
@@ -410,7 +410,7 @@ class Trainer:
             if not live or done == train.total_steps:
                 return
             now = time.perf_counter()  # per step: tens of nanoseconds
-            if done == train.start_steps:
+            if done == learns_from:
                 for r in live:
                     r.out.measured.learning_began(now, done)
             if now >= next_tick:

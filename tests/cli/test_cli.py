@@ -191,8 +191,9 @@ def test_help_lists_groups_and_strategies(tmp_path):
 
 BAD_INPUTS = [
     # As typed (a subprocess each): one case of each place a bad command is caught, from argv's rewriting
-    # to a sweep's job and Hydra's modes. The same main() refuses the rest of the bad commands in process
-    # below (PREFLIGHT), with the same assertions.
+    # to a sweep's job and Hydra's modes, and those refused only once Hydra's run has begun (an env.id
+    # that names no environment: made in the run, which is then removed). The same main() refuses the
+    # rest in process below (PREFLIGHT), with the same assertions, before Hydra's run.
     (["agent=sacc"], "unknown agent 'sacc': did you mean agent=sac? valid choices: ddpg, sac, td3", None),
     (
         ["agent=sac", "agent.policy_noise=0.1"],
@@ -204,6 +205,7 @@ BAD_INPUTS = [
     (["buffer.sigma=0"], "buffer.sigma must be > 0", None),
     (["seed=4-0"], "seed=4-0", "A <= B"),
     (["env=gymnasium", "env.id=CartPole-v1"], "Discrete(2)", "Box"),
+    (["env.id=Hoper-v5"], "not a registered Gymnasium environment", "Hopper-v5"),  # a typo: named as one, not as a rename
     # another task under a named preset's name would be filed and averaged as that preset's task
     (
         ["env.id=Walker2d-v5"],
@@ -452,7 +454,6 @@ PREFLIGHT = [
     (["train.eval_every=0"], "train.eval_every must be > 0", None),
     (["seed=a-b"], "'a-b' is not an integer", None),
     (["seed=1.5"], "'1.5' is not an integer", None),
-    (["env.id=Hoper-v5"], "not a registered Gymnasium environment", "Hopper-v5"),  # a typo: named as one, not as a rename
     (
         ["env=walker-walk", "env.task=run"],
         "env.task=run changes the task of env=walker-walk (task walk)",
@@ -464,11 +465,15 @@ PREFLIGHT = [
 @pytest.mark.parametrize("args,message,valid", PREFLIGHT, ids=[" ".join(a) for a, _, _ in PREFLIGHT])
 def test_refused_before_anything_is_written(tmp_path, monkeypatch, capsys, args, message, valid):
     """The same command line, in process (fast): nothing on stdout, one line on stderr, exit 2, no outputs/."""
-    from klperbench.cli.main import main
+    from klperbench.cli import main as command
 
+    def reached(*a, **k):  # its logging and run directory would outlive the refusal in this process
+        pytest.fail("refused only in Hydra's run: the case belongs in BAD_INPUTS, run as typed")
+
+    monkeypatch.setattr(command, "hydra_main", reached)
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit) as e:
-        main([*TINY, *args])
+        command.main([*TINY, *args])
     assert e.value.code == 2
     out, err = capsys.readouterr()
     assert out == ""
