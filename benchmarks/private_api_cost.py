@@ -8,7 +8,11 @@ Arms alternated round by round, medians printed, one thread, the CPU named first
 - the soft update of those parameters: torch._foreach_lerp_ against Tensor.lerp_ per tensor;
 - deterministic mode in a fresh interpreter (`import torch` then the call): the private setter against
   torch.use_deterministic_algorithms, which imports torch._inductor;
-- oneDNN's fused Linear + ReLU (bf16) against autocast's baddbmm then relu, where the CPU has bf16.
+- oneDNN's fused Linear + ReLU (bf16) against autocast's baddbmm then relu, where the CPU has bf16;
+- Hydra: one composition of a run's config with the ConfigStore shared (`share_config_store`) against
+  copied; `klperbench --help` in a fresh interpreter, shared against copied (it composes once per
+  group option); and the composition Hydra's main makes only to read `hydra.mode`, which `known_mode`
+  spares every command (its whole cost is what is saved).
 """
 
 from __future__ import annotations
@@ -94,6 +98,58 @@ def fused_linear_arms():
     return fused, unfused
 
 
+def hydra_arms():
+    """(shared, copied): one composition of a run's config, the ConfigStore shared or copied."""
+    from hydra import compose, initialize_config_module
+    from hydra.core.config_store import ConfigStore
+
+    from klperbench import registry
+
+    registry.register_configs()
+    private_apis.share_config_store()
+    shared_copy = ConfigStore.__deepcopy__
+    context = initialize_config_module("klperbench.conf", version_base="1.3")
+    context.__enter__()  # held for the benchmark's life: both arms compose in one Hydra instance
+
+    def with_copy(share: bool):
+        def arm():
+            if share:
+                ConfigStore.__deepcopy__ = shared_copy
+            else:
+                del ConfigStore.__deepcopy__
+            try:
+                compose("config", ["buffer=per", "env=hopper"])
+            finally:
+                ConfigStore.__deepcopy__ = shared_copy
+
+        return arm
+
+    return with_copy(True), with_copy(False)
+
+
+def mode_composition_ms(rounds: int) -> float:
+    """What Hydra's main spends composing the config to read hydra.mode (Hydra.get_mode), median ms."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    hydra = GlobalHydra.instance().hydra
+    return statistics.median(
+        timed(lambda: hydra.get_mode(config_name="config", overrides=["buffer=per", "env=hopper"]), 3) for _ in range(rounds)
+    )
+
+
+HELP = (
+    "import sys; from klperbench import private_apis; {patch}; "
+    "from klperbench.cli.main import main; sys.argv = ['klperbench', '--help']; main()"
+)
+
+
+def help_seconds(shared: bool) -> float:
+    patch = "pass" if shared else "private_apis.share_config_store = lambda: None"
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-c", HELP.format(patch=patch)], check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t
+
+
 def compare(name: str, arms: tuple, rounds: int, n: int) -> None:
     times: list[list[float]] = [[], []]
     for fn in arms:
@@ -129,6 +185,15 @@ def main() -> None:
         compare("Linear 256x256 + ReLU, bf16, 256 states", fused_linear_arms(), args.rounds, 200)
     else:
         print("oneDNN's fused bf16 linear: not measured (this CPU's oneDNN has no bf16 kernels; the pass runs unfused)")
+    compare("Hydra: one composition of a run's config, the ConfigStore shared / copied", hydra_arms(), args.rounds, 5)
+    spared = mode_composition_ms(args.rounds)
+    print(f"| Hydra's main: the composition it makes to read hydra.mode | 0 (known_mode) | {spared:.1f} ms | saved per command |")
+    seconds = [[], []]
+    for _ in range(min(args.rounds, 5)):
+        for i, shared in enumerate((True, False)):
+            seconds[i].append(help_seconds(shared))
+    a, b = (statistics.median(s) for s in seconds)
+    print(f"| `klperbench --help` (fresh interpreter), the ConfigStore shared / copied | {a:.2f} s | {b:.2f} s | +{b - a:.2f} s |")
 
 
 if __name__ == "__main__":

@@ -19,6 +19,16 @@ gone, so the fallback is never taken unnoticed, and checks that each fallback gi
   No fallback: without them the command line cannot check a sweep before it starts, so the test fails
   loudly and `hydra_session` raises naming the Hydra version.
 
+- `hydra.core.config_store.ConfigStore` given a `__deepcopy__` that returns the store itself
+  (`share_config_store`): Hydra deep-copies its config repository at every composition, and the
+  repository holds the ConfigStore, so each composition copied every stored schema, strategy, agent and
+  task preset (`klperbench --help` composes once per group option). ConfigStore.load copies the node it
+  returns, so nothing used the copies; Hydra's own main branch stopped holding the store for this reason.
+  Fallback: none needed; without the method each composition copies the store again.
+- `hydra._internal.hydra.Hydra.get_mode` (`known_mode`): Hydra's main composes the whole config a first
+  time only to read `hydra.mode`; the preflight has composed that config already and hands its value
+  over. Fallback: where Hydra has no such method, Hydra composes it itself (slower, the same result).
+
 What each costs is measured by benchmarks/private_api_cost.py (benchmarks/README.md). Hydra's
 sweep expansion is klperbench's own over Hydra's public override parser (`sweep_jobs`, checked
 against Hydra's BasicSweeper by the test), and the patterns over Hydra's error text live in
@@ -27,6 +37,7 @@ composition_errors.py, each tried against the text Hydra raises by tests/test_pr
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import itertools
 import math
@@ -189,3 +200,35 @@ def hydra_session() -> HydraSession:
             "klperbench's preflight needs them (private_apis.py); install the hydra-core pyproject.toml names"
         )
     return HydraSession(instance)
+
+
+def share_config_store() -> None:
+    """Compositions share Hydra's ConfigStore instead of each deep-copying it (module docstring);
+    idempotent."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.__deepcopy__ = _same_store
+
+
+def _same_store(store, memo):
+    return store
+
+
+@contextlib.contextmanager
+def known_mode(mode):
+    """Within this block Hydra's main takes `mode` (a config's `hydra.mode`: None, RunMode.RUN or
+    RunMode.MULTIRUN, as the preflight composed it) instead of composing the config once more to read it."""
+    try:
+        from hydra._internal.hydra import Hydra
+    except ImportError:
+        yield
+        return
+    original = getattr(Hydra, "get_mode", None)
+    if original is None:
+        yield
+        return
+    Hydra.get_mode = lambda self, config_name, overrides: mode
+    try:
+        yield
+    finally:
+        Hydra.get_mode = original

@@ -1,6 +1,8 @@
+import atexit
 import inspect
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -34,7 +36,10 @@ STRATEGIES, AGENTS = built_in("strategies"), built_in("agents")
 # The rates runs measure (klperbench/run/rates.py) go to a file of this session's, not the user's cache:
 # the tests' tiny runs would make every later estimate on this machine wrong, and their commands' work
 # lines would depend on what ran here before.
-os.environ["KLPERBENCH_RATES"] = str(Path(tempfile.mkdtemp(prefix="klperbench-rates-")) / "rates.json")
+# The folder goes when the process that made it ends (each xdist worker makes its own).
+_RATES_DIR = tempfile.mkdtemp(prefix="klperbench-rates-")
+atexit.register(shutil.rmtree, _RATES_DIR, ignore_errors=True)
+os.environ["KLPERBENCH_RATES"] = str(Path(_RATES_DIR) / "rates.json")
 
 # A cheap real task and budget for runs that only need the machinery to work end to end: a real
 # MuJoCo task, networks of 64-64 (measured: a 1,500-step KLPER run 9.5 s -> 6.8 s, and nothing these

@@ -194,3 +194,83 @@ def test_a_hydra_without_its_instance_is_named():
     with mock.patch("hydra.core.global_hydra.GlobalHydra.instance", return_value=object()):
         with pytest.raises(RuntimeError, match=r"hydra-core \S+ has no GlobalHydra.instance\(\).hydra.config_loader"):
             private_apis.hydra_session()
+
+
+def test_compositions_share_the_config_store_and_compose_the_same_configs():
+    """private_apis.share_config_store: Hydra's caching repository still deep-copies a delegate that holds
+    the ConfigStore (the reason for the method; where a release stops holding it, this fails, and the
+    method can go), the store's copy is the store itself once shared, and every config composes to the
+    same text as with the copies."""
+    import copy
+
+    from hydra import compose, initialize_config_module
+    from hydra._internal.core_plugins.structured_config_source import StructuredConfigSource
+    from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
+
+    from klperbench import registry
+
+    assert isinstance(getattr(StructuredConfigSource("klperbench", "structured://"), "store", None), ConfigStore), (
+        "Hydra's StructuredConfigSource no longer holds the ConfigStore: compositions no longer copy it, "
+        "so private_apis.share_config_store is not needed"
+    )
+    registry.register_configs()
+    commands = [["buffer=per", "env=hopper"], ["agent=sac", "buffer=laber", "env=cheetah-run"], ["experiment=paper_td3"]]
+
+    def composed() -> list[str]:
+        private_apis.clear_hydra()
+        with initialize_config_module("klperbench.conf", version_base="1.3"):
+            return [OmegaConf.to_yaml(compose("config", c)) for c in commands]
+
+    had = ConfigStore.__dict__.get("__deepcopy__")
+    try:
+        if had is not None:
+            del ConfigStore.__deepcopy__
+        store = ConfigStore.instance()
+        assert copy.deepcopy(store) is not store
+        copied = composed()
+        private_apis.share_config_store()
+        assert copy.deepcopy(store) is store and copy.deepcopy({"s": store})["s"] is store
+        assert composed() == copied
+    finally:
+        if had is None:
+            del ConfigStore.__deepcopy__
+        else:
+            ConfigStore.__deepcopy__ = had
+        private_apis.clear_hydra()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["buffer=per", "env=pendulum"],
+        ["-m", "buffer=per,uniform", "seed=0,1"],
+        ["hydra.mode=MULTIRUN", "buffer=uniform", "seed=0,1,2"],
+        ["hydra.mode=RUN", "buffer=uniform"],
+    ],
+)
+def test_hydras_main_is_given_the_mode_hydra_would_compose(argv, tmp_path, monkeypatch):
+    """private_apis.known_mode: the preflight's hydra.mode for a command equals what Hydra's own
+    Hydra.get_mode composes for it (run, -m, hydra.mode= either way), and within the block get_mode
+    returns it, restored after."""
+    from hydra import initialize_config_module
+    from hydra._internal.hydra import Hydra
+    from hydra.core.global_hydra import GlobalHydra
+
+    from klperbench.cli import preflight
+    from klperbench.cli.main import prepare
+
+    monkeypatch.chdir(tmp_path)
+    prepare(argv)
+    assert preflight.composed_mode is not None
+    (mode,) = preflight.composed_mode
+    overrides = [a for a in argv if a != "-m"]
+    private_apis.clear_hydra()
+    with initialize_config_module("klperbench.conf", version_base="1.3"):
+        hydra = GlobalHydra.instance().hydra
+        assert hydra.get_mode(config_name="config", overrides=overrides) == mode
+        original = Hydra.get_mode
+        with private_apis.known_mode("told"):
+            assert hydra.get_mode(config_name="config", overrides=overrides) == "told"
+        assert Hydra.get_mode is original
+    private_apis.clear_hydra()

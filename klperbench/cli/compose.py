@@ -22,6 +22,7 @@ from klperbench.cli.overrides import rewrite_exact_integers, rewrite_seed_ranges
 def compose(overrides: list[str] | None = None, return_hydra_config: bool = False) -> DictConfig:
     help_text.register_resolver()
     registry.register_configs()
+    private_apis.share_config_store()  # as the command line does: no copy of the whole store per composition
     private_apis.clear_hydra()
     with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
         overrides = rewrite_exact_integers(rewrite_seed_ranges(list(overrides or [])))

@@ -44,6 +44,8 @@ def steps_left(cfg: DictConfig, run_dir: Path | None) -> int:
 
 
 def _plain(cfg: DictConfig) -> DictConfig:
+    if "hydra" not in cfg:  # the preflight's plan: already without it
+        return cfg
     plain = OmegaConf.to_container(cfg, resolve=False)
     plain.pop("hydra", None)
     return OmegaConf.create(plain)

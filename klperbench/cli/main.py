@@ -13,6 +13,7 @@ Code that calls `hydra.compose` directly must call `register()` first (klperbenc
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import sys
@@ -23,7 +24,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from klperbench import registry, version_line
+from klperbench import private_apis, registry, version_line
 from klperbench.cli import help_text, preflight
 from klperbench.cli.estimate import work_line
 from klperbench.cli.overrides import check_flags, expand_resume, flags_first, rewrite_exact_integers, rewrite_seed_ranges
@@ -39,6 +40,7 @@ def register() -> None:
     resolver of the help text; make the ensemble launcher findable."""
     help_text.register_resolver()
     registry.register_configs()
+    private_apis.share_config_store()  # each composition copied the whole store (private_apis.py)
 
 
 @hydra.main(version_base="1.3", config_path="pkg://klperbench.conf", config_name="config")
@@ -157,8 +159,10 @@ def main(argv: list[str] | None = None) -> None:
     _warn_broken_plugins()
     sys.argv = [sys.argv[0], *argv]
     sweep.DRIVER_PID = os.getpid()
+    known = preflight.composed_mode  # Hydra's main would compose the config once more to read hydra.mode
     try:
-        hydra_main()
+        with private_apis.known_mode(known[0]) if known is not None else contextlib.nullcontext():
+            hydra_main()
     except SystemExit as e:
         if e.code in (sweep.EXIT_REQUEUE, sweep.EXIT_INTERRUPTED) and sweep.last_summary is None:
             sweep.report()  # a sweep stopped by a signal: say where each job stands

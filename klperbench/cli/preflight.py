@@ -58,6 +58,7 @@ def _overrides(argv: list[str]) -> tuple[list[str], bool] | None:
 
 
 planned: tuple[list, DictConfig] | None = None  # a sweep's jobs (config, run dir) and launcher, for its work line (main.py)
+composed_mode: tuple | None = None  # (the command's hydra.mode,) as composed here, for Hydra's main (main.py); None: not composed
 
 
 def check_command(argv: list[str]) -> int:
@@ -65,8 +66,8 @@ def check_command(argv: list[str]) -> int:
     A sweep that would leave cores idle (`launcher_advice`) gets a note on stderr, and runs.
     Registers the strategies and agents first (idempotent): without them every `buffer=` and `agent=`
     choice would be reported unknown, with no valid choices."""
-    global planned
-    planned = None
+    global planned, composed_mode
+    planned = composed_mode = None
     parsed = _overrides(argv)
     if parsed is None:
         return 0
@@ -76,6 +77,7 @@ def check_command(argv: list[str]) -> int:
     with initialize_config_module(config_module="klperbench.conf", version_base="1.3"):
         hydra = private_apis.hydra_session()
         master, multirun = _master(hydra, overrides, multirun)
+        composed_mode = (master.hydra.mode,)
         trains = not any(a in ("--cfg", "-c") for a in argv)  # --cfg job prints a config: nothing trains
         if not multirun:
             check_job(master)
@@ -95,15 +97,25 @@ def check_command(argv: list[str]) -> int:
             except ConfigError as e:
                 raise ConfigError(f"sweep job {number} ({' '.join(_varying(job, jobs))}): {e}") from None
         check_job_dirs(master, jobs, configs)
-        check_ensemble_memory(master.hydra.launcher, configs)
+        plain = _plain_configs(configs)
+        check_ensemble_memory(master.hydra.launcher, plain)
         _say(thread_advice(configs) or launcher_advice(master.hydra.launcher, configs, finished_runs(master)))
         _say(earlier_sweep_advice(master))
         if trains:
-            planned = (
-                [(_without_hydra(c), Path(str(c.hydra.sweep.dir)) / str(c.hydra.sweep.subdir)) for _, c in _job_configs(jobs, configs)],
-                master.hydra.launcher,
-            )
+            dirs = [Path(str(c.hydra.sweep.dir)) / str(c.hydra.sweep.subdir) for _, c in _job_configs(jobs, configs)]
+            planned = (list(zip(plain, dirs)), master.hydra.launcher)
         return len(jobs)
+
+
+def _plain_configs(configs: list[DictConfig]) -> list[DictConfig]:
+    """Each job's config without `hydra` (`_without_hydra`), made once per config object: the jobs of a
+    sweep that differ only in the seed share one (`_check_sweep_job`), and what reads these (the memory
+    check, the work line) does not read the seed."""
+    made: dict[int, DictConfig] = {}
+    for c in configs:
+        if id(c) not in made:
+            made[id(c)] = _without_hydra(c)
+    return [made[id(c)] for c in configs]
 
 
 def job_digits(master: DictConfig, n_jobs: int) -> int:
@@ -191,13 +203,13 @@ def check_launcher(launcher: DictConfig) -> None:
 def check_ensemble_memory(launcher: DictConfig, configs: list[DictConfig]) -> None:
     """The ensemble launcher's groups (here, not on a cluster) must fit in memory once their replay
     storage is full: at most groups_at_once groups at a time, the largest counted. Refused with the
-    max_members that fits, rather than the OOM killer hours into the sweep."""
+    max_members that fits, rather than the OOM killer hours into the sweep. `configs`: the jobs' configs
+    without `hydra` (`_plain_configs`)."""
     if not str(launcher.get("_target_", "")).endswith(".EnsembleLauncher") or launcher.get("cluster") is not None or not configs:
         return
     available = available_memory()
     if available is None:
         return
-    configs = [_without_hydra(c) for c in configs]
     at_once = processes_at_once(launcher.get("groups_at_once"), configs[0])
     planned = groups([(c, None) for c in configs], launcher.get("max_members"), at_once)
     need = []
@@ -376,14 +388,17 @@ def check_repeated_values(hydra, master: DictConfig) -> None:
 
 def _job_configs(jobs: list[list[str]], configs: list[DictConfig]):
     """(number, the job's full config with its seed and hydra.job.num, as its launcher sets them). The
-    configs of jobs that differ only in the seed are one object (`_check_sweep_job`): copied here."""
-    for number, (job, cfg) in enumerate(zip(jobs, configs)):
+    configs of jobs that differ only in the seed are one object (`_check_sweep_job`): it is copied once
+    here, and that copy set to each job in turn, so a yielded config holds only until the next is yielded."""
+    copies: dict[int, DictConfig] = {}
+    for number, (job, shared) in enumerate(zip(jobs, configs)):
         seeds = [o.partition("=")[2] for o in job if o.lstrip("+~").startswith("seed=")]
-        cfg = cfg.copy()
+        if id(shared) not in copies:
+            copies[id(shared)] = shared.copy()
+        cfg = copies[id(shared)]
         with open_dict(cfg):
             cfg.hydra.job.num = number
-            if seeds:
-                cfg.seed = int(seeds[-1])
+            cfg.seed = int(seeds[-1]) if seeds else shared.seed
         yield number, cfg
 
 

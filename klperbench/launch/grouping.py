@@ -25,8 +25,11 @@ def groups(jobs: list[tuple[DictConfig, Path]], max_members: int | None, at_once
     if max_members is not None and max_members < 1:
         raise ConfigError(f"hydra.launcher.max_members must be >= 1, got {max_members}")
     by_key: dict[str, list] = {}
+    keys: dict[int, str] = {}  # jobs that share one config object (a sweep's seeds, in the preflight) share its key
     for job in jobs:
-        by_key.setdefault(group_key(job[0]), []).append(job)
+        if id(job[0]) not in keys:
+            keys[id(job[0])] = group_key(job[0])
+        by_key.setdefault(keys[id(job[0])], []).append(job)
     out = []
     for same in by_key.values():
         size = max_members or -(-len(same) // at_once)
