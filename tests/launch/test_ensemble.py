@@ -12,10 +12,11 @@ from conftest import AGENTS, STRATEGIES, TINY, fp64_base, klperbench_cli, record
 
 @pytest.mark.slow
 @pytest.mark.parametrize("agent", AGENTS)
-def test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_1_3_and_all(compose, tmp_path, agent):
-    """Issue 39: a member's numbers do not depend on its group. Eight jobs of every kind of strategy
-    (its own sampling, loss, scoring pass or nothing) train solo, as one group of 8, and three of them
-    as a group of 3, in fp32 at one thread: every member's eval.csv and every recorded series (the
+def test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_3_and_all(compose, tmp_path, agent):
+    """A member's numbers do not depend on its group. One job of every built-in strategy
+    (its own sampling, loss, scoring pass or nothing) train solo, as one group of all, and three of them
+    as a group of 3, in fp32 at one thread (a group of one is the solo run: Trainer.group of one job
+    builds what Trainer does, a stack of K = 1): every member's eval.csv and every recorded series (the
     losses, Q values, KL diagnostics, priorities) equal its solo run's bit for bit. What made them
     differ: the one-output layer's matmul for K = 1 (stack.stacked_linear), the fused Adam kernel's
     vector tail (adam.py, per_member), and the per-sample loss form of LAP's companions (base.critic_loss)."""
@@ -37,7 +38,7 @@ def test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_1_3_and_
     cfgs = [compose([*base, f"buffer={b}", f"seed={i}"]) for i, b in enumerate(jobs)]
     solo = [Trainer(c, tmp_path / f"solo_{b}").run() for c, b in zip(cfgs, jobs)]
     assert all(r.error is None for r in solo)
-    groups = {len(jobs): list(range(len(jobs))), 3: [1, 2, 5], 1: [3]}
+    groups = {len(jobs): list(range(len(jobs))), 3: [1, 2, 5]}
     for size, members in groups.items():
         results = Trainer.group([(cfgs[i], tmp_path / f"g{size}_{jobs[i]}") for i in members]).run_all()
         for i, r in zip(members, results):

@@ -265,16 +265,22 @@ def _checkpointed_run(compose, tmp_path, *extra):
 
     cfg = compose([*RUN, "buffer=per", "train.total_steps=1500", *extra])
     run_dir = tmp_path / "run"
-    trainer = Trainer(cfg, run_dir)
-    # Stop right after the first checkpoint by delivering the preemption signal to ourselves there.
+    _preempted_at(Trainer(cfg, run_dir), 400)
+    return run_dir
+
+
+def _preempted_at(trainer, step: int) -> int:
+    """Run `trainer` until env step `step`, where the preemption signal is delivered to this process
+    (the run checkpoints and stops as a requeued job would); returns the first env step it trained."""
     from klperbench import faults
 
-    original = faults.point
+    original, steps = faults.point, []
 
-    def stop_at(name, step):
-        if name == "step" and step == 400:
+    def stop_at(name, at):
+        steps.append(at) if name == "step" else None
+        if name == "step" and at == step:
             os.kill(os.getpid(), signal.SIGUSR1)
-        original(name, step)
+        original(name, at)
 
     faults.point = stop_at
     try:
@@ -283,7 +289,7 @@ def _checkpointed_run(compose, tmp_path, *extra):
     finally:
         faults.point = original
     assert type(stopped.value).__name__ == "Preempted"
-    return run_dir
+    return steps[0]
 
 
 def test_checkpoint_of_another_config_or_version_is_refused(compose, tmp_path):
@@ -296,9 +302,11 @@ def test_checkpoint_of_another_config_or_version_is_refused(compose, tmp_path):
     with pytest.raises(checkpoint.CheckpointError) as e:
         Trainer(compose([*RUN, "buffer=uniform"]), run_dir).run()
     assert "buffer.name: 'per' in the checkpoint, 'uniform' now" in str(e.value)
-    # Settings that do not change what is computed may differ.
-    r = Trainer(compose([*RUN, "buffer=per", "threads=2", "log.progress=lines", "train.checkpoint_every=1000"]), run_dir).run()
-    assert r.resumed_from == 400
+    # Settings that do not change what is computed may differ: the run resumes (and is stopped again
+    # a few steps on; training it to the end proves nothing more about the check).
+    same = compose([*RUN, "buffer=per", "threads=2", "log.progress=lines", "train.checkpoint_every=1000"])
+    assert _preempted_at(Trainer(same, run_dir), 410) == 401  # resumed after step 400, not started again
+    assert checkpoint.manifest(run_dir)["env_step"] == 410
 
     run_dir = _checkpointed_run(compose, tmp_path / "v")
     state, info = checkpoint.load(run_dir)
