@@ -3,6 +3,7 @@ with one line naming the option, the problem and the valid choices, a non-zero e
 nothing written. (What the benchmarks measure is in the README and the closing notes, not here.)"""
 
 import csv
+import json
 import shutil
 import subprocess
 import sys
@@ -275,6 +276,28 @@ def test_parity_side_none_compares_kept_runs_and_trains_nothing(tmp_path, monkey
     assert f"difference of means klperbench - SB3: {d:.1f} [{d - half:.1f}, {d + half:.1f}]" in out, out
     assert "TOST at 5%, margin +-10%" in out
     assert sorted(str(f) for f in tmp_path.rglob("*")) == before  # nothing trained, nothing written
+
+
+def test_the_kept_like_for_like_td3_sample_is_equivalent_within_10_percent_as_published():
+    """docs/parity.md's TD3 claim, recomputed by hand from the kept runs (17 klperbench runs, 17 SB3 runs
+    with a uniform warm-up): the Welch difference and interval as scipy gives them, and a TOST written out
+    here (two one-sided Welch t-tests at +-10% of SB3's mean) rejecting at 5%, with the numbers the
+    documents print."""
+    kept = ROOT / "benchmarks" / "results" / "parity_td3" / "halfcheetah_uniform_warmup"
+    seed = lambda d: int(d.name.rsplit("_seed", 1)[1])  # noqa: E731
+    x = np.array([_final_return(d) for d in sorted((kept / "klperbench").glob("*_seed*"), key=seed)])
+    y = np.array([_final_return(d) for d in sorted((kept / "sb3").glob("*_seed*"), key=seed)])
+    assert x.size == y.size == 17
+    assert all(json.loads((d / "status.json").read_text())["sb3_warmup"] == "uniform" for d in (kept / "sb3").glob("*_seed*"))
+    vx, vy = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
+    se, df = np.sqrt(vx + vy), (vx + vy) ** 2 / (vx**2 / (x.size - 1) + vy**2 / (y.size - 1))
+    d, margin = x.mean() - y.mean(), 0.1 * y.mean()
+    half = scipy.stats.t.ppf(0.975, df) * se
+    p = max(scipy.stats.t.sf((d + margin) / se, df), scipy.stats.t.cdf((d - margin) / se, df))
+    assert (round(d, 1), round(d - half, 1), round(d + half, 1), round(p, 3)) == (-163.7, -473.4, 146.0, 0.007)
+    for doc in ("docs/parity.md", "README.md", "benchmarks/results/parity_td3/halfcheetah_uniform_warmup/comparison.txt"):
+        text = (ROOT / doc).read_text()
+        assert "-2.9% [-8.5%, +2.6%]" in text and "0.007" in text, doc
 
 
 @pytest.mark.parametrize("metric,evals", [("success", slice(-3, None)), ("success_auc", slice(None))])
