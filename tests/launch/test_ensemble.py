@@ -14,7 +14,7 @@ from conftest import AGENTS, STRATEGIES, TINY, fp64_base, klperbench_cli, record
 @pytest.mark.parametrize("agent", AGENTS)
 def test_fp32_members_are_bit_identical_to_their_solo_runs_in_groups_of_3_and_all(compose, tmp_path, agent):
     """A member's numbers do not depend on its group. One job of every built-in strategy
-    (its own sampling, loss, scoring pass or nothing) train solo, as one group of all, and three of them
+    (its own sampling, loss, scoring pass or nothing) trains solo, as one group of all, and three of them
     as a group of 3, in fp32 at one thread (a group of one is the solo run: Trainer.group of one job
     builds what Trainer does, a stack of K = 1): every member's eval.csv and every recorded series (the
     losses, Q values, KL diagnostics, priorities) equal its solo run's bit for bit. What made them

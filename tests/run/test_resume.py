@@ -277,9 +277,10 @@ def _preempted_at(trainer, step: int) -> int:
     original, steps = faults.point, []
 
     def stop_at(name, at):
-        steps.append(at) if name == "step" else None
-        if name == "step" and at == step:
-            os.kill(os.getpid(), signal.SIGUSR1)
+        if name == "step":
+            steps.append(at)
+            if at == step:
+                os.kill(os.getpid(), signal.SIGUSR1)
         original(name, at)
 
     faults.point = stop_at
