@@ -102,11 +102,95 @@ def install_page_plugin(tmp_path_factory, files: dict[str, str], package: str) -
 
 
 def klperbench_cli(args, cwd, env=None, timeout=600):
-    """Run the console script as a user would type it; returns the CompletedProcess."""
+    """Run the console script as a user would type it, in a process of its own; returns the
+    CompletedProcess. The process is forked from a server that did the console script's import once
+    (tests/cli_zygote.py) where the command's environment differs from the server's only in what
+    klperbench reads as it runs (ZYGOTE_VARIABLES), else it is `klperbench ARGS` in a new interpreter."""
     exe = Path(sys.executable).with_name("klperbench")
     full_env = {**os.environ, **(env or {})}
     full_env.pop("HYDRA_FULL_ERROR", None)
-    return subprocess.run([str(exe), *args], cwd=cwd, env=full_env, capture_output=True, text=True, timeout=timeout)
+    command = [str(exe), *args]
+    if _ZYGOTE.serves(full_env):
+        return _ZYGOTE.run(command, cwd, full_env, timeout)
+    return subprocess.run(command, cwd=cwd, env=full_env, capture_output=True, text=True, timeout=timeout)
+
+
+# What is read from the environment as a command runs, not as its interpreter starts and imports the
+# command line: klperbench's own variables (tests/cli/test_zygote.py: none is read at import), MuJoCo's
+# renderer (mujoco is imported when a task is made), pytest's and Hydra's. A command whose environment
+# differs from the server's in anything else (PYTHONPATH, a thread count, a CPU cap) is a new interpreter.
+ZYGOTE_VARIABLES = {"MUJOCO_GL", "PYTEST_CURRENT_TEST", "HYDRA_FULL_ERROR"}
+
+
+class _CommandServer:
+    """This process's tests/cli_zygote.py, started at its first command."""
+
+    def __init__(self):
+        self.server, self.env, self.pending = None, None, b""
+
+    @staticmethod
+    def differences(env: dict, reference: dict) -> set[str]:
+        """The variables read at start-up in which `env` differs from `reference`."""
+        keys = {k for k in set(env) | set(reference) if k not in ZYGOTE_VARIABLES and not k.startswith("KLPERBENCH_")}
+        return {k for k in keys if env.get(k) != reference.get(k)}
+
+    def serves(self, env: dict) -> bool:
+        """Whether a command with `env` is forked from the server: where its start-up variables are this
+        process's. A server started before this process's own changed (a library sets one as it is
+        imported: ray, RAY_CLIENT_MODE) is replaced by one started with them."""
+        own = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+        if self.differences(env, own):
+            return False
+        if self.server is not None and self.differences(own, self.env):
+            self.server.stdin.close()
+            self.server.wait()
+            self.server = None
+        return True
+
+    def _start(self) -> None:
+        self.env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+        script = str(ROOT / "tests" / "cli_zygote.py")
+        self.server = subprocess.Popen([sys.executable, script], stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=self.env)
+        self.pending = b""
+
+    def _reply(self, deadline: float | None) -> int | None:
+        import select
+        import time
+
+        while b"\n" not in self.pending:
+            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+            if not select.select([self.server.stdout], [], [], wait)[0]:
+                return None
+            chunk = os.read(self.server.stdout.fileno(), 4096)
+            if not chunk:
+                raise RuntimeError(f"tests/cli_zygote.py ended (status {self.server.wait()})")
+            self.pending += chunk
+        line, self.pending = self.pending.split(b"\n", 1)
+        return int(line)
+
+    def run(self, command: list[str], cwd, env: dict, timeout: float) -> subprocess.CompletedProcess:
+        import json
+        import signal
+        import time
+
+        if self.server is None or self.server.poll() is not None:
+            self._start()
+        with tempfile.TemporaryDirectory(prefix="klperbench-cli-") as folder:
+            out, err = Path(folder) / "stdout", Path(folder) / "stderr"
+            out.touch(), err.touch()
+            request = {"cwd": str(cwd), "env": env, "executable": command[0], "args": command[1:], "stdout": str(out), "stderr": str(err)}
+            self.server.stdin.write((json.dumps(request) + "\n").encode())
+            self.server.stdin.flush()
+            pid = self._reply(None)
+            status = self._reply(time.monotonic() + timeout)
+            if status is None:
+                os.kill(pid, signal.SIGKILL)
+                self._reply(None)
+                raise subprocess.TimeoutExpired(command, timeout, output=out.read_text(), stderr=err.read_text())
+            return subprocess.CompletedProcess(command, os.waitstatus_to_exitcode(status), out.read_text(), err.read_text())
+
+
+_ZYGOTE = _CommandServer()
 
 
 def fake_cpu(monkeypatch, flags: str, cap: str | None, vendor: str = "GenuineIntel") -> None:

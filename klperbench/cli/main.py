@@ -30,6 +30,7 @@ from klperbench.cli.estimate import work_line
 from klperbench.cli.overrides import check_flags, expand_resume, flags_first, rewrite_exact_integers, rewrite_seed_ranges
 from klperbench.config import top_level_keys
 from klperbench.errors import KlperbenchError
+from klperbench.launch import child as job_child
 from klperbench.launch import sweep
 from klperbench.recording.table import final_return
 from klperbench.run import rundir, train
@@ -139,6 +140,7 @@ def prepare(argv: list[str]) -> list[str]:
     argv = rewrite_exact_integers(rewrite_seed_ranges(flags_first(expand_resume(argv))))
     check_launcher_extra(argv)
     check_modes(argv)
+    job_child.start_method()  # KLPERBENCH_JOB_START, checked before anything is written
     argv = resolved_cfg(argv)
     register()
     preflight.check_command(argv)
@@ -152,6 +154,7 @@ def main(argv: list[str] | None = None) -> None:
     if "--version" in argv:  # Hydra's own says only "Hydra 1.3.8"
         print(version_line())
         return
+    job_child.forks_from_here()  # before any work: the threads its libraries started at import
     try:
         argv = prepare(argv)
     except KlperbenchError as e:  # before any run exists: nothing to record

@@ -22,21 +22,16 @@ from __future__ import annotations
 import ctypes
 import logging
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
+from klperbench.launch import child as job_child
 from klperbench.launch.executor import executor, ray_init_arguments
 from klperbench.launch.sweep import _submitit_requeue_handler, _wait_forwarding_signals, record_killed, resume_point
 from klperbench.run.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
 from klperbench.run.rundir import read_status, write_status
 
 log = logging.getLogger("klperbench")
-
-
-def child_command(dirs: list[Path]) -> list[str]:
-    return [sys.executable, "-m", "klperbench.launch.job", *map(str, dirs)]
 
 
 def run_here(planned: list[list[Path]], at_once: int, clock=None) -> None:
@@ -55,7 +50,7 @@ def run_here(planned: list[list[Path]], at_once: int, clock=None) -> None:
         while pending or running:
             while pending and len(running) < at_once and not received:
                 dirs = pending.pop(0)
-                running[tuple(dirs)] = subprocess.Popen(child_command(dirs))
+                running[tuple(dirs)] = job_child.start(dirs)
             if not running:
                 break
             for dirs, child in list(running.items()):
@@ -109,7 +104,7 @@ class GroupJob:
         self.dirs = [str(d) for d in dirs]
 
     def __call__(self) -> int:
-        child = subprocess.Popen(child_command(self.dirs), preexec_fn=die_with_parent)
+        child = job_child.start([Path(d) for d in self.dirs], preexec=die_with_parent)
         rc, received, previous = _wait_forwarding_signals(child)
         if rc == EXIT_REQUEUE and received:
             usr_sig, requeue = _submitit_requeue_handler(previous)

@@ -28,7 +28,8 @@ from klperbench.files import write_text_atomic
 from klperbench.launch.clock import SweepClock, steps_trained
 from klperbench.launch.cluster import run_here, run_on_cluster, run_on_ray
 from klperbench.launch.grouping import groups, processes_at_once
-from klperbench.launch.sweep import JOB_CONFIG, status_final_return
+from klperbench.launch.job import JOB_CONFIG
+from klperbench.launch.sweep import status_final_return
 from klperbench.run.rundir import read_status
 
 log = logging.getLogger("klperbench")

@@ -1,5 +1,6 @@
 """`python -m klperbench.launch.job RUN_DIR [RUN_DIR ...]`: train one sweep job (the child process of
-sweep.run_isolated), or a group of jobs as one ensemble (the ensemble launcher's child, ensemble.py).
+sweep.run_isolated), or a group of jobs as one ensemble (the ensemble launcher's child, ensemble.py);
+the same main in a child forked from the launcher's process (child.py).
 
 Each job's resolved config is read from RUN_DIR/.job-config.yaml; log lines go to stderr and are
 appended to RUN_DIR/klperbench.log (the file Hydra opened for the job; in a group, the lines that
@@ -11,6 +12,7 @@ traceback); for a group, 0 if every run finished, else the first failed run's st
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -18,9 +20,10 @@ from omegaconf import OmegaConf
 
 from klperbench import registry
 from klperbench.errors import KlperbenchError
-from klperbench.launch.sweep import JOB_CONFIG
 from klperbench.member import run_label
 from klperbench.run import rundir, train
+
+JOB_CONFIG = ".job-config.yaml"  # the job's resolved config, written by its launcher (sweep.py, ensemble.py)
 
 
 class OnlyThisRun(logging.Filter):
@@ -53,10 +56,12 @@ def _log_to(run_dirs: list[Path]) -> None:
         root.addHandler(handler)
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, forked_from: int | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     run_dirs = [Path(a) for a in argv]
     _log_to(run_dirs)
+    if forked_from is not None:
+        logging.getLogger("klperbench").info("process %d, forked from the launcher's process %d", os.getpid(), forked_from)
     registry.register_configs()
     if len(run_dirs) > 1:
         return group_main(run_dirs)

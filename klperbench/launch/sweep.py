@@ -2,7 +2,8 @@
 a summary of the jobs that did not finish and the command that re-runs only them.
 
     launcher (basic, joblib, submitit, ray) --> hydra_main(cfg) in the launcher's process
-        --> run_isolated(cfg, run_dir): python -m klperbench.launch.job <run_dir>   (the training)
+        --> run_isolated(cfg, run_dir): python -m klperbench.launch.job <run_dir>   (the training; forked
+            from this process where that is safe: child.py)
     SweepReport.on_multirun_end --> summary of <sweep dir>/*/status.json
 
 A job that raises, diverges, is refused a plugin, or is killed outright (SIGKILL, the OOM killer, a
@@ -32,7 +33,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from klperbench.errors import CheckpointError
 from klperbench.files import write_text_atomic
+from klperbench.launch import child as job_child
 from klperbench.launch.clock import SweepClock
+from klperbench.launch.job import JOB_CONFIG
 from klperbench.recording.table import FINAL_WINDOW, final_return, read_eval_table
 from klperbench.report.collect import find_runs, group
 from klperbench.run.preemption import EXIT_INTERRUPTED, EXIT_REQUEUE, SIGNALS
@@ -40,7 +43,6 @@ from klperbench.run.rundir import EVAL_TABLE, STATUS, finished_status, read_stat
 
 log = logging.getLogger("klperbench")
 
-JOB_CONFIG = ".job-config.yaml"  # the job's resolved config, handed to the child process
 DRIVER_PID: int | None = None  # the process that runs the sweep (set by cli.main)
 _sweep_dir: Path | None = None
 last_summary: SweepSummary | None = None
@@ -73,7 +75,7 @@ def run_isolated(cfg: DictConfig, run_dir: Path) -> float | None:
         print(f"klperbench: {run_dir} already finished (final return {final:.2f}); not training again", flush=True)
         return final
     write_text_atomic(run_dir / JOB_CONFIG, config_yaml)
-    child = subprocess.Popen([sys.executable, "-m", "klperbench.launch.job", str(run_dir)])
+    child = job_child.start([run_dir])
     rc, received, previous = _wait_forwarding_signals(child, SweepClock(run_dir.parent, float(cfg.log.progress_every_s)))
     return _outcome(run_dir, rc, received, previous)
 

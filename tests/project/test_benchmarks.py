@@ -40,6 +40,7 @@ CASES = [  # script and its arguments, the exit status, what the one line starts
     (["ensemble_speed.py", "--env", "hoper", "--steps", "200"], 1, "--env: unknown env 'hoper': did you mean env=hopper?"),
     (["ensemble_speed.py", "--seeds", "0"], 2, "ensemble_speed.py: error: --seeds must be >= 1, got 0"),
     (["startup.py", "--repeats", "0"], 2, "startup.py: error: --repeats must be >= 1, got 0"),
+    (["startup.py", "--jobs", "0"], 2, "startup.py: error: --jobs must be >= 1, got 0"),
     (["bootstrap_speed.py", "--reps", "1"], 2, "bootstrap_speed.py: error: --rounds must be >= 1 and --reps >= 2, got 3 and 1"),
     (["compile_update.py", "--members", "0"], 2, "compile_update.py: error: --members and --repeats must be >= 1"),
     (["private_api_cost.py", "--rounds", "0"], 2, "private_api_cost.py: error: --members and --rounds must be >= 1"),

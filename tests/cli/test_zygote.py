@@ -1,0 +1,70 @@
+"""The tests' command server (tests/cli_zygote.py, behind conftest.klperbench_cli) gives what the console
+script in a new interpreter gives: exit status, output, files."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import conftest
+from conftest import TINY, assert_same_run, klperbench_cli
+
+COMMANDS = [
+    ["buffer=nope"],  # refused by the registry: exit 2, one line naming the valid choices
+    ["env=gymnasium", "env.id=CartPole-v1"],  # refused by the task family
+    ["--help"],
+    ["--version"],
+    ["-m", "buffer=per", "--cfg", "job"],  # refused by the flag checks
+    ["buffer=per", "--cfg", "job"],  # the resolved config, printed
+]
+
+
+def _fresh(args, cwd):
+    exe = Path(sys.executable).with_name("klperbench")
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    return subprocess.run([str(exe), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_a_served_command_ends_as_the_console_script_does(tmp_path):
+    for args in COMMANDS:
+        served, fresh = klperbench_cli(args, tmp_path), _fresh(args, tmp_path)
+        assert (served.returncode, served.stdout, served.stderr) == (fresh.returncode, fresh.stdout, fresh.stderr), args
+    assert conftest._ZYGOTE.server is not None and conftest._ZYGOTE.server.poll() is None  # they were served
+    assert conftest._ZYGOTE.differences(conftest._ZYGOTE.env, {**os.environ}) == set()
+    runs = {}
+    for name, run in (("served", klperbench_cli), ("fresh", _fresh)):
+        runs[name] = tmp_path / name
+        p = run([*TINY, f"hydra.run.dir={runs[name]}"], tmp_path)
+        assert p.returncode == 0, p.stderr[-3000:]
+        assert p.stdout.splitlines()[-1].startswith(f"klperbench: finished {runs[name]} (final return")
+    assert_same_run(runs["fresh"], runs["served"])
+
+
+def test_a_command_with_another_startup_environment_is_a_new_interpreter(tmp_path, monkeypatch):
+    """What the server may leave to the child is read after the command line's import: klperbench's
+    variables and MUJOCO_GL (no klperbench module reads one at import, and mujoco is not imported)."""
+    probe = (  # every lookup of a variable by name while the command line is imported (a scan of all, tqdm's, aside)
+        "import os, sys; from unittest import mock\n"
+        "seen, real = [], os.environ.__class__.__getitem__\n"
+        "def lookup(self, k):\n"
+        "    if sys._getframe(1).f_code.co_name != '__iter__':\n"
+        "        seen.append(k)\n"
+        "    return real(self, k)\n"
+        "with mock.patch.object(os.environ.__class__, '__getitem__', lookup):\n"
+        "    import klperbench.cli.main\n"
+        "print(sorted(set(k for k in seen if k.startswith('KLPERBENCH_') or k == 'MUJOCO_GL')), 'mujoco' in sys.modules)\n"
+    )
+    p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0 and p.stdout.strip() == "[] False", p.stdout + p.stderr[-2000:]
+    assert not conftest._ZYGOTE.serves({**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert not conftest._ZYGOTE.serves({**os.environ, "OMP_NUM_THREADS": "1"})
+    assert conftest._ZYGOTE.serves({**os.environ, "KLPERBENCH_FAULT": "step@10"})
+    klperbench_cli(["--version"], tmp_path)
+    first = conftest._ZYGOTE.server
+    monkeypatch.setenv("RAY_CLIENT_MODE", "0")  # as importing ray does in this process
+    p = klperbench_cli(["--version"], tmp_path)
+    assert p.returncode == 0 and conftest._ZYGOTE.server is not first and first.poll() == 0  # a new server, with it
+    assert conftest._ZYGOTE.env["RAY_CLIENT_MODE"] == "0"
+    (tmp_path / "sitecustomize.py").write_text("print('started afresh')\n")
+    p = klperbench_cli(["--version"], tmp_path, env={"PYTHONPATH": str(tmp_path)})
+    assert p.returncode == 0 and p.stdout.startswith("started afresh\n")
