@@ -8,8 +8,9 @@ standard streams (/dev/null, two files), then does the second step and ends as a
 its exit handlers, its exit status, a traceback where an exception goes uncaught. What is saved is the
 import (torch, Hydra, klperbench: about 2.5 s of CPU per command on these machines).
 
-Requests are lines of JSON on stdin; each is answered on stdout by the child's pid, then by its wait
-status when it ended. The server runs one command at a time and ends with its stdin.
+Requests are lines of JSON on stdin; each is answered on the file descriptor named by argv[1] (not
+stdout, which start-up code may write to) by the child's pid, then by its wait status when it ended.
+The server runs one command at a time and ends with its stdin.
 """
 
 import json
@@ -22,8 +23,9 @@ sys.path[0] = str(Path(sys.executable).parent)  # where the console script lives
 from klperbench.cli.main import main  # noqa: E402  (the console script's import)
 
 
-def _become(request: dict) -> None:
+def _become(request: dict, replies: int) -> None:
     """In the child: the command's process, up to the console script's call of main()."""
+    os.close(replies)
     os.chdir(request["cwd"])
     os.environ.clear()
     os.environ.update(request["env"])
@@ -35,19 +37,16 @@ def _become(request: dict) -> None:
     sys.exit(main())  # leaves through the interpreter's own end, as the console script does
 
 
-def serve() -> None:
-    requests, replies = sys.stdin.buffer, sys.stdout.buffer
-    for line in requests:
+def serve(replies: int) -> None:
+    for line in sys.stdin.buffer:
         request = json.loads(line)
         pid = os.fork()
         if pid == 0:
-            _become(request)
-        replies.write(f"{pid}\n".encode())
-        replies.flush()
+            _become(request, replies)
+        os.write(replies, f"{pid}\n".encode())
         _, status = os.waitpid(pid, 0)
-        replies.write(f"{status}\n".encode())
-        replies.flush()
+        os.write(replies, f"{status}\n".encode())
 
 
 if __name__ == "__main__":
-    serve()
+    serve(int(sys.argv[1]))

@@ -103,55 +103,67 @@ def install_page_plugin(tmp_path_factory, files: dict[str, str], package: str) -
 
 def klperbench_cli(args, cwd, env=None, timeout=600):
     """Run the console script as a user would type it, in a process of its own; returns the
-    CompletedProcess. The process is forked from a server that did the console script's import once
-    (tests/cli_zygote.py) where the command's environment differs from the server's only in what
-    klperbench reads as it runs (ZYGOTE_VARIABLES), else it is `klperbench ARGS` in a new interpreter."""
+    CompletedProcess. The process is forked from a server that did the console script's import once,
+    in a new interpreter started with the command's environment (tests/cli_zygote.py)."""
     exe = Path(sys.executable).with_name("klperbench")
     full_env = {**os.environ, **(env or {})}
     full_env.pop("HYDRA_FULL_ERROR", None)
-    command = [str(exe), *args]
-    if _ZYGOTE.serves(full_env):
-        return _ZYGOTE.run(command, cwd, full_env, timeout)
-    return subprocess.run(command, cwd=cwd, env=full_env, capture_output=True, text=True, timeout=timeout)
+    return _ZYGOTES.server_for(full_env).run([str(exe), *args], cwd, full_env, timeout)
 
 
 # What is read from the environment as a command runs, not as its interpreter starts and imports the
 # command line: klperbench's own variables (tests/cli/test_zygote.py: none is read at import), MuJoCo's
 # renderer (mujoco is imported when a task is made), pytest's and Hydra's. A command whose environment
-# differs from the server's in anything else (PYTHONPATH, a thread count, a CPU cap) is a new interpreter.
+# differs from every server's in anything else (PYTHONPATH for a plugin, a thread count, a CPU cap, a
+# variable a library set in this process as it was imported) gets a server started with its own.
 ZYGOTE_VARIABLES = {"MUJOCO_GL", "PYTEST_CURRENT_TEST", "HYDRA_FULL_ERROR"}
 
 
+def startup_variables(env: dict) -> frozenset:
+    return frozenset((k, v) for k, v in env.items() if k not in ZYGOTE_VARIABLES and not k.startswith("KLPERBENCH_"))
+
+
+class _CommandServers:
+    """This process's servers, one per start-up environment, the two used last kept."""
+
+    def __init__(self, keep: int = 2):
+        self.servers: dict[frozenset, _CommandServer] = {}
+        self.keep = keep
+
+    def server_for(self, env: dict) -> "_CommandServer":
+        key = startup_variables(env)
+        server = self.servers.pop(key, None) or _CommandServer(env)
+        self.servers[key] = server  # the newest last
+        while len(self.servers) > self.keep:
+            self.servers.pop(next(iter(self.servers))).stop()
+        return server
+
+
 class _CommandServer:
-    """This process's tests/cli_zygote.py, started at its first command."""
+    """A tests/cli_zygote.py started with one environment, at its first command."""
 
-    def __init__(self):
-        self.server, self.env, self.pending = None, None, b""
+    def __init__(self, env: dict):
+        self.server, self.env, self.pending = None, dict(env), b""
 
-    @staticmethod
-    def differences(env: dict, reference: dict) -> set[str]:
-        """The variables read at start-up in which `env` differs from `reference`."""
-        keys = {k for k in set(env) | set(reference) if k not in ZYGOTE_VARIABLES and not k.startswith("KLPERBENCH_")}
-        return {k for k in keys if env.get(k) != reference.get(k)}
-
-    def serves(self, env: dict) -> bool:
-        """Whether a command with `env` is forked from the server: where its start-up variables are this
-        process's. A server started before this process's own changed (a library sets one as it is
-        imported: ray, RAY_CLIENT_MODE) is replaced by one started with them."""
-        own = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
-        if self.differences(env, own):
-            return False
-        if self.server is not None and self.differences(own, self.env):
+    def stop(self) -> None:
+        if self.server is not None:
             self.server.stdin.close()
             self.server.wait()
+            os.close(self.read)
             self.server = None
-        return True
 
     def _start(self) -> None:
-        self.env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+        read, self.replies = os.pipe()
         script = str(ROOT / "tests" / "cli_zygote.py")
-        self.server = subprocess.Popen([sys.executable, script], stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=self.env)
-        self.pending = b""
+        self.server = subprocess.Popen(
+            [sys.executable, script, str(self.replies)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            env=self.env,
+            pass_fds=(self.replies,),
+        )
+        os.close(self.replies)
+        self.read, self.pending = read, b""
 
     def _reply(self, deadline: float | None) -> int | None:
         import select
@@ -159,9 +171,9 @@ class _CommandServer:
 
         while b"\n" not in self.pending:
             wait = None if deadline is None else max(0.0, deadline - time.monotonic())
-            if not select.select([self.server.stdout], [], [], wait)[0]:
+            if not select.select([self.read], [], [], wait)[0]:
                 return None
-            chunk = os.read(self.server.stdout.fileno(), 4096)
+            chunk = os.read(self.read, 4096)
             if not chunk:
                 raise RuntimeError(f"tests/cli_zygote.py ended (status {self.server.wait()})")
             self.pending += chunk
@@ -190,7 +202,7 @@ class _CommandServer:
             return subprocess.CompletedProcess(command, os.waitstatus_to_exitcode(status), out.read_text(), err.read_text())
 
 
-_ZYGOTE = _CommandServer()
+_ZYGOTES = _CommandServers()
 
 
 def fake_cpu(monkeypatch, flags: str, cap: str | None, vendor: str = "GenuineIntel") -> None:

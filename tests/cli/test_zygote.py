@@ -29,8 +29,8 @@ def test_a_served_command_ends_as_the_console_script_does(tmp_path):
     for args in COMMANDS:
         served, fresh = klperbench_cli(args, tmp_path), _fresh(args, tmp_path)
         assert (served.returncode, served.stdout, served.stderr) == (fresh.returncode, fresh.stdout, fresh.stderr), args
-    assert conftest._ZYGOTE.server is not None and conftest._ZYGOTE.server.poll() is None  # they were served
-    assert conftest._ZYGOTE.differences(conftest._ZYGOTE.env, {**os.environ}) == set()
+    server = conftest._ZYGOTES.server_for({**os.environ})
+    assert server.server is not None and server.server.poll() is None  # they were served, by this one
     runs = {}
     for name, run in (("served", klperbench_cli), ("fresh", _fresh)):
         runs[name] = tmp_path / name
@@ -40,7 +40,7 @@ def test_a_served_command_ends_as_the_console_script_does(tmp_path):
     assert_same_run(runs["fresh"], runs["served"])
 
 
-def test_a_command_with_another_startup_environment_is_a_new_interpreter(tmp_path, monkeypatch):
+def test_a_command_with_another_startup_environment_gets_a_server_started_with_it(tmp_path, monkeypatch):
     """What the server may leave to the child is read after the command line's import: klperbench's
     variables and MUJOCO_GL (no klperbench module reads one at import, and mujoco is not imported)."""
     probe = (  # every lookup of a variable by name while the command line is imported (a scan of all, tqdm's, aside)
@@ -56,15 +56,22 @@ def test_a_command_with_another_startup_environment_is_a_new_interpreter(tmp_pat
     )
     p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0 and p.stdout.strip() == "[] False", p.stdout + p.stderr[-2000:]
-    assert not conftest._ZYGOTE.serves({**os.environ, "PYTHONPATH": str(tmp_path)})
-    assert not conftest._ZYGOTE.serves({**os.environ, "OMP_NUM_THREADS": "1"})
-    assert conftest._ZYGOTE.serves({**os.environ, "KLPERBENCH_FAULT": "step@10"})
-    klperbench_cli(["--version"], tmp_path)
-    first = conftest._ZYGOTE.server
-    monkeypatch.setenv("RAY_CLIENT_MODE", "0")  # as importing ray does in this process
-    p = klperbench_cli(["--version"], tmp_path)
-    assert p.returncode == 0 and conftest._ZYGOTE.server is not first and first.poll() == 0  # a new server, with it
-    assert conftest._ZYGOTE.env["RAY_CLIENT_MODE"] == "0"
-    (tmp_path / "sitecustomize.py").write_text("print('started afresh')\n")
+    own = {**os.environ}
+    servers = conftest._ZYGOTES
+    assert conftest.startup_variables({**own, "KLPERBENCH_FAULT": "step@10", "MUJOCO_GL": "egl"}) == conftest.startup_variables(own)
+    assert conftest.startup_variables({**own, "OMP_NUM_THREADS": "1"}) != conftest.startup_variables(own)
+    assert klperbench_cli(["--version"], tmp_path).returncode == 0
+    default = servers.server_for(own)
+    default_process = default.server
+    assert servers.server_for({**own, "KLPERBENCH_FAULT": "step@10"}) is default and default_process.poll() is None
+    plugin = {**own, "PYTHONPATH": str(tmp_path)}
     p = klperbench_cli(["--version"], tmp_path, env={"PYTHONPATH": str(tmp_path)})
-    assert p.returncode == 0 and p.stdout.startswith("started afresh\n")
+    assert p.returncode == 0 and p.stdout.startswith("klperbench ")
+    other = servers.server_for(plugin)
+    assert other is not default and other.server.poll() is None  # started with the plugin's PYTHONPATH
+    environ = Path(f"/proc/{other.server.pid}/environ").read_bytes().split(b"\0")
+    assert f"PYTHONPATH={tmp_path}".encode() in environ
+    monkeypatch.setenv("ZYGOTE_PROBE", str(os.getpid()))  # as a library that sets a variable as it is imported
+    third = servers.server_for({**os.environ})
+    assert third is not default and third is not other and other.server is not None  # the two used last kept
+    assert default.server is None and default_process.poll() == 0  # the oldest stopped
