@@ -103,12 +103,18 @@ def install_page_plugin(tmp_path_factory, files: dict[str, str], package: str) -
 
 def klperbench_cli(args, cwd, env=None, timeout=600):
     """Run the console script as a user would type it, in a process of its own; returns the
-    CompletedProcess. The process is forked from a server that did the console script's import once,
-    in a new interpreter started with the command's environment (tests/cli_zygote.py)."""
-    exe = Path(sys.executable).with_name("klperbench")
+    CompletedProcess (console_script says how)."""
+    return console_script("klperbench", args, cwd, env, timeout)
+
+
+def console_script(name, args, cwd=None, env=None, timeout=600):
+    """`name ARGS` (klperbench, klperbench-report, klperbench-tasks) in a process of its own, forked
+    from a server that did the script's import once, in a new interpreter started with the command's
+    environment (tests/cli_zygote.py); returns the CompletedProcess."""
+    exe = Path(sys.executable).with_name(name)
     full_env = {**os.environ, **(env or {})}
     full_env.pop("HYDRA_FULL_ERROR", None)
-    return _ZYGOTES.server_for(full_env).run([str(exe), *args], cwd, full_env, timeout)
+    return _ZYGOTES.server_for(name, full_env).run([str(exe), *args], cwd or os.getcwd(), full_env, timeout)
 
 
 # What is read from the environment as a command runs, not as its interpreter starts and imports the
@@ -124,15 +130,15 @@ def startup_variables(env: dict) -> frozenset:
 
 
 class _CommandServers:
-    """This process's servers, one per start-up environment, the two used last kept."""
+    """This process's servers, one per console script and start-up environment, the three used last kept."""
 
-    def __init__(self, keep: int = 2):
-        self.servers: dict[frozenset, _CommandServer] = {}
+    def __init__(self, keep: int = 3):
+        self.servers: dict[tuple, _CommandServer] = {}
         self.keep = keep
 
-    def server_for(self, env: dict) -> "_CommandServer":
-        key = startup_variables(env)
-        server = self.servers.pop(key, None) or _CommandServer(env)
+    def server_for(self, script: str, env: dict) -> "_CommandServer":
+        key = (script, startup_variables(env))
+        server = self.servers.pop(key, None) or _CommandServer(script, env)
         self.servers[key] = server  # the newest last
         while len(self.servers) > self.keep:
             self.servers.pop(next(iter(self.servers))).stop()
@@ -140,10 +146,13 @@ class _CommandServers:
 
 
 class _CommandServer:
-    """A tests/cli_zygote.py started with one environment, at its first command."""
+    """A tests/cli_zygote.py of one console script, started with one environment at its first command."""
 
-    def __init__(self, env: dict):
-        self.server, self.env, self.pending = None, dict(env), b""
+    def __init__(self, script: str, env: dict):
+        from importlib.metadata import entry_points
+
+        (found,) = entry_points(group="console_scripts", name=script)
+        self.entry_point, self.server, self.env, self.pending = found.value, None, dict(env), b""
 
     def stop(self) -> None:
         if self.server is not None:
@@ -156,7 +165,7 @@ class _CommandServer:
         read, self.replies = os.pipe()
         script = str(ROOT / "tests" / "cli_zygote.py")
         self.server = subprocess.Popen(
-            [sys.executable, script, str(self.replies)],
+            [sys.executable, script, str(self.replies), self.entry_point],
             stdin=subprocess.PIPE,
             stdout=subprocess.DEVNULL,
             env=self.env,
@@ -232,7 +241,7 @@ def compose():
 # it, a cluster, the viewer, a pip install) or a Trainer. The rule reads the source, so a new test is
 # in the right tier without a mark; `@pytest.mark.slow` still marks a test by hand.
 SLOW_CALLS = re.compile(
-    r"\b(klperbench_cli|run_in_session|subprocess\.(run|Popen|check_call|check_output)|Popen|Trainer|run_group|run_all|"
+    r"\b(klperbench_cli|console_script|run_in_session|subprocess\.(run|Popen|check_call|check_output)|Popen|Trainer|run_group|run_all|"
     r"train\.run|_start|pip|install_page_plugin)\s*\("
 )
 

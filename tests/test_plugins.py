@@ -1,13 +1,11 @@
 """Third-party strategies through entry points: the shipped example plugin and broken plugins."""
 
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-from conftest import ROOT, TINY, klperbench_cli
+from conftest import ROOT, TINY, console_script, klperbench_cli
 
 # one pytest-xdist worker for the module: the example plugin is built once (module fixture), in its
 # source tree, which two concurrent pip builds would share
@@ -89,12 +87,7 @@ def test_example_plugin_trains_through_the_command_line(plugin_site, tmp_path):
     assert windows == [100.0, 250.0]
     # the series the plugin declares is a figure of the report, with no name of it in klperbench
     (sweep,) = {p.parent.parent for p in runs}
-    report = subprocess.run(
-        [str(Path(sys.executable).with_name("klperbench-report")), str(sweep), "--no-screenshot"],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(plugin_site)},
-    )
+    report = console_script("klperbench-report", [str(sweep), "--no-screenshot"], env={"PYTHONPATH": str(plugin_site)})
     assert report.returncode == 0, report.stderr[-2000:]
     figures = sorted(p.name for p in (sweep / "report").glob("*.png"))
     assert figures == [
@@ -105,11 +98,7 @@ def test_example_plugin_trains_through_the_command_line(plugin_site, tmp_path):
     ]
     assert "![recent_inverted_pendulum](recent_inverted_pendulum.png)" in (sweep / "report" / "index.md").read_text()
     # reported where the plugin is not installed: the figure is not drawn, and the notes say why
-    report = subprocess.run(
-        [str(Path(sys.executable).with_name("klperbench-report")), str(sweep), "-o", str(tmp_path / "elsewhere"), "--no-screenshot"],
-        capture_output=True,
-        text=True,
-    )
+    report = console_script("klperbench-report", [str(sweep), "-o", str(tmp_path / "elsewhere"), "--no-screenshot"])
     assert report.returncode == 0, report.stderr[-2000:]
     assert not (tmp_path / "elsewhere" / "recent_inverted_pendulum.png").exists()
     assert (

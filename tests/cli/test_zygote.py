@@ -1,5 +1,5 @@
-"""The tests' command server (tests/cli_zygote.py, behind conftest.klperbench_cli) gives what the console
-script in a new interpreter gives: exit status, output, files."""
+"""The tests' command servers (tests/cli_zygote.py, behind conftest.console_script and klperbench_cli) give
+what the console script in a new interpreter gives: exit status, output, files."""
 
 import os
 import subprocess
@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import conftest
-from conftest import TINY, assert_same_run, klperbench_cli
+from conftest import TINY, assert_same_run, console_script, klperbench_cli
 
 COMMANDS = [
     ["buffer=nope"],  # refused by the registry: exit 2, one line naming the valid choices
@@ -19,8 +19,8 @@ COMMANDS = [
 ]
 
 
-def _fresh(args, cwd):
-    exe = Path(sys.executable).with_name("klperbench")
+def _fresh(args, cwd, script="klperbench"):
+    exe = Path(sys.executable).with_name(script)
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
     return subprocess.run([str(exe), *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
 
@@ -29,8 +29,12 @@ def test_a_served_command_ends_as_the_console_script_does(tmp_path):
     for args in COMMANDS:
         served, fresh = klperbench_cli(args, tmp_path), _fresh(args, tmp_path)
         assert (served.returncode, served.stdout, served.stderr) == (fresh.returncode, fresh.stdout, fresh.stderr), args
-    server = conftest._ZYGOTES.server_for({**os.environ})
+    server = conftest._ZYGOTES.server_for("klperbench", {**os.environ})
     assert server.server is not None and server.server.poll() is None  # they were served, by this one
+    for script, args in (("klperbench-report", [str(tmp_path / "nowhere")]), ("klperbench-report", ["--help"]), ("klperbench-tasks", [])):
+        served, fresh = console_script(script, args, tmp_path), _fresh(args, tmp_path, script)
+        assert (served.returncode, served.stdout, served.stderr) == (fresh.returncode, fresh.stdout, fresh.stderr), (script, args)
+    assert console_script("klperbench-tasks", []).stdout.count("\n") > 20  # every task, a line each
     runs = {}
     for name, run in (("served", klperbench_cli), ("fresh", _fresh)):
         runs[name] = tmp_path / name
@@ -61,17 +65,19 @@ def test_a_command_with_another_startup_environment_gets_a_server_started_with_i
     assert conftest.startup_variables({**own, "KLPERBENCH_FAULT": "step@10", "MUJOCO_GL": "egl"}) == conftest.startup_variables(own)
     assert conftest.startup_variables({**own, "OMP_NUM_THREADS": "1"}) != conftest.startup_variables(own)
     assert klperbench_cli(["--version"], tmp_path).returncode == 0
-    default = servers.server_for(own)
+    default = servers.server_for("klperbench", own)
     default_process = default.server
-    assert servers.server_for({**own, "KLPERBENCH_FAULT": "step@10"}) is default and default_process.poll() is None
+    assert servers.server_for("klperbench", {**own, "KLPERBENCH_FAULT": "step@10"}) is default and default_process.poll() is None
     plugin = {**own, "PYTHONPATH": str(tmp_path)}
     p = klperbench_cli(["--version"], tmp_path, env={"PYTHONPATH": str(tmp_path)})
     assert p.returncode == 0 and p.stdout.startswith("klperbench ")
-    other = servers.server_for(plugin)
+    other = servers.server_for("klperbench", plugin)
     assert other is not default and other.server.poll() is None  # started with the plugin's PYTHONPATH
     environ = Path(f"/proc/{other.server.pid}/environ").read_bytes().split(b"\0")
     assert f"PYTHONPATH={tmp_path}".encode() in environ
     monkeypatch.setenv("ZYGOTE_PROBE", str(os.getpid()))  # as a library that sets a variable as it is imported
-    third = servers.server_for({**os.environ})
-    assert third is not default and third is not other and other.server is not None  # the two used last kept
+    third = servers.server_for("klperbench", {**os.environ})
+    monkeypatch.setenv("ZYGOTE_PROBE", "another")
+    fourth = servers.server_for("klperbench", {**os.environ})
+    assert len({id(default), id(other), id(third), id(fourth)}) == 4 and other.server is not None  # the three used last kept
     assert default.server is None and default_process.poll() == 0  # the oldest stopped

@@ -4,7 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import TINY, klperbench_cli
+from conftest import TINY, console_script, klperbench_cli
 
 from klperbench.agents.base import ActionSpec, Actor
 from klperbench.cli.tasks import presets
@@ -192,11 +192,8 @@ def test_a_key_or_value_the_family_does_not_have_is_refused_by_the_command_line(
 
 
 def test_task_listing_command(tmp_path):
-    import subprocess
-    import sys
-    from pathlib import Path
 
-    r = subprocess.run([str(Path(sys.executable).with_name("klperbench-tasks"))], capture_output=True, text=True, cwd=tmp_path)
+    r = console_script("klperbench-tasks", [], tmp_path)
     assert r.returncode == 0, r.stderr
     lines = {line.split()[0]: line.split() for line in r.stdout.splitlines() if line and line.split()[0] in EXPECTED}
     assert sorted(lines) == sorted(EXPECTED)
@@ -206,7 +203,7 @@ def test_task_listing_command(tmp_path):
     assert goals["fetch-reach-sparse"] == goals["fetch-push-sparse"] == goals["fetch-reach"] == "3-d"
     assert goals["point-maze-sparse"] == goals["ant-maze-sparse"] == "2-d"
     assert goals["hopper"] == goals["adroit-door"] == goals["cheetah-run"] == "-"
-    r = subprocess.run([str(Path(sys.executable).with_name("klperbench-tasks")), "--goals"], capture_output=True, text=True, cwd=tmp_path)
+    r = console_script("klperbench-tasks", ["--goals"], tmp_path)
     listed = [line.split()[0] for line in r.stdout.splitlines() if line and line.split()[0] in EXPECTED]
     assert r.returncode == 0 and listed == sorted(n for n, g in goals.items() if g != "-"), r.stdout
 

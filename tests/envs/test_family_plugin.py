@@ -9,7 +9,7 @@ so a page that leaves out something a stranger needs fails here.
 import json
 
 import pytest
-from conftest import ROOT, install_page_plugin, klperbench_cli, page_plugin_files
+from conftest import ROOT, console_script, install_page_plugin, klperbench_cli, page_plugin_files
 
 pytestmark = pytest.mark.xdist_group("family_plugin")  # one worker: the plugin is installed once
 
@@ -42,16 +42,7 @@ def test_the_family_is_listed_with_its_tasks(family_plugin, tmp_path):
     (line,) = [ln for ln in help_text.splitlines() if ln.strip().startswith("pointmass ")]
     assert "Point masses that learn to stop at the origin" in line and "[my-family 0.1.0]" in line
     assert "pointmass-2d" in help_text.split("env: ")[1].splitlines()[0]  # its presets are env= options
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    tasks = subprocess.run(
-        [str(Path(sys.executable).with_name("klperbench-tasks"))],
-        capture_output=True,
-        text=True,
-        env={**__import__("os").environ, **family_plugin},
-    )
+    tasks = console_script("klperbench-tasks", [], env=family_plugin)
     assert tasks.returncode == 0, tasks.stderr[-2000:]
     rows = {ln.split()[0]: ln.split() for ln in tasks.stdout.splitlines() if ln.startswith("pointmass-")}
     # env=, family, task, obs, act, steps, goal, observation: measured by making each task

@@ -3,14 +3,11 @@ the goals it scored, an HER member equals its solo run, a killed HER run resumes
 learns a sparse task that plain replay does not at the same budget."""
 
 import signal
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from conftest import STRATEGIES, assert_same_run, klperbench_cli, recorded_series
+from conftest import STRATEGIES, assert_same_run, console_script, klperbench_cli, recorded_series
 
 from klperbench import registry
 from klperbench.config import typed_run
@@ -151,12 +148,7 @@ def test_a_sweep_over_strategies_and_relabelling_then_its_report(tmp_path):
         "td3_klper_her_fetch-reach-sparse_seed0",
     ]
     (sweep,) = tmp_path.glob("outputs/multirun/*")
-    report = subprocess.run(
-        [str(Path(sys.executable).with_name("klperbench-report")), str(sweep), "--no-screenshot"],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-    )
+    report = console_script("klperbench-report", [str(sweep), "--no-screenshot"], tmp_path)
     assert report.returncode == 0, report.stderr[-2000:]
     success = (sweep / "report" / "success.md").read_text()
     for label in ("td3 uniform", "td3 uniform her", "td3 klper", "td3 klper her"):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TINY, klperbench_cli
+from conftest import TINY, console_script, klperbench_cli
 from omegaconf import OmegaConf
 
 from klperbench.recording.table import EvalTable
@@ -233,22 +233,15 @@ def test_comparisons_equal_welch_hedges_and_the_power_formula(sweep, tmp_path):
 
 
 def test_a_baseline_compares_every_line_with_it_and_an_unknown_one_is_refused(sweep, tmp_path):
-    import subprocess
-    import sys
 
     report = build([sweep], tmp_path / "report", reps=100, seed=0, baseline="td3 uniform")
     assert {(c["x"], c["y"]) for c in report.comparisons} == {("td3 klper", "td3 uniform"), ("td3 per", "td3 uniform")}
     assert {(p["x"], p["y"]) for p in report.improvement} == {("td3 klper", "td3 uniform"), ("td3 per", "td3 uniform")}
-    exe = Path(sys.executable).with_name("klperbench-report")
-    r = subprocess.run(
-        [str(exe), str(sweep), "-o", str(tmp_path / "other"), "--baseline", "td3 unifrom", "--no-screenshot"],
-        capture_output=True,
-        text=True,
-    )
+    r = console_script("klperbench-report", [str(sweep), "-o", str(tmp_path / "other"), "--baseline", "td3 unifrom", "--no-screenshot"])
     assert r.returncode == 2
     assert "--baseline 'td3 unifrom' is not a line of these runs; the lines are: td3 klper, td3 per, td3 uniform" in r.stderr
     assert not (tmp_path / "other").exists()
-    r = subprocess.run([str(exe), str(sweep), "-o", str(tmp_path / "other"), "--last", "0"], capture_output=True, text=True)
+    r = console_script("klperbench-report", [str(sweep), "-o", str(tmp_path / "other"), "--last", "0"])
     assert r.returncode == 2 and "--last must be >= 1" in r.stderr and not (tmp_path / "other").exists()
 
 
@@ -467,19 +460,16 @@ def test_shading_is_the_means_95_percent_t_interval():
 
 
 def test_report_command_errors(tmp_path):
-    import subprocess
-    import sys
 
-    exe = Path(sys.executable).with_name("klperbench-report")
-    r = subprocess.run([str(exe), str(tmp_path / "nowhere")], capture_output=True, text=True)
+    r = console_script("klperbench-report", [str(tmp_path / "nowhere")])
     assert r.returncode == 2 and "does not exist" in r.stderr
     (tmp_path / "empty").mkdir()
-    r = subprocess.run([str(exe), str(tmp_path / "empty")], capture_output=True, text=True)
+    r = console_script("klperbench-report", [str(tmp_path / "empty")])
     assert r.returncode == 2 and "no run directories" in r.stderr
     (tmp_path / "run" / ".hydra").mkdir(parents=True)  # a file of a run, given for the run
     (tmp_path / "run" / ".hydra" / "config.yaml").write_text("seed: 0\n")
     (tmp_path / "run" / "eval.csv").write_text("env_step,return_mean\n")
-    r = subprocess.run([str(exe), str(tmp_path / "run" / "eval.csv")], capture_output=True, text=True)
+    r = console_script("klperbench-report", [str(tmp_path / "run" / "eval.csv")])
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [
         f"klperbench-report: error: {tmp_path / 'run' / 'eval.csv'} is a file; name a run directory (with .hydra/) "
         f"or a folder of runs (a sweep): {tmp_path / 'run'}"
@@ -495,15 +485,12 @@ def test_the_report_never_replaces_a_folder_of_runs_or_anything_but_a_report(tmp
     holds the runs, or any other folder would delete results: refused (exit 2, one line, every file as it
     was). A new folder, an empty one, an earlier report, or one from before reports carried their
     marker (its files only) is written."""
-    import subprocess
-    import sys
 
     root = tmp_path / "sweep"
     for seed in (0, 1):
         make_run(root, f"run_{seed}", ["env=hopper", "buffer=uniform", f"seed={seed}"], [1, 2, 3, 4 + seed])
     (tmp_path / "notes").mkdir()
     (tmp_path / "notes" / "plan.txt").write_text("mine")
-    exe = Path(sys.executable).with_name("klperbench-report")
     before = tree(tmp_path)
     for out, said in (
         (root / "run_0", "holds the run"),
@@ -512,7 +499,7 @@ def test_the_report_never_replaces_a_folder_of_runs_or_anything_but_a_report(tmp
         (tmp_path / "notes", "is a folder but not a klperbench report"),
         (tmp_path / "notes" / "plan.txt", "is a file"),
     ):
-        r = subprocess.run([str(exe), str(root), "-o", str(out), "--no-screenshot"], capture_output=True, text=True)
+        r = console_script("klperbench-report", [str(root), "-o", str(out), "--no-screenshot"])
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and said in r.stderr, (out, r.stderr)
         assert r.stderr.startswith(f"klperbench-report: error: -o {out.resolve()} "), r.stderr
         assert tree(tmp_path) == before and not list(tmp_path.rglob(".report-*")), out
@@ -537,11 +524,8 @@ def test_end_to_end_multirun_then_report(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     (sweep,) = tmp_path.glob("outputs/multirun/*")
     import subprocess
-    import sys
 
-    rep = subprocess.run(
-        [str(Path(sys.executable).with_name("klperbench-report")), str(sweep), "--no-screenshot"], capture_output=True, text=True
-    )
+    rep = console_script("klperbench-report", [str(sweep), "--no-screenshot"])
     assert rep.returncode == 0, rep.stderr
     out = sweep / "report"
     assert png_size(out / "curves_inverted_pendulum.png") == (800, 500)
