@@ -119,10 +119,11 @@ def console_script(name, args, cwd=None, env=None, timeout=600):
 
 # What is read from the environment as a command runs, not as its interpreter starts and imports the
 # command line: klperbench's own variables (tests/cli/test_zygote.py: none is read at import), MuJoCo's
-# renderer (mujoco is imported when a task is made), pytest's and Hydra's. A command whose environment
+# renderer (mujoco is imported when a task is made), matplotlib's config folder (imported when a report
+# draws), pytest's and Hydra's. A command whose environment
 # differs from every server's in anything else (PYTHONPATH for a plugin, a thread count, a CPU cap, a
 # variable a library set in this process as it was imported) gets a server started with its own.
-ZYGOTE_VARIABLES = {"MUJOCO_GL", "PYTEST_CURRENT_TEST", "HYDRA_FULL_ERROR"}
+ZYGOTE_VARIABLES = {"MUJOCO_GL", "MPLCONFIGDIR", "PYTEST_CURRENT_TEST", "HYDRA_FULL_ERROR"}
 
 
 def startup_variables(env: dict) -> frozenset:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from importlib import resources
 
 from klperbench import families, registry, version_line
-from klperbench.cli.compose import compose
+from klperbench.cli.compose import env_configs
 from klperbench.envs.goals import goal_spec
 from klperbench.envs.naming import names_itself
 
@@ -80,8 +80,8 @@ def episode_length(env) -> int:
             return n
 
 
-def describe(name: str) -> TaskInfo:
-    cfg = compose([f"env={name}"]).env
+def describe(name: str, cfg) -> TaskInfo:
+    """What making env=NAME (its config `cfg`) gives."""
     family = families.family_of(cfg)
     env = families.make_env(cfg, seed=0)
     try:
@@ -117,11 +117,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--goals", action="store_true", help="only the goal tasks (relabel=her relabels their goals)")
     args = p.parse_args(argv)
     rows = []
-    for name in goal_presets() if args.goals else list(presets()):
-        try:
-            rows.append(describe(name))
-        except Exception as e:  # report a task that cannot be made here instead of hiding it
-            print(f"klperbench-tasks: env={name} cannot be made here: {type(e).__name__}: {e}", file=sys.stderr)
+    with env_configs() as env_config:
+        for name in goal_presets() if args.goals else list(presets()):
+            try:
+                rows.append(describe(name, env_config(name)))
+            except Exception as e:  # report a task that cannot be made here instead of hiding it
+                print(f"klperbench-tasks: env={name} cannot be made here: {type(e).__name__}: {e}", file=sys.stderr)
     if args.markdown:
         print("| config (`env=`) | family | task | obs | act | action range | episode steps | goal | observation |")
         print("|---|---|---|---|---|---|---|---|---|")

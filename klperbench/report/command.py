@@ -46,10 +46,24 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def show_progress() -> None:
+    """klperbench's own progress lines (a screenshot taken, a run left out) on stderr, message only. Only
+    klperbench's loggers: the libraries' INFO lines (matplotlib's 'generated new fontManager' on a
+    machine's first report) stay out, their warnings still come through Python's last-resort handler."""
+    own = logging.getLogger("klperbench")
+    own.setLevel(logging.INFO)
+    for handler in [h for h in own.handlers if getattr(h, "klperbench_report", False)]:
+        own.removeHandler(handler)  # an earlier call's, bound to the stderr of its time
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.klperbench_report = True
+    own.addHandler(handler)
+
+
 def main(argv: list[str] | None = None) -> None:
     p = parser()
     args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    show_progress()
     out = args.out or args.dirs[0] / "report"
     if args.bootstrap < 1:
         p.error(f"--bootstrap must be >= 1, got {args.bootstrap}")

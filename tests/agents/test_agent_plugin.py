@@ -152,33 +152,51 @@ PAIRINGS = [  # what plain_ddpg (examples/my-agent) does not offer, as the comma
 ]
 
 
-@pytest.mark.parametrize("args,message", PAIRINGS, ids=[" ".join(a) for a, _ in PAIRINGS])
-def test_compose_and_trainer_refuse_the_pairs_the_command_line_refuses(agent_plugin, tmp_path, args, message):
-    """capabilities.check_pairing, from both doors: the command line's preflight and TrainingRun (compose, then
-    Trainer), one message."""
+@pytest.fixture(scope="module")
+def api_refusals(agent_plugin, tmp_path_factory) -> dict[tuple, str]:
+    """What compose, then Trainer, raises for each pairing: one new interpreter with the plugin on its path
+    (a process such as a user's script) tries them all, a message (or what it trained) per pairing."""
+    import json
+    import os
     import subprocess
     import sys
 
+    folder = tmp_path_factory.mktemp("api")
+    script = (
+        "import json, sys\n"
+        "from klperbench.cli.compose import compose\n"
+        "from klperbench.errors import ConfigError\n"
+        "from klperbench.run.train import Trainer\n"
+        "said = []\n"
+        "for i, overrides in enumerate(json.loads(sys.argv[1])):\n"
+        "    try:\n"
+        "        Trainer(compose(overrides), f'{sys.argv[2]}/{i}')\n"
+        "    except ConfigError as e:\n"
+        "        said.append(str(e))\n"
+        "    else:\n"
+        "        said.append('the Python API trained what the command line refused')\n"
+        "print(json.dumps(said))\n"
+    )
+    pairings = [["agent=plain_ddpg", *TINY, *args] for args, _ in PAIRINGS]
+    api = subprocess.run(
+        [sys.executable, "-c", script, json.dumps(pairings), str(folder)],
+        env={**os.environ, **agent_plugin},
+        capture_output=True,
+        text=True,
+    )
+    assert api.returncode == 0, api.stderr[-2000:]
+    return dict(zip([tuple(args) for args, _ in PAIRINGS], json.loads(api.stdout)))
+
+
+@pytest.mark.parametrize("args,message", PAIRINGS, ids=[" ".join(a) for a, _ in PAIRINGS])
+def test_compose_and_trainer_refuse_the_pairs_the_command_line_refuses(agent_plugin, api_refusals, tmp_path, args, message):
+    """capabilities.check_pairing, from both doors: the command line's preflight and TrainingRun (compose, then
+    Trainer), one message."""
     overrides = ["agent=plain_ddpg", *TINY, *args]
     r = klperbench_cli(overrides, cwd=tmp_path, env=agent_plugin)
     assert r.returncode == 2 and message in r.stderr, r.stderr[-2000:]
     said = r.stderr.strip().splitlines()[-1].removeprefix("klperbench: error: ")
-    script = (
-        "import sys\n"
-        "from klperbench.cli.compose import compose\n"
-        "from klperbench.errors import ConfigError\n"
-        "from klperbench.run.train import Trainer\n"
-        f"cfg = compose({overrides!r})\n"
-        "try:\n"
-        f"    Trainer(cfg, {str(tmp_path / 'api')!r})\n"
-        "except ConfigError as e:\n"
-        "    print(e)\n"
-        "    sys.exit(0)\n"
-        "sys.exit('the Python API trained what the command line refused')\n"
-    )
-    api = subprocess.run([sys.executable, "-c", script], env={**__import__("os").environ, **agent_plugin}, capture_output=True, text=True)
-    assert api.returncode == 0, api.stderr[-2000:]
-    assert api.stdout.strip() == said
+    assert api_refusals[tuple(args)] == said
 
 
 @pytest.fixture

@@ -3,13 +3,12 @@
 import json
 import os
 import re
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import AGENTS, STRATEGIES, TINY, klperbench_cli
+from conftest import AGENTS, STRATEGIES, TINY, console_script, klperbench_cli
 
 from klperbench.cli.overrides import rewrite_seed_ranges
 from klperbench.errors import KlperbenchError
@@ -520,7 +519,7 @@ def test_version_names_klperbench_and_its_libraries(tmp_path):
         r = klperbench_cli(args, cwd=tmp_path)
         assert (r.returncode, r.stdout.strip()) == (0, want), r.stderr
     for command in ("klperbench-report", "klperbench-tasks"):
-        other = subprocess.run([str(Path(sys.executable).with_name(command)), "--version"], capture_output=True, text=True)
+        other = console_script(command, ["--version"])
         assert (other.returncode, other.stdout.strip()) == (0, want), other.stderr
     assert not (tmp_path / "outputs").exists()
 

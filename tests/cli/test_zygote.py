@@ -34,7 +34,7 @@ def test_a_served_command_ends_as_the_console_script_does(tmp_path):
     for script, args in (("klperbench-report", [str(tmp_path / "nowhere")]), ("klperbench-report", ["--help"]), ("klperbench-tasks", [])):
         served, fresh = console_script(script, args, tmp_path), _fresh(args, tmp_path, script)
         assert (served.returncode, served.stdout, served.stderr) == (fresh.returncode, fresh.stdout, fresh.stderr), (script, args)
-    assert console_script("klperbench-tasks", []).stdout.count("\n") > 20  # every task, a line each
+    assert served.stdout.count("\n") > 20  # klperbench-tasks: every task, a line each
     runs = {}
     for name, run in (("served", klperbench_cli), ("fresh", _fresh)):
         runs[name] = tmp_path / name
@@ -45,8 +45,9 @@ def test_a_served_command_ends_as_the_console_script_does(tmp_path):
 
 
 def test_a_command_with_another_startup_environment_gets_a_server_started_with_it(tmp_path, monkeypatch):
-    """What the server may leave to the child is read after the command line's import: klperbench's
-    variables and MUJOCO_GL (no klperbench module reads one at import, and mujoco is not imported)."""
+    """What the server may leave to the child is read after the console scripts' import: klperbench's
+    variables, MUJOCO_GL and MPLCONFIGDIR (no klperbench module reads one at import, and neither mujoco
+    nor matplotlib is imported)."""
     probe = (  # every lookup of a variable by name while the command line is imported (a scan of all, tqdm's, aside)
         "import os, sys; from unittest import mock\n"
         "seen, real = [], os.environ.__class__.__getitem__\n"
@@ -55,14 +56,16 @@ def test_a_command_with_another_startup_environment_gets_a_server_started_with_i
         "        seen.append(k)\n"
         "    return real(self, k)\n"
         "with mock.patch.object(os.environ.__class__, '__getitem__', lookup):\n"
-        "    import klperbench.cli.main\n"
-        "print(sorted(set(k for k in seen if k.startswith('KLPERBENCH_') or k == 'MUJOCO_GL')), 'mujoco' in sys.modules)\n"
+        "    import klperbench.cli.main, klperbench.cli.tasks, klperbench.report.command\n"
+        "print(sorted(set(k for k in seen if k.startswith('KLPERBENCH_') or k in ('MUJOCO_GL', 'MPLCONFIGDIR'))),"
+        " [m for m in ('mujoco', 'matplotlib') if m in sys.modules])\n"
     )
     p = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0 and p.stdout.strip() == "[] False", p.stdout + p.stderr[-2000:]
+    assert p.returncode == 0 and p.stdout.strip() == "[] []", p.stdout + p.stderr[-2000:]
     own = {**os.environ}
     servers = conftest._ZYGOTES
-    assert conftest.startup_variables({**own, "KLPERBENCH_FAULT": "step@10", "MUJOCO_GL": "egl"}) == conftest.startup_variables(own)
+    runtime = {"KLPERBENCH_FAULT": "step@10", "MUJOCO_GL": "egl", "MPLCONFIGDIR": str(tmp_path)}
+    assert conftest.startup_variables({**own, **runtime}) == conftest.startup_variables(own)
     assert conftest.startup_variables({**own, "OMP_NUM_THREADS": "1"}) != conftest.startup_variables(own)
     assert klperbench_cli(["--version"], tmp_path).returncode == 0
     default = servers.server_for("klperbench", own)

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import TINY, console_script, klperbench_cli
+from omegaconf import OmegaConf
 
 from klperbench.agents.base import ActionSpec, Actor
 from klperbench.cli.tasks import presets
@@ -63,6 +64,11 @@ def test_task_makes_seeds_and_steps(compose, name):
     family, obs_dim, act_dim, steps = EXPECTED[name]
     cfg = env_cfg(compose, name)
     assert cfg.family == family
+    from klperbench.cli.compose import env_configs
+
+    with env_configs() as env_config:  # klperbench-tasks' composition of the env group alone: the same node
+        alone = env_config(name)
+        assert OmegaConf.to_container(alone) == OmegaConf.to_container(cfg) and OmegaConf.get_type(alone) is OmegaConf.get_type(cfg)
     env = make_env(cfg, seed=0)
     assert env.observation_space.shape == (obs_dim,) and env.observation_space.dtype == np.float32
     assert isinstance(env.action_space, gym.spaces.Box) and env.action_space.shape == (act_dim,)

@@ -525,7 +525,8 @@ def test_end_to_end_multirun_then_report(tmp_path):
     (sweep,) = tmp_path.glob("outputs/multirun/*")
     import subprocess
 
-    rep = console_script("klperbench-report", [str(sweep), "--no-screenshot"])
+    # a machine's first report: matplotlib builds its font cache (and says so at INFO, which is not klperbench's to print)
+    rep = console_script("klperbench-report", [str(sweep), "--no-screenshot"], env={"MPLCONFIGDIR": str(tmp_path / "mpl")})
     assert rep.returncode == 0, rep.stderr
     out = sweep / "report"
     assert png_size(out / "curves_inverted_pendulum.png") == (800, 500)
