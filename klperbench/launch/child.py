@@ -90,8 +90,7 @@ def start(dirs: list[Path], preexec: Callable[[], None] | None = None):
 
 
 def _job(dirs: list[Path], preexec: Callable[[], None] | None) -> int:
-    sys.argv = command(dirs)[1:]  # as `python -m` sets it
-    sys.argv[0] = job.__file__
+    sys.argv = [job.__file__, *map(str, dirs)]  # as `python -m klperbench.launch.job DIRS` sets it
     if preexec is not None:
         preexec()
     return job.main([str(d) for d in dirs], forked_from=os.getppid())

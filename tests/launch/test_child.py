@@ -130,3 +130,18 @@ def test_a_sweeps_jobs_train_forked_as_in_new_interpreters(tmp_path):
         launchers |= {line.rsplit(" ", 1)[-1] for line in log.splitlines() if "forked from the launcher's process" in line}
         assert "forked" not in (b / "klperbench.log").read_text()
     assert len(launchers) == 1  # both jobs forked from the one command's process
+
+
+def test_a_forked_childs_command_line_is_what_python_m_gives_the_job_module(tmp_path, monkeypatch):
+    """A forked child's sys.argv: what `python -m klperbench.launch.job DIRS` would give it, the module's
+    file then the run directories (python -m's rule shown on a module of its own here)."""
+    from klperbench.launch import child, job
+
+    (tmp_path / "show_argv.py").write_text("import json, sys\nprint(json.dumps(sys.argv))\n")
+    shown = subprocess.run([sys.executable, "-m", "show_argv", "a", "b"], cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert json.loads(shown.stdout) == [str(tmp_path / "show_argv.py"), "a", "b"]
+    seen = {}
+    monkeypatch.setattr(sys, "argv", list(sys.argv))
+    monkeypatch.setattr(job, "main", lambda dirs, forked_from: seen.setdefault("argv", list(sys.argv)) and 0)
+    child._job([tmp_path / "a", tmp_path / "b"], None)
+    assert seen["argv"] == [job.__file__, str(tmp_path / "a"), str(tmp_path / "b")]
